@@ -1,0 +1,31 @@
+# pvreplay developer entry points. `make run` and `make test` work on a fresh machine
+# (Python 3.11, pip, gcc): each creates .venv when missing and installs pvreplay into it.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.pvreplay-installed
+SAMPLE := data/samples/inspection.mcap
+
+.PHONY: run test lint bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/pvreplay info $(SAMPLE)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check pvreplay tests benchmarks
+	$(BIN)/ruff format --check pvreplay tests benchmarks
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_read.py --json
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""Scene renderer and flight simulator behind ``pvreplay simulate``."""
