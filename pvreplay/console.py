@@ -1,0 +1,64 @@
+"""Rich rendering of command results for a terminal (the CLI's printing, kept out of cli.py)."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+from rich.console import Console
+from rich.table import Table
+
+from pvreplay.io.inspect import LogInfo
+from pvreplay.io.select import ROLES
+
+
+def _stamp(t_ns: int | None) -> str:
+    if t_ns is None:
+        return "-"
+    when = datetime.fromtimestamp(t_ns / 1e9, tz=UTC)
+    return f"{when:%Y-%m-%d %H:%M:%S}.{t_ns % 1_000_000_000:09d} UTC ({t_ns} ns)"
+
+
+def print_log_info(info: LogInfo, console: Console | None = None) -> None:
+    """The ``pvreplay info`` tables: the log, its topics, and the topics the pipeline would use."""
+    console = console or Console()
+    head = Table(show_header=False, box=None, pad_edge=False)
+    head.add_column(style="bold")
+    head.add_column()
+    head.add_row("path", info.path)
+    fmt = info.format + (
+        f" (storage {info.storage})" if info.storage and info.storage not in info.format else ""
+    )
+    head.add_row("format", fmt)
+    head.add_row("version", info.version or "-")
+    duration = info.duration_s
+    head.add_row("duration", "-" if duration is None else f"{duration:.3f} s")
+    head.add_row("start", _stamp(info.start_ns))
+    head.add_row("end", _stamp(info.end_ns))
+    head.add_row("messages", str(info.message_count))
+    head.add_row("truncated", "yes: read up to the damage" if info.truncated else "no")
+    console.print(head)
+
+    topics = Table(title="topics", title_justify="left")
+    for column, justify in (
+        ("topic", "left"),
+        ("type", "left"),
+        ("encoding", "left"),
+        ("count", "right"),
+        ("rate [Hz]", "right"),
+    ):
+        topics.add_column(column, justify=justify)  # type: ignore[arg-type]
+    for t in info.topics:
+        rate = "-" if t.rate_hz is None else f"{t.rate_hz:.2f}"
+        topics.add_row(t.name, t.type, t.encoding, str(t.count), rate)
+    console.print(topics)
+
+    chosen = Table(title="selected for the pipeline", title_justify="left")
+    chosen.add_column("role")
+    chosen.add_column("topic")
+    chosen.add_column("why")
+    for role in ROLES:
+        name = getattr(info.selection, role)
+        chosen.add_row(role, name or "-", info.selection.reasons.get(role, ""))
+    console.print(chosen)
+    for text in info.warnings:
+        console.print(f"[yellow]warning:[/yellow] {text}")

@@ -1,0 +1,219 @@
+"""Which topics feed the pipeline, and why.
+
+Order of preference for each role (DESIGN, issue "Topic selection"): a topic named on the
+command line; the reference topic names of the authors' setup (realsense-ros + DJI SDK);
+the RealSense-viewer recording layout; then any topic of the right message type and
+encoding (color vs depth told apart by the image encoding of the first message). Every
+choice carries a human-readable reason that ``pvreplay info`` prints.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from pvreplay.errors import TopicError
+from pvreplay.records import TopicInfo
+
+ROLES = ("color", "depth", "odom", "camera_info", "cmd")
+
+REFERENCE_TOPICS: dict[str, tuple[str, ...]] = {
+    "color": (
+        "/camera/color/image_raw",
+        "/camera/color/image_raw/compressed",
+        "/camera/color/image_rect_color",
+        "/camera/color/image_rect_color/compressed",
+    ),
+    "depth": (
+        "/camera/aligned_depth_to_color/image_raw",
+        "/camera/aligned_depth_to_color/image_raw/compressedDepth",
+        "/camera/depth/image_rect_raw",
+        "/camera/depth/image_rect_raw/compressedDepth",
+    ),
+    "odom": ("/dji_sdk/odometry", "/odom", "/odometry"),
+    "camera_info": ("/camera/color/camera_info", "/camera/aligned_depth_to_color/camera_info"),
+    "cmd": ("/m100/velocityControl", "/cmd_vel"),
+}
+
+REALSENSE_PATTERNS: dict[str, re.Pattern[str]] = {
+    "color": re.compile(r"^/device_\d+/sensor_\d+/Color_\d+/image/data$"),
+    "depth": re.compile(r"^/device_\d+/sensor_\d+/Depth_\d+/image/data$"),
+    "camera_info": re.compile(r"^/device_\d+/sensor_\d+/Color_\d+/info/camera_info$"),
+}
+
+IMAGE_TYPES = {"sensor_msgs/Image", "sensor_msgs/CompressedImage"}
+TYPES: dict[str, set[str]] = {
+    "color": IMAGE_TYPES,
+    "depth": IMAGE_TYPES,
+    "odom": {"nav_msgs/Odometry"},
+    "camera_info": {"sensor_msgs/CameraInfo"},
+    "cmd": {"geometry_msgs/TwistStamped", "geometry_msgs/Twist"},
+}
+
+COLOR_ENCODINGS = {"bgr8", "rgb8", "bgra8", "rgba8", "mono8", "8uc3", "8uc1", "8uc4"}
+DEPTH_ENCODINGS = {"16uc1", "mono16", "32fc1"}
+_NOT_COLOR_WORDS = ("depth", "infra", "ir/", "mask", "disparity", "confidence", "overlay")
+
+#: Returns the encoding (Image) or format (CompressedImage) of a topic's first message, or None.
+ImageProbe = Callable[[TopicInfo], str | None]
+
+
+def base_type(msgtype: str) -> str:
+    """``sensor_msgs/msg/Image`` and ``sensor_msgs/Image`` both become ``sensor_msgs/Image``."""
+    return msgtype.replace("/msg/", "/")
+
+
+@dataclass(frozen=True, slots=True)
+class Selection:
+    """The chosen topic per role (None when the log has none) and the reason for each."""
+
+    color: str | None = None
+    depth: str | None = None
+    odom: str | None = None
+    camera_info: str | None = None
+    cmd: str | None = None
+    reasons: dict[str, str] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, str | None]:
+        return {role: getattr(self, role) for role in ROLES}
+
+
+def image_kind(encoding: str | None) -> str | None:
+    """``color``, ``depth`` or None (unknown) for an Image encoding or CompressedImage format."""
+    if encoding is None:
+        return None
+    text = encoding.lower()
+    if "compresseddepth" in text:
+        return "depth"
+    first = text.split(";")[0].strip()
+    if first in DEPTH_ENCODINGS:
+        return "depth"
+    if first in COLOR_ENCODINGS or first in ("jpeg", "jpg", "png") or "compressed" in text:
+        return "color"
+    return None
+
+
+def _name_guess(name: str) -> str:
+    lowered = name.lower()
+    if "depth" in lowered:
+        return "depth"
+    if any(word in lowered for word in _NOT_COLOR_WORDS):
+        return "other"
+    return "color"
+
+
+def _existing(topics: Sequence[TopicInfo], name: str, path: str | None) -> TopicInfo:
+    found = next((t for t in topics if t.name == name), None)
+    if found is None:
+        listing = ", ".join(sorted({t.name for t in topics})) or "none"
+        raise TopicError(f"topic {name!r} does not exist; topics in the log: {listing}", path=path)
+    return found
+
+
+def _pick_images(
+    role: str, topics: Sequence[TopicInfo], probe: ImageProbe | None, taken: set[str]
+) -> tuple[str, str] | None:
+    """Choose an image topic for ``role`` by type and encoding, preferring the most messages."""
+    candidates = [t for t in topics if base_type(t.msgtype) in IMAGE_TYPES and t.name not in taken]
+    scored: list[tuple[int, int, str, str]] = []
+    for topic in candidates:
+        kind = image_kind(probe(topic)) if probe is not None and topic.count > 0 else None
+        if kind is not None:
+            if kind != role:
+                continue
+            why = "first message encoding is {}".format("depth" if role == "depth" else "color")
+            rank = 0
+        else:
+            guess = _name_guess(topic.name)
+            if guess != role:
+                continue
+            why = f"{base_type(topic.msgtype)} topic whose name suggests {role}"
+            rank = 1
+        if role == "depth" and "aligned" in topic.name:
+            rank -= 1  # depth registered to the color image is what the extractor expects
+        scored.append((rank, -topic.count, topic.name, why))
+    if not scored:
+        return None
+    rank, _, name, why = min(scored)
+    return name, f"by type and encoding: {why}"
+
+
+def select_topics(
+    topics: Sequence[TopicInfo],
+    *,
+    overrides: dict[str, str | None] | None = None,
+    probe: ImageProbe | None = None,
+    path: str | None = None,
+) -> Selection:
+    """Choose the color, depth, odometry, camera-info and command topics of a log.
+
+    Raises ``TopicError`` for an override naming a topic that does not exist. A log
+    without any color topic yields ``color=None``; the caller decides whether that is
+    fatal (``run``) or just reported (``info``).
+    """
+    overrides = {k: v for k, v in (overrides or {}).items() if v}
+    unknown = set(overrides) - set(ROLES)
+    if unknown:
+        raise ValueError(f"unknown roles {sorted(unknown)}")
+    chosen: dict[str, str | None] = {}
+    reasons: dict[str, str] = {}
+    names = {t.name for t in topics}
+    for role in ROLES:
+        taken = {v for v in chosen.values() if v}
+        if role in overrides:
+            topic = _existing(topics, overrides[role], path)
+            if base_type(topic.msgtype) not in TYPES[role]:
+                raise TopicError(
+                    f"topic {topic.name!r} has type {topic.msgtype}, not usable as {role} "
+                    f"(expected {' or '.join(sorted(TYPES[role]))})",
+                    path=path,
+                )
+            chosen[role], reasons[role] = topic.name, "named on the command line"
+            continue
+        pick: tuple[str, str] | None = None
+        for name in REFERENCE_TOPICS[role]:
+            if name in names and name not in taken:
+                topic = _existing(topics, name, path)
+                if base_type(topic.msgtype) in TYPES[role]:
+                    pick = (name, "reference topic name")
+                    break
+        if pick is None and role in REALSENSE_PATTERNS:
+            matches = sorted(
+                (t for t in topics if REALSENSE_PATTERNS[role].match(t.name) and t.name not in taken),
+                key=lambda t: (-t.count, t.name),
+            )
+            if matches:
+                pick = (matches[0].name, "RealSense recording layout")
+        if pick is None:
+            if role in ("color", "depth"):
+                pick = _pick_images(role, topics, probe, taken)
+            else:
+                pick = _pick_by_type(role, topics, chosen.get("color"))
+        chosen[role] = pick[0] if pick else None
+        reasons[role] = pick[1] if pick else _missing_reason(role)
+    return Selection(**chosen, reasons=reasons)
+
+
+def _pick_by_type(role: str, topics: Sequence[TopicInfo], color: str | None) -> tuple[str, str] | None:
+    candidates = [t for t in topics if base_type(t.msgtype) in TYPES[role]]
+    if not candidates:
+        return None
+    if role == "camera_info" and color:
+        # the camera_info beside the chosen image (same namespace) describes that image
+        namespace = color.rsplit("/", 2)[0] if color.endswith("/compressed") else color.rsplit("/", 1)[0]
+        beside = [t for t in candidates if t.name.rsplit("/", 1)[0] == namespace]
+        if beside:
+            return beside[0].name, "CameraInfo in the namespace of the color topic"
+    best = min(candidates, key=lambda t: (-t.count, t.name))
+    return best.name, f"by type: {base_type(best.msgtype)} with the most messages"
+
+
+def _missing_reason(role: str) -> str:
+    return {
+        "color": "no color image topic in the log",
+        "depth": "no depth image topic: the depth branch is skipped (no_depth)",
+        "odom": "no odometry topic: extractor and features only (no_odom)",
+        "camera_info": "no CameraInfo topic: the intrinsics preset is used",
+        "cmd": "no command topic: no logged commands to compare with",
+    }[role]
