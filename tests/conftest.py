@@ -50,5 +50,7 @@ def conformance_manifest() -> list[dict[str, Any]]:
 
 def require_conformance() -> Path:
     if not (CONFORMANCE / "manifest.json").is_file():
-        pytest.skip(f"conformance corpus not found at {CONFORMANCE} (it lives in ../shared beside the checkout)")
+        pytest.skip(
+            f"conformance corpus not found at {CONFORMANCE} (it lives in ../shared beside the checkout)"
+        )
     return CONFORMANCE

@@ -46,8 +46,11 @@ def test_shared_records_depend_on_nothing_of_pvreplay() -> None:
 def test_cli_help_does_not_import_heavy_modules() -> None:
     code = (
         "import sys; from pvreplay.cli import app; "
-        "heavy = [m for m in ('cv2', 'casadi', 'matplotlib', 'pandas', 'rosbags', 'mcap') if m in sys.modules]; "
+        "names = ('cv2', 'casadi', 'matplotlib', 'pandas', 'rosbags', 'mcap'); "
+        "heavy = [m for m in names if m in sys.modules]; "
         "print(','.join(heavy))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.strip()
     assert out == ""
