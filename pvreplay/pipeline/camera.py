@@ -19,7 +19,9 @@ PRESETS: dict[str, CameraIntrinsics] = {
     "d435i": CameraIntrinsics(
         width=640, height=480, fx=605.1937, fy=604.9555, cx=316.9394, cy=243.1880, source="d435i"
     ),
-    "webots": CameraIntrinsics(width=640, height=480, fx=204.0, fy=204.0, cx=318.0, cy=238.69, source="webots"),
+    "webots": CameraIntrinsics(
+        width=640, height=480, fx=204.0, fy=204.0, cx=318.0, cy=238.69, source="webots"
+    ),
 }
 
 #: DESIGN default ``B_R_C`` (D435i on the M100): u to the body's right, v backwards, optical axis down.
@@ -66,7 +68,9 @@ class Extrinsics:
         R = np.array(self.R_bc, dtype=np.float64)
         t = np.array(self.t_bc, dtype=np.float64).reshape(-1)
         if R.shape != (3, 3) or t.shape != (3,):
-            raise ConfigError(f"extrinsics: R_bc must be 3x3 and t_bc a 3-vector, got {R.shape} and {t.shape}")
+            raise ConfigError(
+                f"extrinsics: R_bc must be 3x3 and t_bc a 3-vector, got {R.shape} and {t.shape}"
+            )
         if not (np.isfinite(R).all() and np.isfinite(t).all()):
             raise ConfigError("extrinsics: R_bc and t_bc must be finite")
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0.0:
@@ -162,7 +166,7 @@ def project_world_points(
 
 
 def backproject(u: np.ndarray, v: np.ndarray, z: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:
-    """Optical-frame points ``(..., 3)`` of pixels ``(u, v)`` at optical-axis depth ``z`` (inverse of projection)."""
+    """Optical-frame points ``(..., 3)`` of pixels ``(u, v)`` at depth ``z`` (inverse projection)."""
     z = np.asarray(z, dtype=np.float64)
     x = (np.asarray(u, dtype=np.float64) - intr.cx) / intr.fx * z
     y = (np.asarray(v, dtype=np.float64) - intr.cy) / intr.fy * z

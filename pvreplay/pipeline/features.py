@@ -1,0 +1,329 @@
+"""From the two filtered edge lines to the task features and their Jacobian (DESIGN steps 3-5).
+
+Conventions fixed by DESIGN (the paper leaves them open): centred pixel coordinates
+``ubar = u - cx``, ``vbar = v - cy``; ``theta = atan2(du, dv)`` is 0 when the array runs
+along the image v axis; ``r`` is the signed distance from the principal point to the
+centre line, > 0 when the line is right of it.
+
+Units of the task: DESIGN step 5 defines ``J = J_l J_f T^-1`` with ``J_l`` the derivative of
+``(r [px], theta [rad])``, while the servo error is ``xi_tilde = alpha(xi_d) - alpha(xi)`` with
+``alpha = (r / r_max, theta)``. :func:`task_jacobian` follows DESIGN (and the paper) literally,
+so ``J nu_c = K xi_tilde`` gives ``d(r / r_max)/dt = -(K_r / r_max) (r / r_max)``: with Table 2's
+``K = diag(150, 0.5)`` and ``r_max = 320`` both features decay at about 0.5 1/s, which is the
+paper's ~7 s settling time. The Jacobian of ``alpha`` itself (``alpha_units=True``) would make
+the r loop 320 times faster and command tens of m/s with the same gains.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from pvreplay.pipeline.camera import DEFAULT_EXTRINSICS, Extrinsics
+from pvreplay.pipeline.lines import Line
+from pvreplay.records import CameraIntrinsics
+
+DepthMode = Literal["measured", "constant"]
+HeightSource = Literal["depth", "odometry"]
+
+#: Feature-point half distance (px) when flying at the desired height (DESIGN step 3).
+P_F_NOMINAL_PX = 100.0
+
+
+@dataclass(frozen=True, slots=True)
+class CentreLine:
+    """The array's centre line (absolute pixels) through ``(u_o, v_o)``, unit direction ``(dx, dy)``, dy > 0.
+
+    ``d_l1l2_px`` is the distance between the two edge lines along row ``v_o = cy``.
+    """
+
+    u_o: float
+    v_o: float
+    dx: float
+    dy: float
+    d_l1l2_px: float
+
+    @property
+    def direction(self) -> tuple[float, float]:
+        return (self.dx, self.dy)
+
+    def u_at(self, v: float | np.ndarray) -> float | np.ndarray:
+        """Column where the centre line crosses row ``v`` (absolute pixels)."""
+        return self.u_o + (v - self.v_o) * self.dx / self.dy
+
+
+@dataclass(frozen=True, slots=True)
+class LineFeatures:
+    """Everything steps 3-4 produce for one frame; ``zeta1``/``zeta2`` are centred pixels."""
+
+    centre: CentreLine
+    zeta1: tuple[float, float]
+    zeta2: tuple[float, float]
+    p_f: float
+    r: float
+    theta: float
+    xi_tilde: tuple[float, float]
+
+
+def centre_line(left: Line, right: Line, cy: float) -> CentreLine:
+    """Mean direction of the two edge lines, through the midpoint of their crossings with row ``cy``.
+
+    The directions are first brought to ``vy > 0`` so that averaging never cancels them.
+    """
+    lx, ly = (left.vx, left.vy) if left.vy >= 0.0 else (-left.vx, -left.vy)
+    rx, ry = (right.vx, right.vy) if right.vy >= 0.0 else (-right.vx, -right.vy)
+    dx, dy = lx + rx, ly + ry
+    norm = math.hypot(dx, dy)
+    if norm == 0.0 or dy <= 0.0:
+        raise ValueError("centre_line: the edge lines are horizontal or degenerate")
+    ul, ur = left.u_at(cy), right.u_at(cy)
+    return CentreLine(u_o=0.5 * (ul + ur), v_o=float(cy), dx=dx / norm, dy=dy / norm, d_l1l2_px=abs(ur - ul))
+
+
+def feature_point_distance(
+    d_l1l2_px: float,
+    fx: float,
+    *,
+    array_width_m: float = 2.0,
+    eta_zd: float = 3.0,
+    d_desired_px: float | None = None,
+) -> float:
+    """``p_f = 100 * d_L1L2 / d_desired`` with ``d_desired = fx * array_width_m / eta_zd`` unless given.
+
+    ``d_desired_px = 130`` reproduces the authors' fixed value. Scaling ``p_f`` with the
+    apparent array width keeps the two feature points on the same 3D spots of the array
+    as the height changes.
+    """
+    d_des = fx * array_width_m / eta_zd if d_desired_px is None else d_desired_px
+    if not d_des > 0.0:
+        raise ValueError(f"feature_point_distance: d_desired must be > 0, got {d_des}")
+    return P_F_NOMINAL_PX * d_l1l2_px / d_des
+
+
+def feature_points(
+    centre: CentreLine,
+    intr: CameraIntrinsics,
+    *,
+    array_width_m: float = 2.0,
+    eta_zd: float = 3.0,
+    d_desired_px: float | None = None,
+    p_f_override: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feature points ``zeta1``, ``zeta2`` (centred px): ``p_f`` either side of ``u_o`` on the centre line.
+
+    ``zeta1 = (u_o - p_f sin theta, v_o - p_f cos theta)``, ``zeta2`` with ``+``; since
+    ``(sin theta, cos theta)`` is the unit direction, ``zeta1`` is the upper point. ``p_f_override``
+    fixes ``p_f`` directly (bypassing the width rule).
+    """
+    p_f = (
+        p_f_override
+        if p_f_override is not None
+        else feature_point_distance(
+            centre.d_l1l2_px, intr.fx, array_width_m=array_width_m, eta_zd=eta_zd, d_desired_px=d_desired_px
+        )
+    )
+    uo, vo = centre.u_o - intr.cx, centre.v_o - intr.cy
+    zeta1 = np.array([uo - p_f * centre.dx, vo - p_f * centre.dy])
+    zeta2 = np.array([uo + p_f * centre.dx, vo + p_f * centre.dy])
+    return zeta1, zeta2
+
+
+def line_features(zeta1: np.ndarray, zeta2: np.ndarray) -> tuple[float, float]:
+    """``(r, theta)`` of the line through two centred points (DESIGN step 4).
+
+    ``theta = atan2(du, dv)`` with ``(du, dv) = zeta2 - zeta1`` and
+    ``r = ubar1 cos theta - vbar1 sin theta`` (the same for any point on the line).
+    """
+    u1, v1 = float(zeta1[0]), float(zeta1[1])
+    theta = math.atan2(float(zeta2[0]) - u1, float(zeta2[1]) - v1)
+    return u1 * math.cos(theta) - v1 * math.sin(theta), theta
+
+
+def task_error(r: float, theta: float, *, r_max: float, r_d: float = 0.0, theta_d: float = 0.0) -> np.ndarray:
+    """``xi_tilde = alpha(xi_d) - alpha(xi)``, ``alpha = (r / r_max, theta)``; r_max: half the width.
+
+    The paper writes ``xi_d - alpha(xi)`` with ``xi_d`` already in ``alpha`` units; with the
+    paper's ``r_d = 0`` both readings agree.
+    """
+    return np.array([(r_d - r) / r_max, theta_d - theta])
+
+
+def features_from_lines(
+    left: Line,
+    right: Line,
+    intr: CameraIntrinsics,
+    *,
+    array_width_m: float = 2.0,
+    eta_zd: float = 3.0,
+    d_desired_px: float | None = None,
+    p_f_override: float | None = None,
+    r_d: float = 0.0,
+    theta_d: float = 0.0,
+) -> LineFeatures:
+    """Steps 3-4 in one call: centre line, feature points, ``(r, theta)`` and the task error."""
+    centre = centre_line(left, right, intr.cy)
+    p_f = (
+        p_f_override
+        if p_f_override is not None
+        else feature_point_distance(
+            centre.d_l1l2_px, intr.fx, array_width_m=array_width_m, eta_zd=eta_zd, d_desired_px=d_desired_px
+        )
+    )
+    z1, z2 = feature_points(centre, intr, p_f_override=p_f)
+    r, theta = line_features(z1, z2)
+    err = task_error(r, theta, r_max=intr.width / 2.0, r_d=r_d, theta_d=theta_d)
+    return LineFeatures(
+        centre=centre,
+        zeta1=(float(z1[0]), float(z1[1])),
+        zeta2=(float(z2[0]), float(z2[1])),
+        p_f=float(p_f),
+        r=r,
+        theta=theta,
+        xi_tilde=(float(err[0]), float(err[1])),
+    )
+
+
+def point_interaction_matrix(ubar: float, vbar: float, z: float, fx: float, fy: float) -> np.ndarray:
+    """Interaction matrix (2x6) of a static point in centred pixels for the camera twist ``[v_C, w_C]``.
+
+    Chaumette & Hutchinson (2006), eq. 11: for normalised ``x = ubar/fx``, ``y = vbar/fy``
+    ``L = [[-1/z, 0, x/z, x y, -(1 + x^2), y], [0, -1/z, y/z, 1 + y^2, -x y, -x]]``; rows scaled
+    by ``fx`` and ``fy`` for pixel units. This is the convention of the paper's eq. (3) (a
+    fixed feature point, ``zeta_dot = J_f T^-1 nu_b``): the twist is the camera's own velocity
+    in C, the scene is still, and ``z`` is the depth along the optical axis.
+    """
+    iz = 1.0 / z
+    return np.array(
+        [
+            [-fx * iz, 0.0, ubar * iz, ubar * vbar / fy, -(fx + ubar * ubar / fx), fx * vbar / fy],
+            [0.0, -fy * iz, vbar * iz, fy + vbar * vbar / fy, -ubar * vbar / fx, -fy * ubar / fx],
+        ]
+    )
+
+
+def feature_jacobian(
+    zeta1: np.ndarray, zeta2: np.ndarray, z: float | tuple[float, float], fx: float, fy: float
+) -> np.ndarray:
+    """``J_f`` (4x6): the two point interaction matrices stacked, rows ``(u1, v1, u2, v2)``.
+
+    ``z`` is one depth for both points (the pipeline's median depth) or one per point.
+    """
+    z1, z2 = (float(z), float(z)) if np.ndim(z) == 0 else (float(z[0]), float(z[1]))  # type: ignore[arg-type,index]
+    return np.vstack(
+        [
+            point_interaction_matrix(float(zeta1[0]), float(zeta1[1]), float(z1), fx, fy),
+            point_interaction_matrix(float(zeta2[0]), float(zeta2[1]), float(z2), fx, fy),
+        ]
+    )
+
+
+def line_jacobian(zeta1: np.ndarray, zeta2: np.ndarray) -> np.ndarray:
+    """``J_l`` (2x4): exact derivative of ``(r, theta)`` (pixels, radians) w.r.t. ``(u1, v1, u2, v2)``.
+
+    ``d theta = (dv d(du) - du d(dv)) / rho^2`` and ``d r = d ubar1 cos - d vbar1 sin
+    - (ubar1 sin + vbar1 cos) d theta``. Infinite/NaN when the points coincide.
+    """
+    u1, v1, u2, v2 = float(zeta1[0]), float(zeta1[1]), float(zeta2[0]), float(zeta2[1])
+    du, dv = u2 - u1, v2 - v1
+    rho2 = du * du + dv * dv
+    theta = math.atan2(du, dv)
+    c, s = math.cos(theta), math.sin(theta)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.array([-dv, du, dv, -du]) / np.float64(rho2)  # d theta / d(u1, v1, u2, v2)
+    k = -(u1 * s + v1 * c)  # d r / d theta at fixed (u1, v1)
+    dr = k * g
+    dr[0] += c
+    dr[1] -= s
+    return np.vstack([dr, g])
+
+
+def task_jacobian(
+    zeta1: np.ndarray,
+    zeta2: np.ndarray,
+    z: float | tuple[float, float],
+    intr: CameraIntrinsics,
+    ext: Extrinsics = DEFAULT_EXTRINSICS,
+    *,
+    alpha_units: bool = False,
+    r_max: float | None = None,
+) -> np.ndarray:
+    """``J = J_l J_f T^-1`` (2x6, DESIGN step 5): body twist (in B) -> rates of ``(r [px/s], theta [rad/s])``.
+
+    ``z`` is the depth used in ``J_f`` (one value, or one per point). With
+    ``alpha_units=True`` the first row is divided by ``r_max`` (default half the image
+    width), giving the rate of ``alpha = (r / r_max, theta)`` instead; see the module notes
+    for why the pipeline uses the DESIGN form.
+    """
+    J = line_jacobian(zeta1, zeta2) @ feature_jacobian(zeta1, zeta2, z, intr.fx, intr.fy) @ ext.T_inv
+    if alpha_units:
+        J[0] /= intr.width / 2.0 if r_max is None else r_max
+    return J
+
+
+def depth_along_centre_line(
+    depth_mm: np.ndarray, centre: CentreLine, panel_mask: np.ndarray | None = None
+) -> float | None:
+    """Median depth (m) of the panel pixels the centre line crosses, one pixel per image row.
+
+    Zeros (no measurement) are ignored; with ``panel_mask`` only its non-zero pixels count,
+    so ground seen between or beside the panels does not bias the depth. ``None`` when no
+    pixel qualifies (the caller falls back to the last value).
+    """
+    h, w = depth_mm.shape[:2]
+    v = np.arange(h)
+    u = np.rint(centre.u_at(v.astype(np.float64))).astype(np.intp)
+    inside = (u >= 0) & (u < w)
+    v, u = v[inside], u[inside]
+    d = depth_mm[v, u].astype(np.float64)
+    keep = np.isfinite(d) & (d > 0.0)
+    if panel_mask is not None:
+        keep &= panel_mask[v, u] != 0
+    if not keep.any():
+        return None
+    return float(np.median(d[keep])) / 1000.0
+
+
+def jacobian_depth(
+    mode: DepthMode,
+    depth_mm: np.ndarray | None = None,
+    centre: CentreLine | None = None,
+    panel_mask: np.ndarray | None = None,
+    *,
+    constant_m: float = 1.0,
+) -> float | None:
+    """Depth ``z`` (m) for ``J_f``: ``measured`` (the paper) or ``constant`` (1.0 m, the authors' code)."""
+    if mode == "constant":
+        return constant_m
+    if mode != "measured":
+        raise ValueError(f"depth_mode must be 'measured' or 'constant', got {mode!r}")
+    if depth_mm is None or centre is None:
+        return None
+    return depth_along_centre_line(depth_mm, centre, panel_mask)
+
+
+def height_over_array(
+    source: HeightSource,
+    *,
+    depth_m: float | None = None,
+    odom_z: float | None = None,
+    array_z_m: float = 0.0,
+    ext: Extrinsics = DEFAULT_EXTRINSICS,
+) -> float | None:
+    """Height ``eta_z`` of the body frame over the array surface (DESIGN "Height over the array").
+
+    ``depth``: the median panel depth along the centre line plus the camera's offset below
+    the body (``-t_bc[2]``, roll = pitch = 0); ``odometry``: odometry z minus ``array_z_m``.
+    ``None`` when the input is missing or not finite (the caller keeps the last value).
+    """
+    if source == "depth":
+        if depth_m is None or not math.isfinite(depth_m):
+            return None
+        return depth_m - float(ext.t_bc[2])
+    if source == "odometry":
+        if odom_z is None or not math.isfinite(odom_z):
+            return None
+        return odom_z - array_z_m
+    raise ValueError(f"height_source must be 'depth' or 'odometry', got {source!r}")

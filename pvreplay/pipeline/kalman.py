@@ -1,0 +1,324 @@
+"""Line-state Kalman filter (DESIGN step 2) and the ``model.json`` that carries its ``A``, ``B``.
+
+The state is the fitted line ``s = (vx, vy, x0, y0)``, ``s_k+1 = A s_k + B nu_k`` with the
+6-D twist ``nu`` in the frame the model was identified in (``camera`` per the paper,
+``body`` as the authors' code did), measured directly (``H = I4``). The filter coasts on the
+model through short losses of the lines and re-initialises from the first measurement
+after a longer one, because a stale state is worse than none.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from pvreplay.errors import ConfigError
+from pvreplay.pipeline.camera import DEFAULT_EXTRINSICS, Extrinsics, body_twist_to_camera
+from pvreplay.pipeline.lines import Line
+
+InputFrame = Literal["camera", "body"]
+INPUT_FRAMES: tuple[str, ...] = ("camera", "body")
+MODEL_KEYS: frozenset[str] = frozenset(
+    {"A", "B", "input_frame", "dt", "Q", "R", "rank", "dynamics", "provenance"}
+)
+#: The authors' noise (DESIGN step 2).
+DEFAULT_Q = 100.0 * np.eye(4)
+DEFAULT_R = 0.01 * np.diag([10.0, 10.0, 100.0, 100.0])
+DEFAULT_P0 = np.eye(4)
+for _m in (DEFAULT_Q, DEFAULT_R, DEFAULT_P0):
+    _m.setflags(write=False)
+
+
+def _matrix(
+    key: str, value: Any, shape: tuple[int, int], path: str | None, *, diag_ok: bool = False
+) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"model key {key!r}: not a numeric matrix", path=path) from None
+    if diag_ok and a.shape == (shape[0],) and shape[0] == shape[1]:
+        a = np.diag(a)
+    if a.shape != shape:
+        raise ConfigError(f"model key {key!r}: expected shape {shape}, got {a.shape}", path=path)
+    if not np.isfinite(a).all():
+        raise ConfigError(f"model key {key!r}: contains NaN or inf", path=path)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class LinearModel:
+    """``s_k+1 = A s_k + B nu_k`` for a line state, with the frame of ``nu`` and optional noise.
+
+    ``dt`` is the sampling period the model was fitted at (None: unknown). ``Q``/``R``, when
+    present, replace the filter's defaults. ``dynamics`` is the UAV dynamic-parameter block
+    ``pvreplay identify --dynamics`` writes next to ``A``, ``B``; kept as read, not used here.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    input_frame: InputFrame = "camera"
+    dt: float | None = None
+    Q: np.ndarray | None = None
+    R: np.ndarray | None = None
+    provenance: dict[str, Any] = field(default_factory=dict)
+    rank: int | None = None
+    dynamics: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "A", _matrix("A", self.A, (4, 4), None))
+        object.__setattr__(self, "B", _matrix("B", self.B, (4, 6), None))
+        for key in ("Q", "R"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _matrix(key, getattr(self, key), (4, 4), None, diag_ok=True))
+        if self.input_frame not in INPUT_FRAMES:
+            raise ConfigError(
+                f"model key 'input_frame': must be 'camera' or 'body', got {self.input_frame!r}"
+            )
+        if self.dt is not None and not (math.isfinite(self.dt) and self.dt > 0.0):
+            raise ConfigError(f"model key 'dt': must be a positive number or null, got {self.dt!r}")
+
+    def step(self, s: np.ndarray, nu: np.ndarray) -> np.ndarray:
+        """One prediction ``A s + B nu``."""
+        return self.A @ s + self.B @ nu
+
+    def simulate(self, s0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Free run over any horizon: states ``(n + 1, 4)`` for inputs ``(n, 6)``, starting at ``s0``."""
+        u = np.asarray(inputs, dtype=np.float64).reshape(-1, 6)
+        out = np.empty((u.shape[0] + 1, 4))
+        out[0] = s0
+        for k in range(u.shape[0]):
+            out[k + 1] = self.A @ out[k] + self.B @ u[k]
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``model.json`` content (plain JSON types)."""
+        return {
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
+            "input_frame": self.input_frame,
+            "dt": self.dt,
+            "Q": None if self.Q is None else self.Q.tolist(),
+            "R": None if self.R is None else self.R.tolist(),
+            "rank": self.rank,
+            "dynamics": self.dynamics,
+            "provenance": self.provenance,
+        }
+
+
+def model_from_dict(data: Any, path: str | Path | None = None) -> LinearModel:
+    """Validate a parsed ``model.json``; every problem is a one-line ``ConfigError`` naming the key."""
+    where = None if path is None else str(path)
+    if not isinstance(data, dict):
+        raise ConfigError("model: the top level must be a JSON object", path=where)
+    unknown = sorted(set(data) - MODEL_KEYS)
+    if unknown:
+        raise ConfigError(
+            f"model key {unknown[0]!r}: unknown", path=where, hint=f"allowed: {', '.join(sorted(MODEL_KEYS))}"
+        )
+    for key in ("A", "B", "input_frame"):
+        if key not in data:
+            raise ConfigError(f"model key {key!r}: missing", path=where)
+    A = _matrix("A", data["A"], (4, 4), where)
+    B = _matrix("B", data["B"], (4, 6), where)
+    Q = None if data.get("Q") is None else _matrix("Q", data["Q"], (4, 4), where, diag_ok=True)
+    R = None if data.get("R") is None else _matrix("R", data["R"], (4, 4), where, diag_ok=True)
+    frame = data["input_frame"]
+    if frame not in INPUT_FRAMES:
+        raise ConfigError(f"model key 'input_frame': must be 'camera' or 'body', got {frame!r}", path=where)
+    dt = data.get("dt")
+    if dt is not None and (
+        isinstance(dt, bool) or not isinstance(dt, int | float) or not math.isfinite(dt) or dt <= 0
+    ):
+        raise ConfigError(f"model key 'dt': must be a positive number or null, got {dt!r}", path=where)
+    rank = data.get("rank")
+    if rank is not None and (isinstance(rank, bool) or not isinstance(rank, int) or rank < 1):
+        raise ConfigError(f"model key 'rank': must be a positive integer or null, got {rank!r}", path=where)
+    dynamics = data.get("dynamics")
+    if dynamics is not None and not isinstance(dynamics, dict):
+        raise ConfigError("model key 'dynamics': must be an object or null", path=where)
+    provenance = data.get("provenance", {})
+    if provenance is None:
+        provenance = {}
+    if not isinstance(provenance, dict):
+        raise ConfigError("model key 'provenance': must be an object", path=where)
+    return LinearModel(
+        A=A,
+        B=B,
+        input_frame=frame,
+        dt=None if dt is None else float(dt),
+        Q=Q,
+        R=R,
+        provenance=provenance,
+        rank=rank,
+        dynamics=dynamics,
+    )
+
+
+def load_model(path: str | Path) -> LinearModel:
+    """Read and validate a ``model.json`` (as written by ``pvreplay identify`` or :func:`save_model`)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read model file: {exc.strerror or exc}", path=p) from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"model: not valid JSON ({exc.msg} at line {exc.lineno})", path=p) from None
+    return model_from_dict(data, p)
+
+
+def save_model(model: LinearModel, path: str | Path) -> Path:
+    """Write ``model`` as ``model.json`` (indented, stable key order) and return the path."""
+    p = Path(path)
+    p.write_text(json.dumps(model.to_dict(), indent=2) + "\n", encoding="utf-8")
+    return p
+
+
+def _load_authors_model() -> LinearModel:
+    text = (resources.files("pvreplay") / "data" / "authors_model.json").read_text(encoding="utf-8")
+    return model_from_dict(json.loads(text), "pvreplay/data/authors_model.json")
+
+
+#: The authors' identified A, B (body-frame twist, their camera, DESIGN step 2).
+AUTHORS_MODEL: LinearModel = _load_authors_model()
+
+
+def twist_in_model_frame(
+    nu_body: np.ndarray, model: LinearModel, ext: Extrinsics = DEFAULT_EXTRINSICS
+) -> np.ndarray:
+    """Express a body twist in the frame the model's ``B`` expects (``T^-1 nu`` for ``camera``)."""
+    nu = np.asarray(nu_body, dtype=np.float64)
+    return body_twist_to_camera(nu, ext) if model.input_frame == "camera" else nu
+
+
+class LineKalmanFilter:
+    """Kalman filter of one edge line around filterpy's ``KalmanFilter`` (dim_x 4, dim_z 4, dim_u 6).
+
+    ``Q``/``R`` default to the model's when it carries them, else to the authors' values.
+    """
+
+    def __init__(
+        self,
+        model: LinearModel,
+        Q: np.ndarray | None = None,
+        R: np.ndarray | None = None,
+        P0: np.ndarray | None = None,
+        *,
+        max_coast: int = 5,
+    ) -> None:
+        if max_coast < 0:
+            raise ConfigError(f"kalman.max_coast: must be >= 0, got {max_coast}")
+        self.model = model
+        self.max_coast = int(max_coast)
+        kf = KalmanFilter(dim_x=4, dim_z=4, dim_u=6)
+        kf.F = np.array(model.A)
+        kf.B = np.array(model.B)
+        kf.H = np.eye(4)
+        q = Q if Q is not None else (model.Q if model.Q is not None else DEFAULT_Q)
+        r = R if R is not None else (model.R if model.R is not None else DEFAULT_R)
+        kf.Q = _matrix("Q", q, (4, 4), None, diag_ok=True).copy()
+        kf.R = _matrix("R", r, (4, 4), None, diag_ok=True).copy()
+        self.P0 = _matrix("P0", DEFAULT_P0 if P0 is None else P0, (4, 4), None, diag_ok=True)
+        self._kf = kf
+        self._initialised = False
+        self._coasted = 0
+
+    @property
+    def initialised(self) -> bool:
+        return self._initialised
+
+    @property
+    def coasted(self) -> int:
+        """Frames predicted without a measurement since the last one."""
+        return self._coasted
+
+    @property
+    def state(self) -> np.ndarray | None:
+        """The state estimate ``(4,)`` (a copy); None before the first measurement and after a loss."""
+        return self._kf.x[:, 0].copy() if self._initialised else None
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        return self._kf.P.copy() if self._initialised else None
+
+    def reset(self) -> None:
+        """Forget the state: the next measurement re-initialises it."""
+        self._initialised = False
+        self._coasted = 0
+
+    def _initialise(self, z: np.ndarray) -> None:
+        self._kf.x = z.reshape(4, 1).copy()
+        self._kf.P = np.array(self.P0)
+        self._initialised = True
+        self._coasted = 0
+
+    def step(self, measurement: Line | None, nu: np.ndarray | None) -> Line | None:
+        """Predict with ``B nu`` then update with ``measurement``; returns the filtered line or None.
+
+        ``nu`` is the twist in the model's input frame (None, e.g. without odometry: no input
+        term). Without a measurement the filter predicts for at most ``max_coast`` frames,
+        then reports None; the next measurement re-initialises the state from it with ``P0``.
+        """
+        if measurement is not None:
+            z = measurement.state()
+            if not np.isfinite(z).all():
+                measurement = None
+        if not self._initialised:
+            if measurement is None:
+                return None
+            self._initialise(z)
+            return measurement
+        if measurement is None and self._coasted >= self.max_coast:
+            self.reset()
+            return None
+        u = None
+        if nu is not None:
+            u = np.asarray(nu, dtype=np.float64).reshape(6, 1)
+            if not np.isfinite(u).all():
+                u = None
+        self._kf.predict(u=u)
+        if measurement is None:
+            self._coasted += 1
+        else:
+            self._kf.update(z.reshape(4, 1))
+            self._coasted = 0
+        x = self._kf.x[:, 0]
+        if not np.isfinite(x).all():
+            self.reset()
+            return None
+        return Line.from_state(x)
+
+
+class TwinLineFilter:
+    """The left and right edge filters, stepped together with the same twist."""
+
+    def __init__(
+        self,
+        model: LinearModel,
+        Q: np.ndarray | None = None,
+        R: np.ndarray | None = None,
+        P0: np.ndarray | None = None,
+        *,
+        max_coast: int = 5,
+    ) -> None:
+        self.left = LineKalmanFilter(model, Q, R, P0, max_coast=max_coast)
+        self.right = LineKalmanFilter(model, Q, R, P0, max_coast=max_coast)
+
+    def step(
+        self, left: Line | None, right: Line | None, nu: np.ndarray | None
+    ) -> tuple[Line | None, Line | None]:
+        """Filter both lines; each side coasts and re-initialises on its own."""
+        return self.left.step(left, nu), self.right.step(right, nu)
+
+    def reset(self) -> None:
+        self.left.reset()
+        self.right.reset()

@@ -1,0 +1,195 @@
+"""Line Kalman filter and model.json: synthetic systems, an independent filter, round trips, bad keys."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pvreplay.errors import ConfigError
+from pvreplay.pipeline.camera import DEFAULT_EXTRINSICS
+from pvreplay.pipeline.kalman import (
+    AUTHORS_MODEL,
+    LinearModel,
+    LineKalmanFilter,
+    TwinLineFilter,
+    load_model,
+    save_model,
+    twist_in_model_frame,
+)
+from pvreplay.pipeline.lines import Line
+
+DESIGN_A = [
+    [1.0009, -0.0000, 0.0006, -0.0008],
+    [0.0055, 0.9999, -0.0052, 0.0035],
+    [0.0140, 0.0002, 0.9862, 0.0092],
+    [-0.0150, 0.0001, 0.0261, 0.9781],
+]
+DESIGN_B = [
+    [-0.9638, 8.9483, 0.0896, -0.1520, 0.0094, 0.0040],
+    [0.7797, -6.4889, 0.0767, -0.3674, 0.0065, -0.1636],
+    [0.3306, -4.1860, 0.6446, 0.0237, -0.0293, 0.0055],
+    [-1.7365, 16.9488, -0.6440, -0.0352, 0.0546, 0.0209],
+]
+
+
+def synthetic_system(seed: int = 0, n: int = 400):
+    """A known stable A, B; states driven by inputs plus process noise, and noisy measurements."""
+    rng = np.random.default_rng(seed)
+    A = np.array([[0.98, 0.01, 0, 0], [0.0, 0.97, 0, 0], [0.2, 0.0, 0.95, 0.02], [0.0, 0.3, 0.01, 0.96]])
+    B = rng.normal(scale=[[0.01], [0.01], [1.0], [1.0]], size=(4, 6))
+    q_sd = np.array([0.002, 0.002, 0.3, 0.3])
+    r_sd = np.array([0.03, 0.03, 4.0, 4.0])
+    s = np.array([0.1, 0.99, 320.0, 240.0])
+    states, meas, inputs = [], [], []
+    for _ in range(n):
+        nu = rng.normal(scale=0.5, size=6)
+        s = A @ s + B @ nu + rng.normal(scale=q_sd)
+        inputs.append(nu)
+        states.append(s)
+        meas.append(s + rng.normal(scale=r_sd))
+    model = LinearModel(A, B, "camera", dt=1 / 30)
+    return model, np.diag(q_sd**2), np.diag(r_sd**2), np.array(states), np.array(meas), np.array(inputs)
+
+
+def test_authors_model_is_the_design_preset() -> None:
+    np.testing.assert_array_equal(AUTHORS_MODEL.A, DESIGN_A)
+    np.testing.assert_array_equal(AUTHORS_MODEL.B, DESIGN_B)
+    assert AUTHORS_MODEL.input_frame == "body"
+    np.testing.assert_allclose(AUTHORS_MODEL.Q, 100 * np.eye(4))
+    np.testing.assert_allclose(AUTHORS_MODEL.R, 0.01 * np.diag([10, 10, 100, 100]))
+
+
+def test_filter_reduces_the_measurement_error() -> None:
+    model, Q, R, states, meas, inputs = synthetic_system()
+    kf = LineKalmanFilter(model, Q=Q, R=R, P0=np.diag([0.01, 0.01, 25.0, 25.0]))
+    est = []
+    for z, nu in zip(meas, inputs, strict=True):
+        kf.step(Line(*z), nu)
+        est.append(kf.state)
+    est = np.array(est)[50:]
+    err_f = np.sqrt(((est - states[50:]) ** 2).mean(axis=0))
+    err_m = np.sqrt(((meas[50:] - states[50:]) ** 2).mean(axis=0))
+    assert (err_f < 0.7 * err_m).all(), (err_f, err_m)
+
+
+def test_filter_matches_an_independent_kalman_filter() -> None:
+    model, Q, R, _, meas, inputs = synthetic_system(seed=1, n=60)
+    kf = LineKalmanFilter(model, Q=Q, R=R)
+    A, B = model.A, model.B
+    x, P = meas[0].copy(), np.eye(4)
+    kf.step(Line(*meas[0]), inputs[0])
+    for z, nu in zip(meas[1:], inputs[1:], strict=True):
+        x, P = A @ x + B @ nu, A @ P @ A.T + Q
+        K = np.linalg.solve((P + R).T, P.T).T  # P (P + R)^-1, H = I
+        x, P = x + K @ (z - x), (np.eye(4) - K) @ P
+        out = kf.step(Line(*z), nu)
+        np.testing.assert_allclose(kf.state, x, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(out.state(), Line.from_state(x).state(), atol=1e-9)
+
+
+def test_coasting_then_loss_then_reinitialisation() -> None:
+    model = AUTHORS_MODEL
+    kf = LineKalmanFilter(model, max_coast=5)
+    first = Line(0.05, 0.9987, 250.0, 0.0)
+    assert kf.step(first, np.zeros(6)) == first  # first measurement initialises
+    np.testing.assert_array_equal(kf.covariance, np.eye(4))
+    nu = np.array([0.3, 0.05, 0.0, 0.0, 0.0, 0.02])
+    kf.step(Line(0.06, 0.998, 252.0, 0.0), nu)
+    s = kf.state
+    for _ in range(5):
+        out = kf.step(None, nu)
+        s = model.A @ s + model.B @ nu
+        assert out is not None
+        np.testing.assert_allclose(kf.state, s, atol=1e-9)
+    assert kf.coasted == 5
+    assert kf.step(None, nu) is None and kf.state is None
+    assert kf.step(None, nu) is None
+    again = Line(-0.1, 0.995, 400.0, 10.0)
+    assert kf.step(again, nu) == again
+    np.testing.assert_array_equal(kf.state, again.state())
+    np.testing.assert_array_equal(kf.covariance, np.eye(4))
+    # a measurement within the coasting window updates instead of re-initialising
+    kf.step(None, nu)
+    kf.step(Line(-0.1, 0.995, 401.0, 10.0), nu)
+    assert kf.coasted == 0 and not np.array_equal(kf.state, [-0.1, 0.995, 401.0, 10.0])
+
+
+def test_twin_filter_sides_are_independent() -> None:
+    twin = TwinLineFilter(AUTHORS_MODEL, max_coast=0)
+    left, right = Line(0.0, 1.0, 200.0, 0.0), Line(0.0, 1.0, 440.0, 0.0)
+    assert twin.step(left, right, np.zeros(6)) == (left, right)
+    out_l, out_r = twin.step(left, None, np.zeros(6))
+    assert out_l is not None and out_r is None
+
+
+def test_twist_in_model_frame() -> None:
+    nu = np.array([0.5, 0.1, -0.2, 0.01, 0.02, 0.3])
+    np.testing.assert_array_equal(twist_in_model_frame(nu, AUTHORS_MODEL), nu)
+    cam = LinearModel(AUTHORS_MODEL.A, AUTHORS_MODEL.B, "camera")
+    np.testing.assert_allclose(twist_in_model_frame(nu, cam), DEFAULT_EXTRINSICS.T_inv @ nu)
+
+
+def test_model_json_round_trip(tmp_path: Path) -> None:
+    model, Q, R, *_ = synthetic_system(n=1)
+    full = LinearModel(
+        model.A,
+        model.B,
+        "body",
+        dt=0.05,
+        Q=Q,
+        R=R,
+        provenance={"inputs": ["a.bag"]},
+        rank=5,
+        dynamics={"X": [1.0]},
+    )
+    back = load_model(save_model(full, tmp_path / "model.json"))
+    for key in ("A", "B", "Q", "R"):
+        np.testing.assert_array_equal(getattr(back, key), getattr(full, key))
+    assert (back.input_frame, back.dt, back.rank, back.provenance, back.dynamics) == (
+        "body",
+        0.05,
+        5,
+        {"inputs": ["a.bag"]},
+        {"X": [1.0]},
+    )
+    minimal = tmp_path / "minimal.json"
+    minimal.write_text(json.dumps({"A": DESIGN_A, "B": DESIGN_B, "input_frame": "camera"}))
+    m = load_model(minimal)
+    assert m.Q is None and m.dt is None and m.provenance == {}
+
+
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        ({"gain": 1}, "'gain'"),
+        ({"A": [[1, 0], [0, 1]]}, "'A'"),
+        ({"B": "x"}, "'B'"),
+        ({"input_frame": "world"}, "'input_frame'"),
+        ({"dt": -0.1}, "'dt'"),
+        ({"Q": [[float("nan")] * 4] * 4}, "'Q'"),
+        ({"rank": 2.5}, "'rank'"),
+        ({"provenance": [1]}, "'provenance'"),
+    ],
+)
+def test_model_json_bad_keys(tmp_path: Path, change: dict, named: str) -> None:
+    data = {"A": DESIGN_A, "B": DESIGN_B, "input_frame": "camera"} | change
+    path = tmp_path / "model.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match=named) as info:
+        load_model(path)
+    assert "\n" not in str(info.value) and str(path) in str(info.value)
+
+
+def test_model_json_missing_key_and_broken_files(tmp_path: Path) -> None:
+    path = tmp_path / "model.json"
+    path.write_text(json.dumps({"A": DESIGN_A, "input_frame": "camera"}))
+    with pytest.raises(ConfigError, match="'B': missing"):
+        load_model(path)
+    path.write_text("{not json")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        load_model(path)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_model(tmp_path / "absent.json")
