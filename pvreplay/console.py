@@ -46,7 +46,7 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
         ("count", "right"),
         ("rate [Hz]", "right"),
     ):
-        topics.add_column(column, justify=justify)  # type: ignore[arg-type]
+        topics.add_column(column, justify=justify, overflow="fold")  # type: ignore[arg-type]
     for t in info.topics:
         rate = "-" if t.rate_hz is None else f"{t.rate_hz:.2f}"
         topics.add_row(t.name, t.type, t.encoding, str(t.count), rate)
@@ -54,8 +54,8 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
 
     chosen = Table(title="selected for the pipeline", title_justify="left")
     chosen.add_column("role")
-    chosen.add_column("topic")
-    chosen.add_column("why")
+    chosen.add_column("topic", overflow="fold")
+    chosen.add_column("why", overflow="fold")
     for role in ROLES:
         name = getattr(info.selection, role)
         chosen.add_row(role, name or "-", info.selection.reasons.get(role, ""))
