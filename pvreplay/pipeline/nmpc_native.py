@@ -1,0 +1,170 @@
+"""Compile a CasADi Function to native code once, cache it on disk, and call it through ctypes.
+
+Why: the RTI step is about 15 k floating-point instructions plus a small QP. Interpreted by
+CasADi's virtual machine and called through its Python binding (which converts every
+argument to a ``DM``) it costs a few hundred microseconds; compiled with gcc and called
+through ctypes on preallocated numpy buffers it costs tens. The shared object is keyed by a
+hash of the generated C source, the compiler flags and the CasADi version, so a change in
+the model parameters or in pvreplay gives a new file and concurrent processes never load a
+half-written one (the file is written under a temporary name and renamed). When no C
+compiler is available the caller falls back to the interpreted Function.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import casadi
+
+log = logging.getLogger(__name__)
+
+# -O1: as fast as -O2/-O3 on this straight-line code (measured) and compiles in 2/3 of the time.
+_CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
+_COMPILE_TIMEOUT_S = 300.0
+# Generated solvers keep their QP memory in static arrays guarded by a non-atomic
+# checkout; ctypes releases the GIL, so calls from several threads are serialised here.
+_CALL_LOCK = threading.Lock()
+
+
+def cache_dir() -> Path:
+    """Where compiled objects live: ``$PVREPLAY_CACHE_DIR``, else ``$XDG_CACHE_HOME/pvreplay``."""
+    env = os.environ.get("PVREPLAY_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "pvreplay"
+
+
+def _casadi_paths() -> tuple[Path, Path]:
+    import casadi as ca
+
+    root = Path(ca.__file__).resolve().parent
+    return root, root / "include"
+
+
+def _link_args(libs: tuple[str, ...]) -> list[str]:
+    """Linker arguments for third-party solvers the generated code calls (e.g. ``daqp``).
+
+    The static archive shipped in the casadi wheel is preferred, so the object has no
+    run-time dependency; the shared library with an rpath is the fallback.
+    """
+    root, _ = _casadi_paths()
+    args: list[str] = []
+    for lib in libs:
+        static = root / f"lib{lib}stat.a"
+        if static.exists():
+            args.append(str(static))
+        else:
+            args += [f"-L{root}", f"-l{lib}", f"-Wl,-rpath,{root}"]
+    return [*args, "-lm"]
+
+
+class NativeFunction:
+    """A compiled CasADi Function called on fixed numpy buffers.
+
+    Inputs and outputs are dense float64 buffers in CasADi's column-major order; the
+    caller writes inputs into ``inputs[i]`` and reads ``outputs[i]`` after ``__call__``.
+    """
+
+    def __init__(self, lib_path: Path, f: casadi.Function) -> None:
+        self.path = lib_path
+        self._lib = ctypes.CDLL(str(lib_path))
+        name = f.name()
+        self._fn = getattr(self._lib, name)
+        self._fn.restype = ctypes.c_int
+        self._fn.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_int,
+        ]
+        sizes = [ctypes.c_longlong(0) for _ in range(4)]
+        getattr(self._lib, f"{name}_work")(*(ctypes.byref(s) for s in sizes))
+        n_arg, n_res, n_iw, n_w = (int(s.value) for s in sizes)
+        getattr(self._lib, f"{name}_incref")()
+        self.inputs = [np.zeros(f.nnz_in(i), dtype=np.float64) for i in range(f.n_in())]
+        self.outputs = [np.zeros(f.nnz_out(i), dtype=np.float64) for i in range(f.n_out())]
+        self._arg = (ctypes.c_void_p * max(n_arg, 1))()
+        self._res = (ctypes.c_void_p * max(n_res, 1))()
+        for i, buf in enumerate(self.inputs):
+            self._arg[i] = buf.ctypes.data
+        for i, buf in enumerate(self.outputs):
+            self._res[i] = buf.ctypes.data
+        self._iw = np.zeros(max(n_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(n_w, 1), dtype=np.float64)
+        self._iw_p = self._iw.ctypes.data
+        self._w_p = self._w.ctypes.data
+
+    def __call__(self) -> int:
+        """Evaluate on the current ``inputs``; returns CasADi's flag (0 = success)."""
+        with _CALL_LOCK:
+            return int(self._fn(self._arg, self._res, self._iw_p, self._w_p, 0))
+
+
+def compile_function(f: casadi.Function, libs: tuple[str, ...] = ()) -> NativeFunction | None:
+    """Generate C for ``f``, compile it (or reuse the cached object) and load it.
+
+    Returns ``None`` when no compiler is found or compilation fails; the reason is logged
+    and the caller keeps the interpreted Function.
+    """
+    import casadi as ca
+
+    compiler = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+    if compiler is None:
+        log.info("no C compiler found; the NMPC runs interpreted (slower)")
+        return None
+    _, include = _casadi_paths()
+    with tempfile.TemporaryDirectory(prefix="pvreplay_cg_") as tmp:
+        src_name = f"{f.name()}.c"
+        cg = ca.CodeGenerator(src_name, {"with_header": False, "casadi_int": "long long int"})
+        cg.add(f)
+        cg.generate(tmp + os.sep)
+        source = (Path(tmp) / src_name).read_text()
+        link = _link_args(libs)
+        key = hashlib.sha256(
+            "\n".join([source, compiler, *(_CFLAGS), *link, ca.__version__]).encode()
+        ).hexdigest()[:24]
+        target = cache_dir() / f"{f.name()}_{key}.so"
+        if not target.exists():
+            try:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                log.info("compiling %s once (a few seconds), cached as %s", f.name(), target)
+                partial = target.with_suffix(f".{os.getpid()}.tmp")
+                cmd = [
+                    compiler,
+                    *_CFLAGS,
+                    f"-I{include}",
+                    str(Path(tmp) / src_name),
+                    "-o",
+                    str(partial),
+                    *link,
+                ]
+                proc = subprocess.run(
+                    cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S, check=False
+                )
+                if proc.returncode != 0:
+                    log.warning("compiling %s failed; running interpreted: %s", f.name(), proc.stderr[-500:])
+                    partial.unlink(missing_ok=True)
+                    return None
+                partial.replace(target)
+            except (OSError, subprocess.SubprocessError) as exc:
+                log.warning("compiling %s failed; running interpreted: %s", f.name(), exc)
+                return None
+    try:
+        return NativeFunction(target, f)
+    except (OSError, AttributeError) as exc:
+        log.warning("loading %s failed; running interpreted: %s", target, exc)
+        return None

@@ -1,0 +1,321 @@
+"""NMPC: RTI against converged IPOPT, IPOPT against an independent scipy solve, bounds, yaw, failures."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from pvreplay.pipeline import nmpc as nmpc_mod
+from pvreplay.pipeline.dynamics import DynamicsParams, rk4_step
+from pvreplay.pipeline.nmpc import NMPC_SOLVERS, IpoptNmpc, NmpcParams, NmpcResult, RtiNmpc
+from pvreplay.pipeline.nmpc_ocp import constraint_violation, stage_cost
+
+P = NmpcParams()
+STEPS = 200
+WARMUP = 5
+
+
+@pytest.fixture(scope="module")
+def rti() -> RtiNmpc:
+    return RtiNmpc(P)
+
+
+@pytest.fixture(scope="module")
+def rti_interp() -> RtiNmpc:
+    return RtiNmpc(P, compiled=False)
+
+
+@pytest.fixture(scope="module")
+def ipopt() -> IpoptNmpc:
+    return IpoptNmpc(P)
+
+
+def servo_reference(k: int, z: float) -> np.ndarray:
+    """A changing nu_c like the servo's: steps in vx and yaw rate, a sway, and vz = k2 tanh(eta_zd - z)
+    with eta_zd = 5 m, which pushes the UAV against the 4.5 m bound (and vz, r beyond their bounds)."""
+    t = k * P.dt
+    vx = 1.0 if t < 5.0 else 0.3
+    vy = 0.4 * math.sin(0.8 * t)
+    vz = 10.0 * math.tanh(5.0 - z)
+    wz = 0.8 * math.sin(0.5 * t) + (1.4 if 3.0 < t < 6.0 else 0.0)
+    return np.array([vx, vy, vz, wz])
+
+
+def closed_loop(
+    solver: RtiNmpc | IpoptNmpc, ref: Callable[[int, float], np.ndarray] = servo_reference
+) -> tuple[float, np.ndarray, list[NmpcResult]]:
+    """Simulate the plant (the model, RK4) under the controller; returns cost, states, results."""
+    solver.reset()
+    x = np.array([0.0, 0.0, 3.0, 3.0, 0.0, 0.0, 0.0, 0.0])
+    cost = 0.0
+    states = [x]
+    results = []
+    for k in range(STEPS):
+        nu_c = ref(k, x[2])
+        res = solver.solve(x, nu_c)
+        results.append(res)
+        cost += stage_cost(x, res.u0, nu_c, P)
+        x = rk4_step(x, res.u0, P.dt, P.dynamics)
+        states.append(x)
+    return cost, np.array(states), results
+
+
+@pytest.fixture(scope="module")
+def loops(rti: RtiNmpc, ipopt: IpoptNmpc) -> dict[str, tuple[float, np.ndarray, list[NmpcResult]]]:
+    return {"rti": closed_loop(rti), "ipopt": closed_loop(ipopt)}
+
+
+def test_defaults_are_the_paper_values() -> None:
+    assert (P.N, P.dt) == (10, 0.05)
+    assert P.Q == (1.0,) * 4 and P.R == (1.4,) * 4
+    assert P.u_max == (2.0, 2.0, 2.0, 1.5)
+    assert P.x_max[2] == 4.5 and P.x_min[2] == 0.0 and P.x_max[3] == pytest.approx(math.pi)
+    assert math.isinf(P.x_max[0]) and P.x_max[4:] == (2.0, 2.0, 2.0, 1.5)
+    assert set(NMPC_SOLVERS) == {"rti", "ipopt"}
+    assert NMPC_SOLVERS["rti"] is RtiNmpc and NMPC_SOLVERS["ipopt"] is IpoptNmpc
+
+
+def test_params_are_validated() -> None:
+    with pytest.raises(ValueError, match="R"):
+        NmpcParams(R=(1.0, 0.0, 1.0, 1.0))
+    with pytest.raises(ValueError, match="x_min"):
+        NmpcParams(x_min=(0.0,) * 7)
+    with pytest.raises(ValueError, match="N"):
+        NmpcParams(N=0)
+
+
+def test_closed_loop_rti_matches_ipopt(loops: dict) -> None:
+    cost_rti, states_rti, res_rti = loops["rti"]
+    cost_ip, states_ip, res_ip = loops["ipopt"]
+    assert all(r.status == "ok" for r in res_rti + res_ip)
+    assert all(r.iterations == 1 for r in res_rti)
+    assert abs(cost_rti - cost_ip) / cost_ip < 0.01
+    # The reference keeps pushing up: the height bound is active in the predictions, the
+    # bound on the vertical velocity reference too, and the plant never exceeds 4.5 m.
+    assert max(r.x_pred[:, 2].max() for r in res_rti) > 4.5 - 1e-6
+    assert max(r.u_pred[:, 2].max() for r in res_rti) > 2.0 - 1e-6
+    for states in (states_rti, states_ip):
+        assert states[:, 2].max() <= 4.5 + 1e-6
+        assert states[:, 2].max() > 4.4
+
+
+def test_predictions_satisfy_the_bounds(loops: dict) -> None:
+    for name in ("rti", "ipopt"):
+        for r in loops[name][2]:
+            assert r.x_pred.shape == (P.N + 1, 8) and r.u_pred.shape == (P.N, 4)
+            assert constraint_violation(r.x_pred, r.u_pred, P) <= 1e-6
+            np.testing.assert_array_equal(r.u0, r.u_pred[0])
+            assert r.cost >= 0.0 and r.solve_ms > 0.0
+
+
+def test_rti_prediction_is_consistent_with_the_model(loops: dict) -> None:
+    """The QP's linear prediction stays close to the nonlinear rollout of its own controls."""
+    _, states, results = loops["rti"]
+    for k in range(WARMUP, STEPS, 17):
+        r = results[k]
+        x = states[k].copy()
+        np.testing.assert_allclose(r.x_pred[0, [0, 1, 2, 4, 5, 6, 7]], x[[0, 1, 2, 4, 5, 6, 7]], atol=1e-12)
+        for j in range(P.N):
+            x = rk4_step(x, r.u_pred[j], P.dt, P.dynamics)
+        err = r.x_pred[-1] - x
+        err[3] = (err[3] + math.pi) % (2 * math.pi) - math.pi
+        assert np.max(np.abs(err)) < 0.05
+
+
+def test_first_controls_agree_on_the_same_states(rti: RtiNmpc, ipopt: IpoptNmpc) -> None:
+    rti.reset()
+    ipopt.reset()
+    x = np.array([0.0, 0.0, 3.0, 3.0, 0.0, 0.0, 0.0, 0.0])
+    worst = 0.0
+    for k in range(STEPS):
+        nu_c = servo_reference(k, x[2])
+        a = rti.solve(x, nu_c)
+        b = ipopt.solve(x, nu_c)
+        assert a.status == b.status == "ok"
+        if k >= WARMUP:
+            worst = max(worst, float(np.linalg.norm(a.u0 - b.u0) / np.linalg.norm(b.u0)))
+        x = rk4_step(x, a.u0, P.dt, P.dynamics)
+    assert worst < 0.05
+
+
+def _scipy_ocp(x0: np.ndarray, nu_c: np.ndarray, p: NmpcParams) -> tuple[float, np.ndarray]:
+    """The OCP of eq. mpc:5 in single shooting with scipy's SLSQP and the numpy model: independent truth."""
+    N = p.N
+    Q, R = np.array(p.Q), np.array(p.R)
+
+    def rollout(w: np.ndarray) -> np.ndarray:
+        xs = [x0]
+        for k in range(N):
+            xs.append(rk4_step(xs[-1], w[4 * k : 4 * k + 4], p.dt, p.dynamics))
+        return np.array(xs)
+
+    def cost(w: np.ndarray) -> float:
+        e = rollout(w)[:, 4:8] - nu_c
+        return float(np.sum(Q * e * e) + np.sum(R * w.reshape(N, 4) ** 2))
+
+    lo = np.array(p.x_min)[[2, 4, 5, 6, 7]]
+    hi = np.array(p.x_max)[[2, 4, 5, 6, 7]]
+
+    def ineq(w: np.ndarray) -> np.ndarray:
+        xs = rollout(w)[1:, [2, 4, 5, 6, 7]]
+        return np.concatenate(((xs - lo).ravel(), (hi - xs).ravel()))
+
+    umax = np.tile(p.u_max, N)
+    sol = minimize(
+        cost,
+        np.zeros(4 * N),
+        method="SLSQP",
+        bounds=list(zip(-umax, umax, strict=True)),
+        constraints=[{"type": "ineq", "fun": ineq}],
+        options={"ftol": 1e-12, "maxiter": 300},
+    )
+    assert sol.success, sol.message
+    return float(sol.fun), sol.x.reshape(N, 4)
+
+
+@pytest.mark.parametrize(
+    ("x0", "nu_c"),
+    [
+        (np.array([1.0, 2.0, 4.3, 0.5, 0.8, 0.2, 0.6, 0.3]), np.array([1.0, -0.3, 3.0, 2.5])),
+        (np.array([0.0, 0.0, 0.2, -2.0, -0.5, 0.4, -1.0, -1.0]), np.array([-2.5, 0.5, -2.0, 0.4])),
+    ],
+)
+def test_ipopt_solves_the_paper_ocp(ipopt: IpoptNmpc, x0: np.ndarray, nu_c: np.ndarray) -> None:
+    ipopt.reset()
+    res = ipopt.solve(x0, nu_c)
+    ref_cost, ref_u = _scipy_ocp(x0, nu_c, P)
+    assert res.status == "ok"
+    assert res.cost == pytest.approx(ref_cost, rel=1e-5)
+    np.testing.assert_allclose(res.u0, ref_u[0], atol=2e-3)
+    # Both active: the height bound binds (first case) or the z >= 0 / vz bounds (second).
+    assert constraint_violation(res.x_pred, res.u_pred, P) <= 1e-6
+
+
+@pytest.mark.parametrize("solver_name", ["rti", "ipopt"])
+def test_yaw_near_pi_is_feasible_and_irrelevant(solver_name: str, rti: RtiNmpc, ipopt: IpoptNmpc) -> None:
+    solver = rti if solver_name == "rti" else ipopt
+    nu_c = np.array([0.5, 0.0, 0.0, 1.5])
+    base = np.array([0.0, 0.0, 3.0, 0.0, 0.3, 0.0, 0.0, 1.4])
+    solver.reset()
+    ref = solver.solve(base, nu_c)
+    for psi in (math.pi - 0.01, -math.pi + 0.01, 7.0, -20.0):
+        solver.reset()
+        x0 = base.copy()
+        x0[3] = psi
+        res = solver.solve(x0, nu_c)
+        assert res.status == "ok"
+        np.testing.assert_allclose(res.u_pred, ref.u_pred, atol=1e-6)
+        assert np.all(res.x_pred[:, 3] >= -math.pi) and np.all(res.x_pred[:, 3] < math.pi)
+        assert res.x_pred[0, 3] == pytest.approx((psi + math.pi) % (2 * math.pi) - math.pi)
+        # Turning through +-pi with the yaw-rate at its bound: still ok, and the ground-track
+        # of the prediction is continuous (no 2 pi jump in the linearised x, y).
+        step = np.linalg.norm(np.diff(res.x_pred[:, :2], axis=0), axis=1)
+        assert step.max() < 0.1
+
+
+def test_long_turn_stays_ok(rti: RtiNmpc) -> None:
+    """Many turns at the yaw-rate bound: the warm start crosses +-pi again and again."""
+    rti.reset()
+    x = np.array([0.0, 0.0, 3.0, 3.0, 0.5, 0.0, 0.0, 0.0])
+    nu_c = np.array([0.5, 0.0, 0.0, 3.0])
+    wraps = 0
+    for _ in range(150):
+        res = rti.solve(x, nu_c)
+        assert res.status == "ok"
+        assert np.linalg.norm(np.diff(res.x_pred[:, :2], axis=0), axis=1).max() < 0.1
+        x = rk4_step(x, res.u0, P.dt, P.dynamics)
+        if x[3] >= math.pi:
+            wraps += 1
+        x[3] = (x[3] + math.pi) % (2 * math.pi) - math.pi
+    assert wraps >= 2
+    assert 1.0 < x[7] <= 1.5 + 1e-6
+
+
+@pytest.mark.parametrize("solver_name", ["rti", "rti_interp", "ipopt"])
+def test_failures_return_a_status(
+    solver_name: str, rti: RtiNmpc, rti_interp: RtiNmpc, ipopt: IpoptNmpc, capfd: pytest.CaptureFixture[str]
+) -> None:
+    solver = {"rti": rti, "rti_interp": rti_interp, "ipopt": ipopt}[solver_name]
+    solver.reset()
+    nu_c = np.array([0.5, 0.0, 0.2, 0.1])
+    bad = np.array([0.0, 0.0, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
+    res = solver.solve(bad, nu_c)
+    assert res.status == "solver_fail" and res.iterations == 0 and math.isnan(res.cost)
+    np.testing.assert_array_equal(res.u0, np.zeros(4))
+
+    good = np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ok = solver.solve(good, nu_c)
+    assert ok.status == "ok"
+    # NaN in the reference, then an infeasible state (6 m high, cannot get below 4.5 m in
+    # one step; then 3 m/s forward, beyond the 2 m/s bound): the shifted previous solution.
+    res = solver.solve(good, np.array([np.nan, 0.0, 0.0, 0.0]))
+    assert res.status == "solver_fail"
+    np.testing.assert_allclose(res.u0, ok.u_pred[1])
+    high = good.copy()
+    high[2] = 6.0
+    res = solver.solve(high, nu_c)
+    assert res.status == "solver_fail"
+    np.testing.assert_allclose(res.u0, ok.u_pred[2])
+    fast = good.copy()
+    fast[4] = 3.0
+    assert solver.solve(fast, nu_c).status == "solver_fail"
+    # ... and the next feasible call recovers.
+    again = solver.solve(good, nu_c)
+    assert again.status == "ok"
+    assert constraint_violation(again.x_pred, again.u_pred, P) <= 1e-6
+    assert capfd.readouterr().out == ""  # failures are quiet: no solver dumps on stdout
+
+
+def test_wrong_shapes_are_usage_errors(rti: RtiNmpc) -> None:
+    with pytest.raises(ValueError):
+        rti.solve(np.zeros(6), np.zeros(4))
+
+
+def test_compiled_and_interpreted_agree(rti: RtiNmpc, rti_interp: RtiNmpc) -> None:
+    if not rti.is_compiled:
+        pytest.skip("no C compiler here: only the interpreted step exists")
+    interp = rti_interp
+    assert not interp.is_compiled
+    rti.reset()
+    interp.reset()
+    x = np.array([0.0, 0.0, 4.2, 1.0, 0.2, 0.0, 0.5, 0.0])
+    for k in range(30):
+        nu_c = servo_reference(k, x[2])
+        a = rti.solve(x, nu_c)
+        b = interp.solve(x, nu_c)
+        np.testing.assert_allclose(a.u_pred, b.u_pred, atol=1e-9)
+        np.testing.assert_allclose(a.x_pred, b.x_pred, atol=1e-9)
+        x = rk4_step(x, a.u0, P.dt, P.dynamics)
+
+
+def test_no_compiler_falls_back_to_interpreted(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CC", "/nonexistent/gcc")
+    monkeypatch.setattr(nmpc_mod, "_NATIVE_CACHE", {})
+    solver = RtiNmpc(P)
+    assert not solver.is_compiled
+    assert solver.solve(np.array([0, 0, 3.0, 0, 0, 0, 0, 0]), np.array([0.5, 0, 0, 0])).status == "ok"
+    monkeypatch.setattr(nmpc_mod, "_NATIVE_CACHE", {})
+    with pytest.raises(RuntimeError, match="compiled"):
+        RtiNmpc(P, compiled=True)
+
+
+def test_offsets_and_other_weights(ipopt: IpoptNmpc) -> None:
+    """Non-default model (a, b != 0 couple yaw rate into u, v) and weights: RTI still tracks IPOPT."""
+    p = NmpcParams(Q=(2.0, 1.0, 1.0, 0.5), R=(1.0, 1.0, 2.0, 1.0), dynamics=DynamicsParams(a=0.15, b=-0.1))
+    rti = RtiNmpc(p, compiled=False)
+    ip = IpoptNmpc(p)
+    x = np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    worst = 0.0
+    for k in range(60):
+        nu_c = np.array([0.8, 0.2 * math.sin(0.2 * k), 0.3, 1.0 * math.cos(0.1 * k)])
+        a = rti.solve(x, nu_c)
+        b = ip.solve(x, nu_c)
+        assert a.status == b.status == "ok"
+        if k >= WARMUP:
+            worst = max(worst, float(np.linalg.norm(a.u0 - b.u0) / np.linalg.norm(b.u0)))
+        x = rk4_step(x, a.u0, p.dt, p.dynamics)
+    assert worst < 0.05
