@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.pvreplay-installed
 SAMPLE := data/samples/inspection.mcap
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench samples clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,6 +26,10 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_read.py --json
+
+# Regenerate data/samples/*.mcap from their committed TOML configs (deterministic bytes).
+samples: $(STAMP)
+	$(BIN)/python -m pvreplay.sim.samples
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -1,0 +1,577 @@
+"""MCAP reading for pvreplay: record framing, summary, chunks and messages.
+
+The one module that imports the ``mcap`` library for reading. It does not use
+``mcap.reader.make_reader`` for messages because that reader fails with ``KeyError`` on
+valid files whose channels appear only inside chunks (conformance ``*-ch-chx-mx``),
+copies every payload twice, and raises library exceptions in the middle of a stream.
+Here the framing (opcode, length, body) is read by hand, so unknown bytes after the known
+fields of a record (padding) are skipped by construction, damage is raised as
+``McapDamageError`` naming the offset where it was found, and large payloads are views into
+the chunk buffer. The library parses the summary-only record bodies (Header,
+Statistics, ChunkIndex) and supplies the opcodes.
+
+Every ``iter_*`` call opens its own file handle, so several message streams of one file
+can be consumed side by side (a synchroniser reading color and odometry at once).
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import itertools
+import struct
+import threading
+import zlib
+from collections.abc import Collection, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+import lz4.frame
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import ChunkIndex, Header, Statistics
+
+from pvreplay.errors import LogFormatError
+
+_MAGIC_PREFIX = b"\x89MCAP"
+_MAGIC_SUFFIX = b"\r\n"
+_REC = struct.Struct("<BQ")  # opcode, body length
+_MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_MSG_HEAD = _MSG.size  # 22
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_FOOTER = struct.Struct("<BQQQI")  # opcode, length(=20), summary start, summary offset start, crc
+_FOOTER_SIZE = _FOOTER.size  # 29
+
+#: Payloads at least this large are yielded as views into their chunk (no copy); smaller
+#: ones are copied so that keeping e.g. every odometry message does not pin whole chunks
+#: of images in memory.
+VIEW_MIN_BYTES = 1 << 16
+
+_OP_MESSAGE = int(Opcode.MESSAGE)
+_OP_CHUNK = int(Opcode.CHUNK)
+_OP_SCHEMA = int(Opcode.SCHEMA)
+_OP_CHANNEL = int(Opcode.CHANNEL)
+_OP_FOOTER = int(Opcode.FOOTER)
+_OP_HEADER = int(Opcode.HEADER)
+_OP_STATISTICS = int(Opcode.STATISTICS)
+_OP_CHUNK_INDEX = int(Opcode.CHUNK_INDEX)
+
+
+class McapDamageError(Exception):
+    """Damage found while reading (truncation, bad chunk); ``str`` is one line."""
+
+
+@dataclass(frozen=True, slots=True)
+class SchemaRec:
+    """A Schema record: ``data`` is the message definition in ``encoding``."""
+
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelRec:
+    """A Channel record (metadata map dropped: pvreplay does not use it)."""
+
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+
+
+@dataclass(frozen=True, slots=True)
+class ChunkRef:
+    """Where a chunk is and what it holds, from a ChunkIndex record."""
+
+    offset: int
+    length: int
+    start: int
+    end: int
+    #: Channels with messages in the chunk, None when the index does not say.
+    channel_ids: frozenset[int] | None
+
+
+@dataclass(slots=True)
+class Summary:
+    """The summary section: schemas, channels, statistics and the chunk index."""
+
+    schemas: dict[int, SchemaRec] = field(default_factory=dict)
+    channels: dict[int, ChannelRec] = field(default_factory=dict)
+    statistics: Statistics | None = None
+    chunks: list[ChunkRef] = field(default_factory=list)
+
+    def complete(self) -> bool:
+        """True when statistics and channels alone give every topic and count.
+
+        Why: files written without repeated channels (``-ch-chx-mx``) carry counts per
+        channel id but no names for them; a scan is then the only way to list topics.
+        """
+        stats = self.statistics
+        if stats is None:
+            return False
+        counts = stats.channel_message_counts
+        if sum(counts.values()) != stats.message_count:
+            return False
+        if any(cid not in self.channels for cid, n in counts.items() if n):
+            return False
+        return all(c.schema_id == 0 or c.schema_id in self.schemas for c in self.channels.values())
+
+
+@dataclass(slots=True)
+class StreamState:
+    """Schemas, channels and counts collected while streaming through a file."""
+
+    topics: frozenset[str] | None = None
+    schemas: dict[int, SchemaRec] = field(default_factory=dict)
+    channels: dict[int, ChannelRec] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)
+    wanted: set[int] = field(default_factory=set)
+    unknown_channel_messages: int = 0
+    out_of_order: bool = False
+    start: int | None = None
+    end: int | None = None
+
+    def add_channel(self, channel: ChannelRec) -> None:
+        self.channels[channel.id] = channel
+        self.counts.setdefault(channel.id, 0)
+        if self.topics is None or channel.topic in self.topics:
+            self.wanted.add(channel.id)
+        else:
+            self.wanted.discard(channel.id)
+
+
+def _is_magic(head: bytes) -> bool:
+    return len(head) >= 8 and head.startswith(_MAGIC_PREFIX) and head[6:8] == _MAGIC_SUFFIX
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
+
+
+def _read_str(buf: bytes | memoryview, p: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(buf, p)
+    p += 4
+    end = p + n
+    if end > len(buf):
+        raise ValueError("string runs past the end of its record")
+    return bytes(buf[p:end]).decode("utf-8"), end
+
+
+def parse_schema(body: bytes | memoryview) -> SchemaRec:
+    """Parse a Schema record body; extra bytes after the known fields are ignored."""
+    (sid,) = _U16.unpack_from(body, 0)
+    name, p = _read_str(body, 2)
+    encoding, p = _read_str(body, p)
+    (n,) = _U32.unpack_from(body, p)
+    p += 4
+    if p + n > len(body):
+        raise ValueError("schema data runs past the end of its record")
+    return SchemaRec(sid, name, encoding, bytes(body[p : p + n]))
+
+
+def parse_channel(body: bytes | memoryview) -> ChannelRec:
+    """Parse a Channel record body; the metadata map and any padding are skipped."""
+    cid, schema_id = struct.unpack_from("<HH", body, 0)
+    topic, p = _read_str(body, 4)
+    encoding, p = _read_str(body, p)
+    return ChannelRec(cid, schema_id, topic, encoding)
+
+
+def _library_parse(cls: type, body: bytes) -> object:
+    return cls.read(ReadDataStream(io.BytesIO(body)))  # type: ignore[attr-defined]
+
+
+_local = threading.local()
+
+
+def _zstd() -> zstandard.ZstdDecompressor:
+    """One decompressor per thread: creating one per chunk costs about 1 ms."""
+    dctx = getattr(_local, "zstd", None)
+    if dctx is None:
+        dctx = _local.zstd = zstandard.ZstdDecompressor()
+    return dctx
+
+
+def _decompress(compression: str, data: memoryview, size: int) -> bytes | memoryview:
+    if compression == "":
+        return data
+    if compression == "zstd":
+        return _zstd().decompress(data, max_output_size=size)
+    if compression == "lz4":
+        return lz4.frame.decompress(data)
+    raise McapDamageError(f"chunk compression {compression!r} is not supported (only none, lz4, zstd)")
+
+
+def open_chunk(body: bytes, offset: int, *, validate_crc: bool) -> bytes | memoryview:
+    """The uncompressed records of a Chunk record body, checked for size (and CRC).
+
+    The CRC is checked only when ``validate_crc``: on 640x480 image logs it costs half
+    as much again as zstd decompression, and a damaged compressed chunk nearly always
+    fails to decompress or to give the declared size, which is checked always.
+    """
+    try:
+        _start, _end, usize, crc, clen = _CHUNK_HEAD.unpack_from(body, 0)
+        p = _CHUNK_HEAD.size
+        compression = bytes(body[p : p + clen]).decode("utf-8")
+        p += clen
+        (rlen,) = _U64.unpack_from(body, p)
+        p += 8
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise McapDamageError(f"bad chunk header at offset {offset}: {_one_line(exc)}") from None
+    if p + rlen > len(body):
+        raise McapDamageError(f"chunk at offset {offset} declares more data than its record holds")
+    try:
+        buf = _decompress(compression, memoryview(body)[p : p + rlen], usize)
+    except McapDamageError:
+        raise
+    except Exception as exc:
+        raise McapDamageError(
+            f"chunk at offset {offset} does not decompress ({compression}): {_one_line(exc)}"
+        ) from None
+    if len(buf) != usize:
+        raise McapDamageError(f"chunk at offset {offset} holds {len(buf)} bytes, its header says {usize}")
+    if crc and validate_crc and zlib.crc32(buf) != crc:
+        raise McapDamageError(f"chunk at offset {offset} fails its CRC check")
+    return buf
+
+
+def chunk_messages(
+    buf: bytes | memoryview, offset: int, state: StreamState, *, want_data: bool = True
+) -> list[tuple[int, int, bytes | memoryview | None]]:
+    """``(log_time, channel_id, data)`` of the wanted messages of one chunk, in log-time order.
+
+    Schema and Channel records inside the chunk are added to ``state``; counts of every
+    channel are updated. Sorting is stable, so messages with equal times keep file order.
+    """
+    view = memoryview(buf)
+    size = len(view)
+    out: list[tuple[int, int, bytes | memoryview | None]] = []
+    append = out.append
+    counts = state.counts
+    wanted = state.wanted
+    unpack_rec = _REC.unpack_from
+    unpack_msg = _MSG.unpack_from
+    p = 0
+    ordered = True
+    last = -1
+    while p < size:
+        if p + 9 > size:
+            raise McapDamageError(f"chunk at offset {offset} ends inside a record header")
+        op, length = unpack_rec(view, p)
+        body = p + 9
+        nxt = body + length
+        if nxt > size:
+            raise McapDamageError(f"record inside the chunk at offset {offset} runs past the chunk's end")
+        if op == _OP_MESSAGE:
+            if length < _MSG_HEAD:
+                raise McapDamageError(f"message record inside the chunk at offset {offset} is too short")
+            cid, _seq, log_time, _pub = unpack_msg(view, body)
+            if cid in counts:
+                counts[cid] += 1
+                if cid in wanted:
+                    data: bytes | memoryview | None = None
+                    if want_data:
+                        data = view[body + _MSG_HEAD : nxt]
+                        if length < VIEW_MIN_BYTES:
+                            data = bytes(data)
+                    append((log_time, cid, data))
+                    if log_time < last:
+                        ordered = False
+                    last = log_time
+                _track_time(state, log_time)
+            else:
+                state.unknown_channel_messages += 1
+        elif op in (_OP_SCHEMA, _OP_CHANNEL):
+            _add_definition(state, op, view[body:nxt], offset)
+        p = nxt
+    if not ordered:
+        out.sort(key=_time_key)
+    return out
+
+
+def _time_key(item: tuple[int, int, object]) -> int:
+    return item[0]
+
+
+def _track_time(state: StreamState, t: int) -> None:
+    if state.start is None or t < state.start:
+        state.start = t
+    if state.end is None or t > state.end:
+        state.end = t
+
+
+def _add_definition(state: StreamState, op: int, body: memoryview | bytes, offset: int) -> None:
+    try:
+        if op == _OP_SCHEMA:
+            schema = parse_schema(body)
+            state.schemas[schema.id] = schema
+        else:
+            state.add_channel(parse_channel(body))
+    except (struct.error, ValueError) as exc:
+        kind = "schema" if op == _OP_SCHEMA else "channel"
+        raise McapDamageError(f"bad {kind} record near offset {offset}: {_one_line(exc)}") from None
+
+
+class McapFile:
+    """One MCAP file: magic and header checked at open, summary read on demand."""
+
+    def __init__(self, path: str | Path, *, validate_crcs: bool = False) -> None:
+        self.path = Path(path)
+        self.validate_crcs = validate_crcs
+        try:
+            with self.path.open("rb") as f:
+                self.size = f.seek(0, io.SEEK_END)
+                f.seek(0)
+                head = f.read(8 + 9)
+                self._check_magic(head)
+                self.version = chr(head[5])
+                (op, length) = _REC.unpack_from(head, 8) if len(head) >= 17 else (None, 0)
+                if op != _OP_HEADER:
+                    raise LogFormatError(
+                        "MCAP file does not start with a Header record",
+                        path=self.path,
+                        hint="file is damaged",
+                    )
+                if 17 + length > self.size:
+                    raise LogFormatError("MCAP file ends inside its Header record", path=self.path)
+                header = _library_parse(Header, f.read(length))
+        except OSError as exc:
+            raise LogFormatError(f"cannot be read: {exc.strerror or exc}", path=self.path) from None
+        except LogFormatError:
+            raise
+        except Exception as exc:
+            raise LogFormatError(f"bad MCAP Header record: {_one_line(exc)}", path=self.path) from None
+        self.profile: str = header.profile  # type: ignore[attr-defined]
+        self.library: str = header.library  # type: ignore[attr-defined]
+        self._summary: Summary | None = None
+        self._summary_read = False
+        #: Why the summary was not used (None when it was, or there is none).
+        self.summary_problem: str | None = None
+
+    def _check_magic(self, head: bytes) -> None:
+        if not head:
+            raise LogFormatError("file is empty", path=self.path, hint="the recording holds no data")
+        if not _is_magic(head):
+            hint = "not an MCAP file"
+            if head.startswith(_MAGIC_PREFIX) and head[6:7] == b"\n":
+                hint = "the CR byte is missing: the file was damaged by line-ending conversion"
+            raise LogFormatError(f"bad MCAP magic {head[:8]!r}", path=self.path, hint=hint)
+
+    # -- summary ---------------------------------------------------------------------
+
+    def summary(self) -> Summary | None:
+        """The summary section, or None when absent or unusable (``summary_problem`` says why)."""
+        if not self._summary_read:
+            self._summary_read = True
+            try:
+                self._summary = self._read_summary()
+            except Exception as exc:
+                self.summary_problem = f"summary section unreadable: {_one_line(exc)}"
+                self._summary = None
+        return self._summary
+
+    def _read_summary(self) -> Summary | None:
+        if self.size < 8 + _FOOTER_SIZE + 8:
+            self.summary_problem = "file too short for a footer"
+            return None
+        footer_at = self.size - 8 - _FOOTER_SIZE
+        with self.path.open("rb") as f:
+            f.seek(footer_at)
+            tail = f.read(_FOOTER_SIZE + 8)
+            if not _is_magic(tail[_FOOTER_SIZE:]):
+                self.summary_problem = "no footer magic at the end of the file (truncated?)"
+                return None
+            op, length, start, _offsets, crc = _FOOTER.unpack_from(tail, 0)
+            if op != _OP_FOOTER or length != 20:
+                self.summary_problem = "no Footer record at the end of the file"
+                return None
+            if start == 0:
+                return None
+            if not 8 < start <= footer_at:
+                self.summary_problem = f"footer points at summary offset {start} outside the file"
+                return None
+            f.seek(start)
+            data = f.read(footer_at - start)
+        if crc and zlib.crc32(tail[: 9 + 16], zlib.crc32(data)) != crc:
+            self.summary_problem = "summary section fails its CRC check"
+            return None
+        summary = Summary()
+        view = memoryview(data)
+        p = 0
+        while p < len(view):
+            op, length = _REC.unpack_from(view, p)
+            body = view[p + 9 : p + 9 + length]
+            if len(body) != length:
+                raise ValueError("summary record runs past the footer")
+            if op == _OP_SCHEMA:
+                schema = parse_schema(body)
+                summary.schemas[schema.id] = schema
+            elif op == _OP_CHANNEL:
+                channel = parse_channel(body)
+                summary.channels[channel.id] = channel
+            elif op == _OP_STATISTICS:
+                summary.statistics = _library_parse(Statistics, bytes(body))  # type: ignore[assignment]
+            elif op == _OP_CHUNK_INDEX:
+                ci: ChunkIndex = _library_parse(ChunkIndex, bytes(body))  # type: ignore[assignment]
+                ids = frozenset(ci.message_index_offsets) or None
+                summary.chunks.append(
+                    ChunkRef(
+                        ci.chunk_start_offset,
+                        ci.chunk_length,
+                        ci.message_start_time,
+                        ci.message_end_time,
+                        ids,
+                    )
+                )
+            p += 9 + length
+        for ref in summary.chunks:
+            if not 8 <= ref.offset < start or ref.offset + ref.length > start:
+                self.summary_problem = f"chunk index points at offset {ref.offset} outside the data section"
+                return None
+        return summary
+
+    # -- streaming (any file) --------------------------------------------------------------
+
+    def iter_stream(
+        self, state: StreamState, *, want_data: bool = True, index: list[ChunkRef] | None = None
+    ) -> Iterator[tuple[int, int, bytes | memoryview | None]]:
+        """``(log_time, channel_id, data)`` of wanted messages in file order; raises ``McapDamageError``.
+
+        With ``index``, one ``ChunkRef`` per chunk or top-level message that holds messages
+        is appended to it, so that a file found out of order can be re-read in log-time
+        order with ``iter_refs`` without holding its messages in memory.
+        """
+        last = -1
+        with self.path.open("rb", buffering=1 << 16) as f:
+            f.seek(8)
+            pos = 8
+            size = self.size
+            while True:
+                head = f.read(9)
+                if len(head) < 9:
+                    raise McapDamageError(f"file ends at offset {pos} without a Footer record (truncated)")
+                op, length = _REC.unpack_from(head)
+                if pos + 9 + length > size:
+                    raise McapDamageError(f"record at offset {pos} runs past the end of the file (truncated)")
+                if op == _OP_FOOTER:
+                    return
+                if op in (_OP_CHUNK, _OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL):
+                    body = f.read(length)
+                    if len(body) != length:
+                        raise McapDamageError(f"record at offset {pos} is cut short (truncated)")
+                    if op == _OP_CHUNK:
+                        buf = open_chunk(body, pos, validate_crc=self.validate_crcs)
+                        items = chunk_messages(buf, pos, state, want_data=want_data)
+                        if items:
+                            if items[0][0] < last:
+                                state.out_of_order = True
+                            last = items[-1][0]
+                            if index is not None:
+                                ids = frozenset(item[1] for item in items)
+                                index.append(ChunkRef(pos, length, items[0][0], items[-1][0], ids))
+                            yield from items
+                    elif op == _OP_MESSAGE:
+                        item = self._top_message(body, pos, state, want_data)
+                        if item is not None:
+                            if item[0] < last:
+                                state.out_of_order = True
+                            last = item[0]
+                            if index is not None:
+                                index.append(ChunkRef(pos, length, item[0], item[0], frozenset((item[1],))))
+                            yield item
+                    else:
+                        _add_definition(state, op, body, pos)
+                else:
+                    f.seek(length, io.SEEK_CUR)
+                pos += 9 + length
+
+    @staticmethod
+    def _top_message(
+        body: bytes, pos: int, state: StreamState, want_data: bool
+    ) -> tuple[int, int, bytes | memoryview | None] | None:
+        if len(body) < _MSG_HEAD:
+            raise McapDamageError(f"message record at offset {pos} is too short")
+        cid, _seq, log_time, _pub = _MSG.unpack_from(body)
+        if cid not in state.counts:
+            state.unknown_channel_messages += 1
+            return None
+        state.counts[cid] += 1
+        _track_time(state, log_time)
+        if cid not in state.wanted:
+            return None
+        data: bytes | memoryview | None = None
+        if want_data:
+            data = memoryview(body)[_MSG_HEAD:] if len(body) >= VIEW_MIN_BYTES else body[_MSG_HEAD:]
+        return log_time, cid, data
+
+    # -- indexed (summary chunk index, or the index of a scan) ----------------------------------
+
+    def iter_indexed(
+        self, summary: Summary, topics: Collection[str] | None
+    ) -> Iterator[tuple[int, int, bytes | memoryview | None]]:
+        """Wanted messages in log-time order using the summary's chunk index."""
+        return self.iter_refs(summary.chunks, summary.channels, summary.schemas, topics)
+
+    def iter_refs(
+        self,
+        refs: Collection[ChunkRef],
+        channels: Mapping[int, ChannelRec],
+        schemas: Mapping[int, SchemaRec],
+        topics: Collection[str] | None,
+    ) -> Iterator[tuple[int, int, bytes | memoryview | None]]:
+        """Wanted messages of the records in ``refs`` in log-time order; raises ``McapDamageError``.
+
+        Records are opened lazily in start-time order and merged on a heap, so only those
+        whose time ranges overlap are held at once; ties keep file order (the order of
+        the ``mcap`` library's ``log_time_order=True``).
+        """
+        state = StreamState(topics=None if topics is None else frozenset(topics))
+        for channel in channels.values():
+            state.add_channel(channel)
+        state.schemas.update(schemas)
+        wanted = frozenset(state.wanted)
+        todo = [r for r in refs if r.channel_ids is None or topics is None or r.channel_ids & wanted]
+        todo.sort(key=lambda r: (r.start, r.offset))
+        with self.path.open("rb") as f:
+            # Fast path: records that do not overlap in time stream one after the other.
+            if all(b.start > a.end for a, b in itertools.pairwise(todo)):
+                for ref in todo:
+                    yield from self._load(f, ref, state)
+                return
+            heap: list[tuple[int, int, int, int, object]] = [(r.start, 0, r.offset, 0, r) for r in todo]
+            heapq.heapify(heap)
+            while heap:
+                _t, kind, off, _i, item = heapq.heappop(heap)
+                if kind == 0:
+                    for i, msg in enumerate(self._load(f, item, state)):  # type: ignore[arg-type]
+                        heapq.heappush(heap, (msg[0], 1, off, i, msg))
+                else:
+                    yield item  # type: ignore[misc]
+
+    def _load(
+        self, f: BinaryIO, ref: ChunkRef, state: StreamState
+    ) -> list[tuple[int, int, bytes | memoryview | None]]:
+        """The wanted messages of the Chunk or Message record at ``ref.offset``."""
+        f.seek(ref.offset)
+        head = f.read(9)
+        if len(head) < 9:
+            raise McapDamageError(f"index points past the end of the file (offset {ref.offset})")
+        op, length = _REC.unpack_from(head)
+        if op not in (_OP_CHUNK, _OP_MESSAGE):
+            raise McapDamageError(f"index points at offset {ref.offset}, which holds no Chunk record")
+        if ref.offset + 9 + length > self.size:
+            raise McapDamageError(f"record at offset {ref.offset} runs past the end of the file (truncated)")
+        body = f.read(length)
+        if op == _OP_MESSAGE:
+            item = self._top_message(body, ref.offset, state, True)
+            return [] if item is None else [item]
+        buf = open_chunk(body, ref.offset, validate_crc=self.validate_crcs)
+        return chunk_messages(buf, ref.offset, state)

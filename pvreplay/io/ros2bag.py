@@ -1,0 +1,536 @@
+"""rosbag2 bags (sqlite3 or MCAP storage, metadata.yaml versions 1 to 9) as a ``LogReader``.
+
+Topics and counts come from the STORAGE (the sqlite ``topics`` table with a COUNT of
+``messages`` per topic id; the MCAP channels), never from metadata.yaml: rosbags 0.11.9
+matches storage connections to metadata entries on exact QoS equality and silently yields
+no messages when they differ (conformance ``talker``, ``rewriter_a``/``_b``). metadata.yaml
+only supplies the file list, compression, the serialization format of version 1 and type
+names the storage lacks; where it declares other counts than the storage holds, a warning
+says so.
+
+Also read: split bags (merged in time order with ``heapq.merge``), file-level zstd
+(decompressed into a temporary directory removed on close), message-level zstd, a bare
+``.db3``/``.mcap`` file, and a directory of storage files without metadata.yaml.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import re
+import shutil
+import sqlite3
+import tempfile
+import weakref
+from collections.abc import Collection, Iterator
+from dataclasses import dataclass, field
+from operator import attrgetter
+from pathlib import Path
+from typing import Any, Protocol
+from urllib.parse import quote
+
+import yaml
+import zstandard
+
+from pvreplay.errors import LogFormatError, PvreplayError
+from pvreplay.io.base import LogReader
+from pvreplay.io.mcapfile import McapFileReader
+from pvreplay.records import RawMessage, TopicInfo
+
+SQLITE_MAGIC = b"SQLite format 3\x00"
+MCAP_MAGIC = b"\x89MCAP"
+_STORAGE_SUFFIXES = (".db3", ".mcap", ".db3.zstd", ".mcap.zstd")
+#: rosbag2 message-definition encodings and pvreplay's name for their format.
+DEFINITION_FORMATS = {"ros2msg": "msg", "ros2idl": "idl"}
+_log_time = attrgetter("log_time_ns")
+
+
+def _one_line(exc: BaseException) -> str:
+    lines = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {lines[0] if lines else ''}".rstrip(": ")
+
+
+def _natural_key(path: Path) -> list[object]:
+    """Sort ``bag_2.db3`` before ``bag_10.db3``."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
+# -- metadata.yaml ----------------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class BagMetadata:
+    """What pvreplay takes from metadata.yaml (all of it optional)."""
+
+    version: str | None = None
+    storage: str | None = None
+    files: list[str] = field(default_factory=list)
+    compression_mode: str = ""
+    compression_format: str = ""
+    #: Version 1 keeps the serialization format here, not per topic.
+    serialization_format: str | None = None
+    topic_types: dict[str, str] = field(default_factory=dict)
+    topic_formats: dict[str, str] = field(default_factory=dict)
+    declared_counts: dict[str, int] = field(default_factory=dict)
+    ros_distro: str | None = None
+
+
+def read_metadata(path: Path) -> BagMetadata:
+    """Parse metadata.yaml; anything that is not a rosbag2 metadata mapping is ``LogFormatError``."""
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8", errors="replace"))
+    except yaml.YAMLError as exc:
+        raise LogFormatError(f"is not valid YAML: {_one_line(exc)}", path=path) from None
+    except OSError as exc:
+        raise LogFormatError(f"cannot be read: {exc.strerror or exc}", path=path) from None
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        raise LogFormatError("has no 'rosbag2_bagfile_information' mapping", path=path)
+    meta = BagMetadata()
+    if info.get("version") is not None:
+        meta.version = str(info["version"])
+    meta.storage = _opt_str(info.get("storage_identifier"))
+    files = info.get("relative_file_paths") or []
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        raise LogFormatError("'relative_file_paths' is not a list of file names", path=path)
+    meta.files = files
+    meta.compression_mode = (_opt_str(info.get("compression_mode")) or "").lower()
+    meta.compression_format = (_opt_str(info.get("compression_format")) or "").lower()
+    meta.serialization_format = _opt_str(info.get("serialization_format"))
+    meta.ros_distro = _opt_str(info.get("ros_distro"))
+    entries = info.get("topics_with_message_count") or []
+    for entry in entries if isinstance(entries, list) else []:
+        if not isinstance(entry, dict):
+            continue
+        topic = entry.get("topic_metadata") or entry.get("topic_and_type")  # v1: topic_and_type
+        if not isinstance(topic, dict) or not isinstance(topic.get("name"), str):
+            continue
+        name = topic["name"]
+        if isinstance(topic.get("type"), str):
+            meta.topic_types[name] = topic["type"]
+        if isinstance(topic.get("serialization_format"), str):
+            meta.topic_formats[name] = topic["serialization_format"]
+        count = entry.get("message_count")
+        if isinstance(count, int):
+            meta.declared_counts[name] = meta.declared_counts.get(name, 0) + count
+    return meta
+
+
+def _opt_str(value: Any) -> str | None:
+    return value if isinstance(value, str) else None
+
+
+# -- storage backends --------------------------------------------------------------------------
+
+
+class _Storage(Protocol):
+    path: Path
+
+    def topics(self) -> list[TopicInfo]: ...
+
+    def messages(self, topics: frozenset[str] | None) -> Iterator[RawMessage]: ...
+
+    def time_range(self) -> tuple[int | None, int | None]: ...
+
+    def close(self) -> None: ...
+
+
+class _Sqlite3Storage:
+    """One ``.db3`` file, opened read-only and immutable."""
+
+    def __init__(self, path: Path, owner: Ros2BagReader, tmpdir: Path) -> None:
+        self.path = path
+        self._owner = owner
+        self._con = self._connect(path, tmpdir)
+        try:
+            self._load(owner.metadata)
+        except sqlite3.Error as exc:
+            self.close()
+            raise LogFormatError(
+                f"is not a readable rosbag2 sqlite3 file: {_one_line(exc)}", path=path
+            ) from None
+        except BaseException:
+            self.close()
+            raise
+
+    @staticmethod
+    def _connect(path: Path, tmpdir: Path) -> sqlite3.Connection:
+        wal = path.with_name(path.name + "-wal")
+        if wal.is_file() and wal.stat().st_size > 0:
+            # Committed data still in the write-ahead log: immutable mode would miss it, and
+            # a plain read-only open needs write access beside the file; read a copy.
+            copy = tmpdir / path.name
+            shutil.copyfile(path, copy)
+            shutil.copyfile(wal, tmpdir / wal.name)
+            uri = f"file:{quote(str(copy))}?mode=ro"
+        else:
+            uri = f"file:{quote(str(path))}?mode=ro&immutable=1"
+        try:
+            con = sqlite3.connect(uri, uri=True, check_same_thread=False)
+            # Memory-mapped reads of the (immutable) file: about 1.6x faster on image bags,
+            # which makes the stdlib binding faster than rosbags' apsw reader.
+            con.execute(f"PRAGMA mmap_size = {max(path.stat().st_size, 1 << 20)}")
+        except sqlite3.Error as exc:
+            raise LogFormatError(f"cannot be opened as sqlite3: {_one_line(exc)}", path=path) from None
+        return con
+
+    def _tables(self) -> set[str]:
+        return {row[0] for row in self._con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+
+    def _load(self, meta: BagMetadata) -> None:
+        tables = self._tables()
+        if "topics" not in tables or "messages" not in tables:
+            raise LogFormatError(
+                "is an sqlite3 file without rosbag2 'topics' and 'messages' tables", path=self.path
+            )
+        columns = {row[1] for row in self._con.execute("PRAGMA table_info(topics)")}
+        fmt_col = "serialization_format" if "serialization_format" in columns else "''"
+        rows = self._con.execute(f"SELECT id, name, type, {fmt_col} FROM topics ORDER BY id").fetchall()
+        counts = dict(
+            self._con.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall()
+        )
+        definitions = self._definitions() if "message_definitions" in tables else {}
+        #: The v8 ``schema`` table's distribution name (``humble``, ``rolling``), when present.
+        self.ros_distro: str | None = None
+        if "schema" in tables:
+            row = self._con.execute("SELECT ros_distro FROM schema LIMIT 1").fetchone()
+            self.ros_distro = str(row[0]) if row and row[0] else None
+        default_fmt = meta.serialization_format or "cdr"
+        self._meta: dict[int, tuple[str, str, str]] = {}
+        self._topics: list[TopicInfo] = []
+        for tid, name, msgtype, fmt in rows:
+            name, msgtype, fmt = str(name), str(msgtype or ""), str(fmt or "")
+            msgtype = msgtype or meta.topic_types.get(name, "")
+            fmt = fmt or meta.topic_formats.get(name) or default_fmt
+            text, def_fmt = _lookup_definition(definitions, msgtype)
+            self._meta[tid] = (name, msgtype, fmt)
+            self._topics.append(TopicInfo(name, msgtype, fmt, int(counts.get(tid, 0)), text, def_fmt))
+        orphans = sum(n for tid, n in counts.items() if tid not in self._meta)
+        if orphans:
+            self._owner.warn(
+                f"{self.path.name}: {orphans} messages name a topic id missing from 'topics'; skipped"
+            )
+
+    def _definitions(self) -> dict[str, tuple[str | None, str | None]]:
+        out: dict[str, tuple[str | None, str | None]] = {}
+        query = "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
+        for msgtype, encoding, text in self._con.execute(query):
+            if isinstance(msgtype, str) and isinstance(text, str) and text.strip():
+                out[msgtype] = (text, DEFINITION_FORMATS.get(str(encoding)))
+        return out
+
+    def topics(self) -> list[TopicInfo]:
+        return self._topics
+
+    def messages(self, topics: frozenset[str] | None) -> Iterator[RawMessage]:
+        meta = self._meta
+        ids = [tid for tid, info in meta.items() if topics is None or info[0] in topics]
+        if not ids:
+            return
+        sql = "SELECT topic_id, timestamp, data FROM messages"
+        params: list[int] = []
+        if topics is not None:
+            sql += f" WHERE topic_id IN ({','.join('?' * len(ids))})"
+            params = ids
+        sql += " ORDER BY timestamp, id"
+        bad = 0
+        cursor = self._con.cursor()
+        try:
+            for tid, stamp, data in cursor.execute(sql, params):
+                info = meta.get(tid)
+                if info is None:
+                    continue  # orphan rows, reported at open
+                if type(stamp) is not int or type(data) is not bytes:
+                    bad += 1
+                    continue
+                yield RawMessage(info[0], info[1], info[2], stamp, data)
+        except sqlite3.Error as exc:
+            self._owner.mark_truncated(f"{self.path.name}: {_one_line(exc)}")
+        finally:
+            cursor.close()
+        if bad:
+            self._owner.warn(
+                f"{self.path.name}: {bad} message rows have a non-integer timestamp or no data; skipped"
+            )
+
+    def time_range(self) -> tuple[int | None, int | None]:
+        try:
+            start, end = self._con.execute("SELECT MIN(timestamp), MAX(timestamp) FROM messages").fetchone()
+        except sqlite3.Error as exc:
+            self._owner.mark_truncated(f"{self.path.name}: {_one_line(exc)}")
+            return None, None
+        return (start if type(start) is int else None), (end if type(end) is int else None)
+
+    def close(self) -> None:
+        self._con.close()
+
+
+def _lookup_definition(
+    definitions: dict[str, tuple[str | None, str | None]], msgtype: str
+) -> tuple[str | None, str | None]:
+    """A type's stored definition; a service event falls back to its service's (``---`` text)."""
+    found = definitions.get(msgtype)
+    if found is None and msgtype.endswith("_Event") and "/srv/" in msgtype:
+        found = definitions.get(msgtype[: -len("_Event")])
+    return found if found is not None else (None, None)
+
+
+class _McapStorage:
+    """One ``.mcap`` storage file, through ``McapFileReader``."""
+
+    def __init__(self, path: Path, owner: Ros2BagReader) -> None:
+        self.path = path
+        self._owner = owner
+        self._reader = McapFileReader(path)
+        types = owner.metadata.topic_types
+        self._fill: dict[str, str] = {}
+        self._topics: list[TopicInfo] = []
+        for t in self._reader.topics():
+            if not t.msgtype and types.get(t.name):
+                self._fill[t.name] = types[t.name]
+                t = TopicInfo(t.name, types[t.name], t.encoding, t.count, t.definition, t.definition_format)
+            self._topics.append(t)
+        self._forward()
+
+    def _forward(self) -> None:
+        for text in self._reader.warnings:
+            self._owner.warn(f"{self.path.name}: {text}")
+        if self._reader.truncated:
+            self._owner.truncated = True
+
+    def topics(self) -> list[TopicInfo]:
+        return self._topics
+
+    def messages(self, topics: frozenset[str] | None) -> Iterator[RawMessage]:
+        fill = self._fill
+        try:
+            for msg in self._reader.messages(topics):
+                if fill and not msg.msgtype and msg.topic in fill:
+                    msg = RawMessage(msg.topic, fill[msg.topic], msg.encoding, msg.log_time_ns, msg.data)
+                yield msg
+        finally:
+            self._forward()
+
+    def time_range(self) -> tuple[int | None, int | None]:
+        return self._reader.time_range()
+
+    def close(self) -> None:
+        self._reader.close()
+
+
+def _unzstd(src: Path, dst: Path) -> bool:
+    """Decompress the zstd frames of ``src`` into ``dst``; False when the last frame is cut short."""
+    dctx = zstandard.ZstdDecompressor()
+    with src.open("rb") as fin, dst.open("wb") as fout:
+        dobj = dctx.decompressobj()
+        started = False
+        while chunk := fin.read(1 << 20):
+            while chunk:
+                if dobj.eof:  # another frame follows
+                    dobj = dctx.decompressobj()
+                fout.write(dobj.decompress(chunk))
+                started = True
+                chunk = dobj.unused_data if dobj.eof else b""
+        return started and dobj.eof
+
+
+# -- the reader ------------------------------------------------------------------------------------
+
+
+class Ros2BagReader(LogReader):
+    """A rosbag2 bag directory, or a bare ``.db3``/``.mcap`` storage file."""
+
+    format = "ros2"
+
+    def __init__(self, path: str | Path) -> None:
+        super().__init__(path)
+        self.metadata = BagMetadata()
+        self._storages: list[_Storage] = []
+        self._tmp = Path(tempfile.mkdtemp(prefix="pvreplay-ros2-"))
+        self._cleanup = weakref.finalize(self, shutil.rmtree, self._tmp, True)
+        self._topics: list[TopicInfo] | None = None
+        try:
+            self._open()
+        except PvreplayError:
+            self.close()
+            raise
+        except Exception as exc:
+            self.close()
+            raise LogFormatError(
+                f"cannot be read as a rosbag2 bag: {_one_line(exc)}", path=self.path
+            ) from None
+
+    # -- opening ----------------------------------------------------------------------
+
+    def _open(self) -> None:
+        files = self._storage_files()
+        mode = self.metadata.compression_mode
+        fmt = self.metadata.compression_format
+        if mode in ("file", "message") and fmt not in ("zstd", ""):
+            raise LogFormatError(f"compression format {fmt!r} is not supported (only zstd)", path=self.path)
+        self._message_zstd = mode == "message"
+        for source in files:
+            file = self._decompress_file(source) if source.name.endswith(".zstd") else source
+            try:
+                kind = self._kind(file)
+                storage: _Storage = (
+                    _Sqlite3Storage(file, self, self._tmp) if kind == "sqlite3" else _McapStorage(file, self)
+                )
+            except LogFormatError as exc:
+                if file is source:
+                    raise
+                raise LogFormatError(f"decompressed: {exc.message}", path=source, hint=exc.hint) from None
+            self._storages.append(storage)
+        kinds = {"mcap" if isinstance(s, _McapStorage) else "sqlite3" for s in self._storages}
+        self.storage = kinds.pop() if len(kinds) == 1 else (self.metadata.storage or "mixed")
+        self.format = f"ros2 {self.storage}"
+        self.version = self.metadata.version
+        #: ROS distribution that wrote the bag (metadata v8 ``ros_distro`` or the sqlite schema table).
+        self.ros_distro = self.metadata.ros_distro or next(
+            (d for s in self._storages if (d := getattr(s, "ros_distro", None))), None
+        )
+        self._check_declared()
+
+    def _storage_files(self) -> list[Path]:
+        path = self.path
+        if path.is_file():
+            return [path]
+        if not path.is_dir():
+            raise LogFormatError("no such file or directory", path=path)
+        meta_path = path / "metadata.yaml"
+        if meta_path.is_file():
+            self.metadata = read_metadata(meta_path)
+            if self.metadata.version and self.metadata.version.isdigit() and int(self.metadata.version) > 9:
+                self.warn(f"metadata.yaml version {self.metadata.version} is newer than pvreplay knows (1-9)")
+            if not self.metadata.files:
+                raise LogFormatError("metadata.yaml lists no storage files (relative_file_paths)", path=path)
+            return [self._resolve(name) for name in self.metadata.files]
+        files = sorted(
+            (p for p in path.iterdir() if p.is_file() and p.name.endswith(_STORAGE_SUFFIXES)),
+            key=_natural_key,
+        )
+        if not files:
+            raise LogFormatError(
+                "directory holds no metadata.yaml, .db3 or .mcap files",
+                path=path,
+                hint="pass a ROS 2 bag directory, a .bag, .db3 or .mcap file",
+            )
+        self.warn(f"no metadata.yaml; reading the {len(files)} storage files of the directory")
+        return files
+
+    def _resolve(self, name: str) -> Path:
+        file = self.path / name
+        for candidate in (
+            file,
+            file.with_name(file.name + ".zstd"),
+            file.with_name(file.name.removesuffix(".zstd")),
+        ):
+            if candidate.is_file():
+                return candidate
+        raise LogFormatError(
+            f"metadata.yaml names storage file {name!r}, which does not exist", path=self.path
+        )
+
+    def _decompress_file(self, src: Path) -> Path:
+        dst = self._tmp / src.name.removesuffix(".zstd")
+        try:
+            complete = _unzstd(src, dst)
+            problem = None if complete else "the zstd stream ends early"
+        except zstandard.ZstdError as exc:
+            problem = _one_line(exc)
+        if problem is None:
+            return dst
+        if self._kind(dst, quiet=True) == "mcap":
+            self.mark_truncated(f"{src.name} does not decompress to the end: {problem}")
+            return dst
+        raise LogFormatError(f"does not decompress (zstd): {problem}", path=src)
+
+    def _kind(self, file: Path, *, quiet: bool = False) -> str:
+        with file.open("rb") as f:
+            head = f.read(16)
+        if head.startswith(SQLITE_MAGIC):
+            return "sqlite3"
+        if head.startswith(MCAP_MAGIC):
+            return "mcap"
+        if quiet:
+            return ""
+        if not head:
+            raise LogFormatError("storage file is empty", path=file)
+        raise LogFormatError(
+            f"storage file is neither sqlite3 nor MCAP (starts with {head[:8]!r})", path=file
+        )
+
+    def _check_declared(self) -> None:
+        declared = self.metadata.declared_counts
+        stored: dict[str, int] = {}
+        for t in self.topics():
+            stored[t.name] = stored.get(t.name, 0) + t.count
+        for name, n in sorted(declared.items()):
+            held = stored.get(name, 0)
+            if n != held:
+                self.warn(
+                    f"metadata.yaml declares {n} messages on {name}, the storage holds {held}; "
+                    "using the storage"
+                )
+
+    # -- LogReader ---------------------------------------------------------------------
+
+    def topics(self) -> list[TopicInfo]:
+        if self._topics is None:
+            merged: dict[tuple[str, str, str], TopicInfo] = {}
+            for storage in self._storages:
+                for t in storage.topics():
+                    key = (t.name, t.msgtype, t.encoding)
+                    old = merged.get(key)
+                    if old is None:
+                        merged[key] = t
+                    else:
+                        definition = old.definition if old.definition is not None else t.definition
+                        def_fmt = old.definition_format if old.definition is not None else t.definition_format
+                        merged[key] = TopicInfo(*key, old.count + t.count, definition, def_fmt)
+            self._topics = sorted(merged.values(), key=lambda t: (t.name, t.msgtype, t.encoding))
+        return list(self._topics)
+
+    def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        wanted = None if topics is None else frozenset(topics)
+        streams = [s.messages(wanted) for s in self._storages]
+        merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=_log_time)
+        try:
+            if self._message_zstd:
+                yield from self._decompressed(merged)
+            else:
+                yield from merged
+        except PvreplayError:
+            raise
+        except Exception as exc:  # never let a library error escape mid-stream
+            self.mark_truncated(_one_line(exc))
+
+    def _decompressed(self, stream: Iterator[RawMessage]) -> Iterator[RawMessage]:
+        dctx = zstandard.ZstdDecompressor()
+        bad = 0
+        for msg in stream:
+            try:
+                data = dctx.decompressobj().decompress(msg.data)
+            except zstandard.ZstdError:
+                bad += 1
+                continue
+            yield RawMessage(msg.topic, msg.msgtype, msg.encoding, msg.log_time_ns, data)
+        if bad:
+            self.warn(f"{bad} messages do not decompress (message-level zstd); skipped")
+
+    def time_range(self) -> tuple[int | None, int | None]:
+        starts, ends = [], []
+        for storage in self._storages:
+            start, end = storage.time_range()
+            if start is not None:
+                starts.append(start)
+            if end is not None:
+                ends.append(end)
+        return (min(starts) if starts else None), (max(ends) if ends else None)
+
+    def close(self) -> None:
+        for storage in self._storages:
+            with contextlib.suppress(Exception):  # closing must not fail
+                storage.close()
+        self._storages = []
+        self._cleanup()

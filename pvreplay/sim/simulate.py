@@ -1,0 +1,183 @@
+"""``simulate()``: fly the UAV, render the camera, write a log with ground truth.
+
+The library function behind ``pvreplay simulate``. Everything is driven by one
+``SimConfig`` and its seed: the scene, the pilot's excitation and every noise stream are
+seeded from it, and stamps are integer ticks, so the same config gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pvreplay.sim.camera import SensorNoise, camera_pose, intrinsics, quaternion_xyzw
+from pvreplay.sim.config import SimConfig, to_dict
+from pvreplay.sim.flight import initial_state, make_pilot
+from pvreplay.sim.render import Renderer
+from pvreplay.sim.scene import build_scene
+from pvreplay.sim.truth import LABELS, features
+from pvreplay.sim.uav import GRID_HZ, Uav, dji_twist, load_dynamics, tick_ns
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """What a simulation wrote: where, how much, and how long it took."""
+
+    path: Path
+    format: str
+    frames: int
+    odometry: int
+    commands: int
+    duration_s: float
+    topics: dict[str, int]
+    wall_s: float
+    render_s: float
+    config: dict[str, Any] = field(repr=False)
+
+    @property
+    def frames_per_s(self) -> float:
+        """End-to-end simulated frames per wall-clock second (render, noise, encode, write)."""
+        return self.frames / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def topic_names(cfg: SimConfig) -> dict[str, str]:
+    """Topic of each stream, with image_transport's suffixes when compressed."""
+    o = cfg.output
+    return {
+        "color": o.color_topic + ("/compressed" if o.compress else ""),
+        "depth": o.depth_topic + ("/compressedDepth" if o.compress else ""),
+        "camera_info": o.camera_info_topic,
+        "odom": o.odom_topic,
+        "cmd": o.cmd_topic,
+        "truth_pose": o.truth_pose_topic,
+        "truth_features": o.truth_features_topic,
+    }
+
+
+def simulate(
+    config: SimConfig, out: str | Path, fmt: str, *, progress: bool = False, overwrite: bool = False
+) -> SimResult:
+    """Simulate a flight and write it as a log.
+
+    Args:
+        config: the whole simulation (see ``pvreplay.sim.config``).
+        out: output file (``ros1``, ``mcap``) or bag directory (``ros2``, ``ros2-mcap``).
+        fmt: one of ``pvreplay.io.write.FORMATS``.
+        progress: show a progress bar (the CLI passes True on a terminal).
+        overwrite: replace an existing output.
+
+    Returns:
+        A ``SimResult`` with the message counts per topic.
+
+    Raises:
+        ConfigError: a bad trajectory CSV or dynamics model.
+        InputError: the output exists (without ``overwrite``) or cannot be written.
+    """
+    from pvreplay.io.write import open_writer
+
+    t_start = time.perf_counter()
+    cfg = config
+    fl, o = cfg.flight, cfg.output
+    scene = build_scene(cfg.scene, cfg.seed)
+    k = intrinsics(cfg.camera)
+    renderer = Renderer(scene, k)
+    noise = SensorNoise(cfg.noise, k.width, k.height, cfg.seed)
+    params = load_dynamics(fl.dynamics_model)
+    pilot = make_pilot(fl, scene, cfg.seed)
+    uav = Uav(initial_state(fl, scene), params)
+    topics = topic_names(cfg)
+
+    n_ticks = round(fl.duration_s * GRID_HZ)
+    odom_every, cam_every = GRID_HZ // fl.odom_hz, GRID_HZ // fl.fps
+    events = sorted(set(range(0, n_ticks, odom_every)) | set(range(0, n_ticks, cam_every)))
+    n_frames = len(range(0, n_ticks, cam_every))
+    nu_ref = np.zeros(4)
+    render_s = 0.0
+    counts = {"frames": 0, "odom": 0, "cmd": 0}
+    bar = _progress(progress, n_frames)
+    try:
+        writer = open_writer(
+            out, fmt, overwrite=overwrite, jpeg_quality=o.jpeg_quality, png_level=o.png_level
+        )
+        with writer as w:
+            last = 0
+            for tick in events:
+                uav.advance(nu_ref, tick - last)
+                last = tick
+                t_ns = tick_ns(tick, o.start_time_ns)
+                t_s = tick / GRID_HZ
+                if tick % odom_every == 0:
+                    nu_ref = np.asarray(pilot.reference(t_s, uav.x), dtype=np.float64)
+                    w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
+                    meas = noise.odometry(uav.x)
+                    lin, ang = dji_twist(meas, params)
+                    w.add_odometry(
+                        topics["odom"], t_ns, position=meas[:3], yaw=meas[3], linear=lin, angular=ang
+                    )
+                    counts["odom"] += 1
+                    counts["cmd"] += 1
+                if tick % cam_every == 0:
+                    t0 = time.perf_counter()
+                    bgr, depth_m = renderer.render(uav.x, brightness=scene.brightness(t_s))
+                    bgr = noise.color(bgr)
+                    depth_mm = noise.depth(depth_m)
+                    render_s += time.perf_counter() - t0
+                    _write_frame(w, cfg, topics, t_ns, bgr, depth_mm, k)
+                    R, C = camera_pose(uav.x)
+                    w.add_pose(topics["truth_pose"], t_ns, C, quaternion_xyzw(R))
+                    w.add_float_array(topics["truth_features"], t_ns, features(scene, uav.x, k), LABELS)
+                    counts["frames"] += 1
+                    if bar is not None:
+                        bar[0].advance(bar[1])
+            written = dict(w.counts)
+    finally:
+        if bar is not None:
+            bar[0].stop()
+    return SimResult(
+        path=Path(out),
+        format=fmt,
+        frames=counts["frames"],
+        odometry=counts["odom"],
+        commands=counts["cmd"],
+        duration_s=n_ticks / GRID_HZ,
+        topics=written,
+        wall_s=time.perf_counter() - t_start,
+        render_s=render_s,
+        config=to_dict(cfg),
+    )
+
+
+def _write_frame(
+    w: Any, cfg: SimConfig, topics: dict[str, str], t_ns: int, bgr: np.ndarray, depth_mm: np.ndarray, k: Any
+) -> None:
+    """Color, aligned depth and camera info of one camera frame (same stamp, same frame id)."""
+    fid = cfg.camera.frame_id
+    compress = cfg.output.compress
+    w.add_color(topics["color"], t_ns, bgr, frame_id=fid, compressed="jpeg" if compress else None)
+    w.add_depth(topics["depth"], t_ns, depth_mm, frame_id=fid, compressed=compress)
+    w.add_camera_info(
+        topics["camera_info"],
+        t_ns,
+        width=k.width,
+        height=k.height,
+        fx=k.fx,
+        fy=k.fy,
+        cx=k.cx,
+        cy=k.cy,
+        frame_id=fid,
+    )
+
+
+def _progress(enabled: bool, total: int) -> tuple[Any, Any] | None:
+    if not enabled:
+        return None
+    from rich.progress import Progress
+
+    bar = Progress(transient=True)
+    task = bar.add_task("simulating", total=total)
+    bar.start()
+    return bar, task

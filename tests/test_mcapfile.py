@@ -1,0 +1,342 @@
+"""McapFileReader against the conformance corpus, the mcap library and generated files."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.writer import CompressionType, IndexType, Writer
+
+from pvreplay.errors import LogFormatError, PvreplayError
+from pvreplay.io.mcap_adapter import VIEW_MIN_BYTES
+from pvreplay.io.mcapfile import McapFileReader
+
+CONFORMANCE = Path(__file__).resolve().parents[1].parent / "shared" / "conformance"
+MANIFEST = CONFORMANCE / "manifest.json"
+
+
+def _entries() -> list[dict]:
+    if not MANIFEST.is_file():
+        return []
+    return [e for e in json.loads(MANIFEST.read_text()) if e["format"] == "mcap"]
+
+
+needs_corpus = pytest.mark.skipif(
+    not MANIFEST.is_file(), reason=f"conformance corpus not found at {CONFORMANCE}"
+)
+
+
+def _peer_messages(path: Path) -> list[tuple[str, int, bytes]]:
+    """What the mcap library yields in log-time order (streaming when its index read fails)."""
+    with path.open("rb") as f:
+        try:
+            return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages()]
+        except Exception:
+            f.seek(0)
+            return [(c.topic, m.log_time, m.data) for _, c, m in NonSeekingReader(f).iter_messages()]
+
+
+# -- conformance corpus ------------------------------------------------------------------------
+
+
+@needs_corpus
+@pytest.mark.parametrize("entry", _entries(), ids=lambda e: e["path"])
+def test_conformance_entry(entry: dict) -> None:
+    path = CONFORMANCE / entry["path"]
+    if entry["expected_outcome"] == "fail":
+        with pytest.raises(LogFormatError) as info:
+            McapFileReader(path)
+        assert "\n" not in str(info.value)
+        return
+    reader = McapFileReader(path)
+    assert reader.version == entry["bag_version"]
+    got = {(t.name, t.msgtype, t.encoding): t.count for t in reader.topics()}
+    want = {(t["topic"], t["msgtype"], t["encoding"]): t["count"] for t in entry["topics"]}
+    # The peer lists zero-count channels only when its summary read worked; ours always does.
+    assert {k: n for k, n in got.items() if n} == {k: n for k, n in want.items() if n}
+    assert set(want) <= set(got)
+    messages = list(reader.messages())
+    expected_count = entry.get("expected", {}).get("message_count", entry["message_count"])
+    assert len(messages) == expected_count == reader.message_count
+    assert [m.log_time_ns for m in messages] == sorted(m.log_time_ns for m in messages)
+    assert reader.time_range() == (entry["start_ns"], entry["end_ns"])
+    assert not reader.truncated
+
+
+@needs_corpus
+@pytest.mark.parametrize(
+    "name",
+    [
+        "mcap/evo/nav2_turtlebot.mcap",
+        "mcap/keelson/test.mcap",
+        "mcap/rosbag2/topics_and_services.mcap",
+        "mcap/conformance/TenMessages/TenMessages.mcap",
+        "mcap/conformance/TenMessages/TenMessages-ch-chx-mx-pad.mcap",
+    ],
+)
+def test_payloads_equal_the_peer(name: str) -> None:
+    path = CONFORMANCE / name
+    ours = [(m.topic, m.log_time_ns, bytes(m.data)) for m in McapFileReader(path).messages()]
+    assert ours == _peer_messages(path)
+
+
+@needs_corpus
+def test_definitions_from_ros2_schemas() -> None:
+    reader = McapFileReader(CONFORMANCE / "mcap/evo/nav2_turtlebot.mcap")
+    odom = next(t for t in reader.topics() if t.msgtype == "nav_msgs/msg/Odometry")
+    assert odom.definition_format == "msg"
+    assert odom.definition is not None and "geometry_msgs/PoseWithCovariance pose" in odom.definition
+
+
+# -- generated files --------------------------------------------------------------------------
+
+
+def _write(
+    path: Path,
+    messages: list[tuple[int, int, bytes]],
+    *,
+    compression: CompressionType = CompressionType.ZSTD,
+    chunked: bool = True,
+    indexed: bool = True,
+    chunk_size: int = 1024,
+    n_channels: int = 3,
+    schemaless: bool = False,
+) -> list[tuple[str, int, bytes]]:
+    """Write ``(channel index, log_time, data)`` messages; return ``(topic, time, data)`` in file order."""
+    with path.open("wb") as f:
+        w = Writer(
+            f,
+            chunk_size=chunk_size,
+            compression=compression,
+            use_chunking=chunked,
+            index_types=IndexType.ALL if indexed else IndexType.NONE,
+            repeat_channels=indexed,
+            repeat_schemas=indexed,
+            use_statistics=indexed,
+            use_summary_offsets=indexed,
+        )
+        w.start(profile="ros2", library="test")
+        schema = 0 if schemaless else w.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        ids = [w.register_channel(f"/t{i}", "cdr", schema) for i in range(n_channels)]
+        for i, (ch, t, data) in enumerate(messages):
+            w.add_message(ids[ch], log_time=t, data=data, publish_time=t, sequence=i)
+        w.finish()
+    return [(f"/t{ch}", t, data) for ch, t, data in messages]
+
+
+def _random_messages(
+    rng: np.random.Generator, n: int, *, ordered: bool = True
+) -> list[tuple[int, int, bytes]]:
+    times = np.sort(rng.integers(0, 50, n)) if ordered else rng.integers(0, 50, n)
+    return [(int(rng.integers(0, 3)), int(t), rng.bytes(int(rng.integers(0, 300)))) for t in times]
+
+
+def _by_time(written: list[tuple[str, int, bytes]]) -> list[tuple[str, int, bytes]]:
+    return sorted(written, key=lambda m: m[1])  # stable: ties keep file order
+
+
+def _read(path: Path, topics: list[str] | None = None) -> list[tuple[str, int, bytes]]:
+    return [(m.topic, m.log_time_ns, bytes(m.data)) for m in McapFileReader(path).messages(topics)]
+
+
+@pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.LZ4, CompressionType.ZSTD])
+@pytest.mark.parametrize(("chunked", "indexed"), [(True, True), (True, False), (False, True), (False, False)])
+def test_round_trip(tmp_path: Path, compression: CompressionType, chunked: bool, indexed: bool) -> None:
+    rng = np.random.default_rng(7)
+    written = _write(
+        tmp_path / "a.mcap",
+        _random_messages(rng, 120),
+        compression=compression,
+        chunked=chunked,
+        indexed=indexed,
+    )
+    reader = McapFileReader(tmp_path / "a.mcap")
+    assert reader.profile == "ros2" and reader.version == "0"
+    assert _read(tmp_path / "a.mcap") == written
+    counts = {t.name: t.count for t in reader.topics()}
+    assert counts == {f"/t{i}": sum(1 for m in written if m[0] == f"/t{i}") for i in range(3)}
+    assert reader.time_range() == (written[0][1], written[-1][1])
+    assert _read(tmp_path / "a.mcap", ["/t1"]) == [m for m in written if m[0] == "/t1"]
+    assert not reader.truncated and not reader.warnings
+
+
+@pytest.mark.parametrize(("chunked", "indexed"), [(True, True), (True, False), (False, False)])
+def test_out_of_order_files_come_out_in_log_time_order(tmp_path: Path, chunked: bool, indexed: bool) -> None:
+    rng = np.random.default_rng(11)
+    written = _write(
+        tmp_path / "b.mcap",
+        _random_messages(rng, 200, ordered=False),
+        chunked=chunked,
+        indexed=indexed,
+        chunk_size=512,
+    )
+    assert _read(tmp_path / "b.mcap") == _by_time(written)
+    assert _read(tmp_path / "b.mcap", ["/t2", "/t0"]) == [m for m in _by_time(written) if m[0] != "/t1"]
+
+
+def test_schemaless_channels_and_merged_channels(tmp_path: Path) -> None:
+    path = tmp_path / "c.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("pkg/msg/T", "ros2msg", b"int32 x")
+        a = w.register_channel("/same", "cdr", schema)
+        b = w.register_channel("/same", "cdr", schema)
+        c = w.register_channel("/raw", "json", 0)
+        for i, ch in enumerate([a, b, c, a]):
+            w.add_message(ch, log_time=i, data=b"{}", publish_time=i)
+        w.finish()
+    topics = {t.name: t for t in McapFileReader(path).topics()}
+    assert topics["/same"].count == 3 and topics["/same"].definition == "int32 x"
+    assert topics["/same"].definition_format == "msg"
+    assert (topics["/raw"].msgtype, topics["/raw"].definition, topics["/raw"].count) == ("", None, 1)
+
+
+def test_large_payloads_are_views_small_ones_copies(tmp_path: Path) -> None:
+    big = os.urandom(VIEW_MIN_BYTES + 10)
+    written = _write(
+        tmp_path / "d.mcap",
+        [(0, 1, big), (1, 2, b"small")],
+        compression=CompressionType.NONE,
+        chunk_size=1 << 20,
+    )
+    got = list(McapFileReader(tmp_path / "d.mcap").messages())
+    assert isinstance(got[0].data, memoryview) and isinstance(got[1].data, bytes)
+    assert [bytes(m.data) for m in got] == [m[2] for m in written]
+
+
+def test_two_streams_side_by_side(tmp_path: Path) -> None:
+    written = _write(tmp_path / "e.mcap", _random_messages(np.random.default_rng(3), 60))
+    reader = McapFileReader(tmp_path / "e.mcap")
+    a, b = reader.messages(["/t0"]), reader.messages(["/t1"])
+    got_a, got_b = [], []
+    for x, y in zip(a, b, strict=False):
+        got_a.append(x.log_time_ns)
+        got_b.append(y.log_time_ns)
+    got_a += [m.log_time_ns for m in a]
+    got_b += [m.log_time_ns for m in b]
+    assert got_a == [m[1] for m in written if m[0] == "/t0"]
+    assert got_b == [m[1] for m in written if m[0] == "/t1"]
+
+
+# -- bad input ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("content", "text"),
+    [(b"", "empty"), (os.urandom(4000), "magic"), (b"\x89MCAP0\n" + b"\x01" * 100, "line-ending")],
+)
+def test_unreadable_files_are_one_line_errors(tmp_path: Path, content: bytes, text: str) -> None:
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(LogFormatError) as info:
+        McapFileReader(path)
+    assert text in str(info.value) and "\n" not in str(info.value) and str(path) in str(info.value)
+
+
+def test_truncated_file_reads_up_to_the_damage(tmp_path: Path) -> None:
+    written = _write(tmp_path / "f.mcap", _random_messages(np.random.default_rng(5), 200), chunk_size=2048)
+    data = (tmp_path / "f.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    reader = McapFileReader(cut)
+    topics = reader.topics()
+    assert reader.truncated and "damaged" in reader.warnings[0]
+    got = _read(cut)
+    assert 0 < len(got) < len(written) and got == written[: len(got)]
+    assert sum(t.count for t in topics) == len(got)
+
+
+def test_corrupt_chunk_stops_the_stream(tmp_path: Path) -> None:
+    written = _write(tmp_path / "g.mcap", _random_messages(np.random.default_rng(9), 200), chunk_size=2048)
+    data = bytearray((tmp_path / "g.mcap").read_bytes())
+    with (tmp_path / "g.mcap").open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    second = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)[1]
+    data[second.chunk_start_offset + 80] ^= 0xFF  # inside the compressed records
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    reader = McapFileReader(bad, validate_crcs=True)
+    got = [(m.topic, m.log_time_ns, bytes(m.data)) for m in reader.messages()]
+    assert reader.truncated
+    assert got == written[: len(got)] and len(got) < len(written)
+    assert sum(t.count for t in reader.topics()) == len(got)  # re-counted after the damage
+    # Without CRC checks (the default, for speed) a flipped payload byte stored raw by zstd
+    # goes unnoticed, as with the peer; the stream must still be complete and in order.
+    default = [(m.topic, m.log_time_ns) for m in McapFileReader(bad).messages()]
+    assert default == [(m[0], m[1]) for m in written]
+
+
+def test_crc_is_checked_on_uncompressed_chunks_when_asked(tmp_path: Path) -> None:
+    _write(tmp_path / "h.mcap", [(0, 1, b"abcdefgh" * 8)], compression=CompressionType.NONE)
+    data = bytearray((tmp_path / "h.mcap").read_bytes())
+    at = data.index(b"abcdefgh")
+    data[at] ^= 1
+    (tmp_path / "h.mcap").write_bytes(bytes(data))
+    assert len(list(McapFileReader(tmp_path / "h.mcap").messages())) == 1  # not checked by default
+    strict = McapFileReader(tmp_path / "h.mcap", validate_crcs=True)
+    assert list(strict.messages()) == [] and strict.truncated
+
+
+# -- property: damage never escapes as anything but PvreplayError ------------------------------
+
+
+def _small_file(
+    tmp_path_factory: pytest.TempPathFactory, compression: CompressionType, chunked: bool
+) -> bytes:
+    path = tmp_path_factory.mktemp("prop") / "p.mcap"
+    _write(
+        path,
+        _random_messages(np.random.default_rng(1), 30),
+        compression=compression,
+        chunked=chunked,
+        chunk_size=400,
+    )
+    return path.read_bytes()
+
+
+@pytest.fixture(scope="module")
+def small_files(tmp_path_factory: pytest.TempPathFactory) -> list[bytes]:
+    return [
+        _small_file(tmp_path_factory, CompressionType.ZSTD, True),
+        _small_file(tmp_path_factory, CompressionType.LZ4, True),
+        _small_file(tmp_path_factory, CompressionType.NONE, False),
+    ]
+
+
+def _exercise(path: Path) -> None:
+    try:
+        reader = McapFileReader(path)
+        reader.topics()
+        for _ in reader.messages():
+            pass
+        reader.time_range()
+        for _ in reader.messages(["/t1"]):
+            pass
+    except PvreplayError as exc:
+        assert "\n" not in str(exc)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    which=st.integers(0, 2),
+    cut=st.floats(0, 1),
+    flips=st.lists(st.tuples(st.floats(0, 1), st.integers(1, 255)), max_size=4),
+)
+def test_damage_raises_only_pvreplay_errors(
+    tmp_path: Path, small_files: list[bytes], which: int, cut: float, flips: list[tuple[float, int]]
+) -> None:
+    data = bytearray(small_files[which])
+    for where, mask in flips:
+        data[min(int(where * len(data)), len(data) - 1)] ^= mask
+    data = data[: int(cut * len(data)) or len(data)]
+    path = tmp_path / "damaged.mcap"
+    path.write_bytes(bytes(data))
+    _exercise(path)
