@@ -24,14 +24,16 @@ ODOM = "/dji_sdk/odometry"
 SUFFIX = {"ros1": ".bag", "ros2": "", "ros2-mcap": "", "mcap": ".mcap"}
 
 
-def write_small_log(path: Path, fmt: str, frames: int = 6, *, compressed: bool = False) -> Path:
+def write_small_log(
+    path: Path, fmt: str, frames: int = 6, *, compressed: bool = False, size: tuple[int, int] = (24, 32)
+) -> Path:
     """A tiny RGB-D flight with odometry, in ``fmt``."""
     rng = np.random.default_rng(1)
     with open_writer(path, fmt, overwrite=True) as writer:
         for i in range(frames):
             t = 1_000_000_000 + i * 33_000_000
-            color = rng.integers(0, 255, size=(24, 32, 3), dtype=np.uint8)
-            depth = rng.integers(400, 5000, size=(24, 32), dtype=np.uint16)
+            color = rng.integers(0, 255, size=(*size, 3), dtype=np.uint8)
+            depth = rng.integers(400, 5000, size=size, dtype=np.uint16)
             writer.add_color(COLOR, t, color, compressed="jpeg" if compressed else None)
             writer.add_depth(DEPTH, t, depth, compressed=compressed)
             writer.add_odometry(ODOM, t, position=(i, 0, 3), yaw=0.1, linear=(1, 0, 0), angular=(0, 0, 0))
@@ -100,7 +102,8 @@ def test_info_json_on_generated_logs(tmp_path: Path, fmt: str) -> None:
 
 @pytest.mark.parametrize("fmt", ["ros1", "mcap"])
 def test_truncated_log_is_read_up_to_the_damage(tmp_path: Path, fmt: str) -> None:
-    log = write_small_log(tmp_path / f"flight{SUFFIX[fmt]}", fmt, frames=40)
+    # images large enough that the log spans several chunks, so a cut keeps some of them
+    log = write_small_log(tmp_path / f"flight{SUFFIX[fmt]}", fmt, frames=40, size=(240, 320))
     data = log.read_bytes()
     cut = tmp_path / f"cut{SUFFIX[fmt]}"
     cut.write_bytes(data[: int(len(data) * 0.6)])

@@ -95,32 +95,67 @@ def make_probe(reader: LogReader) -> Any:
     return probe
 
 
+def scan_topics(reader: LogReader) -> dict[str, tuple[int, int, int]]:
+    """One pass over every message: per topic (count, first, last log time).
+
+    Reading through the whole log is what finds damage that an intact index hides (a
+    corrupt chunk in the middle), so ``truncated`` is reliable after it.
+    """
+    seen: dict[str, list[int]] = {}
+    for msg in reader.messages():
+        t = msg.log_time_ns
+        row = seen.get(msg.topic)
+        if row is None:
+            seen[msg.topic] = [1, t, t]
+        else:
+            row[0] += 1
+            row[1] = min(row[1], t)
+            row[2] = max(row[2], t)
+    return {name: (c, a, b) for name, (c, a, b) in seen.items()}
+
+
 def summarise_topics(
-    topics: list[TopicInfo], start_ns: int | None, end_ns: int | None
+    topics: list[TopicInfo], scanned: dict[str, tuple[int, int, int]], truncated: bool
 ) -> tuple[TopicSummary, ...]:
-    """Merge connections sharing (topic, type, encoding) and give each an average rate."""
+    """Merge connections sharing (topic, type, encoding); rate = (count - 1) / own time span.
+
+    Counts are the storage's; after damage they are what could be read.
+    """
     merged: dict[tuple[str, str, str], int] = {}
     for t in topics:
         key = (t.name, t.msgtype, t.encoding)
         merged[key] = merged.get(key, 0) + t.count
-    span = None if start_ns is None or end_ns is None or end_ns <= start_ns else (end_ns - start_ns) / 1e9
-    return tuple(
-        TopicSummary(name, msgtype, enc, count, round((count - 1) / span, 3) if span and count > 1 else None)
-        for (name, msgtype, enc), count in sorted(merged.items())
-    )
+    per_name: dict[str, int] = {}
+    for name, _, _ in merged:
+        per_name[name] = per_name.get(name, 0) + 1
+    rows = []
+    for (name, msgtype, enc), count in sorted(merged.items()):
+        n, first, last = scanned.get(name, (0, 0, 0))
+        if truncated and per_name[name] == 1:
+            count = n
+        span = (last - first) / 1e9
+        rate = round((n - 1) / span, 3) if n > 1 and span > 0 else None
+        rows.append(TopicSummary(name, msgtype, enc, count, rate))
+    return tuple(rows)
 
 
 def inspect_log(path: str | Path, overrides: Mapping[str, str | None] | None = None) -> LogInfo:
-    """Open ``path``, list its topics and choose the pipeline's topics, without decoding images."""
+    """Open ``path``, read it through once, and choose the pipeline's topics."""
     with open_log(path) as reader:
         topics = reader.topics()
-        start_ns, end_ns = reader.time_range()
+        scanned = scan_topics(reader)
+        if scanned:
+            start_ns = min(first for _, first, _ in scanned.values())
+            end_ns = max(last for _, _, last in scanned.values())
+        else:
+            start_ns = end_ns = None
         probe = (
             make_probe(reader)
             if any(base_type(t.msgtype).startswith("sensor_msgs/") for t in topics)
             else None
         )
         selection = select_topics(topics, overrides=dict(overrides or {}), probe=probe, path=str(path))
+        summaries = summarise_topics(topics, scanned, reader.truncated)
         return LogInfo(
             path=str(path),
             format=reader.format,
@@ -128,9 +163,9 @@ def inspect_log(path: str | Path, overrides: Mapping[str, str | None] | None = N
             version=reader.version,
             start_ns=start_ns,
             end_ns=end_ns,
-            message_count=sum(t.count for t in topics),
+            message_count=sum(t.count for t in summaries),
             truncated=reader.truncated,
-            topics=summarise_topics(topics, start_ns, end_ns),
+            topics=summaries,
             selection=selection,
             warnings=tuple(reader.warnings),
         )

@@ -1,0 +1,733 @@
+"""Decoding ROS messages into pvreplay's frozen records (images, odometry, commands, intrinsics).
+
+Images dominate the cost of a replay, so ``sensor_msgs/Image`` and ``CompressedImage`` with
+the standard definition are parsed here straight from the serialized bytes (ROS 1 or CDR)
+and the pixels are returned as ``numpy`` views of the message buffer, without copying.
+Such views are read-only whenever the reader handed out ``bytes``; callers that want to
+draw into an image must copy it first. Everything else, and images whose definition in
+the log is not the standard one, goes through the generic rosbags type store
+(``io.rosbags_types``), which decodes custom types from the log's own definitions.
+
+Every per-message defect raises ``DecodeError`` (one line: topic, type, why): the
+synchroniser turns it into a frame status. ``MessageDefinitionError`` and
+``UnsupportedEncodingError`` mean the topic cannot be used at all and are fatal.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import struct
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from pvreplay.errors import ConfigError, DecodeError, MessageDefinitionError, UnsupportedEncodingError
+from pvreplay.io.rosbags_types import TypeStore, build_typestore, normalize_msgtype
+from pvreplay.records import (
+    CameraIntrinsics,
+    ColorImage,
+    DepthImage,
+    Odometry,
+    RawMessage,
+    TopicInfo,
+    TwistCommand,
+)
+
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED = "sensor_msgs/msg/CompressedImage"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+ODOMETRY = "nav_msgs/msg/Odometry"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+TWIST = "geometry_msgs/msg/Twist"
+HEADER = "std_msgs/msg/Header"
+
+#: ROS 1 md5sums of the standard definitions, trusted by the fast parsers.
+STANDARD_MD5 = {IMAGE: "060021388200f6f0f447d0fcd9c64743", COMPRESSED: "8f7a12909da2c9d3332d540a0977563f"}
+
+#: Image encodings decoded as color (lower case) -> channels in the message.
+COLOR_ENCODINGS: dict[str, int] = {
+    "bgr8": 3,
+    "8uc3": 3,
+    "rgb8": 3,
+    "bgra8": 4,
+    "rgba8": 4,
+    "mono8": 1,
+    "8uc1": 1,
+}
+#: Image encodings decoded as depth: encoding -> numpy dtype (little-endian spelling).
+DEPTH_ENCODINGS: dict[str, str] = {"16uc1": "<u2", "mono16": "<u2", "32fc1": "<f4"}
+
+#: Message types accepted for each role of ``check``.
+KIND_TYPES: dict[str, tuple[str, ...]] = {
+    "color": (IMAGE, COMPRESSED),
+    "depth": (IMAGE, COMPRESSED),
+    "odom": (ODOMETRY,),
+    "cmd": (TWIST_STAMPED, TWIST),
+    "camera_info": (CAMERA_INFO,),
+}
+#: Fields the decoders read, checked against the log's definition by ``check``.
+_REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {
+    IMAGE: ("header", "height", "width", "encoding", "is_bigendian", "step", "data"),
+    COMPRESSED: ("header", "format", "data"),
+    CAMERA_INFO: ("header", "height", "width", "distortion_model", "d", "k"),
+    ODOMETRY: ("header", "child_frame_id", "pose", "twist"),
+    TWIST_STAMPED: ("header", "twist"),
+    TWIST: ("linear", "angular"),
+}
+
+DJI_ODOMETRY_TOPIC = "/dji_sdk/odometry"
+TWIST_FRAMES = ("auto", "world", "body")
+
+_JPEG_MAGIC = b"\xff\xd8\xff"
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+_COMPRESSED_DEPTH_HEADER = 12  # int32 format enum + float32 depthQuantA + float32 depthQuantB
+_LITTLE = sys.byteorder == "little"
+
+_U32x2 = struct.Struct("<II")
+_U32x3 = struct.Struct("<III")
+_ROS1_TAIL = struct.Struct("<BII")  # is_bigendian, step, data length (no alignment in ROS 1)
+_CDR = {
+    True: (struct.Struct("<iII"), struct.Struct("<III"), struct.Struct("<II"), struct.Struct("<I")),
+    False: (struct.Struct(">iII"), struct.Struct(">III"), struct.Struct(">II"), struct.Struct(">I")),
+}
+_CDR_STAMP = {True: struct.Struct("<iI"), False: struct.Struct(">iI")}
+_DEPTH_PARAMS = struct.Struct("<iff")
+
+
+class _ImageFields(NamedTuple):
+    """The parts of a ``sensor_msgs/Image`` the decoders need; ``data`` may be a view."""
+
+    sec: int
+    nsec: int
+    frame_id: str
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: int
+    step: int
+    data: Any
+
+
+class _CompressedFields(NamedTuple):
+    """The parts of a ``sensor_msgs/CompressedImage`` the decoders need."""
+
+    sec: int
+    nsec: int
+    frame_id: str
+    format: str
+    data: Any
+
+
+# -- fast parsers of the standard image definitions ---------------------------------------
+
+
+def _text(buf: memoryview, start: int, length: int) -> str:
+    return str(buf[start : start + length], "utf-8", "replace")
+
+
+def _payload(buf: memoryview, pos: int, length: int) -> memoryview:
+    data = buf[pos : pos + length]
+    if len(data) != length:
+        raise DecodeError(f"message truncated: its data declares {length} bytes, {len(data)} present")
+    return data
+
+
+def _parse_image_ros1(buf: memoryview) -> _ImageFields:
+    """ROS 1 layout: seq, stamp, frame_id, height, width, encoding, is_bigendian, step, data."""
+    sec, nsec, n = _U32x3.unpack_from(buf, 4)
+    frame_id = _text(buf, 16, n)
+    pos = 16 + n
+    height, width, n = _U32x3.unpack_from(buf, pos)
+    encoding = _text(buf, pos + 12, n)
+    pos += 12 + n
+    big, step, n = _ROS1_TAIL.unpack_from(buf, pos)
+    data = _payload(buf, pos + 9, n)
+    return _ImageFields(sec, nsec, frame_id, height, width, encoding, big, step, data)
+
+
+def _cdr_body(buf: memoryview) -> tuple[memoryview, bool]:
+    """The CDR body after the 4-byte encapsulation header, and whether it is little-endian."""
+    if len(buf) < 4 or buf[0] != 0 or buf[1] > 1:
+        raise DecodeError("invalid or unsupported CDR encapsulation header")
+    return buf[4:], buf[1] == 1
+
+
+def _parse_image_cdr(buf: memoryview) -> _ImageFields:
+    """CDR layout: fields aligned to their size, relative to the byte after the encapsulation."""
+    body, little = _cdr_body(buf)
+    s_stamp, s_three, s_two, _ = _CDR[little]
+    sec, nsec, n = s_stamp.unpack_from(body, 0)
+    frame_id = _text(body, 12, max(n - 1, 0))
+    pos = (12 + n + 3) & ~3
+    height, width, n = s_three.unpack_from(body, pos)
+    encoding = _text(body, pos + 12, max(n - 1, 0))
+    pos += 12 + n
+    big = body[pos]
+    pos = (pos + 1 + 3) & ~3
+    step, n = s_two.unpack_from(body, pos)
+    data = _payload(body, pos + 8, n)
+    return _ImageFields(sec, nsec, frame_id, height, width, encoding, big, step, data)
+
+
+def _parse_compressed_ros1(buf: memoryview) -> _CompressedFields:
+    sec, nsec, n = _U32x3.unpack_from(buf, 4)
+    frame_id = _text(buf, 16, n)
+    pos = 16 + n
+    (n,) = struct.unpack_from("<I", buf, pos)
+    fmt = _text(buf, pos + 4, n)
+    pos += 4 + n
+    (n,) = struct.unpack_from("<I", buf, pos)
+    return _CompressedFields(sec, nsec, frame_id, fmt, _payload(buf, pos + 4, n))
+
+
+def _parse_compressed_cdr(buf: memoryview) -> _CompressedFields:
+    body, little = _cdr_body(buf)
+    s_stamp, _, _, s_one = _CDR[little]
+    sec, nsec, n = s_stamp.unpack_from(body, 0)
+    frame_id = _text(body, 12, max(n - 1, 0))
+    pos = (12 + n + 3) & ~3
+    (n,) = s_one.unpack_from(body, pos)
+    fmt = _text(body, pos + 4, max(n - 1, 0))
+    pos = (pos + 4 + n + 3) & ~3
+    (n,) = s_one.unpack_from(body, pos)
+    return _CompressedFields(sec, nsec, frame_id, fmt, _payload(body, pos + 4, n))
+
+
+# -- pixel layouts -------------------------------------------------------------------------
+
+
+_DTYPES: dict[tuple[str, bool], np.dtype] = {}
+
+
+def _dtype(code: str, big: bool) -> np.dtype:
+    """The numpy dtype of a pixel channel in the message's byte order (cached: this is hot)."""
+    dt = _DTYPES.get((code, big))
+    if dt is None:
+        dt = np.dtype(code)
+        if dt.itemsize > 1:
+            dt = dt.newbyteorder(">" if big else "<")
+        _DTYPES[(code, big)] = dt
+    return dt
+
+
+def _pixels(img: _ImageFields, code: str, channels: int) -> np.ndarray:
+    """A (H, W[, C]) view of the pixel bytes honouring ``step`` padding and ``is_bigendian``.
+
+    The view shares memory with the message (read-only when the message is ``bytes``);
+    a copy is made only to swap byte order or to align multi-byte pixels.
+    """
+    dt = _dtype(code, bool(img.is_bigendian))
+    bpp = dt.itemsize * channels
+    h, w, step = img.height, img.width, img.step
+    if h == 0 or w == 0:
+        raise DecodeError(f"empty image ({w}x{h})")
+    if step < w * bpp:
+        raise DecodeError(f"step {step} is smaller than width {w} x {bpp} bytes per pixel")
+    size = len(img.data) if not isinstance(img.data, np.ndarray) else img.data.nbytes
+    if size < h * step:
+        raise DecodeError(f"image data is {size} bytes, shorter than height*step = {h}*{step} = {h * step}")
+    shape = (h, w, channels) if channels > 1 else (h, w)
+    if step == w * bpp:
+        arr = np.ndarray(shape, dtype=dt, buffer=img.data)
+    else:
+        strides = (step, bpp, dt.itemsize) if channels > 1 else (step, bpp)
+        arr = np.ndarray(shape, dtype=dt, buffer=img.data, strides=strides)
+    if dt.itemsize == 1:
+        return arr
+    if not dt.isnative:
+        return arr.astype(dt.newbyteorder("="))
+    if not arr.flags.aligned:
+        return arr.copy()
+    return arr
+
+
+@functools.cache
+def _cv2() -> Any:
+    """OpenCV, imported on first use so that importing this module stays light."""
+    import cv2
+
+    return cv2
+
+
+@functools.cache
+def _to_bgr() -> dict[str, int]:
+    cv2 = _cv2()
+    return {
+        "rgb8": cv2.COLOR_RGB2BGR,
+        "bgra8": cv2.COLOR_BGRA2BGR,
+        "rgba8": cv2.COLOR_RGBA2BGR,
+        "mono8": cv2.COLOR_GRAY2BGR,
+        "8uc1": cv2.COLOR_GRAY2BGR,
+    }
+
+
+def _color_from_image(img: _ImageFields, topic: str) -> np.ndarray:
+    enc = img.encoding
+    channels = COLOR_ENCODINGS.get(enc)
+    if channels is None:
+        enc = enc.lower()
+        channels = COLOR_ENCODINGS.get(enc)
+    if channels is None:
+        raise UnsupportedEncodingError(
+            f"topic {topic}: image encoding {img.encoding!r} is not supported for color; "
+            f"supported: {', '.join(COLOR_ENCODINGS)} and CompressedImage jpeg/png"
+        )
+    arr = _pixels(img, "u1", channels)
+    if enc in ("bgr8", "8uc3"):
+        return arr
+    return _cv2().cvtColor(arr, _to_bgr()[enc])
+
+
+def metres_to_mm(depth_m: np.ndarray) -> np.ndarray:
+    """Float metres -> uint16 millimetres; NaN, inf, negative and zero give 0 (no measurement)."""
+    m = np.asarray(depth_m, dtype=np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        mm = np.rint(m * 1000.0)
+        mm[~np.isfinite(mm) | (mm < 0)] = 0
+    return np.minimum(mm, 65535).astype(np.uint16)
+
+
+def _depth_from_image(img: _ImageFields, topic: str) -> np.ndarray:
+    enc = img.encoding.lower()
+    dtype = DEPTH_ENCODINGS.get(enc)
+    if dtype is None:
+        raise UnsupportedEncodingError(
+            f"topic {topic}: image encoding {img.encoding!r} is not supported for depth; "
+            f"supported: 16UC1, mono16, 32FC1 and CompressedImage compressedDepth png"
+        )
+    arr = _pixels(img, dtype, 1)
+    if enc == "32fc1":
+        return metres_to_mm(arr)
+    return arr
+
+
+def _sniff(data: Any) -> str | None:
+    head = bytes(data[:8])
+    if head.startswith(_JPEG_MAGIC):
+        return "jpeg"
+    if head == _PNG_MAGIC:
+        return "png"
+    return None
+
+
+def _imdecode(data: Any, flags: int) -> np.ndarray:
+    cv2 = _cv2()
+    try:
+        img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
+    except cv2.error as exc:
+        raise DecodeError(f"compressed image payload could not be decoded: {exc}") from None
+    if img is None:
+        raise DecodeError("compressed image payload could not be decoded")
+    return img
+
+
+def _color_from_compressed(msg: _CompressedFields, topic: str) -> tuple[np.ndarray, str]:
+    kind = _sniff(msg.data)
+    if kind is None:
+        fmt = msg.format.lower()
+        if "compresseddepth" in fmt or not any(k in fmt for k in ("jpeg", "jpg", "png")):
+            raise UnsupportedEncodingError(
+                f"topic {topic}: compressed format {msg.format!r} is not supported for color; "
+                "supported: jpeg, png"
+            )
+        raise DecodeError(f"compressed payload ({msg.format!r}) has no JPEG or PNG signature")
+    return _imdecode(msg.data, _cv2().IMREAD_COLOR), kind
+
+
+def _depth_from_compressed(msg: _CompressedFields, topic: str) -> tuple[np.ndarray, str]:
+    """Decode ``compressedDepth`` (image_transport_plugins' convention) or a plain 16-bit PNG.
+
+    The 12-byte ConfigHeader's format enum differs between ROS distributions, so the PNG
+    payload is found by its signature and 32FC1 is recognised by the format string.
+    """
+    fmt = msg.format.lower()
+    data = msg.data
+    quant: tuple[float, float] | None = None
+    if bytes(data[_COMPRESSED_DEPTH_HEADER : _COMPRESSED_DEPTH_HEADER + 8]) == _PNG_MAGIC:
+        _, qa, qb = _DEPTH_PARAMS.unpack_from(bytes(data[:_COMPRESSED_DEPTH_HEADER]))
+        quant = (qa, qb)
+        payload = data[_COMPRESSED_DEPTH_HEADER:]
+    elif bytes(data[:8]) == _PNG_MAGIC:
+        payload = data
+    elif "rvl" in fmt or ("compresseddepth" not in fmt and "png" not in fmt):
+        raise UnsupportedEncodingError(
+            f"topic {topic}: compressed format {msg.format!r} is not supported for depth; "
+            "supported: compressedDepth png (16UC1, 32FC1) and 16-bit png"
+        )
+    else:
+        raise DecodeError(f"compressedDepth payload ({msg.format!r}) has no PNG signature")
+    img = _imdecode(payload, _cv2().IMREAD_UNCHANGED)
+    if img.ndim != 2 or img.dtype != np.uint16:
+        raise DecodeError(f"depth PNG is {img.dtype} with shape {img.shape}, expected one 16-bit channel")
+    if fmt.split(";")[0].strip() == "32fc1":
+        if quant is None:
+            raise DecodeError("32FC1 compressedDepth without its 12-byte quantisation header")
+        qa, qb = np.float32(quant[0]), np.float32(quant[1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            depth_m = qa / (img.astype(np.float32) - qb)
+        depth_m[img == 0] = np.nan
+        return metres_to_mm(depth_m), "compressedDepth 32FC1"
+    return img, "compressedDepth 16UC1"
+
+
+def _yaw(x: float, y: float, z: float, w: float) -> float:
+    """Yaw of a quaternion in the ZYX (yaw-pitch-roll) convention."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _stamp(sec: int, nsec: int, record_ns: int) -> int:
+    t = sec * 1_000_000_000 + nsec
+    return t if t != 0 else record_ns
+
+
+class MessageDecoder:
+    """Decodes a log's messages into pvreplay records, using the log's own type definitions.
+
+    Args:
+        topics: the reader's topic list (definitions and md5sums decide the decode path).
+        path: the log, named in fatal errors.
+        odom_twist_frame: ``auto`` (world-frame linear twist on ``/dji_sdk/odometry``, body
+            elsewhere, per REP 105), ``world`` or ``body``.
+    """
+
+    def __init__(
+        self, topics: Sequence[TopicInfo], *, path: str | Path | None = None, odom_twist_frame: str = "auto"
+    ) -> None:
+        if odom_twist_frame not in TWIST_FRAMES:
+            raise ConfigError(
+                f"odom_twist_frame must be one of {', '.join(TWIST_FRAMES)}, not {odom_twist_frame!r}"
+            )
+        self.topics = {t.name: t for t in topics}
+        self.path = None if path is None else str(path)
+        self.odom_twist_frame = odom_twist_frame
+        self.types: TypeStore = build_typestore(list(topics))
+        self._fast: dict[tuple[str, str, str], bool] = {}
+        self._header: dict[tuple[str, str], str] = {}
+        self._names: dict[str, str] = {}
+
+    # -- helpers --------------------------------------------------------------------------
+
+    def _type(self, msgtype: str) -> str:
+        name = self._names.get(msgtype)
+        if name is None:
+            name = self._names[msgtype] = normalize_msgtype(msgtype)
+        return name
+
+    def _is_fast(self, raw: RawMessage, typename: str) -> bool:
+        """True when the hand-written parser may read this topic (standard definition)."""
+        key = (raw.topic, typename, raw.encoding)
+        fast = self._fast.get(key)
+        if fast is None:
+            topic = self.topics.get(raw.topic)
+            md5 = topic.md5sum if topic is not None and topic.encoding == "ros1" else None
+            if raw.encoding not in ("ros1", "cdr"):
+                fast = False
+            elif md5:
+                fast = md5 == STANDARD_MD5.get(typename)
+            else:
+                fast = self.types.matches_default(typename, raw.encoding)
+            self._fast[key] = fast
+        return fast
+
+    def _fail(self, raw: RawMessage, why: object) -> DecodeError:
+        text = " ".join(str(why).split()) or type(why).__name__
+        prefix = f"{raw.topic}: {raw.msgtype}: "
+        return DecodeError(text if text.startswith(prefix) else prefix + text)
+
+    def _expect(self, raw: RawMessage, typenames: tuple[str, ...], kind: str) -> str:
+        typename = self._type(raw.msgtype)
+        if typename not in typenames:
+            raise MessageDefinitionError(
+                f"topic {raw.topic} has type {raw.msgtype}, which cannot be decoded as {kind} "
+                f"(expected {' or '.join(typenames)})",
+                path=self.path,
+            )
+        return typename
+
+    def _generic(self, raw: RawMessage) -> Any:
+        try:
+            return self.types.deserialize(raw)
+        except MessageDefinitionError as exc:
+            raise MessageDefinitionError(exc.message, path=self.path) from None
+
+    def image_fields(self, raw: RawMessage) -> _ImageFields:
+        """Header and pixel fields of a ``sensor_msgs/Image`` (fast path when standard)."""
+        if self._is_fast(raw, IMAGE):
+            buf = memoryview(raw.data)
+            try:
+                return _parse_image_ros1(buf) if raw.encoding == "ros1" else _parse_image_cdr(buf)
+            except DecodeError as exc:
+                raise self._fail(raw, exc) from None
+            except (struct.error, IndexError, ValueError) as exc:
+                raise self._fail(raw, f"message truncated or corrupt: {exc}") from None
+        msg = self._generic(raw)
+        stamp = msg.header.stamp
+        return _ImageFields(
+            stamp.sec,
+            stamp.nanosec,
+            msg.header.frame_id,
+            msg.height,
+            msg.width,
+            msg.encoding,
+            msg.is_bigendian,
+            msg.step,
+            msg.data,
+        )
+
+    def compressed_fields(self, raw: RawMessage) -> _CompressedFields:
+        """Header, format and payload of a ``sensor_msgs/CompressedImage``."""
+        if self._is_fast(raw, COMPRESSED):
+            buf = memoryview(raw.data)
+            try:
+                return _parse_compressed_ros1(buf) if raw.encoding == "ros1" else _parse_compressed_cdr(buf)
+            except DecodeError as exc:
+                raise self._fail(raw, exc) from None
+            except (struct.error, IndexError, ValueError) as exc:
+                raise self._fail(raw, f"message truncated or corrupt: {exc}") from None
+        msg = self._generic(raw)
+        stamp = msg.header.stamp
+        return _CompressedFields(stamp.sec, stamp.nanosec, msg.header.frame_id, msg.format, msg.data)
+
+    # -- public decoders ------------------------------------------------------------------
+
+    def image_encoding(self, raw: RawMessage) -> str | None:
+        """The ``encoding`` of an Image or ``format`` of a CompressedImage; None for other types."""
+        typename = self._type(raw.msgtype)
+        if typename == IMAGE:
+            return self.image_fields(raw).encoding
+        if typename == COMPRESSED:
+            return self.compressed_fields(raw).format
+        return None
+
+    def color(self, raw: RawMessage) -> ColorImage:
+        """BGR uint8 HxWx3; a view of the message for ``bgr8`` (read-only when ``data`` is bytes).
+
+        Raises:
+            DecodeError: corrupt or short data.
+            UnsupportedEncodingError: an encoding outside ``COLOR_ENCODINGS`` / jpeg / png.
+        """
+        typename = self._expect(raw, KIND_TYPES["color"], "color")
+        try:
+            if typename == IMAGE:
+                img = self.image_fields(raw)
+                pixels, enc = _color_from_image(img, raw.topic), img.encoding
+                sec, nsec, frame_id = img.sec, img.nsec, img.frame_id
+            else:
+                cmp = self.compressed_fields(raw)
+                pixels, enc = _color_from_compressed(cmp, raw.topic)
+                sec, nsec, frame_id = cmp.sec, cmp.nsec, cmp.frame_id
+        except UnsupportedEncodingError as exc:
+            raise UnsupportedEncodingError(exc.message, path=self.path) from None
+        except DecodeError as exc:
+            raise self._fail(raw, exc) from None
+        return ColorImage(_stamp(sec, nsec, raw.log_time_ns), raw.log_time_ns, frame_id, pixels, enc)
+
+    def depth(self, raw: RawMessage) -> DepthImage:
+        """uint16 millimetres HxW (0 = no measurement); a view for native-order 16UC1/mono16.
+
+        Raises:
+            DecodeError: corrupt or short data.
+            UnsupportedEncodingError: an encoding outside ``DEPTH_ENCODINGS`` / compressedDepth.
+        """
+        typename = self._expect(raw, KIND_TYPES["depth"], "depth")
+        try:
+            if typename == IMAGE:
+                img = self.image_fields(raw)
+                mm, enc = _depth_from_image(img, raw.topic), img.encoding
+                sec, nsec, frame_id = img.sec, img.nsec, img.frame_id
+            else:
+                cmp = self.compressed_fields(raw)
+                mm, enc = _depth_from_compressed(cmp, raw.topic)
+                sec, nsec, frame_id = cmp.sec, cmp.nsec, cmp.frame_id
+        except UnsupportedEncodingError as exc:
+            raise UnsupportedEncodingError(exc.message, path=self.path) from None
+        except DecodeError as exc:
+            raise self._fail(raw, exc) from None
+        return DepthImage(_stamp(sec, nsec, raw.log_time_ns), raw.log_time_ns, frame_id, mm, enc)
+
+    def twist_frame(self, topic: str) -> str:
+        """``world`` or ``body``: the frame the topic's linear twist is published in."""
+        if self.odom_twist_frame != "auto":
+            return self.odom_twist_frame
+        return "world" if topic == DJI_ODOMETRY_TOPIC else "body"
+
+    def odometry(self, raw: RawMessage) -> Odometry:
+        """World position, ZYX yaw and body-frame velocities; NaN/inf are kept (``finite`` tells).
+
+        Only the linear twist is rotated for a world-frame topic (the DJI SDK's convention);
+        the angular rates are taken as published, about the body axes.
+        """
+        self._expect(raw, KIND_TYPES["odom"], "odometry")
+        msg = self._generic(raw)
+        try:
+            pose, twist = msg.pose.pose, msg.twist.twist
+            q = pose.orientation
+            yaw = _yaw(float(q.x), float(q.y), float(q.z), float(q.w))
+            lin, ang = twist.linear, twist.angular
+            vx, vy, vz = float(lin.x), float(lin.y), float(lin.z)
+            frame = self.twist_frame(raw.topic)
+            if frame == "world":
+                c, s = math.cos(yaw), math.sin(yaw)
+                u, v = c * vx + s * vy, -s * vx + c * vy
+            else:
+                u, v = vx, vy
+            stamp = msg.header.stamp
+            return Odometry(
+                t_ns=_stamp(stamp.sec, stamp.nanosec, raw.log_time_ns),
+                record_ns=raw.log_time_ns,
+                x=float(pose.position.x),
+                y=float(pose.position.y),
+                z=float(pose.position.z),
+                yaw=yaw,
+                u=u,
+                v=v,
+                w=vz,
+                p=float(ang.x),
+                q=float(ang.y),
+                r=float(ang.z),
+                twist_frame_in=frame,
+                frame_id=msg.header.frame_id,
+                child_frame_id=msg.child_frame_id,
+            )
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise self._fail(raw, exc) from None
+
+    def twist(self, raw: RawMessage) -> TwistCommand:
+        """A logged command; an unstamped ``Twist`` takes the record time."""
+        typename = self._expect(raw, KIND_TYPES["cmd"], "a command")
+        msg = self._generic(raw)
+        try:
+            if typename == TWIST_STAMPED:
+                stamp = msg.header.stamp
+                t_ns = _stamp(stamp.sec, stamp.nanosec, raw.log_time_ns)
+                msg = msg.twist
+            else:
+                t_ns = raw.log_time_ns
+            lin, ang = msg.linear, msg.angular
+            return TwistCommand(
+                t_ns,
+                raw.log_time_ns,
+                float(lin.x),
+                float(lin.y),
+                float(lin.z),
+                float(ang.x),
+                float(ang.y),
+                float(ang.z),
+            )
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise self._fail(raw, exc) from None
+
+    def camera_info(self, raw: RawMessage) -> CameraIntrinsics:
+        """Intrinsics from ``CameraInfo`` (ROS 1 ``K``/``D`` or ROS 2 ``k``/``d``).
+
+        RealSense recordings store ``.../Color_0/info/camera_info`` as a plain CameraInfo,
+        so they need nothing special here.
+
+        Raises:
+            DecodeError: the message carries no calibration (K is zero or not finite).
+        """
+        self._expect(raw, KIND_TYPES["camera_info"], "camera info")
+        msg = self._generic(raw)
+        k = getattr(msg, "k", None)
+        k = getattr(msg, "K", None) if k is None else k
+        d = getattr(msg, "d", None)
+        d = getattr(msg, "D", ()) if d is None else d
+        if k is None or len(k) < 9:
+            raise self._fail(raw, "camera info has no 3x3 K matrix")
+        fx, fy, cx, cy = float(k[0]), float(k[4]), float(k[2]), float(k[5])
+        if not all(math.isfinite(x) for x in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+            raise self._fail(raw, f"camera info is not calibrated (fx={fx}, fy={fy})")
+        return CameraIntrinsics(
+            width=int(msg.width),
+            height=int(msg.height),
+            fx=fx,
+            fy=fy,
+            cx=cx,
+            cy=cy,
+            source="camera_info",
+            distortion_model=str(msg.distortion_model),
+            distortion=tuple(float(x) for x in d),
+            frame_id=msg.header.frame_id,
+        )
+
+    # -- stamps ---------------------------------------------------------------------------
+
+    def _header_mode(self, raw: RawMessage) -> str:
+        """``fast`` (standard Header first), ``generic`` (other Header first) or ``none``."""
+        key = (self._type(raw.msgtype), raw.encoding)
+        mode = self._header.get(key)
+        if mode is None:
+            fields = self.types.fields(raw.msgtype, raw.encoding) or []
+            first = fields[0] if fields else None
+            if first is None or first[0] != "header" or int(first[1][0]) != 2 or first[1][1] != HEADER:
+                mode = "none"
+            elif self.types.matches_default(HEADER, raw.encoding):
+                mode = "fast"
+            else:
+                mode = "generic"
+            self._header[key] = mode
+        return mode
+
+    def header_stamp_ns(self, raw: RawMessage) -> int | None:
+        """The header stamp (0 when unset) read straight from the bytes; None without a header.
+
+        Cheap enough to call on every message, which the synchroniser does to look ahead.
+        """
+        mode = self._header_mode(raw)
+        if mode == "none":
+            return None
+        try:
+            if mode == "fast":
+                if raw.encoding == "ros1":
+                    sec, nsec = _U32x2.unpack_from(raw.data, 4)
+                else:
+                    buf = memoryview(raw.data)
+                    _, little = _cdr_body(buf)
+                    sec, nsec = _CDR_STAMP[little].unpack_from(buf, 4)
+            else:
+                stamp = self._generic(raw).header.stamp
+                sec, nsec = stamp.sec, stamp.nanosec
+        except (struct.error, DecodeError):
+            return None
+        return sec * 1_000_000_000 + nsec
+
+    def stamp_ns(self, raw: RawMessage) -> int:
+        """The message's time: its header stamp when non-zero, else the record time."""
+        t = self.header_stamp_ns(raw)
+        return t if t else raw.log_time_ns
+
+    # -- validation -----------------------------------------------------------------------
+
+    def check(self, topic: TopicInfo, kind: str) -> None:
+        """Raise when ``topic`` cannot be decoded as ``kind`` (color, depth, odom, cmd, camera_info).
+
+        Image encodings are only known from the messages; an unsupported one raises
+        ``UnsupportedEncodingError`` from ``color``/``depth`` on the first message.
+
+        Raises:
+            MessageDefinitionError: wrong type, or no (usable) definition for it.
+            UnsupportedEncodingError: a serialization other than ros1/cdr.
+        """
+        if kind not in KIND_TYPES:
+            raise ValueError(f"unknown kind {kind!r}; expected one of {', '.join(KIND_TYPES)}")
+        self.types.require(topic, path=self.path)
+        typename = self._type(topic.msgtype)
+        allowed = KIND_TYPES[kind]
+        if typename not in allowed:
+            raise MessageDefinitionError(
+                f"topic {topic.name} has type {topic.msgtype}, which cannot be used as {kind} "
+                f"(expected {' or '.join(allowed)})",
+                path=self.path,
+            )
+        fields = {name.lower() for name, _ in self.types.fields(typename, topic.encoding) or []}
+        missing = [f for f in _REQUIRED_FIELDS.get(typename, ()) if f not in fields]
+        if missing:
+            raise MessageDefinitionError(
+                f"topic {topic.name}: the log's definition of {topic.msgtype} lacks the fields "
+                f"{', '.join(missing)}",
+                path=self.path,
+            )

@@ -1,0 +1,253 @@
+"""The one adapter to ``rosbags.typesys`` / ``rosbags.serde``: type stores and generic decoding.
+
+Logs carry their own message definitions (ROS 1 connection headers, rosbag2 metadata, MCAP
+schemas). Registering those first lets custom or modified types decode exactly as they were
+recorded; a default store (ROS1_NOETIC for ``ros1``, ROS2_HUMBLE for ``cdr``) fills in what
+the log does not define. A definition that fails to parse is recorded per type and skipped
+so one odd schema (a service event with ``---``) cannot stop the rest of the log.
+An upstream API change in rosbags should only ever touch this file.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.msg import normalize_msgtype as _rosbags_normalize
+from rosbags.typesys.store import Typestore
+
+from pvreplay.errors import DecodeError, MessageDefinitionError, UnsupportedEncodingError
+from pvreplay.records import RawMessage, TopicInfo
+
+log = logging.getLogger(__name__)
+
+#: Serializations pvreplay decodes, and the default store that backs each one.
+DEFAULT_STORES: dict[str, Stores] = {"ros1": Stores.ROS1_NOETIC, "cdr": Stores.ROS2_HUMBLE}
+
+#: ``====...`` line that separates the sections of a concatenated IDL definition (rosbag2, MCAP).
+_IDL_SEPARATOR = "=" * 80 + "\n"
+
+#: A rosbags field list: ``[(name, (nodetype, payload)), ...]``.
+Fields = list[tuple[str, Any]]
+
+
+@functools.cache
+def default_store(encoding: str) -> Typestore:
+    """The default store of a serialization, built once per process (it is only read from)."""
+    return get_typestore(DEFAULT_STORES[encoding])
+
+
+def normalize_msgtype(name: str) -> str:
+    """``sensor_msgs/Image`` (ROS 1, MCAP ros1msg) -> ``sensor_msgs/msg/Image``; ROS 2 names unchanged."""
+    if name.count("/") == 2:
+        return name
+    return _rosbags_normalize(name)
+
+
+def parse_definition(topic: TopicInfo) -> dict[str, Any]:
+    """Parse the definition a log stores for ``topic`` into rosbags' ``Typesdict``.
+
+    Raises:
+        TypesysError: the text is not a valid ``msg`` / ``idl`` definition.
+    """
+    text = topic.definition or ""
+    fmt = (topic.definition_format or "msg").lower()
+    if fmt in {"idl", "ros2idl"}:
+        if text.startswith(_IDL_SEPARATOR + "IDL: "):
+            types: dict[str, Any] = {}
+            for section in text.split(_IDL_SEPARATOR)[1:]:
+                _, idl = section.split("\n", 1) if "\n" in section else (section, "")
+                types.update(get_types_from_idl(idl))
+            return types
+        return dict(get_types_from_idl(text))
+    return dict(get_types_from_msg(text, normalize_msgtype(topic.msgtype)))
+
+
+def _field_key(fields: Fields) -> list[tuple[str, Any]]:
+    """Field names compared case-insensitively, as rosbags does when it detects conflicts."""
+    return [(name.lower(), desc) for name, desc in fields]
+
+
+@dataclass
+class TypeStore:
+    """Per-serialization rosbags type stores built from a log's own definitions.
+
+    Attributes:
+        stores: one rosbags ``Typestore`` per encoding (``ros1``, ``cdr``).
+        defaults: which default store backs each encoding (e.g. ``{"cdr": "ros2_humble"}``).
+        problems: type name -> why the log's definition of it was not used.
+        from_log: (encoding, type name) pairs registered from the log's definitions.
+    """
+
+    stores: dict[str, Typestore] = field(default_factory=dict)
+    defaults: dict[str, str] = field(default_factory=dict)
+    problems: dict[str, str] = field(default_factory=dict)
+    from_log: set[tuple[str, str]] = field(default_factory=set)
+    _default_stores: dict[str, Typestore] = field(default_factory=dict, repr=False)
+
+    # -- queries --------------------------------------------------------------------------
+
+    def has_type(self, msgtype: str, encoding: str) -> bool:
+        """True when ``msgtype`` can be decoded in ``encoding`` (log or default definition)."""
+        store = self.stores.get(encoding)
+        return store is not None and normalize_msgtype(msgtype) in store.fielddefs
+
+    def fields(self, msgtype: str, encoding: str) -> Fields | None:
+        """The field list the store will decode ``msgtype`` with, or None when unknown."""
+        store = self.stores.get(encoding)
+        if store is None:
+            return None
+        entry = store.fielddefs.get(normalize_msgtype(msgtype))
+        return None if entry is None else list(entry[1])
+
+    def matches_default(self, msgtype: str, encoding: str) -> bool:
+        """True when the layout of ``msgtype`` (nested types included) equals the default store's.
+
+        Used to decide whether a hand-written fast parser may be trusted for a topic: a log
+        that redefines ``sensor_msgs/Image`` must go through the generic path.
+        """
+        store = self.stores.get(encoding)
+        default = self._default_stores.get(encoding)
+        if store is None or default is None:
+            return False
+        seen: set[str] = set()
+        todo = [normalize_msgtype(msgtype)]
+        while todo:
+            name = todo.pop()
+            if name in seen:
+                continue
+            seen.add(name)
+            mine, ref = store.fielddefs.get(name), default.fielddefs.get(name)
+            if mine is None or ref is None or _field_key(list(mine[1])) != _field_key(list(ref[1])):
+                return False
+            todo.extend(_nested_names(list(mine[1])))
+        return True
+
+    def require(self, topic: TopicInfo, *, path: str | None = None) -> None:
+        """Raise when ``topic`` cannot be decoded at all (unknown serialization or definition).
+
+        Raises:
+            UnsupportedEncodingError: the serialization is neither ``ros1`` nor ``cdr``.
+            MessageDefinitionError: neither the log nor the default store defines the type.
+        """
+        if topic.encoding not in DEFAULT_STORES:
+            raise UnsupportedEncodingError(
+                f"topic {topic.name} uses the serialization {topic.encoding!r}; "
+                f"pvreplay decodes {', '.join(sorted(DEFAULT_STORES))}",
+                path=path,
+            )
+        if not self.has_type(topic.msgtype, topic.encoding):
+            why = self.problems.get(normalize_msgtype(topic.msgtype))
+            detail = f" (its definition could not be parsed: {why})" if why else ""
+            raise MessageDefinitionError(
+                f"topic {topic.name}: type {topic.msgtype} is unknown: the log stores no definition for "
+                f"it{detail} and the default {self.defaults.get(topic.encoding, '')} store has none",
+                path=path,
+            )
+
+    # -- decoding -------------------------------------------------------------------------
+
+    def deserialize(self, raw: RawMessage) -> object:
+        """Decode ``raw`` into a rosbags message object (numpy arrays for numeric sequences).
+
+        Raises:
+            MessageDefinitionError: the type is unknown to the log and the default store.
+            DecodeError: anything else (unknown serialization, corrupt or short data).
+        """
+        store = self.stores.get(raw.encoding)
+        if store is None:
+            raise DecodeError(
+                f"{raw.topic}: {raw.msgtype}: unsupported serialization {raw.encoding!r} "
+                "(expected ros1 or cdr)"
+            )
+        typename = normalize_msgtype(raw.msgtype)
+        if typename not in store.fielddefs:
+            why = self.problems.get(typename)
+            detail = f" (its definition could not be parsed: {why})" if why else ""
+            raise MessageDefinitionError(
+                f"topic {raw.topic}: type {raw.msgtype} is unknown: "
+                f"the log stores no definition for it{detail}"
+            )
+        try:
+            if raw.encoding == "ros1":
+                return store.deserialize_ros1(raw.data, typename)
+            return store.deserialize_cdr(raw.data, typename)
+        except (SerdeError, TypesysError, ValueError, TypeError, IndexError, KeyError) as exc:
+            why = " ".join(str(exc).split()) or type(exc).__name__
+            raise DecodeError(f"{raw.topic}: {raw.msgtype}: {why}") from exc
+
+
+def _nested_names(fields: Fields) -> Iterable[str]:
+    """Names of the message types a field list refers to (directly or as array elements)."""
+    for _, (nodetype, payload) in fields:
+        kind = int(nodetype)
+        if kind == 2:  # NAME
+            yield payload
+        elif kind in (3, 4):  # ARRAY, SEQUENCE
+            inner_type, inner = payload[0]
+            if int(inner_type) == 2:
+                yield inner
+
+
+def build_typestore(topics: list[TopicInfo]) -> TypeStore:
+    """Register every type defined by the log, on top of a default store per serialization.
+
+    The log's definitions take precedence over the defaults (they say how the bytes were
+    written); types the log does not define come from ROS1_NOETIC (``ros1``) or ROS2_HUMBLE
+    (``cdr``). A definition that fails to parse, or that conflicts with one registered from
+    another topic, is recorded in ``problems`` and skipped.
+    """
+    result = TypeStore()
+    for encoding in sorted({t.encoding for t in topics if t.encoding in DEFAULT_STORES}):
+        default = default_store(encoding)
+        result._default_stores[encoding] = default
+        result.defaults[encoding] = DEFAULT_STORES[encoding].value
+        store = get_typestore(Stores.EMPTY)
+        for topic in topics:
+            if topic.encoding != encoding or topic.definition is None or not topic.msgtype:
+                continue
+            if not topic.definition.strip() and normalize_msgtype(topic.msgtype) in default.fielddefs:
+                # An empty text is how some writers say "no definition"; for a type the
+                # default store knows, trusting it would register an empty message.
+                continue
+            _register_topic(result, store, topic, encoding)
+        missing = default.fielddefs.keys() - store.fielddefs.keys()
+        store.fielddefs.update({name: default.fielddefs[name] for name in missing})
+        store.types.update({name: default.types[name] for name in missing})
+        result.stores[encoding] = store
+    return result
+
+
+def _register_topic(result: TypeStore, store: Typestore, topic: TopicInfo, encoding: str) -> None:
+    """Parse and register one topic's definition, recording (not raising) any problem."""
+    typename = normalize_msgtype(topic.msgtype)
+    try:
+        types = parse_definition(topic)
+    except (TypesysError, ValueError, KeyError, IndexError) as exc:
+        why = " ".join(str(exc).split())[:160] or type(exc).__name__
+        result.problems.setdefault(typename, f"topic {topic.name}: {why}")
+        log.debug("definition of %s on %s not parsed: %s", typename, topic.name, why)
+        return
+    fresh: dict[str, Any] = {}
+    for name, entry in types.items():
+        have = store.fielddefs.get(name)
+        if have is None:
+            fresh[name] = entry
+        elif _field_key(list(have[1])) != _field_key(list(entry[1])):
+            result.problems.setdefault(
+                name, f"topic {topic.name} defines it differently from another topic; the first is used"
+            )
+    if not fresh:
+        return
+    try:
+        store.register(fresh)
+    except (TypesysError, ValueError, KeyError, SyntaxError) as exc:
+        why = " ".join(str(exc).split())[:160] or type(exc).__name__
+        result.problems.setdefault(typename, f"topic {topic.name}: {why}")
+        return
+    result.from_log.update((encoding, name) for name in fresh)

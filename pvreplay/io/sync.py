@@ -1,0 +1,609 @@
+"""Approximate-time synchronisation of color, depth, odometry, commands and camera info.
+
+One merged stream in log-time order goes in; exactly one ``Frame`` per color message comes
+out, in record order, none dropped. Partners are matched on integer-nanosecond stamps with
+``numpy.searchsorted`` over small sliding windows, so memory does not grow with the log:
+
+* depth: the nearest depth stamp within ``depth_slop_ns`` (like message_filters'
+  ApproximateTime, but a depth image may serve two color frames: nearest is enough for a
+  replay and never starves a frame when the depth stream runs slower);
+* odometry: linear interpolation at the color stamp (yaw unwrapped) when a sample exists
+  on both sides within ``odom_max_gap_ns``, else the nearest sample within that gap;
+  ``odom_mode="nearest"`` always takes the nearest;
+* command: the latest command stamped at or before the frame (zero-order hold, what the
+  controller had in hand), None before the first;
+* camera: the latest CameraInfo decoded so far, else ``camera_default``.
+
+A color frame is emitted once its partners are settled (a depth stamp past ``t + slop``
+and an odometry stamp at or past ``t`` have arrived, and the log time has moved at least
+``settle_ns`` past the frame's record time, for partners whose stamps arrive out of
+order), or once the log time has moved ``lookahead_ns`` past its record time (partner
+streams on another clock, or ended), or when more than ``max_pending`` frames wait, or at
+the end of the stream. Matching uses header stamps; waiting uses log time, so a camera
+clock that differs from the recorder's clock cannot stall or flood the window.
+Defects never raise: they become ``Frame.issues`` tags.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pvreplay.errors import DecodeError, UnsupportedEncodingError
+from pvreplay.io.messages import MessageDecoder
+from pvreplay.records import (
+    CameraIntrinsics,
+    ColorImage,
+    DepthImage,
+    Frame,
+    Odometry,
+    RawMessage,
+    TwistCommand,
+)
+
+log = logging.getLogger(__name__)
+
+ODOM_MODES = ("interpolate", "nearest")
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(angle: float) -> float:
+    """Angle to [-pi, pi)."""
+    return (angle + math.pi) % _TWO_PI - math.pi
+
+
+def interpolate_odometry(a: Odometry, b: Odometry, t_ns: int) -> Odometry:
+    """Odometry at ``t_ns`` between two samples: linear in position and velocities, yaw unwrapped."""
+    span = b.t_ns - a.t_ns
+    alpha = 0.0 if span == 0 else (t_ns - a.t_ns) / span
+
+    def lerp(x: float, y: float) -> float:
+        return x + (y - x) * alpha
+
+    yaw = a.yaw + alpha * _wrap(b.yaw - a.yaw)
+    return Odometry(
+        t_ns=t_ns,
+        record_ns=round(lerp(a.record_ns, b.record_ns)),
+        x=lerp(a.x, b.x),
+        y=lerp(a.y, b.y),
+        z=lerp(a.z, b.z),
+        yaw=_wrap(yaw) if math.isfinite(yaw) else yaw,
+        u=lerp(a.u, b.u),
+        v=lerp(a.v, b.v),
+        w=lerp(a.w, b.w),
+        p=lerp(a.p, b.p),
+        q=lerp(a.q, b.q),
+        r=lerp(a.r, b.r),
+        twist_frame_in=a.twist_frame_in,
+        frame_id=a.frame_id,
+        child_frame_id=a.child_frame_id,
+    )
+
+
+@dataclass
+class SyncStats:
+    """What the synchroniser matched, filled while iterating; read it after the loop.
+
+    ``ranges`` maps a stream (``color``, ``depth``, ``odom``, ``cmd``) to the (first, last)
+    stamps seen; ``*_closest_ns`` is the smallest distance between a color stamp and its
+    nearest buffered partner, matched or not, and ``*_offset_ns`` the median of (partner
+    stamp - latest color stamp) as partners arrive, so that ``explain`` can say why
+    nothing matched.
+    """
+
+    color_frames: int = 0
+    color_decode_errors: int = 0
+    time_backwards: int = 0
+    depth_messages: int = 0
+    depth_matched: int = 0
+    depth_unmatched: int = 0
+    depth_decode_errors: int = 0
+    odom_messages: int = 0
+    odom_matched: int = 0
+    odom_interpolated: int = 0
+    odom_nearest: int = 0
+    odom_decode_errors: int = 0
+    nan_odom: int = 0
+    cmd_messages: int = 0
+    cmd_decode_errors: int = 0
+    camera_info_messages: int = 0
+    camera_info_errors: int = 0
+    peak_buffered_images: int = 0
+    peak_buffered_odometry: int = 0
+    depth_closest_ns: int | None = None
+    odom_closest_ns: int | None = None
+    depth_offset_ns: int | None = None
+    odom_offset_ns: int | None = None
+    depth_slop_ns: int = 0
+    odom_max_gap_ns: int = 0
+    ranges: dict[str, tuple[int, int]] = field(default_factory=dict)
+
+    def _seen(self, stream: str, t_ns: int) -> None:
+        have = self.ranges.get(stream)
+        self.ranges[stream] = (t_ns, t_ns) if have is None else (min(have[0], t_ns), max(have[1], t_ns))
+
+    def explain(self) -> list[str]:
+        """One sentence per partner stream that exists but matched no color frame, else empty.
+
+        E.g. ``"no color frame got a depth image: depth stamps are 12.3 s after color stamps"``.
+        The typical offset (median over arrivals of partner stamp minus the latest color
+        stamp) is preferred to the gap between the time ranges, which shrinks to nothing
+        on a long log even when every stamp is off by the same amount.
+        """
+        out: list[str] = []
+        color = self.ranges.get("color")
+        if color is None or self.color_frames == 0:
+            return out
+        checks = (
+            (
+                "depth",
+                "a depth image",
+                self.depth_matched,
+                self.depth_slop_ns,
+                self.depth_closest_ns,
+                self.depth_offset_ns,
+            ),
+            (
+                "odom",
+                "odometry",
+                self.odom_matched,
+                self.odom_max_gap_ns,
+                self.odom_closest_ns,
+                self.odom_offset_ns,
+            ),
+        )
+        for stream, what, matched, tol, closest, offset in checks:
+            other = self.ranges.get(stream)
+            if other is None or matched:
+                continue
+            if offset is None or abs(offset) <= tol:
+                if other[0] > color[1]:
+                    offset = other[0] - color[1]
+                elif other[1] < color[0]:
+                    offset = other[1] - color[0]
+            if offset is not None and abs(offset) > tol:
+                side = "after" if offset > 0 else "before"
+                why = f"{stream} stamps are {_duration(abs(offset))} {side} color stamps"
+            else:
+                near = "" if closest is None else f"; the closest is {_duration(closest)} away"
+                why = f"{stream} and color stamps overlap but none is within {_duration(tol)}{near}"
+            out.append(f"no color frame got {what}: {why}")
+        return out
+
+
+def _duration(ns: int) -> str:
+    """``12.3 s`` or ``35 ms``: how the CLI prints a time offset."""
+    return f"{ns / 1e9:.1f} s" if ns >= 1_000_000_000 else f"{ns / 1e6:.0f} ms"
+
+
+@dataclass
+class _Pending:
+    t_ns: int
+    record_ns: int
+    color: ColorImage | None
+    issues: list[str]
+
+
+@dataclass
+class _DepthEntry:
+    """A depth message waiting for a color frame; decoded only when a frame picks it."""
+
+    t_ns: int
+    raw: RawMessage | None
+    depth: DepthImage | None = None
+    error: str | None = None
+
+
+class _Window:
+    """Stamps and items in arrival order, searchable by stamp (sorted on demand)."""
+
+    def __init__(self) -> None:
+        self.stamps: deque[int] = deque()
+        self.items: deque[object] = deque()
+        self.in_order = True
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def append(self, t_ns: int, item: object) -> None:
+        if self.stamps and t_ns < self.stamps[-1]:
+            self.in_order = False
+        self.stamps.append(t_ns)
+        self.items.append(item)
+
+    def popleft(self) -> None:
+        self.stamps.popleft()
+        self.items.popleft()
+        if not self.stamps:
+            self.in_order = True
+
+    def sorted(self) -> tuple[np.ndarray, list[object]]:
+        stamps = np.fromiter(self.stamps, dtype=np.int64, count=len(self.stamps))
+        if self.in_order:
+            return stamps, list(self.items)
+        order = np.argsort(stamps, kind="stable")
+        items = list(self.items)
+        return stamps[order], [items[i] for i in order]
+
+    def prune(self, before_ns: int, *, keep_one: bool, cap: int) -> None:
+        """Drop entries older than ``before_ns`` (keeping the last one before it) and over ``cap``."""
+        if keep_one:
+            while len(self.stamps) >= 2 and self.stamps[1] <= before_ns:
+                self.popleft()
+        else:
+            while self.stamps and self.stamps[0] < before_ns:
+                self.popleft()
+        while len(self.stamps) > cap:
+            self.popleft()
+
+
+class Synchronised:
+    """The frames of one stream; iterate once, then read ``stats``."""
+
+    def __init__(
+        self,
+        messages: Iterator[RawMessage],
+        decoder: MessageDecoder,
+        *,
+        color: str,
+        depth: str | None,
+        odom: str | None,
+        cmd: str | None,
+        camera_info: str | None,
+        camera_default: CameraIntrinsics | None,
+        depth_slop_ns: int,
+        odom_mode: str,
+        odom_max_gap_ns: int,
+        lookahead_ns: int,
+        settle_ns: int,
+        max_pending: int,
+        max_depth_buffer: int,
+        max_odom_buffer: int,
+    ) -> None:
+        if odom_mode not in ODOM_MODES:
+            raise ValueError(f"odom_mode must be one of {', '.join(ODOM_MODES)}, not {odom_mode!r}")
+        if min(depth_slop_ns, odom_max_gap_ns, lookahead_ns, settle_ns) < 0:
+            raise ValueError("depth_slop_ns, odom_max_gap_ns, lookahead_ns and settle_ns must be >= 0")
+        if max_pending < 1 or max_depth_buffer < 1 or max_odom_buffer < 2:
+            raise ValueError("buffer limits must be positive (max_odom_buffer >= 2)")
+        self._messages = messages
+        self._decoder = decoder
+        self._topics = {"color": color, "depth": depth, "odom": odom, "cmd": cmd, "camera_info": camera_info}
+        self._camera = camera_default
+        self._slop = int(depth_slop_ns)
+        self._gap = int(odom_max_gap_ns)
+        self._mode = odom_mode
+        self._lookahead = int(lookahead_ns)
+        self._settle = min(int(settle_ns), self._lookahead)
+        self._max_pending = max_pending
+        self._max_depth = max_depth_buffer
+        self._max_odom = max_odom_buffer
+        self.stats = SyncStats(depth_slop_ns=self._slop, odom_max_gap_ns=self._gap)
+        self._pending: deque[_Pending] = deque()
+        self._depth = _Window()
+        self._odom = _Window()
+        self._cmd = _Window()
+        self._depth_max: int | None = None
+        self._odom_max: int | None = None
+        self._last_color: int | None = None
+        self._index = 0
+        self._started = False
+        # An unsupported encoding is fatal on a topic's first message; after good ones it
+        # can only be damage to one message, which becomes a per-frame issue.
+        self._color_ok = False
+        self._depth_ok = False
+        self._offsets: dict[str, deque[int]] = {"depth": deque(maxlen=255), "odom": deque(maxlen=255)}
+
+    def __iter__(self) -> Iterator[Frame]:
+        if self._started:
+            raise RuntimeError("a Synchronised stream can be iterated only once")
+        self._started = True
+        return self._run()
+
+    # -- the loop -------------------------------------------------------------------------
+
+    def _run(self) -> Iterator[Frame]:
+        topics = self._topics
+        handlers = {
+            topics["color"]: self._on_color,
+            **({topics["depth"]: self._on_depth} if topics["depth"] else {}),
+            **({topics["odom"]: self._on_odom} if topics["odom"] else {}),
+            **({topics["cmd"]: self._on_cmd} if topics["cmd"] else {}),
+            **({topics["camera_info"]: self._on_camera_info} if topics["camera_info"] else {}),
+        }
+        now: int | None = None
+        for raw in self._messages:
+            handler = handlers.get(raw.topic)
+            if handler is None:
+                continue
+            now = raw.log_time_ns if now is None else max(now, raw.log_time_ns)
+            handler(raw)
+            while self._pending and self._ready(self._pending[0], now):
+                yield self._emit(self._pending.popleft())
+        while self._pending:
+            yield self._emit(self._pending.popleft())
+        for stream, offsets in self._offsets.items():
+            if offsets:
+                setattr(
+                    self.stats, f"{stream}_offset_ns", int(np.median(np.fromiter(offsets, dtype=np.int64)))
+                )
+
+    def _ready(self, head: _Pending, now: int) -> bool:
+        waited = now - head.record_ns
+        if len(self._pending) > self._max_pending or waited > self._lookahead:
+            return True
+        if waited < self._settle:
+            return False
+        if self._topics["depth"] and (self._depth_max is None or self._depth_max < head.t_ns + self._slop):
+            return False
+        return not (self._topics["odom"] and (self._odom_max is None or self._odom_max < head.t_ns))
+
+    def _track_peak(self) -> None:
+        images = len(self._pending) + len(self._depth)
+        self.stats.peak_buffered_images = max(self.stats.peak_buffered_images, images)
+        self.stats.peak_buffered_odometry = max(self.stats.peak_buffered_odometry, len(self._odom))
+
+    def _lower_bound(self) -> int | None:
+        """The lowest stamp a frame still to come is expected to have."""
+        pending = self._pending
+        if not pending:
+            return self._last_color
+        if len(pending) == 1:
+            return pending[0].t_ns
+        return min(p.t_ns for p in pending)
+
+    def _prune(self, depth: bool = True, odom: bool = True, cmd: bool = True) -> None:
+        """Drop partners no frame still to come can match (and anything over the caps)."""
+        low = self._lower_bound()
+        far = -(2**62)
+        if depth:
+            self._depth.prune(far if low is None else low - self._slop, keep_one=False, cap=self._max_depth)
+        if odom:
+            self._odom.prune(far if low is None else low - self._gap, keep_one=True, cap=self._max_odom)
+        if cmd:
+            self._cmd.prune(far if low is None else low, keep_one=True, cap=self._max_odom)
+
+    # -- arrivals -------------------------------------------------------------------------
+
+    def _on_color(self, raw: RawMessage) -> None:
+        issues: list[str] = []
+        image: ColorImage | None
+        try:
+            image = self._decoder.color(raw)
+            t_ns = image.t_ns
+            self._color_ok = True
+        except (DecodeError, UnsupportedEncodingError) as exc:
+            if isinstance(exc, UnsupportedEncodingError) and not self._color_ok:
+                raise  # the topic itself cannot be decoded: fatal (DESIGN "Bad input")
+            image = None
+            t_ns = self._decoder.stamp_ns(raw)
+            issues.append(f"decode_error:{exc.message}")
+            self.stats.color_decode_errors += 1
+        if self._last_color is not None and t_ns < self._last_color:
+            issues.append("time_backwards")
+            self.stats.time_backwards += 1
+        self._last_color = t_ns
+        self.stats._seen("color", t_ns)
+        self._pending.append(_Pending(t_ns, raw.log_time_ns, image, issues))
+        self._track_peak()
+
+    def _on_depth(self, raw: RawMessage) -> None:
+        t_ns = self._decoder.stamp_ns(raw)
+        self.stats.depth_messages += 1
+        self.stats._seen("depth", t_ns)
+        self._depth_max = t_ns if self._depth_max is None else max(self._depth_max, t_ns)
+        if self._last_color is not None:
+            self._offsets["depth"].append(t_ns - self._last_color)
+        self._depth.append(t_ns, _DepthEntry(t_ns, raw))
+        self._prune(odom=False, cmd=False)
+        self._track_peak()
+
+    def _on_odom(self, raw: RawMessage) -> None:
+        try:
+            odom = self._decoder.odometry(raw)
+        except DecodeError as exc:
+            self.stats.odom_decode_errors += 1
+            log.debug("odometry skipped: %s", exc)
+            return
+        self.stats.odom_messages += 1
+        self.stats._seen("odom", odom.t_ns)
+        self._odom_max = odom.t_ns if self._odom_max is None else max(self._odom_max, odom.t_ns)
+        if self._last_color is not None:
+            self._offsets["odom"].append(odom.t_ns - self._last_color)
+        self._odom.append(odom.t_ns, odom)
+        self._prune(depth=False, cmd=False)
+        self._track_peak()
+
+    def _on_cmd(self, raw: RawMessage) -> None:
+        try:
+            cmd = self._decoder.twist(raw)
+        except DecodeError as exc:
+            self.stats.cmd_decode_errors += 1
+            log.debug("command skipped: %s", exc)
+            return
+        self.stats.cmd_messages += 1
+        self.stats._seen("cmd", cmd.t_ns)
+        self._cmd.append(cmd.t_ns, cmd)
+        self._prune(depth=False, odom=False)
+
+    def _on_camera_info(self, raw: RawMessage) -> None:
+        try:
+            self._camera = self._decoder.camera_info(raw)
+            self.stats.camera_info_messages += 1
+        except DecodeError as exc:
+            self.stats.camera_info_errors += 1
+            log.debug("camera info skipped: %s", exc)
+
+    # -- matching -------------------------------------------------------------------------
+
+    def _match_depth(self, t_ns: int, issues: list[str]) -> tuple[DepthImage | None, int | None]:
+        if not self._topics["depth"]:
+            return None, None
+        if not len(self._depth):
+            self.stats.depth_unmatched += 1
+            return None, None
+        stamps, items = self._depth.sorted()
+        i = int(np.searchsorted(stamps, t_ns))
+        best = None
+        for j in (i - 1, i):
+            if 0 <= j < len(stamps) and (
+                best is None or abs(int(stamps[j]) - t_ns) < abs(int(stamps[best]) - t_ns)
+            ):
+                best = j
+        assert best is not None
+        dt = int(stamps[best]) - t_ns
+        closest = self.stats.depth_closest_ns
+        self.stats.depth_closest_ns = abs(dt) if closest is None else min(closest, abs(dt))
+        if abs(dt) > self._slop:
+            self.stats.depth_unmatched += 1
+            return None, None
+        self.stats.depth_matched += 1
+        entry = items[best]
+        assert isinstance(entry, _DepthEntry)
+        if entry.raw is not None:
+            try:
+                entry.depth = self._decoder.depth(entry.raw)
+                self._depth_ok = True
+            except (DecodeError, UnsupportedEncodingError) as exc:
+                if isinstance(exc, UnsupportedEncodingError) and not self._depth_ok:
+                    raise
+                entry.error = exc.message
+                self.stats.depth_decode_errors += 1
+            entry.raw = None
+        if entry.error is not None:
+            issues.append(f"depth_decode_error:{entry.error}")
+            return None, dt
+        return entry.depth, dt
+
+    def _match_odom(self, t_ns: int) -> tuple[Odometry | None, int | None]:
+        if not self._topics["odom"] or not len(self._odom):
+            return None, None
+        stamps, items = self._odom.sorted()
+        n = len(stamps)
+        i = int(np.searchsorted(stamps, t_ns, side="left"))
+        if i < n and stamps[i] == t_ns:
+            self.stats.odom_closest_ns = 0
+            self.stats.odom_matched += 1
+            self.stats.odom_nearest += 1
+            odom = items[i]
+            assert isinstance(odom, Odometry)
+            return odom, 0
+        before = t_ns - int(stamps[i - 1]) if i > 0 else None
+        after = int(stamps[i]) - t_ns if i < n else None
+        near = min(x for x in (before, after) if x is not None)
+        closest = self.stats.odom_closest_ns
+        self.stats.odom_closest_ns = near if closest is None else min(closest, near)
+        if (
+            self._mode == "interpolate"
+            and before is not None
+            and after is not None
+            and before <= self._gap
+            and after <= self._gap
+        ):
+            a, b = items[i - 1], items[i]
+            assert isinstance(a, Odometry) and isinstance(b, Odometry)
+            self.stats.odom_matched += 1
+            self.stats.odom_interpolated += 1
+            return interpolate_odometry(a, b, t_ns), (-before if before <= after else after)
+        if near > self._gap:
+            return None, None
+        j = i - 1 if before is not None and (after is None or before <= after) else i
+        odom = items[j]
+        assert isinstance(odom, Odometry)
+        self.stats.odom_matched += 1
+        self.stats.odom_nearest += 1
+        return odom, odom.t_ns - t_ns
+
+    def _match_cmd(self, t_ns: int) -> TwistCommand | None:
+        if not self._topics["cmd"] or not len(self._cmd):
+            return None
+        stamps, items = self._cmd.sorted()
+        i = int(np.searchsorted(stamps, t_ns, side="right")) - 1
+        if i < 0:
+            return None
+        cmd = items[i]
+        assert isinstance(cmd, TwistCommand)
+        return cmd
+
+    def _emit(self, p: _Pending) -> Frame:
+        issues = list(p.issues)
+        depth, depth_dt = self._match_depth(p.t_ns, issues)
+        odom, odom_dt = self._match_odom(p.t_ns)
+        if odom is not None and not odom.finite:
+            issues.append("nan_odom")
+            self.stats.nan_odom += 1
+        frame = Frame(
+            t_ns=p.t_ns,
+            index=self._index,
+            color=p.color,
+            depth=depth,
+            odom=odom,
+            cmd=self._match_cmd(p.t_ns),
+            camera=self._camera,
+            record_ns=p.record_ns,
+            depth_dt_ns=depth_dt,
+            odom_dt_ns=odom_dt,
+            issues=tuple(issues),
+        )
+        self._index += 1
+        self.stats.color_frames += 1
+        self._prune()
+        return frame
+
+
+def synchronise(
+    messages: Iterator[RawMessage],
+    decoder: MessageDecoder,
+    *,
+    color: str,
+    depth: str | None = None,
+    odom: str | None = None,
+    cmd: str | None = None,
+    camera_info: str | None = None,
+    camera_default: CameraIntrinsics | None = None,
+    depth_slop_ns: int = 20_000_000,
+    odom_mode: str = "interpolate",
+    odom_max_gap_ns: int = 200_000_000,
+    lookahead_ns: int = 1_000_000_000,
+    settle_ns: int = 50_000_000,
+    max_pending: int = 32,
+    max_depth_buffer: int = 64,
+    max_odom_buffer: int = 1024,
+) -> Synchronised:
+    """Pair every color message of a merged log-time-ordered stream with its partners.
+
+    Returns an object to iterate once for the ``Frame``s (one per color message, index
+    0, 1, 2, ... in record order) and whose ``stats`` describe the matching afterwards.
+    Memory is bounded by ``max_pending`` color frames, ``max_depth_buffer`` depth images
+    and ``max_odom_buffer`` odometry samples / commands, whatever the log's length.
+
+    Raises:
+        ValueError: a bad ``odom_mode`` or negative tolerance.
+        UnsupportedEncodingError / MessageDefinitionError: while iterating, when the
+            color or depth topic turns out not to be decodable at all (fatal per DESIGN):
+            an unsupported encoding before any message of that topic decoded. Later, it
+            is damage to one message and becomes a ``decode_error`` issue.
+    """
+    return Synchronised(
+        messages,
+        decoder,
+        color=color,
+        depth=depth,
+        odom=odom,
+        cmd=cmd,
+        camera_info=camera_info,
+        camera_default=camera_default,
+        depth_slop_ns=depth_slop_ns,
+        odom_mode=odom_mode,
+        odom_max_gap_ns=odom_max_gap_ns,
+        lookahead_ns=lookahead_ns,
+        settle_ns=settle_ns,
+        max_pending=max_pending,
+        max_depth_buffer=max_depth_buffer,
+        max_odom_buffer=max_odom_buffer,
+    )
