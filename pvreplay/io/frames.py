@@ -48,10 +48,13 @@ class FrameSource:
         self.reader: LogReader = open_log(self.path)
         try:
             topics = self.reader.topics()
+            self.decoder = MessageDecoder(
+                topics, path=self.path, odom_twist_frame=self.options.odom_twist_frame
+            )
             self.selection: Selection = select_topics(
                 topics,
                 overrides=dict(self.options.overrides),
-                probe=make_probe(self.reader),
+                probe=make_probe(self.reader, self.decoder),
                 path=str(self.path),
             )
             if self.selection.color is None:
@@ -61,9 +64,6 @@ class FrameSource:
                     path=self.path,
                     hint="name one with --color-topic",
                 )
-            self.decoder = MessageDecoder(
-                topics, path=self.path, odom_twist_frame=self.options.odom_twist_frame
-            )
             by_name = {t.name: t for t in topics}
             for role in ("color", "depth", "odom", "cmd", "camera_info"):
                 name = getattr(self.selection, role)

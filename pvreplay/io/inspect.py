@@ -77,11 +77,11 @@ class LogInfo:
         }
 
 
-def make_probe(reader: LogReader) -> Any:
+def make_probe(reader: LogReader, decoder: Any = None) -> Any:
     """An ``ImageProbe`` that decodes the first message of a topic to read its encoding."""
     from pvreplay.io.messages import MessageDecoder
 
-    decoder = MessageDecoder(reader.topics(), path=reader.path)
+    decoder = decoder or MessageDecoder(reader.topics(), path=reader.path)
 
     def probe(topic: TopicInfo) -> str | None:
         try:

@@ -52,11 +52,20 @@ def normalize_msgtype(name: str) -> str:
 def parse_definition(topic: TopicInfo) -> dict[str, Any]:
     """Parse the definition a log stores for ``topic`` into rosbags' ``Typesdict``.
 
+    Parsing is memoised on the text: the same definitions recur in every log of a
+    recording setup (and twice per log: topic probing and decoding), and rosbags'
+    parser costs ~10 ms per type.
+
     Raises:
         TypesysError: the text is not a valid ``msg`` / ``idl`` definition.
     """
-    text = topic.definition or ""
-    fmt = (topic.definition_format or "msg").lower()
+    return dict(
+        _parse_cached(topic.definition or "", (topic.definition_format or "msg").lower(), topic.msgtype)
+    )
+
+
+@functools.lru_cache(maxsize=512)
+def _parse_cached(text: str, fmt: str, msgtype: str) -> dict[str, Any]:
     if fmt in {"idl", "ros2idl"}:
         if text.startswith(_IDL_SEPARATOR + "IDL: "):
             types: dict[str, Any] = {}
@@ -65,7 +74,7 @@ def parse_definition(topic: TopicInfo) -> dict[str, Any]:
                 types.update(get_types_from_idl(idl))
             return types
         return dict(get_types_from_idl(text))
-    return dict(get_types_from_msg(text, normalize_msgtype(topic.msgtype)))
+    return dict(get_types_from_msg(text, normalize_msgtype(msgtype)))
 
 
 def _field_key(fields: Fields) -> list[tuple[str, Any]]:
