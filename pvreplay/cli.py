@@ -94,6 +94,120 @@ def info(
     print_log_info(result)
 
 
+@app.command()
+def run(
+    logs: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Logs to replay (default: the bundled inspection sample).", show_default=False),
+    ] = None,
+    out: Annotated[Path, typer.Option("--out", help="Output root; each log writes OUT/<log stem>/.")] = Path(
+        "out"
+    ),
+    config: Annotated[Path | None, typer.Option("--config", help="TOML configuration file.")] = None,
+    preset: Annotated[
+        str | None, typer.Option("--preset", help="real (D435i footage) or sim (simulator thresholds).")
+    ] = None,
+    model: Annotated[
+        str | None, typer.Option("--model", help="Kalman model.json (or 'authors', 'default').")
+    ] = None,
+    nmpc: Annotated[str | None, typer.Option("--nmpc", help="NMPC solver: rti or ipopt.")] = None,
+    extractor: Annotated[str | None, typer.Option("--extractor", help="fast or reference.")] = None,
+    mcap_out: Annotated[
+        Path | None, typer.Option("--mcap-out", help="Also write an annotated MCAP for Foxglove.")
+    ] = None,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Logs replayed in parallel.")] = 1,
+    print_config: Annotated[
+        bool, typer.Option("--print-config", help="Print the effective configuration (TOML) and exit.")
+    ] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+    color_topic: TopicOption = None,
+    depth_topic: TopicOption = None,
+    odom_topic: TopicOption = None,
+    info_topic: TopicOption = None,
+    cmd_topic: TopicOption = None,
+) -> None:
+    """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
+    from pvreplay.config import load_config
+
+    overrides = {"kalman.model": model, "nmpc.solver": nmpc, "extract.impl": extractor}
+    cfg = load_config(config, preset=preset, overrides=overrides)
+    if print_config:
+        typer.echo(cfg.to_toml(), nl=False)
+        return
+    from pvreplay import runner
+
+    paths = list(logs or [])
+    if not paths:
+        sample = runner.default_sample()
+        typer.echo(f"no LOG given: replaying the bundled inspection sample {sample}")
+        paths = [sample]
+    topics = {
+        "color": color_topic,
+        "depth": depth_topic,
+        "odom": odom_topic,
+        "camera_info": info_topic,
+        "cmd": cmd_topic,
+    }
+    results = runner.run_logs(
+        paths,
+        out,
+        cfg,
+        topics=topics,
+        mcap_out=mcap_out,
+        force=force,
+        workers=workers,
+        progress=sys.stdout.isatty(),
+        on_done=lambda r: typer.echo(runner.format_result(r)),
+    )
+    if len(results) > 1:
+        typer.echo(f"{len(results)} logs replayed into {out}")
+
+
+@app.command()
+def simulate(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output file (ros1, mcap) or bag dir (ros2*).")],
+    fmt: Annotated[
+        str, typer.Option("--format", "-f", help="Log format: ros1, ros2 (sqlite3), ros2-mcap or mcap.")
+    ] = "mcap",
+    config: Annotated[Path | None, typer.Option("--config", "-c", help="Simulation TOML file.")] = None,
+    mode: Annotated[str | None, typer.Option(help="Flight mode: manual or scripted.")] = None,
+    trajectory: Annotated[
+        Path | None, typer.Option(help="CSV of velocity references (t_s,u,v,w,r) for --mode scripted.")
+    ] = None,
+    duration: Annotated[float | None, typer.Option(help="Flight duration in seconds.")] = None,
+    fps: Annotated[int | None, typer.Option(help="Camera rate: 15 or 30.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (same seed, same bytes).")] = None,
+    compress: Annotated[
+        bool | None, typer.Option("--compress/--raw", help="jpeg color + compressedDepth png, or raw images.")
+    ] = None,
+    camera: Annotated[str | None, typer.Option(help="Intrinsics preset: d435i or webots.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+) -> None:
+    """Render an RGB-D flight over a PV array and write it as a log, with ground-truth topics."""
+    from pvreplay.errors import InputError
+    from pvreplay.io.write import FORMATS
+    from pvreplay.sim.config import load_sim_config
+    from pvreplay.sim.simulate import simulate as run_simulation
+
+    if fmt not in FORMATS:
+        raise InputError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    overrides = {
+        "flight.mode": mode,
+        "flight.trajectory": None if trajectory is None else str(trajectory),
+        "flight.duration_s": duration,
+        "flight.fps": fps,
+        "seed": seed,
+        "output.compress": compress,
+        "camera.preset": camera,
+    }
+    cfg = load_sim_config(config, overrides)
+    result = run_simulation(cfg, out, fmt, progress=sys.stdout.isatty(), overwrite=force)
+    typer.echo(
+        f"wrote {result.path} ({result.format}): {result.frames} frames, {result.odometry} odometry, "
+        f"{result.commands} commands over {result.duration_s:.1f} s in {result.wall_s:.1f} s"
+    )
+
+
 def main(argv: list[str] | None = None) -> Any:
     """Console-script entry point with the one place that maps errors to exit codes."""
     args = sys.argv[1:] if argv is None else argv

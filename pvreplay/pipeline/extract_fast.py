@@ -1,0 +1,230 @@
+"""The ``fast`` extractor: the same edge points as ``reference``, without per-pixel Python loops.
+
+Where the time goes and what is saved (640x480, one core):
+
+- The white HSV mask and its contours stay full-frame: a contour's area, which decides
+  whether it is kept, depends on all of it, even the part outside the scanned rows.
+- Only the rows that are scanned need the dilated / closed masks. A ``kw x kh`` dilation
+  with anchor ``(ax, ay)`` makes row ``r`` from source rows ``[r - ay, r + kh - 1 - ay]``,
+  so the dilation runs on that band of the drawn-contour image alone; the 7x7 closing
+  (dilate then erode) needs twice the margins. Inside the image the band's artificial
+  border never reaches a scanned row, and at the real image border the band's border is
+  the image's, so the result is bit-identical to the whole-image operation.
+- Row scans are ``argmax`` over each half of the band rows (as bool, which stops at the
+  first set pixel) with a hit check, instead of a Python loop per pixel.
+- Work buffers are allocated once per image size and written with ``dst=``; what goes into
+  the returned ``Extraction`` is freshly allocated, so results never alias the buffers.
+
+Line fits: ``cv2.fitLine`` with ``DIST_L1`` (20 random restarts of iteratively reweighted
+least squares) costs about 3.7 us per point, ~1.7 ms per side for the ~465 points of a
+640x480 frame, which is most of the frame's time; it must stay the same call for the lines
+to be identical. With ``parallel_fit`` the left fit runs on a helper thread while the main
+thread fits the right one (cv2 releases the GIL): nearly halves that cost in a process
+that has a spare core. The default (``None``) follows cv2's own threading setting, checked
+per frame: parallel when ``cv2.getNumThreads() > 1`` and the process may use more than one
+CPU, so a worker that calls ``cv2.setNumThreads(1)`` gets sequential fits too.
+
+Threads: cv2 parallelises ``cvtColor``/``inRange`` over its own pool. On small images the
+gain is small (the benchmark reports both settings), and under ``pvreplay run --workers N``
+each process's pool competes for the same cores, so a worker process should call
+``cv2.setNumThreads(1)``. The extractor never changes that process-global setting itself.
+One ``FastExtractor`` is not thread-safe (shared buffers): use one per thread.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import cv2
+import numpy as np
+
+from pvreplay.pipeline.extract_common import (
+    Extraction,
+    ExtractParams,
+    check_inputs,
+    depth_rows,
+    empty_points,
+    finish,
+    fit_line,
+    ground_distance_mm,
+    panel_upper_mm,
+    rgb_rows,
+)
+from pvreplay.pipeline.lines import Line
+
+
+def scan_rows(band: np.ndarray, first_row: int) -> tuple[np.ndarray, np.ndarray]:
+    """First set pixel of every band row from the left edge and from the right edge towards the centre.
+
+    Args:
+        band: uint8 mask rows to scan (any non-zero is set), full image width.
+        first_row: image row of ``band[0]``.
+
+    Returns:
+        Left and right ``(n, 2)`` int32 ``(u, v)`` points, in increasing row order, rows
+        without a set pixel in that half left out.
+    """
+    n, width = band.shape
+    rows = np.arange(first_row, first_row + n, dtype=np.int32)
+    index = np.arange(n)
+    centre = width // 2
+    left = _first_hits(band[:, :centre], rows, index)
+    # Mirrored, so that the right half is scanned over contiguous rows too (a reversed
+    # view makes argmax several times slower); columns width-1 down to centre.
+    right = _first_hits(cv2.flip(band, 1)[:, : width - centre], rows, index)
+    right[:, 0] = (width - 1) - right[:, 0]
+    return left, right
+
+
+def _first_hits(half: np.ndarray, rows: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``(column in half, row)`` of the first non-zero of each row that has one."""
+    if half.shape[0] == 0 or half.shape[1] == 0:
+        return np.zeros((0, 2), dtype=np.int32)
+    set_ = half != 0  # argmax over bool stops at the first True: ~3x faster than over uint8
+    first = set_.argmax(axis=1)  # 0 for a row without a set pixel
+    hit = set_[index, first]
+    out = np.empty((int(np.count_nonzero(hit)), 2), dtype=np.int32)
+    out[:, 0] = first[hit]
+    out[:, 1] = rows[hit]
+    return out
+
+
+def _margins(ksize: int) -> tuple[int, int]:
+    """Rows above / below an output row that a centred ``ksize``-tall kernel reads."""
+    anchor = ksize // 2
+    return anchor, ksize - 1 - anchor
+
+
+class FastExtractor:
+    """Algorithm 3 with band-limited morphology, vectorised scans and reused buffers."""
+
+    def __init__(self, params: ExtractParams | None = None, *, parallel_fit: bool | None = None) -> None:
+        self.params = p = params if params is not None else ExtractParams()
+        self.parallel_fit = parallel_fit
+        self._cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_pid = 0
+        self._lo = np.array([0, 0, p.v_min], dtype=np.uint8)
+        self._hi = np.array([180, p.s_max, 255], dtype=np.uint8)
+        self._dilate_kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (p.dilate_width, p.dilate_height))
+        self._close_kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (p.close_size, p.close_size))
+        self._shape: tuple[int, int] | None = None
+
+    def _allocate(self, height: int, width: int) -> None:
+        """Work buffers and band limits for one image size; redone only when the size changes."""
+        p = self.params
+        self._hsv = np.empty((height, width, 3), dtype=np.uint8)
+        self._white = np.empty((height, width), dtype=np.uint8)
+        self._drawn = np.empty((height, width), dtype=np.uint8)
+        self._rgb_rows = rgb_rows(height, p)
+        up, down = _margins(p.dilate_height)
+        r0, r1 = self._rgb_rows
+        self._rgb_band = (max(0, r0 - up), min(height, r1 + down)) if r1 > r0 else (r0, r0)
+        self._dilated = np.empty((self._rgb_band[1] - self._rgb_band[0], width), dtype=np.uint8)
+        self._depth_rows = depth_rows(height, p)
+        up, down = _margins(p.close_size)
+        d0, d1 = self._depth_rows
+        self._depth_band = (max(0, d0 - 2 * up), min(height, d1 + 2 * down)) if d1 > d0 else (d0, d0)
+        self._closed = np.empty((self._depth_band[1] - self._depth_band[0], width), dtype=np.uint8)
+        self._shape = (height, width)
+
+    def _rgb(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Edge points of the white-contour mask and the mask over the scanned rows."""
+        p = self.params
+        height, width = self._white.shape
+        seen = np.zeros((height, width), dtype=np.uint8)
+        r0, r1 = self._rgb_rows
+        b0, b1 = self._rgb_band
+        if r1 <= r0:
+            return empty_points(), empty_points(), seen
+        contours, _ = cv2.findContours(self._white, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        kept = [
+            c for c, area in zip(contours, map(cv2.contourArea, contours), strict=True) if area > p.area_min
+        ]
+        if not kept:
+            return empty_points(), empty_points(), seen
+        band = self._drawn[b0:b1]
+        band.fill(0)
+        # Drawing touches only contour pixels; rows outside the band may hold stale
+        # values from earlier frames, but nothing reads them.
+        cv2.drawContours(self._drawn, kept, -1, 255, p.contour_thickness)
+        cv2.dilate(band, self._dilate_kernel, dst=self._dilated)
+        scanned = self._dilated[r0 - b0 : r1 - b0]
+        seen[r0:r1] = scanned
+        left, right = scan_rows(scanned, r0)
+        return left, right, seen
+
+    def _depth(
+        self, depth_mm: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, float | None, np.ndarray, np.ndarray]:
+        """Edge points of the closed panel mask, the ground distance, the scanned and panel masks."""
+        p = self.params
+        height, width = depth_mm.shape
+        seen = np.zeros((height, width), dtype=np.uint8)
+        ground = ground_distance_mm(depth_mm, p)
+        upper = None if ground is None else panel_upper_mm(ground, p)
+        if upper is None or upper < 1:
+            return empty_points(), empty_points(), ground, seen, np.zeros((height, width), dtype=np.uint8)
+        panel = cv2.inRange(depth_mm, 1, upper)
+        d0, d1 = self._depth_rows
+        b0, b1 = self._depth_band
+        if d1 <= d0:
+            return empty_points(), empty_points(), ground, seen, panel
+        cv2.morphologyEx(panel[b0:b1], cv2.MORPH_CLOSE, self._close_kernel, dst=self._closed)
+        scanned = self._closed[d0 - b0 : d1 - b0]
+        seen[d0:d1] = scanned
+        left, right = scan_rows(scanned, d0)
+        return left, right, ground, seen, panel
+
+    def _fit_pair(self, left: np.ndarray, right: np.ndarray) -> tuple[Line | None, Line | None]:
+        """Both ``fit_line`` calls at once: the left on the helper thread, the right here."""
+        if self._pool is None or self._pool_pid != os.getpid():  # a forked child has no helper thread
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pvreplay-fit")
+            self._pool_pid = os.getpid()
+        pending = self._pool.submit(fit_line, left, self.params)
+        right_fit = fit_line(right, self.params)
+        return pending.result(), right_fit
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickle the configuration only: buffers and the helper thread are rebuilt on use."""
+        return {"params": self.params, "parallel_fit": self.parallel_fit}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__init__(state["params"], parallel_fit=state["parallel_fit"])  # type: ignore[misc, arg-type]
+
+    def _fit_in_parallel(self) -> bool:
+        if self.parallel_fit is None:
+            return self._cpus > 1 and cv2.getNumThreads() > 1
+        return self.parallel_fit
+
+    def close(self) -> None:
+        """Stop the helper thread of ``parallel_fit`` (also done at interpreter exit)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __call__(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None) -> Extraction:
+        check_inputs(color_bgr, depth_mm)
+        if self._shape != color_bgr.shape[:2]:
+            self._allocate(*color_bgr.shape[:2])
+        cv2.cvtColor(color_bgr, cv2.COLOR_BGR2HSV, dst=self._hsv)
+        cv2.inRange(self._hsv, self._lo, self._hi, dst=self._white)
+        rgb_left, rgb_right, rgb_seen = self._rgb()
+        if depth_mm is None:
+            depth_left = depth_right = empty_points()
+            ground = depth_seen = panel = None
+        else:
+            depth_left, depth_right, ground, depth_seen, panel = self._depth(depth_mm)
+        return finish(
+            self.params,
+            rgb_left,
+            rgb_right,
+            depth_left,
+            depth_right,
+            ground,
+            rgb_seen,
+            depth_seen,
+            panel,
+            fit_pair=self._fit_pair if self._fit_in_parallel() else None,
+        )
