@@ -164,6 +164,116 @@ def run(
 
 
 @app.command()
+def identify(
+    inputs: Annotated[
+        list[Path], typer.Argument(help="Logs and/or frames.csv files of `pvreplay run`.", show_default=False)
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Folder for model.json, identify_report.json, plots/.")
+    ] = Path("identify"),
+    input_frame: Annotated[
+        str, typer.Option("--input-frame", help="Frame of the model's twist input: camera or body.")
+    ] = "camera",
+    twist_inputs: Annotated[
+        str | None,
+        typer.Option(
+            "--inputs",
+            help="Twist components to identify B for, e.g. vx,vy,vz,wz (default all six); "
+            "the others get zero columns.",
+        ),
+    ] = None,
+    per_line: Annotated[
+        bool, typer.Option("--per-line", help="One model per edge line (left, right).")
+    ] = False,
+    rank: Annotated[int | None, typer.Option("--rank", min=1, help="SVD truncation rank of DMDc.")] = None,
+    ridge: Annotated[float, typer.Option("--ridge", min=0.0, help="Tikhonov regularisation of DMDc.")] = 0.0,
+    dt: Annotated[
+        float | None, typer.Option("--dt", help="Resample each segment to this uniform step (s).")
+    ] = None,
+    train_fraction: Annotated[
+        float, typer.Option("--train-fraction", help="Time-ordered share of each input used for fitting.")
+    ] = 0.8,
+    horizon: Annotated[
+        int, typer.Option("--horizon", min=1, help="Steps of the multi-step validation.")
+    ] = 30,
+    estimate_noise: Annotated[
+        bool, typer.Option("--estimate-noise", help="Write the residual covariance as the model's Q.")
+    ] = False,
+    dynamics: Annotated[
+        bool, typer.Option("--dynamics", help="Also fit the UAV dynamic parameters X1..X19.")
+    ] = False,
+    dynamics_only: Annotated[
+        bool, typer.Option("--dynamics-only", help="Fit only X1..X19 (writes dynamics.json).")
+    ] = False,
+    csv_twist_frame: Annotated[
+        str | None,
+        typer.Option(
+            "--csv-twist-frame", help="Frame of a CSV's tw_* (default: from summary.json, else camera)."
+        ),
+    ] = None,
+    savgol_window: Annotated[
+        int, typer.Option("--savgol-window", help="Savitzky-Golay window (odd, samples) for --dynamics.")
+    ] = 11,
+    savgol_order: Annotated[int, typer.Option("--savgol-order", help="Savitzky-Golay polynomial order.")] = 3,
+    model_out: Annotated[
+        Path | None, typer.Option("--model-out", help="Also copy the fitted model.json here.")
+    ] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="TOML configuration file.")] = None,
+    preset: Annotated[
+        str | None, typer.Option("--preset", help="real (D435i footage) or sim (simulator thresholds).")
+    ] = None,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the figures.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+    color_topic: TopicOption = None,
+    depth_topic: TopicOption = None,
+    odom_topic: TopicOption = None,
+    cmd_topic: TopicOption = None,
+) -> None:
+    """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
+    import shutil
+
+    from pvreplay.config import load_config
+    from pvreplay.errors import InputError
+    from pvreplay.identification import IdentifyOptions, format_result
+    from pvreplay.identification import identify as run_identify
+
+    options = IdentifyOptions(
+        input_frame=input_frame,
+        inputs=None
+        if twist_inputs is None
+        else tuple(n.strip() for n in twist_inputs.split(",") if n.strip()),
+        per_line=per_line,
+        rank=rank,
+        ridge=ridge,
+        dt=dt,
+        train_fraction=train_fraction,
+        horizon=horizon,
+        estimate_noise=estimate_noise,
+        dynamics=dynamics,
+        dynamics_only=dynamics_only,
+        cmd_topic=cmd_topic,
+        odom_topic=odom_topic,
+        color_topic=color_topic,
+        depth_topic=depth_topic,
+        csv_twist_frame=csv_twist_frame,
+        savgol_window=savgol_window,
+        savgol_order=savgol_order,
+        plots=not no_plots,
+    )
+    if model_out is not None and (per_line or dynamics_only):
+        raise InputError("--model-out needs one pooled line model (not --per-line or --dynamics-only)")
+    if model_out is not None and model_out.exists() and not force:
+        raise InputError("the --model-out file exists", path=model_out, hint="use --force")
+    cfg = load_config(config, preset=preset)
+    result = run_identify(inputs, out, options, cfg, force=force)
+    typer.echo(format_result(result))
+    if model_out is not None:
+        model_out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(result.models["pooled"], model_out)
+        typer.echo(f"copied the model to {model_out}")
+
+
+@app.command()
 def simulate(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output file (ros1, mcap) or bag dir (ros2*).")],
     fmt: Annotated[

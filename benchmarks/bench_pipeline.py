@@ -1,0 +1,203 @@
+"""Pipeline benchmark: per-stage time per frame, each stage beside its baseline, in one process.
+
+Frames come from the bundled inspection sample (``data/samples/inspection.mcap``) or, when it
+is absent, from a short flight simulated with ``pvreplay.sim`` into a temporary folder. They
+are decoded once and held in memory, so no stage is timed with decoding in it:
+
+* ``extract_ms``: the ``fast`` and the ``reference`` extractor on the same frames, alternately;
+* ``kalman_ms``, ``servo_ms``, ``total_ms``: the stage columns of ``ReplayPipeline`` (fast + RTI)
+  over the frames with lines (``servo`` = features, depth along the centre line, ``J`` and the
+  law; ``servo_law_ms`` is the law alone on the same inputs);
+* ``nmpc_ms``: the RTI and the IPOPT solver fed the same sequence of (x0, nu_c) the pipeline
+  produced, each with its own warm start.
+
+All numbers are medians in milliseconds after ``--warmup`` frames; ``ratio`` is baseline / new.
+
+    python benchmarks/bench_pipeline.py --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "data" / "samples" / "inspection.mcap"
+
+
+def load_frames(log: Path, limit: int) -> list[Any]:
+    from pvreplay.config import load_config
+    from pvreplay.io.frames import FrameSource
+
+    cfg = load_config()
+    frames = []
+    with FrameSource(log, cfg.read_options(), cfg.camera.intrinsics()) as src:
+        for f in src:
+            if f.color is not None:
+                frames.append(f)
+            if len(frames) >= limit:
+                break
+    return frames
+
+
+def simulated_log(folder: Path, seconds: float) -> Path:
+    from pvreplay.sim.config import load_sim_config
+    from pvreplay.sim.simulate import simulate
+
+    path = folder / "bench_flight.mcap"
+    simulate(load_sim_config(None, {"flight.duration_s": seconds}), path, "mcap", overwrite=True)
+    return path
+
+
+def _median(values: list[float]) -> float:
+    return float(statistics.median(values)) if values else float("nan")
+
+
+def bench_extract(frames: list[Any], cfg: Any, warmup: int) -> dict[str, float]:
+    from pvreplay.pipeline.extract import make_extractor
+
+    params = cfg.extract.params()
+    impls = {name: make_extractor(name, params) for name in ("fast", "reference")}
+    times: dict[str, list[float]] = {name: [] for name in impls}
+    for k, f in enumerate(frames):
+        depth = f.depth.depth_mm if f.depth is not None else None
+        for name, ex in impls.items():
+            t0 = time.perf_counter_ns()
+            ex(f.color.image, depth)
+            dt = (time.perf_counter_ns() - t0) / 1e6
+            if k >= warmup:
+                times[name].append(dt)
+    fast, ref = _median(times["fast"]), _median(times["reference"])
+    return {"fast": fast, "reference": ref, "ratio": ref / fast}
+
+
+def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, float], list[Any]]:
+    """Stage medians of the whole pipeline, and the NMPC inputs it produced (for the solver duel)."""
+    from pvreplay.pipeline.features import task_jacobian
+    from pvreplay.pipeline.replay import ReplayPipeline
+    from pvreplay.pipeline.servo import servo_law
+
+    class Recorder:
+        """Wraps the RTI solver to keep each (x0, nu_c) it is asked to solve."""
+
+        def __init__(self, inner: Any) -> None:
+            self.inner, self.params, self.calls = inner, inner.params, []
+
+        def solve(self, x0: np.ndarray, nu_c: np.ndarray) -> Any:
+            self.calls.append((np.array(x0), np.array(nu_c)))
+            return self.inner.solve(x0, nu_c)
+
+        def reset(self) -> None:
+            self.inner.reset()
+
+    from pvreplay.pipeline.nmpc import RtiNmpc
+
+    rec = Recorder(RtiNmpc(cfg.nmpc.params()))
+    pipe = ReplayPipeline(cfg, cfg.camera.intrinsics(), solver=rec)
+    cols: dict[str, list[float]] = {"kalman": [], "servo": [], "total": [], "servo_law": []}
+    statuses: dict[str, int] = {}
+    servo_params = cfg.servo.params()
+    for k, f in enumerate(frames):
+        row, detail = pipe.step_detailed(f)
+        statuses[row.status] = statuses.get(row.status, 0) + 1
+        if k < warmup or detail.features is None:
+            continue
+        cols["kalman"].append(row.t_kalman_ms)
+        cols["servo"].append(row.t_servo_ms)
+        cols["total"].append(row.t_total_ms)
+        feats = detail.features
+        J = task_jacobian(np.array(feats.zeta1), np.array(feats.zeta2), row.depth_m, detail.camera, pipe.ext)
+        xi = np.array(feats.xi_tilde)
+        t0 = time.perf_counter_ns()
+        servo_law(J, xi, row.eta_z, servo_params)
+        cols["servo_law"].append((time.perf_counter_ns() - t0) / 1e6)
+    out = {name: _median(v) for name, v in cols.items()}
+    out["frames_with_lines"] = float(len(cols["total"]))
+    return out | {"statuses": statuses}, rec.calls  # type: ignore[return-value]
+
+
+def bench_nmpc(calls: list[Any], cfg: Any, warmup: int) -> dict[str, float]:
+    from pvreplay.pipeline.nmpc import NMPC_SOLVERS
+
+    out: dict[str, float] = {}
+    for name in ("rti", "ipopt"):
+        solver = NMPC_SOLVERS[name](cfg.nmpc.params())
+        times, fails = [], 0
+        for k, (x0, nu_c) in enumerate(calls):
+            t0 = time.perf_counter_ns()
+            res = solver.solve(x0, nu_c)
+            dt = (time.perf_counter_ns() - t0) / 1e6
+            fails += res.status != "ok"
+            if k >= warmup:
+                times.append(dt)
+        out[name] = _median(times)
+        out[f"{name}_fails"] = float(fails)
+    out["ratio"] = out["ipopt"] / out["rti"]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--log", type=Path, default=None, help="a log to use instead of the sample")
+    ap.add_argument("--frames", type=int, default=150, help="frames to use at most")
+    ap.add_argument("--warmup", type=int, default=5, help="first frames not timed")
+    ap.add_argument("--sim-seconds", type=float, default=6.0, help="simulated flight when there is no sample")
+    args = ap.parse_args(argv)
+
+    from pvreplay.config import load_config
+
+    cfg = load_config()
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.log is not None:
+            log, source = args.log, str(args.log)
+        elif SAMPLE.exists():
+            log, source = SAMPLE, str(SAMPLE.relative_to(REPO))
+        else:
+            log = simulated_log(Path(tmp), args.sim_seconds)
+            source = f"simulated {args.sim_seconds:g} s flight (no bundled sample)"
+        frames = load_frames(log, args.frames)
+    if len(frames) <= args.warmup:
+        print(f"error: only {len(frames)} decodable frames in {source}", file=sys.stderr)
+        return 1
+    extract = bench_extract(frames, cfg, args.warmup)
+    pipe, calls = bench_pipeline(frames, cfg, args.warmup)
+    nmpc = bench_nmpc(calls, cfg, args.warmup)
+    result = {
+        "extract_ms": extract,
+        "kalman_ms": pipe["kalman"],
+        "servo_ms": pipe["servo"],
+        "servo_law_ms": pipe["servo_law"],
+        "nmpc_ms": {"rti": nmpc["rti"], "ipopt": nmpc["ipopt"], "ratio": nmpc["ratio"]},
+        "total_ms": pipe["total"],
+        "frames": len(frames),
+        "frames_with_lines": int(pipe["frames_with_lines"]),
+        "statuses": pipe["statuses"],
+        "nmpc_fails": {"rti": int(nmpc["rti_fails"]), "ipopt": int(nmpc["ipopt_fails"])},
+        "source": source,
+        "paper_ms": {"extraction": 13.9, "servo": 1.2, "nmpc": 3.0, "total": 18.1},
+    }
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(f"frames: {len(frames)} from {source}")
+        e = result["extract_ms"]
+        print(f"extract  fast {e['fast']:.3f} ms  reference {e['reference']:.3f} ms  ratio {e['ratio']:.1f}x")
+        print(f"kalman   {result['kalman_ms']:.3f} ms")
+        print(f"servo    {result['servo_ms']:.3f} ms  (law alone {result['servo_law_ms']:.4f} ms)")
+        n = result["nmpc_ms"]
+        print(f"nmpc     rti {n['rti']:.3f} ms  ipopt {n['ipopt']:.3f} ms  ratio {n['ratio']:.1f}x")
+        print(f"total    {result['total_ms']:.3f} ms (without decoding)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

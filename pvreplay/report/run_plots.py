@@ -1,0 +1,179 @@
+"""The per-run figures of ``pvreplay run`` (DESIGN "Output of pvreplay run": ``plots/``).
+
+Matplotlib's object API on the Agg canvas only: no ``pyplot``, no global state, no backend
+switch at import, so plotting works headless and in worker processes. Every function takes
+the ``frames.csv`` table (a pandas DataFrame) and writes one PNG; time is in seconds from
+the first frame, the only place seconds appear.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Shaded in the error and command plots: frames where the controller had no valid features.
+_LOST = ("no_lines", "decode_error", "no_odom", "nan_odom", "time_backwards", "error")
+
+
+def _figure(rows: int, height: float = 2.2) -> tuple[Any, Any]:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9.0, 0.6 + height * rows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def _time_s(df: Any) -> np.ndarray:
+    t = df["t_ns"].to_numpy(dtype=np.int64)
+    return (t - t[0]) / 1e9 if t.size else np.zeros(0)
+
+
+def _col(df: Any, name: str) -> np.ndarray:
+    return df[name].to_numpy(dtype=np.float64) if name in df else np.full(len(df), np.nan)
+
+
+def _shade_lost(ax: Any, t: np.ndarray, status: np.ndarray) -> None:
+    """Grey bands over runs of frames without valid features (the paper's coloured backgrounds)."""
+    lost = np.isin(status, _LOST)
+    if not lost.any() or t.size < 2:
+        return
+    edges = np.flatnonzero(np.diff(np.r_[0, lost.astype(np.int8), 0]))
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        ax.axvspan(t[start], t[stop - 1] + dt, color="0.85", lw=0, zorder=0)
+
+
+def _title(prefix: str, what: str) -> str:
+    return f"{prefix}: {what}" if prefix else what
+
+
+def _save(fig: Any, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def plot_errors(df: Any, path: Path, title: str = "") -> Path:
+    """The paper's error figure: ``r~`` (r / r_max units), ``theta~`` (rad), ``vx~ = nu_c_vx - u`` (m/s)."""
+    fig, axes = _figure(3)
+    t, status = _time_s(df), df["status"].to_numpy(dtype=str)
+    for ax, col, label in zip(
+        axes,
+        ("err_r", "err_theta", "err_vx"),
+        (r"$\tilde r$ [-]", r"$\tilde\theta$ [rad]", r"$\tilde v_x$ [m/s]"),
+        strict=True,
+    ):
+        _shade_lost(ax, t, status)
+        ax.plot(t, _col(df, col), lw=1.0)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(_title(title, "feature and velocity errors (grey: no valid features)"))
+    return _save(fig, path)
+
+
+def plot_commands(df: Any, path: Path, title: str = "") -> Path:
+    """Computed commands (servo ``nu_c``, NMPC ``nu_ref``) beside the logged ones where the log has them."""
+    fig, axes = _figure(4)
+    t, status = _time_s(df), df["status"].to_numpy(dtype=str)
+    series = (
+        ("vx [m/s]", "nu_c_vx", "nu_ref_u", "cmd_vx"),
+        ("vy [m/s]", "nu_c_vy", "nu_ref_v", "cmd_vy"),
+        ("vz [m/s]", "nu_c_vz", "nu_ref_w", "cmd_vz"),
+        ("wz [rad/s]", "nu_c_wz", "nu_ref_r", "cmd_wz"),
+    )
+    for ax, (label, servo, nmpc, logged) in zip(axes, series, strict=True):
+        _shade_lost(ax, t, status)
+        ax.plot(t, _col(df, servo), lw=1.0, label="servo nu_c")
+        ax.plot(t, _col(df, nmpc), lw=1.0, label="NMPC nu_ref")
+        if logged in df and np.isfinite(_col(df, logged)).any():
+            ax.plot(t, _col(df, logged), lw=1.0, ls="--", color="k", label="logged")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize="small", ncols=3)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(_title(title, "commands: computed vs logged"))
+    return _save(fig, path)
+
+
+def plot_trajectory(df: Any, path: Path, title: str = "") -> Path:
+    """Odometry track in the world x-y plane, coloured by time, and the height over the array."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10.0, 4.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_xy, ax_z = fig.subplots(1, 2, width_ratios=(1.2, 1.0))
+    t = _time_s(df)
+    x, y = _col(df, "x"), _col(df, "y")
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.any():
+        ax_xy.plot(x[ok], y[ok], color="0.6", lw=0.8)
+        sc = ax_xy.scatter(x[ok], y[ok], c=t[ok], s=6, cmap="viridis")
+        fig.colorbar(sc, ax=ax_xy, label="time [s]")
+        ax_xy.set_aspect("equal", adjustable="datalim")
+    else:
+        ax_xy.text(0.5, 0.5, "no odometry", ha="center", va="center", transform=ax_xy.transAxes)
+    ax_xy.set_xlabel("x [m]")
+    ax_xy.set_ylabel("y [m]")
+    ax_xy.grid(True, alpha=0.3)
+    ax_xy.set_title(_title(title, "trajectory (odometry)"))
+    ax_z.plot(t, _col(df, "eta_z"), lw=1.0, label="height over array eta_z")
+    ax_z.plot(t, _col(df, "z"), lw=1.0, label="odometry z")
+    ax_z.set_xlabel("time [s]")
+    ax_z.set_ylabel("[m]")
+    ax_z.grid(True, alpha=0.3)
+    ax_z.legend(fontsize="small")
+    return _save(fig, path)
+
+
+def plot_runtime(df: Any, path: Path, title: str = "") -> Path:
+    """Per-stage run time per frame: median (bar), mean (dot) and 95th percentile (tick)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8.0, 4.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    stages = ("decode", "extract", "kalman", "servo", "nmpc", "total")
+    rows = []
+    for stage in stages:
+        v = _col(df, f"t_{stage}_ms")
+        v = v[np.isfinite(v)]
+        if v.size:
+            rows.append((stage, float(np.median(v)), float(v.mean()), float(np.percentile(v, 95))))
+    if rows:
+        y = np.arange(len(rows))
+        med = np.array([r[1] for r in rows])
+        ax.barh(y, med, color="tab:blue", alpha=0.7, label="median")
+        ax.plot([r[2] for r in rows], y, "o", color="k", ms=4, label="mean")
+        ax.plot([r[3] for r in rows], y, "|", color="tab:red", ms=14, mew=2, label="p95")
+        ax.set_yticks(y, [r[0] for r in rows])
+        ax.invert_yaxis()
+        for yi, r in zip(y, rows, strict=True):
+            ax.annotate(
+                f"{r[1]:.3g} ms", (max(r[1], r[3]), yi), xytext=(8, 0), textcoords="offset points",
+                va="center", fontsize="small",
+            )  # fmt: skip
+        ax.set_xlim(0.0, 1.25 * max(max(r[1], r[3]) for r in rows))
+        ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=3)
+    ax.set_xlabel("time per frame [ms]")
+    ax.grid(True, alpha=0.3, axis="x")
+    ax.set_title(_title(title, "run time per stage"))
+    return _save(fig, path)
+
+
+def write_run_plots(df: Any, plots_dir: Path, title: str = "") -> list[Path]:
+    """All four figures of one run into ``plots_dir``; returns their paths."""
+    plots_dir = Path(plots_dir)
+    return [
+        plot_errors(df, plots_dir / "errors.png", title),
+        plot_commands(df, plots_dir / "commands.png", title),
+        plot_trajectory(df, plots_dir / "trajectory.png", title),
+        plot_runtime(df, plots_dir / "runtime.png", title),
+    ]

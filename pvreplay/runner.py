@@ -1,0 +1,521 @@
+"""``pvreplay run`` as a library function: log -> frames -> pipeline -> frames.csv, summary.json, plots.
+
+``run_log`` replays one log; ``run_logs`` several, in parallel worker processes when asked.
+Each log gets its own folder ``OUT/<log stem>``, written under a temporary name and renamed
+when complete, so an interrupted run never leaves a half-written folder that looks
+finished, and an existing folder is replaced only with ``force``. ``frames.csv`` is
+streamed row by row (memory stays flat on long flights); statistics and plots are computed
+from it afterwards.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import logging
+import math
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pvreplay import __version__
+from pvreplay.errors import InputError, PvreplayError, WorkFailedError
+
+log = logging.getLogger(__name__)
+
+#: The bundled inspection sample ``pvreplay run`` uses without a LOG.
+SAMPLE_RELATIVE = Path("data") / "samples" / "inspection.mcap"
+#: Statuses of frames where nothing could be computed.
+UNPROCESSED = ("decode_error", "error")
+#: Signals of the paper's statistics, from ``frames.csv``.
+ERROR_SIGNALS = ("err_r", "err_theta", "err_vx")
+_EXISTS_HINT = "use --force to replace it, or another --out"
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    """What one replayed log produced (the summary is also in ``summary.json``)."""
+
+    log: Path
+    out_dir: Path
+    frames: int
+    counts: dict[str, int]
+    statistics: dict[str, dict[str, float]]
+    runtime_ms: dict[str, dict[str, float]]
+    plots: list[Path] = field(default_factory=list)
+    mcap_out: Path | None = None
+    wall_s: float = 0.0
+
+    @property
+    def frames_csv(self) -> Path:
+        return self.out_dir / "frames.csv"
+
+    @property
+    def summary_json(self) -> Path:
+        return self.out_dir / "summary.json"
+
+
+def default_sample() -> Path:
+    """The bundled sample, found relative to the package (a source checkout or an install)."""
+    here = Path(__file__).resolve().parent
+    for root in (here.parent, here):
+        candidate = root / SAMPLE_RELATIVE
+        if candidate.exists():
+            return candidate
+    raise InputError(
+        f"no LOG given and the bundled sample is missing (looked for {here.parent / SAMPLE_RELATIVE})",
+        hint="pass a LOG, or create the sample with `pvreplay simulate`",
+    )
+
+
+def input_digest(path: Path) -> tuple[int, str]:
+    """Size in bytes and sha256 of a log; for a bag directory, over its files in name order."""
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    h = hashlib.sha256()
+    size = 0
+    for f in files:
+        if path.is_dir():
+            h.update(str(f.relative_to(path)).encode() + b"\0")
+        with f.open("rb") as fh:
+            while chunk := fh.read(1 << 20):
+                h.update(chunk)
+                size += len(chunk)
+    return size, h.hexdigest()
+
+
+def output_dir_for(log_path: Path, out_root: Path) -> Path:
+    """``OUT/<stem>``: a ``.mcap``/``.bag``/``.db3`` suffix is dropped, a bag directory keeps its name."""
+    return out_root / (log_path.name if log_path.is_dir() else log_path.stem)
+
+
+def _cell(value: Any) -> Any:
+    """CSV text of one value: full float precision (rows are recomputed from), NaN as empty."""
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return value
+
+
+class _Progress:
+    """A rich progress bar on a terminal; nothing otherwise."""
+
+    def __init__(self, enabled: bool, total: int | None, label: str) -> None:
+        self._bar: Any = None
+        if not enabled:
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._bar = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            transient=True,
+        )
+        self._bar.start()
+        self._task = self._bar.add_task(label, total=total)
+
+    def advance(self) -> None:
+        if self._bar is not None:
+            self._bar.advance(self._task)
+
+    def stop(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+
+def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
+    """Each frame with the time the reader took to produce it (read + decode + sync)."""
+    while True:
+        t0 = time.perf_counter_ns()
+        frame = next(frames, None)
+        dt = time.perf_counter_ns() - t0
+        if frame is None:
+            return
+        yield frame, dt
+
+
+def _prepare_dir(out_dir: Path, force: bool) -> Path:
+    if out_dir.exists() and not force:
+        raise InputError("output folder exists", path=out_dir, hint=_EXISTS_HINT)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
+
+
+def _commit_dir(tmp: Path, out_dir: Path) -> None:
+    if out_dir.exists():
+        if out_dir.is_dir() and not out_dir.is_symlink():
+            shutil.rmtree(out_dir)
+        else:
+            out_dir.unlink()
+    tmp.replace(out_dir)
+
+
+def run_log(
+    log_path: str | Path,
+    out_dir: str | Path,
+    config: Any,
+    *,
+    topics: Mapping[str, str | None] | None = None,
+    mcap_out: str | Path | None = None,
+    force: bool = False,
+    progress: bool = False,
+) -> RunResult:
+    """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
+
+    Args:
+        log_path: any log ``pvreplay info`` reads.
+        out_dir: the folder for ``frames.csv``, ``summary.json`` and ``plots/``.
+        config: the run's ``pvreplay.config.Config``.
+        topics: topic overrides per role (``color``, ``depth``, ``odom``, ``camera_info``, ``cmd``).
+        mcap_out: also write the annotated MCAP there.
+        force: replace an existing ``out_dir`` / ``mcap_out``.
+        progress: show a progress bar (the CLI passes True on a terminal).
+
+    Raises:
+        InputError: unreadable log, missing topic, existing outputs without ``force``.
+        WorkFailedError: the log was read but no frame could be processed (outputs are kept).
+    """
+    from pvreplay.io.frames import FrameSource
+
+    t_start = time.perf_counter()
+    log_path, out_dir = Path(log_path), Path(out_dir)
+    if mcap_out is not None and Path(mcap_out).exists() and not force:
+        raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
+    camera = config.camera.intrinsics()
+    with FrameSource(log_path, config.read_options(topics), camera) as source:
+        from pvreplay.pipeline.replay import ReplayPipeline
+
+        pipeline = ReplayPipeline(config, camera)
+        tmp = _prepare_dir(out_dir, force)
+        try:
+            result = _replay(source, pipeline, log_path, tmp, out_dir, config, mcap_out, force, progress)
+            _commit_dir(tmp, out_dir)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    result = _finish(result, out_dir, time.perf_counter() - t_start)
+    processed = result.frames - sum(result.counts.get(s, 0) for s in UNPROCESSED)
+    if processed == 0:
+        raise WorkFailedError(
+            f"no frame could be processed ({result.frames} color frames: "
+            + ", ".join(f"{k} {v}" for k, v in result.counts.items() if v)
+            + ")",
+            path=log_path,
+            hint=f"see {result.frames_csv}",
+        )
+    return result
+
+
+def _finish(result: RunResult, out_dir: Path, wall_s: float) -> RunResult:
+    """Point the result at the committed folder (it was built in the temporary one)."""
+    plots = [out_dir / p.relative_to(p.parents[1]) for p in result.plots]
+    return RunResult(
+        log=result.log,
+        out_dir=out_dir,
+        frames=result.frames,
+        counts=result.counts,
+        statistics=result.statistics,
+        runtime_ms=result.runtime_ms,
+        plots=plots,
+        mcap_out=result.mcap_out,
+        wall_s=wall_s,
+    )
+
+
+def _replay(
+    source: Any,
+    pipeline: Any,
+    log_path: Path,
+    tmp: Path,
+    out_dir: Path,
+    config: Any,
+    mcap_out: str | Path | None,
+    force: bool,
+    progress: bool,
+) -> RunResult:
+    from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS, STAGES, STATUSES, model_source
+
+    sel = source.selection
+    columns = [c for c in COLUMNS if sel.cmd is not None or c not in CMD_COLUMNS]
+    color_info = source.reader.topic(sel.color)
+    total = color_info.count if color_info is not None else None
+    annot = None
+    if mcap_out is not None:
+        from pvreplay.io.annotate import AnnotatedWriter
+
+        annot = AnnotatedWriter(mcap_out, overwrite=force)
+    bar = _Progress(progress, total, log_path.name)
+    n = 0
+    camera_used = None
+    annot_failed = False
+    t_loop = time.perf_counter()
+    try:
+        with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(columns)
+            for frame, decode_ns in _timed(iter(source)):
+                row, detail = pipeline.step_detailed(frame, decode_ns)
+                values = {c: getattr(row, c) for c in columns}
+                writer.writerow([_cell(values[c]) for c in columns])
+                if camera_used is None and detail.camera is not None:
+                    camera_used = detail.camera
+                if annot is not None and not annot_failed:
+                    try:
+                        annot.add(row, detail)
+                    except (ValueError, InputError) as exc:
+                        annot_failed = True
+                        log.warning("%s: annotated MCAP stopped at frame %d: %s", mcap_out, frame.index, exc)
+                n += 1
+                bar.advance()
+        if annot is not None:
+            annot.close()
+    except BaseException:
+        if annot is not None:
+            annot.abort()
+        raise
+    finally:
+        bar.stop()
+    replay_s = time.perf_counter() - t_loop
+
+    import pandas as pd
+
+    from pvreplay.report.run_plots import write_run_plots
+    from pvreplay.report.stats import error_statistics, runtime_table, status_counts
+
+    df = pd.read_csv(tmp / "frames.csv", keep_default_na=False, na_values=[""])
+    counts = status_counts(df["status"].astype(str), STATUSES[:-1])
+    stats = error_statistics({s: df[s].to_numpy(dtype=float) for s in ERROR_SIGNALS})
+    timing = runtime_table({s: df[f"t_{s}_ms"].to_numpy(dtype=float) for s in STAGES})
+    plots = write_run_plots(df, tmp / "plots", log_path.name)
+    size, sha = input_digest(log_path)
+    reader = source.reader
+    sync_stats = source.stats
+    summary = {
+        "pvreplay_version": __version__,
+        "input": {
+            "path": str(log_path.resolve()),
+            "size_bytes": size,
+            "sha256": sha,
+            "format": reader.format,
+            "truncated": bool(reader.truncated),
+            "warnings": list(reader.warnings),
+        },
+        "topics": {
+            role: {"topic": getattr(sel, role), "reason": sel.reasons.get(role, "")}
+            for role in ("color", "depth", "odom", "camera_info", "cmd")
+        },
+        "camera": None if camera_used is None else _camera_dict(camera_used),
+        "model": {
+            "source": model_source(config.kalman.model),
+            "input_frame": pipeline.model.input_frame,
+            "dt": pipeline.model.dt,
+        },
+        "nmpc": {
+            "solver": config.nmpc.solver,
+            "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),
+        },
+        "config": config.to_dict(),
+        "frames": n,
+        "counts": counts,
+        "statistics": stats,
+        "statistics_note": "mean and std of |x| over frames where x was computed (paper Sec. III-C)",
+        "runtime_ms": timing,
+        "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
+        "sync": None if sync_stats is None else _plain(sync_stats),
+        "outputs": {
+            "frames_csv": str(out_dir / "frames.csv"),
+            "plots": [str(out_dir / "plots" / p.name) for p in plots],
+            "mcap_out": None if mcap_out is None else str(Path(mcap_out)),
+        },
+        "replay_s": replay_s,
+    }
+    (tmp / "summary.json").write_text(json.dumps(_plain(summary), indent=1, allow_nan=False) + "\n")
+    return RunResult(
+        log=log_path,
+        out_dir=tmp,
+        frames=n,
+        counts=counts,
+        statistics=stats,
+        runtime_ms=timing,
+        plots=plots,
+        mcap_out=None if mcap_out is None else Path(mcap_out),
+    )
+
+
+def _camera_dict(c: Any) -> dict[str, Any]:
+    return {
+        "width": c.width,
+        "height": c.height,
+        "fx": c.fx,
+        "fy": c.fy,
+        "cx": c.cx,
+        "cy": c.cy,
+        "source": c.source,
+    }
+
+
+def _plain(value: Any) -> Any:
+    """JSON-safe copy: dataclasses to dicts, tuples to lists, NaN/inf to null or strings."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _plain(dataclasses.asdict(value))
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, float):
+        if math.isnan(value):
+            return None
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return value
+    if hasattr(value, "item") and callable(value.item):  # numpy scalars
+        return _plain(value.item())
+    return value
+
+
+# --- several logs --------------------------------------------------------------------------
+
+
+def _run_one(args: tuple[Any, ...]) -> RunResult:
+    """Worker entry point (module level so it pickles)."""
+    log_path, out_dir, config, topics, mcap_out, force = args
+    _quiet_worker_logging()
+    return run_log(log_path, out_dir, config, topics=topics, mcap_out=mcap_out, force=force, progress=False)
+
+
+def _quiet_worker_logging() -> None:
+    """Workers print their warnings as the CLI does, one ``warning:`` line each."""
+    root = logging.getLogger("pvreplay")
+    if not root.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("warning: %(message)s"))
+        root.addHandler(handler)
+        root.setLevel(logging.WARNING)
+        root.propagate = False
+
+
+def mcap_out_for(mcap_out: Path | None, log_path: Path, several: bool) -> Path | None:
+    """With several logs, ``--mcap-out x.mcap`` becomes ``x_<stem>.mcap`` per log."""
+    if mcap_out is None or not several:
+        return mcap_out
+    stem = log_path.name if log_path.is_dir() else log_path.stem
+    return mcap_out.with_name(f"{mcap_out.stem}_{stem}{mcap_out.suffix or '.mcap'}")
+
+
+def run_logs(
+    logs: Sequence[str | Path],
+    out_root: str | Path,
+    config: Any,
+    *,
+    topics: Mapping[str, str | None] | None = None,
+    mcap_out: str | Path | None = None,
+    force: bool = False,
+    workers: int = 1,
+    progress: bool = False,
+    on_done: Callable[[RunResult], None] | None = None,
+) -> list[RunResult]:
+    """Replay several logs into ``out_root/<stem>`` each; ``workers > 1`` runs them in processes.
+
+    Every log is attempted; a log that fails is reported as a warning and, once all are
+    done, the first failure is raised (so the exit code reflects it) unless none failed.
+
+    Raises:
+        InputError: two logs would write the same folder, or an output exists without ``force``.
+    """
+    paths = [Path(p) for p in logs]
+    out_root = Path(out_root)
+    targets = [output_dir_for(p, out_root) for p in paths]
+    seen: dict[Path, Path] = {}
+    for p, t in zip(paths, targets, strict=True):
+        if t in seen:
+            raise InputError(f"{seen[t]} and {p} would both write {t}", hint="rename one, or run them apart")
+        seen[t] = p
+        if t.exists() and not force:
+            raise InputError(
+                "output folder exists", path=t, hint="use --force to replace it, or another --out"
+            )
+    several = len(paths) > 1
+    jobs = [
+        (
+            p,
+            t,
+            config,
+            dict(topics or {}),
+            mcap_out_for(None if mcap_out is None else Path(mcap_out), p, several),
+            force,
+        )
+        for p, t in zip(paths, targets, strict=True)
+    ]
+    results: list[RunResult] = []
+    failures: list[tuple[Path, BaseException]] = []
+    if workers <= 1 or len(jobs) == 1:
+        for job in jobs:
+            try:
+                r = run_log(
+                    job[0], job[1], config, topics=job[3], mcap_out=job[4], force=force, progress=progress
+                )
+            except PvreplayError as exc:
+                if not several:
+                    raise
+                failures.append((job[0], exc))
+                log.warning("%s", exc.line())
+                continue
+            results.append(r)
+            if on_done is not None:
+                on_done(r)
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+            futures = {pool.submit(_run_one, job): job[0] for job in jobs}
+            for fut in as_completed(futures):
+                try:
+                    r = fut.result()
+                except PvreplayError as exc:
+                    failures.append((futures[fut], exc))
+                    log.warning("%s", exc.line())
+                    continue
+                results.append(r)
+                if on_done is not None:
+                    on_done(r)
+        order = {p: i for i, p in enumerate(paths)}
+        results.sort(key=lambda r: order[r.log])
+    if failures:
+        first = failures[0][1]
+        if results:
+            log.warning("%d of %d logs failed; the others were written", len(failures), len(paths))
+        raise first
+    return results
+
+
+# --- console text -----------------------------------------------------------------------------
+
+
+def format_result(r: RunResult) -> str:
+    """The short summary ``pvreplay run`` prints per log: outputs, statuses, errors, run time."""
+    lines = [f"{r.log} -> {r.out_dir}  ({r.frames} frames, {r.wall_s:.1f} s)"]
+    lines.append("  status: " + ", ".join(f"{k} {v}" for k, v in r.counts.items() if v))
+    parts = []
+    for name, label in (("err_r", "r~"), ("err_theta", "theta~"), ("err_vx", "vx~")):
+        s = r.statistics.get(name, {})
+        if s.get("n"):
+            parts.append(f"{label} {s['mean']:.4g} +- {s['std']:.3g}")
+    if parts:
+        lines.append("  mean |error|: " + ", ".join(parts))
+    lines.append("  run time ms   mean  median     p95")
+    for stage, t in r.runtime_ms.items():
+        if t.get("n"):
+            lines.append(f"  {stage:<9} {t['mean']:7.3f} {t['median']:7.3f} {t['p95']:7.3f}")
+    if r.mcap_out is not None:
+        lines.append(f"  annotated MCAP: {r.mcap_out}")
+    return "\n".join(lines)

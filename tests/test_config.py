@@ -1,0 +1,133 @@
+"""``pvreplay/config.py``: Table 2 defaults, presets, TOML loading, precedence and key-naming errors."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from pvreplay.config import Config, from_mapping, load_config
+from pvreplay.errors import ConfigError
+from tests.conftest import run_cli
+
+
+def test_defaults_are_table_2_and_design() -> None:
+    c = load_config()
+    assert c.preset == "real"
+    assert c.servo.K == (150.0, 0.5)
+    assert c.servo.W == (1.0, 1.0, 1.0, 50.0, 50.0, 1.0)
+    assert (c.servo.k1, c.servo.k2, c.servo.eta_zd, c.servo.vx_max) == (10.0, 10.0, 3.0, 0.5)
+    assert (c.features.r_d, c.features.theta_d) == (0.0, 0.0)
+    assert (c.nmpc.N, c.nmpc.dt, c.nmpc.solver) == (10, 0.05, "rti")
+    assert c.nmpc.Q == (1.0,) * 4 and c.nmpc.R == (1.4,) * 4
+    assert c.nmpc.u_max == (2.0, 2.0, 2.0, 1.5)
+    assert c.nmpc.x_min == (-math.inf, -math.inf, 0.0, -math.pi, -2.0, -2.0, -2.0, -1.5)
+    assert c.nmpc.x_max == (math.inf, math.inf, 4.5, math.pi, 2.0, 2.0, 2.0, 1.5)
+    assert (c.extract.v_min, c.extract.s_max, c.extract.area_min) == (250, 100, 800.0)
+    assert (c.features.depth_mode, c.features.height_source, c.features.array_width_m) == (
+        "measured",
+        "depth",
+        2.0,
+    )
+    assert c.camera.t_bc == (0.11, 0.0325, -0.03)
+    assert c.sync.depth_slop_ms == 20.0
+    # the pipeline objects build from it
+    assert c.nmpc.params().x_max[2] == 4.5
+    assert c.servo.params().W[3, 3] == 50.0
+    assert c.extract.params().v_min == 250
+
+
+def test_sim_preset_changes_thresholds_and_speed() -> None:
+    c = load_config(preset="sim")
+    assert (c.extract.v_min, c.extract.s_max, c.extract.area_min, c.servo.vx_max) == (200, 30, 40.0, 1.0)
+    assert c.servo.K == (150.0, 0.5)
+
+
+def test_toml_file_cli_precedence(tmp_path: Path) -> None:
+    p = tmp_path / "c.toml"
+    p.write_text(
+        'preset = "sim"\n[servo]\nK = [300, 0.8]\nvx_max = 0.7\n[nmpc]\nsolver = "ipopt"\n'
+        "[camera]\nR_bc = [[0, -1, 0], [-1, 0, 0], [0, 0, -1]]\n"
+    )
+    c = load_config(p)
+    assert c.preset == "sim" and c.extract.v_min == 200
+    assert c.servo.K == (300.0, 0.8) and c.servo.vx_max == 0.7  # the file beats the preset
+    assert c.nmpc.solver == "ipopt" and c.source == str(p)
+    c2 = load_config(p, preset="real", overrides={"nmpc.solver": "rti", "extract.impl": None})
+    assert c2.preset == "real" and c2.extract.v_min == 250  # --preset beats the file's preset
+    assert c2.servo.vx_max == 0.7  # ... but not the file's explicit values
+    assert c2.nmpc.solver == "rti"  # flags beat the file; None means "not given"
+
+
+def test_to_toml_round_trips() -> None:
+    c = load_config(preset="sim", overrides={"features.d_desired_px": 130.0, "kalman.Q": [1, 2, 3, 4]})
+    back = from_mapping(tomllib.loads(c.to_toml()))
+    assert back == c
+    d = c.to_dict()
+    assert d["nmpc"]["x_max"][0] == "inf" and d["servo"]["K"] == [150.0, 0.5]
+    assert Config() == load_config()
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[servo]\nK = [150, -1]\n", "servo.K: expected 2 positive numbers"),
+        ("[servo]\nK = [150]\n", "servo.K: expected 2 positive numbers"),
+        ("[servo]\nKp = 1\n", "servo.Kp: unknown key"),
+        ("[servoo]\nK = [1, 2]\n", "servoo: unknown section"),
+        ('[nmpc]\nsolver = "acados"\n', "nmpc.solver: expected one of rti, ipopt"),
+        ("[nmpc]\nN = 0\n", "nmpc.N: expected an integer >= 1"),
+        ("[nmpc]\nN = 2.5\n", "nmpc.N: expected an integer"),
+        ("[nmpc]\nR = [1.4, 1.4, 0, 1.4]\n", "nmpc.R: expected 4 positive numbers"),
+        (
+            "[nmpc]\nx_min = [0, 0, 5, 0, 0, 0, 0, 0]\n",
+            "nmpc.x_min: element 2 (5.0) exceeds nmpc.x_max (4.5)",
+        ),
+        ("[extract]\nv_min = 300\n", "extract.v_min: expected an integer >= 0 and <= 255"),
+        ("[extract]\nrobust_ground = 1\n", "extract.robust_ground: expected true or false"),
+        ('[features]\ndepth_mode = "guess"\n', "features.depth_mode: expected one of measured, constant"),
+        ("[features]\narray_width_m = 0\n", "features.array_width_m: expected a number > 0"),
+        ("[servo]\neta_zd = -3\n", "servo.eta_zd: expected a number > 0"),
+        ('[sync]\nodom_mode = "linear"\n', "sync.odom_mode: expected one of interpolate, nearest"),
+        (
+            "[camera]\nR_bc = [1, 0, 0, 0, 1, 0, 0, 0, 2]\n",
+            "camera.R_bc/t_bc: extrinsics: R_bc is not a rotation",
+        ),
+        ("servo = 3\n", "servo: expected a table"),
+        ('preset = "field"\n', "preset: expected one of real, sim"),
+        ("[servo\n", "not valid TOML"),
+    ],
+)
+def test_bad_values_name_the_key(tmp_path: Path, text: str, message: str) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_config(p)
+    assert message in str(info.value)
+    assert str(p) in str(info.value)  # the file is named too
+    assert info.value.exit_code == 2
+
+
+def test_bad_override_and_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"nmpc\.solver: expected one of rti, ipopt, got 'osqp'"):
+        load_config(overrides={"nmpc.solver": "osqp"})
+    with pytest.raises(ConfigError, match="--preset: expected one of real, sim"):
+        load_config(preset="lab")
+    with pytest.raises(ConfigError, match="cannot read the configuration"):
+        load_config(tmp_path / "absent.toml")
+
+
+def test_cli_print_config_and_bad_config(tmp_path: Path) -> None:
+    r = run_cli("run", "--print-config", "--preset", "sim", "--nmpc", "ipopt", "--extractor", "reference")
+    assert r.code == 0, r.err
+    c = from_mapping(tomllib.loads(r.out))
+    assert c == load_config(preset="sim", overrides={"nmpc.solver": "ipopt", "extract.impl": "reference"})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[servo]\nK = [1, 2, 3]\n")
+    r = run_cli("run", "--config", str(bad), "--print-config")
+    assert r.code == 2
+    assert r.err.strip() == f"error: {bad}: servo.K: expected 2 positive numbers, got [1, 2, 3]"
+    r = run_cli("run", "--nmpc", "acados", "--print-config")
+    assert r.code == 2 and "nmpc.solver" in r.err
