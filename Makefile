@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/pvreplay info $(SAMPLE)
+	$(BIN)/pvreplay run --out out --force $(SAMPLE)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -57,7 +57,12 @@ def write_log(path: Path, fmt: str, frames: int) -> Path:
             else:
                 s = (t - t0) / 1e9
                 writer.add_odometry(
-                    ODOM, t, position=(s, 0.1 * s, 3.0), yaw=0.01 * s, linear=(1.0, 0.0, 0.0), angular=(0, 0, 0.01)
+                    ODOM,
+                    t,
+                    position=(s, 0.1 * s, 3.0),
+                    yaw=0.01 * s,
+                    linear=(1.0, 0.0, 0.0),
+                    angular=(0, 0, 0.01),
                 )
     return path
 
@@ -114,8 +119,12 @@ def timed(fn: Callable[[], int]) -> tuple[float, int]:
 def bench_formats(root: Path, frames: int, repeats: int) -> dict[str, dict[str, float]]:
     results: dict[str, dict[str, float]] = {}
     for fmt in FORMATS:
-        path = write_log(root / f"bench_{fmt.replace('-', '_')}{'.bag' if fmt == 'ros1' else ''}"
-                         f"{'.mcap' if fmt == 'mcap' else ''}", fmt, frames)
+        path = write_log(
+            root / f"bench_{fmt.replace('-', '_')}{'.bag' if fmt == 'ros1' else ''}"
+            f"{'.mcap' if fmt == 'mcap' else ''}",
+            fmt,
+            frames,
+        )
         peer_t, pv_t = [], []
         for _ in range(repeats):
             t, n = timed(lambda p=path, f=fmt: peer_read(p, f))
@@ -126,18 +135,27 @@ def bench_formats(root: Path, frames: int, repeats: int) -> dict[str, dict[str, 
             pv_t.append(t)
         peer_fps = frames / statistics.median(peer_t)
         pv_fps = frames / statistics.median(pv_t)
-        results[fmt] = {"peer_fps": round(peer_fps, 1), "pvreplay_fps": round(pv_fps, 1),
-                        "ratio": round(pv_fps / peer_fps, 3)}
+        results[fmt] = {
+            "peer_fps": round(peer_fps, 1),
+            "pvreplay_fps": round(pv_fps, 1),
+            "ratio": round(pv_fps / peer_fps, 3),
+        }
     return results
 
 
 def peak_rss_mb(path: Path) -> float:
-    """Peak RSS of a fresh interpreter that reads ``path`` through pvreplay."""
+    """Peak RSS of a fresh interpreter that reads ``path`` through pvreplay.
+
+    Read from ``VmHWM`` (per address space, reset by exec) rather than ``ru_maxrss``,
+    which Linux carries over from the forking parent and so would report the
+    benchmark's own peak.
+    """
+    here = str(Path(__file__).resolve().parent)
     code = (
-        "import resource, sys; sys.path.insert(0, %r); from bench_read import pvreplay_read; "
-        "from pathlib import Path; pvreplay_read(Path(%r)); "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-    ) % (str(Path(__file__).resolve().parent), str(path))
+        f"import sys; sys.path.insert(0, {here!r}); from bench_read import pvreplay_read; "
+        f"from pathlib import Path; pvreplay_read(Path({str(path)!r})); "
+        "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     return int(out.strip().splitlines()[-1]) / 1024.0
 
@@ -157,14 +175,19 @@ def main() -> int:
             path = write_log(root / f"rss_{n}.mcap", "mcap", n)
             rss[str(n)] = round(peak_rss_mb(path), 1)
             path.unlink()
-    result = {"formats": formats, "rss_mb": rss,
-              "bench_self_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)}
+    result = {
+        "formats": formats,
+        "rss_mb": rss,
+        "bench_self_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+    }
     if args.json:
         print(json.dumps(result))
     else:
         for fmt, row in formats.items():
-            print(f"{fmt:10s} peer {row['peer_fps']:8.1f} fps  pvreplay {row['pvreplay_fps']:8.1f} fps  "
-                  f"ratio {row['ratio']:.2f}")
+            print(
+                f"{fmt:10s} peer {row['peer_fps']:8.1f} fps  pvreplay {row['pvreplay_fps']:8.1f} fps  "
+                f"ratio {row['ratio']:.2f}"
+            )
         print(f"peak RSS: {rss}")
     return 0
 

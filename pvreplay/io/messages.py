@@ -448,6 +448,10 @@ class MessageDecoder:
             )
         return typename
 
+    def deserialize(self, raw: RawMessage) -> Any:
+        """Any message as the type store's object (for topics without a typed decoder)."""
+        return self._generic(raw)
+
     def _generic(self, raw: RawMessage) -> Any:
         try:
             return self.types.deserialize(raw)

@@ -1,0 +1,66 @@
+"""The whole replay on the bundled simulated inspection flight, scored against its truth topic.
+
+Independent truth: the simulator's exact projection of the array centre line
+(``/pvreplay/truth/features``), not anything the pipeline computed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pvreplay.io.messages import MessageDecoder
+from pvreplay.io.open import open_log
+from tests.conftest import REPO, run_cli
+
+SAMPLE = REPO / "data" / "samples" / "inspection.mcap"
+TRUTH = "/pvreplay/truth/features"
+
+
+def _truth(path: Path) -> pd.DataFrame:
+    rows = {}
+    with open_log(path) as reader:
+        decoder = MessageDecoder(reader.topics(), path=path)
+        for raw in reader.messages([TRUTH]):
+            msg = decoder.deserialize(raw)
+            labels = [d.label for d in msg.layout.dim]
+            rows[decoder.stamp_ns(raw)] = dict(zip(labels, np.asarray(msg.data, dtype=float), strict=True))
+    return pd.DataFrame.from_dict(rows, orient="index")
+
+
+@pytest.fixture(scope="module")
+def replays(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pd.DataFrame]:
+    if not SAMPLE.is_file():
+        pytest.fail(f"bundled sample missing: {SAMPLE} (regenerate with make samples)")
+    out = {}
+    for impl in ("fast", "reference"):
+        root = tmp_path_factory.mktemp(impl)
+        result = run_cli("run", str(SAMPLE), "--out", str(root), "--preset", "sim", "--extractor", impl)
+        assert result.code == 0, result.err
+        out[impl] = pd.read_csv(root / "inspection" / "frames.csv")
+    return out
+
+
+def test_every_frame_has_a_row_and_is_ok(replays: dict[str, pd.DataFrame]) -> None:
+    frames = replays["fast"]
+    with open_log(SAMPLE) as reader:
+        colors = [t.count for t in reader.topics() if t.name.startswith("/camera/color/image_raw")]
+    assert len(frames) == colors[0]
+    assert (frames["status"] == "ok").mean() > 0.95
+
+
+def test_extractor_accuracy_against_truth(replays: dict[str, pd.DataFrame]) -> None:
+    truth = _truth(SAMPLE).add_prefix("true_")
+    joined = replays["fast"].set_index("t_ns").join(truth, how="inner")
+    assert len(joined) == len(replays["fast"])
+    ok = joined[joined["status"] == "ok"]
+    assert np.median(np.abs(ok["r_px"] - ok["true_r_px"])) <= 3.0
+    assert np.median(np.abs(ok["theta_rad"] - ok["true_theta_rad"])) <= 0.01
+
+
+def test_fast_and_reference_extractors_give_identical_rows(replays: dict[str, pd.DataFrame]) -> None:
+    cols = ["l_vx", "l_vy", "l_x0", "l_y0", "r_vx", "r_vy", "r_x0", "r_y0", "status"]
+    pd.testing.assert_frame_equal(replays["fast"][cols], replays["reference"][cols])
