@@ -116,6 +116,9 @@ def run(
         Path | None, typer.Option("--mcap-out", help="Also write an annotated MCAP for Foxglove.")
     ] = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Logs replayed in parallel.")] = 1,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Dask scheduler address (tcp://host:8786) to run on.")
+    ] = None,
     print_config: Annotated[
         bool, typer.Option("--print-config", help="Print the effective configuration (TOML) and exit.")
     ] = False,
@@ -156,6 +159,7 @@ def run(
         mcap_out=mcap_out,
         force=force,
         workers=workers,
+        scheduler=scheduler,
         progress=sys.stdout.isatty(),
         on_done=lambda r: typer.echo(runner.format_result(r)),
     )

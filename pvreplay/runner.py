@@ -421,8 +421,12 @@ def run_logs(
     workers: int = 1,
     progress: bool = False,
     on_done: Callable[[RunResult], None] | None = None,
+    scheduler: str | None = None,
 ) -> list[RunResult]:
     """Replay several logs into ``out_root/<stem>`` each; ``workers > 1`` runs them in processes.
+
+    ``scheduler`` (a Dask ``tcp://host:port`` address) sends the logs to a Dask cluster
+    instead; its workers must see the same paths (a shared file system).
 
     Every log is attempted; a log that fails is reported as a warning and, once all are
     done, the first failure is raised (so the exit code reflects it) unless none failed.
@@ -456,7 +460,18 @@ def run_logs(
     ]
     results: list[RunResult] = []
     failures: list[tuple[Path, BaseException]] = []
-    if workers <= 1 or len(jobs) == 1:
+    if scheduler is not None:
+        for log_path, r_or_exc in _run_on_dask(scheduler, jobs):
+            if isinstance(r_or_exc, PvreplayError):
+                failures.append((log_path, r_or_exc))
+                log.warning("%s", r_or_exc.line())
+                continue
+            results.append(r_or_exc)
+            if on_done is not None:
+                on_done(r_or_exc)
+        order = {p: i for i, p in enumerate(paths)}
+        results.sort(key=lambda r: order[r.log])
+    elif workers <= 1 or len(jobs) == 1:
         for job in jobs:
             try:
                 r = run_log(
@@ -496,6 +511,29 @@ def run_logs(
             log.warning("%d of %d logs failed; the others were written", len(failures), len(paths))
         raise first
     return results
+
+
+def _run_on_dask(scheduler: str, jobs: list[tuple[Any, ...]]) -> Iterator[tuple[Path, Any]]:
+    """Submit one task per log to the Dask scheduler at ``scheduler``; yield results as they finish."""
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError as exc:
+        raise InputError(
+            "--scheduler needs dask.distributed", hint="pip install 'pvreplay[cluster]'"
+        ) from exc
+    try:
+        client = Client(scheduler, timeout=5)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+    try:
+        futures = {client.submit(_run_one, job, pure=False): job[0] for job in jobs}
+        for fut in as_completed(futures):
+            try:
+                yield futures[fut], fut.result()
+            except PvreplayError as exc:
+                yield futures[fut], exc
+    finally:
+        client.close()
 
 
 # --- console text -----------------------------------------------------------------------------

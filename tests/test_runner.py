@@ -319,3 +319,30 @@ def test_no_log_runs_the_bundled_sample(tmp_path: Path, monkeypatch: pytest.Monk
     assert r.code == 0, r.err
     assert "bundled inspection sample" in r.out
     assert (tmp_path / "o" / "inspection" / "summary.json").is_file()
+
+
+def test_several_logs_on_a_dask_cluster(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("dask.distributed")
+    a = write_log(tmp_path / "a.mcap", n=3, broken=False)
+    b = tmp_path / "b.mcap"
+    shutil.copy(a, b)
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+        ) as cluster,
+    ):
+        r = run_cli(
+            "run", str(a), str(b), "--out", str(tmp_path / "o"), "--scheduler", cluster.scheduler_address
+        )
+    assert r.code == 0, r.err
+    for stem in ("a", "b"):
+        _, rows = read_rows(tmp_path / "o" / stem / "frames.csv")
+        assert [x["status"] for x in rows] == ["ok"] * 3
+
+
+def test_unreachable_dask_scheduler_is_one_error_line(tmp_path: Path) -> None:
+    pytest.importorskip("dask.distributed")
+    a = write_log(tmp_path / "a.mcap", n=1, broken=False)
+    r = run_cli("run", str(a), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9")
+    assert r.code == 2
+    assert r.err.startswith("error: cannot reach the Dask scheduler")
