@@ -221,3 +221,74 @@ class DMDc:
         for k, u in enumerate(inputs):
             out[k + 1] = a @ out[k] + b @ u
         return out
+
+
+# -- validation of a fitted model ---------------------------------------------------------
+
+
+def nrmse(pred: np.ndarray, meas: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
+    """Per-column RMSE of ``pred - meas`` over ``scale`` (default: the standard deviation of ``meas``).
+
+    Normalising by the spread of the measurement makes states of different units (unit
+    direction, pixels) comparable; a predictor that always outputs the mean scores 1.
+    Pass one ``scale`` to compare scores computed on different subsets of the same data.
+    NaN where the scale is 0.
+    """
+    pred = np.atleast_2d(np.asarray(pred, dtype=np.float64))
+    meas = np.atleast_2d(np.asarray(meas, dtype=np.float64))
+    rmse = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
+    std = np.std(meas, axis=0) if scale is None else np.asarray(scale, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(std > 0, rmse / std, np.nan)
+
+
+def horizon_pairs(
+    A: np.ndarray,
+    B: np.ndarray,
+    states: np.ndarray | Sequence[np.ndarray],
+    inputs: np.ndarray | Sequence[np.ndarray],
+    horizon: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``horizon``-step-ahead predictions from every start that stays inside its segment.
+
+    The model runs free from the measured ``s_k`` under the logged ``nu_k .. nu_k+h-1``
+    (all starts at once, one matrix product per step), so long logs stay cheap.
+
+    Returns:
+        ``(predicted, measured, start)`` arrays of shape (p, n): the model's ``s_k+h``, the
+        measured ``s_k+h`` and the measured ``s_k`` (the persistence prediction).
+    """
+    if horizon < 1:
+        raise InputError(f"horizon must be >= 1, got {horizon}")
+    segs = _as_segments(states, inputs)
+    n = np.asarray(A).shape[0]
+    preds, meas, starts = [np.zeros((0, n))], [np.zeros((0, n))], [np.zeros((0, n))]
+    for seg in segs:
+        m = seg.states.shape[0]
+        if m <= horizon:
+            continue
+        s = seg.states[: m - horizon].copy()
+        for j in range(horizon):
+            s = s @ A.T + seg.inputs[j : m - horizon + j] @ B.T
+        preds.append(s)
+        meas.append(seg.states[horizon:])
+        starts.append(seg.states[: m - horizon])
+    return np.vstack(preds), np.vstack(meas), np.vstack(starts)
+
+
+def residual_covariance(
+    A: np.ndarray,
+    B: np.ndarray,
+    states: np.ndarray | Sequence[np.ndarray],
+    inputs: np.ndarray | Sequence[np.ndarray],
+) -> np.ndarray:
+    """Covariance of the one-step residuals ``s_k+1 - A s_k - B nu_k``: an estimate of the Kalman Q.
+
+    It lumps process and measurement noise (what a filter using ``H = I`` sees between
+    two frames), so it is an upper bound for Q rather than Q itself.
+    """
+    pred, meas, _ = horizon_pairs(A, B, states, inputs, 1)
+    if pred.shape[0] < 2:
+        raise IllPosedError("too few samples to estimate the residual covariance")
+    resid = meas - pred
+    return np.cov(resid, rowvar=False)
