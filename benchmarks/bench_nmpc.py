@@ -6,6 +6,14 @@ bound are active. Reported: median milliseconds per call, the IPOPT/RTI ratio, t
 the closed-loop costs, and a per-stage split of the compiled RTI call (linearise + condense
 alone, the whole native step, Python around it).
 
+Soft state bounds (the default): the same loop with hard bounds as the baseline
+(``rti_hard_ms``), the slacked QP timed alone on the same calls (``rti_stages``: what an
+RTI that always solved it would cost), and a second scenario, ``outside``, that starts
+6 m high at 2.3 m/s forward, -2.2 m/s sideways and 1.7 rad/s yaw rate (all beyond their
+bounds): RTI and IPOPT per-call medians, the median of the RTI calls whose prediction
+violates the bounds (they solve the slacked QP), and the gap of the closed-loop soft
+objectives (stage cost + slack penalty of the plant state).
+
     .venv/bin/python benchmarks/bench_nmpc.py [--json] [--repeats 3] [--steps 200]
 """
 
@@ -21,9 +29,12 @@ import numpy as np
 
 from pvreplay.pipeline.dynamics import rk4_step
 from pvreplay.pipeline.nmpc import IpoptNmpc, NmpcParams, RtiNmpc
-from pvreplay.pipeline.nmpc_ocp import stage_cost
+from pvreplay.pipeline.nmpc_ocp import slack_penalty, stage_cost, wrap_angle
 
 P = NmpcParams()
+PH = NmpcParams(soft_state_bounds=False)
+X0 = np.array([0.0, 0.0, 3.0, 3.0, 0.0, 0.0, 0.0, 0.0])
+X0_OUTSIDE = np.array([0.0, 0.0, 6.0, 3.0, 2.3, -2.2, 0.0, 1.7])
 
 
 def reference(k: int, z: float) -> np.ndarray:
@@ -40,13 +51,17 @@ def reference(k: int, z: float) -> np.ndarray:
     )
 
 
-def closed_loop(solver: RtiNmpc | IpoptNmpc, steps: int) -> tuple[float, list[float], list[tuple]]:
-    """Run the loop; returns the closed-loop cost, per-call times (ms) and the visited (x, nu_c)."""
+def closed_loop(
+    solver: RtiNmpc | IpoptNmpc, steps: int, x0: np.ndarray = X0
+) -> tuple[float, list[float], list[tuple], list[float]]:
+    """Run the loop; returns the closed-loop cost (with the slack penalty of the plant state),
+    per-call times (ms), the visited (x, nu_c) and each call's ``max_violation``."""
     solver.reset()
-    x = np.array([0.0, 0.0, 3.0, 3.0, 0.0, 0.0, 0.0, 0.0])
+    x = x0.copy()
     cost = 0.0
     times: list[float] = []
     visited: list[tuple] = []
+    viols: list[float] = []
     for k in range(steps):
         nu_c = reference(k, x[2])
         visited.append((x.copy(), nu_c))
@@ -55,27 +70,33 @@ def closed_loop(solver: RtiNmpc | IpoptNmpc, steps: int) -> tuple[float, list[fl
         times.append((time.perf_counter_ns() - t0) / 1e6)
         if res.status != "ok":
             raise SystemExit(f"{type(solver).__name__} failed at step {k}")
-        cost += stage_cost(x, res.u0, nu_c, P)
+        viols.append(res.max_violation)
+        xw = x.copy()
+        xw[3] = wrap_angle(x[3])
+        cost += stage_cost(x, res.u0, nu_c, P) + slack_penalty(np.vstack((xw, xw)), P)
         x = rk4_step(x, res.u0, P.dt, P.dynamics)
-    return cost, times, visited
+    return cost, times, visited, viols
 
 
 def native_split(rti: RtiNmpc, visited: list[tuple]) -> dict[str, float]:
-    """Median ms of the compiled linearise+condense function alone and of the whole native step."""
+    """Median ms of the compiled linearise+condense function alone, of the whole native step
+    (hard QP) and of the native step with the slacked QP, on the same calls."""
     from pvreplay.pipeline.nmpc_native import compile_function
     from pvreplay.pipeline.nmpc_rti import build_rti_prep
 
     prep = compile_function(build_rti_prep(P))
-    if prep is None or not rti.is_compiled:
+    if prep is None or not rti.is_compiled or rti._slacked is None:
         return {}
-    step = rti._native  # the object solve() calls; timed alone here
-    assert step is not None
+    step = rti._hard.native  # the objects solve() calls; timed alone here
+    slacked = rti._slacked.native
+    assert step is not None and slacked is not None
     rti.reset()
     t_prep: list[float] = []
     t_step: list[float] = []
+    t_slacked: list[float] = []
     for x, nu_c in visited:
         res = rti.solve(x, nu_c)  # keeps the warm start realistic
-        for fn, acc in ((prep, t_prep), (step, t_step)):
+        for fn, acc in ((prep, t_prep), (step, t_step), (slacked, t_slacked)):
             fn.inputs[0][:] = x
             fn.inputs[1][:] = nu_c
             fn.inputs[2][:] = res.x_pred.reshape(-1)
@@ -83,7 +104,11 @@ def native_split(rti: RtiNmpc, visited: list[tuple]) -> dict[str, float]:
             t0 = time.perf_counter_ns()
             fn()
             acc.append((time.perf_counter_ns() - t0) / 1e6)
-    return {"linearise_condense_ms": statistics.median(t_prep), "native_step_ms": statistics.median(t_step)}
+    return {
+        "linearise_condense_ms": statistics.median(t_prep),
+        "native_step_ms": statistics.median(t_step),
+        "native_slacked_step_ms": statistics.median(t_slacked),
+    }
 
 
 def main() -> None:
@@ -98,18 +123,32 @@ def main() -> None:
     t_build = time.perf_counter() - t0
     rti_interp = RtiNmpc(P, compiled=False)
     ipopt = IpoptNmpc(P)
+    rti_hard = RtiNmpc(PH)
+    ipopt_hard = IpoptNmpc(PH)
 
-    times: dict[str, list[float]] = {"rti": [], "rti_interpreted": [], "ipopt": []}
+    names = ("rti", "rti_interpreted", "ipopt", "rti_hard", "ipopt_hard", "out_rti", "out_ipopt")
+    times: dict[str, list[float]] = {name: [] for name in names}
     costs: dict[str, float] = {}
     visited: list[tuple] = []
+    out_slacked: list[float] = []
     # Interleave the solvers per repeat so load changes on a shared machine hit all of them.
     for _ in range(args.repeats):
-        for name, solver in (("rti", rti), ("rti_interpreted", rti_interp), ("ipopt", ipopt)):
-            cost, ts, vis = closed_loop(solver, args.steps)
+        for name, solver, x0 in (
+            ("rti", rti, X0),
+            ("rti_interpreted", rti_interp, X0),
+            ("ipopt", ipopt, X0),
+            ("rti_hard", rti_hard, X0),
+            ("ipopt_hard", ipopt_hard, X0),
+            ("out_rti", rti, X0_OUTSIDE),
+            ("out_ipopt", ipopt, X0_OUTSIDE),
+        ):
+            cost, ts, vis, viols = closed_loop(solver, args.steps, x0)
             times[name] += ts
             costs[name] = cost
             if name == "rti":
                 visited = vis
+            if name == "out_rti":
+                out_slacked += [t for t, v in zip(ts, viols, strict=True) if v > 0.0]
     med = {k: statistics.median(v) for k, v in times.items()}
     out = {
         "rti_ms": med["rti"],
@@ -124,11 +163,26 @@ def main() -> None:
         "cost_ipopt": costs["ipopt"],
         "calls_per_solver": len(times["rti"]),
         "rti_setup_s": t_build,
+        "rti_hard_ms": med["rti_hard"],
+        "ipopt_hard_ms": med["ipopt_hard"],
+        "cost_gap_soft_vs_hard_pct": 100.0 * (costs["rti"] - costs["rti_hard"]) / costs["rti_hard"],
+        "outside": {
+            "rti_ms": med["out_rti"],
+            "ipopt_ms": med["out_ipopt"],
+            "ratio": med["out_ipopt"] / med["out_rti"],
+            "rti_p90_ms": float(np.percentile(times["out_rti"], 90)),
+            "rti_violating_calls": len(out_slacked) // args.repeats,
+            "rti_violating_ms": statistics.median(out_slacked) if out_slacked else math.nan,
+            "cost_gap_pct": 100.0 * (costs["out_rti"] - costs["out_ipopt"]) / costs["out_ipopt"],
+            "cost_rti": costs["out_rti"],
+            "cost_ipopt": costs["out_ipopt"],
+        },
     }
     split = native_split(rti, visited)
     if split:
         split["python_overhead_ms"] = med["rti"] - split["native_step_ms"]
         split["qp_solve_ms"] = split["native_step_ms"] - split["linearise_condense_ms"]
+        split["slacked_qp_solve_ms"] = split["native_slacked_step_ms"] - split["linearise_condense_ms"]
         out["rti_stages"] = split
     if args.json:
         print(json.dumps(out))

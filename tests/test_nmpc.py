@@ -1,4 +1,5 @@
-"""NMPC: RTI against converged IPOPT, IPOPT against an independent scipy solve, bounds, yaw, failures."""
+"""NMPC: RTI against converged IPOPT, IPOPT against an independent scipy solve, bounds, yaw, failures,
+soft state bounds (equal to the hard ones where those are feasible, recovery from outside them)."""
 
 from __future__ import annotations
 
@@ -12,9 +13,18 @@ from scipy.optimize import minimize
 from pvreplay.pipeline import nmpc as nmpc_mod
 from pvreplay.pipeline.dynamics import DynamicsParams, rk4_step
 from pvreplay.pipeline.nmpc import NMPC_SOLVERS, IpoptNmpc, NmpcParams, NmpcResult, RtiNmpc
-from pvreplay.pipeline.nmpc_ocp import constraint_violation, stage_cost
+from pvreplay.pipeline.nmpc_ocp import (
+    constraint_violation,
+    slack_penalty,
+    soft_objective,
+    stage_cost,
+    state_violation,
+    wrap_angle,
+)
+from pvreplay.pipeline.nmpc_rti import build_rti_step
 
 P = NmpcParams()
+PH = NmpcParams(soft_state_bounds=False)
 STEPS = 200
 WARMUP = 5
 
@@ -32,6 +42,12 @@ def rti_interp() -> RtiNmpc:
 @pytest.fixture(scope="module")
 def ipopt() -> IpoptNmpc:
     return IpoptNmpc(P)
+
+
+@pytest.fixture(scope="module")
+def hard() -> dict[str, RtiNmpc | IpoptNmpc]:
+    """The same solvers with hard state bounds (today's behaviour before soft bounds)."""
+    return {"rti": RtiNmpc(PH), "rti_interp": RtiNmpc(PH, compiled=False), "ipopt": IpoptNmpc(PH)}
 
 
 def servo_reference(k: int, z: float) -> np.ndarray:
@@ -75,6 +91,7 @@ def test_defaults_are_the_paper_values() -> None:
     assert P.u_max == (2.0, 2.0, 2.0, 1.5)
     assert P.x_max[2] == 4.5 and P.x_min[2] == 0.0 and P.x_max[3] == pytest.approx(math.pi)
     assert math.isinf(P.x_max[0]) and P.x_max[4:] == (2.0, 2.0, 2.0, 1.5)
+    assert P.soft_state_bounds and P.slack_l1 > 263.0 and P.slack_l2 > 0.0
     assert set(NMPC_SOLVERS) == {"rti", "ipopt"}
     assert NMPC_SOLVERS["rti"] is RtiNmpc and NMPC_SOLVERS["ipopt"] is IpoptNmpc
 
@@ -86,6 +103,10 @@ def test_params_are_validated() -> None:
         NmpcParams(x_min=(0.0,) * 7)
     with pytest.raises(ValueError, match="N"):
         NmpcParams(N=0)
+    with pytest.raises(ValueError, match="slack_l1"):
+        NmpcParams(slack_l1=0.0)
+    with pytest.raises(ValueError, match="slack_l2"):
+        NmpcParams(slack_l2=math.nan)
 
 
 def test_closed_loop_rti_matches_ipopt(loops: dict) -> None:
@@ -108,6 +129,7 @@ def test_predictions_satisfy_the_bounds(loops: dict) -> None:
         for r in loops[name][2]:
             assert r.x_pred.shape == (P.N + 1, 8) and r.u_pred.shape == (P.N, 4)
             assert constraint_violation(r.x_pred, r.u_pred, P) <= 1e-6
+            assert r.max_violation == 0.0
             np.testing.assert_array_equal(r.u0, r.u_pred[0])
             assert r.cost >= 0.0 and r.solve_ms > 0.0
 
@@ -237,19 +259,21 @@ def test_long_turn_stays_ok(rti: RtiNmpc) -> None:
 
 @pytest.mark.parametrize("solver_name", ["rti", "rti_interp", "ipopt"])
 def test_failures_return_a_status(
-    solver_name: str, rti: RtiNmpc, rti_interp: RtiNmpc, ipopt: IpoptNmpc, capfd: pytest.CaptureFixture[str]
+    solver_name: str, hard: dict[str, RtiNmpc | IpoptNmpc], capfd: pytest.CaptureFixture[str]
 ) -> None:
-    solver = {"rti": rti, "rti_interp": rti_interp, "ipopt": ipopt}[solver_name]
+    """Hard state bounds: NaN inputs and states outside the bounds fail with the shifted solution."""
+    solver = hard[solver_name]
     solver.reset()
     nu_c = np.array([0.5, 0.0, 0.2, 0.1])
     bad = np.array([0.0, 0.0, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
     res = solver.solve(bad, nu_c)
     assert res.status == "solver_fail" and res.iterations == 0 and math.isnan(res.cost)
+    assert math.isnan(res.max_violation)
     np.testing.assert_array_equal(res.u0, np.zeros(4))
 
     good = np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     ok = solver.solve(good, nu_c)
-    assert ok.status == "ok"
+    assert ok.status == "ok" and ok.max_violation == 0.0
     # NaN in the reference, then an infeasible state (6 m high, cannot get below 4.5 m in
     # one step; then 3 m/s forward, beyond the 2 m/s bound): the shifted previous solution.
     res = solver.solve(good, np.array([np.nan, 0.0, 0.0, 0.0]))
@@ -266,8 +290,190 @@ def test_failures_return_a_status(
     # ... and the next feasible call recovers.
     again = solver.solve(good, nu_c)
     assert again.status == "ok"
-    assert constraint_violation(again.x_pred, again.u_pred, P) <= 1e-6
+    assert constraint_violation(again.x_pred, again.u_pred, PH) <= 1e-6
     assert capfd.readouterr().out == ""  # failures are quiet: no solver dumps on stdout
+
+
+@pytest.mark.parametrize("solver_name", ["rti", "rti_interp", "ipopt"])
+def test_soft_solvers_still_fail_on_nan(
+    solver_name: str, rti: RtiNmpc, rti_interp: RtiNmpc, ipopt: IpoptNmpc, capfd: pytest.CaptureFixture[str]
+) -> None:
+    solver = {"rti": rti, "rti_interp": rti_interp, "ipopt": ipopt}[solver_name]
+    solver.reset()
+    nu_c = np.array([0.5, 0.0, 0.2, 0.1])
+    good = np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ok = solver.solve(good, nu_c)
+    assert ok.status == "ok"
+    res = solver.solve(good, np.array([0.0, np.inf, 0.0, 0.0]))
+    assert res.status == "solver_fail" and math.isnan(res.max_violation)
+    np.testing.assert_allclose(res.u0, ok.u_pred[1])
+    # Out of the bounds is no failure with soft bounds, and prints nothing either.
+    high = good.copy()
+    high[2] = 6.0
+    assert solver.solve(high, nu_c).status == "ok"
+    assert capfd.readouterr().out == ""
+
+
+def test_soft_bounds_equal_hard_bounds_where_feasible(
+    loops: dict, hard: dict[str, RtiNmpc | IpoptNmpc]
+) -> None:
+    """Exact penalty: on the closed loop (height and vz bounds active) soft == hard.
+
+    IPOPT solves two different NLPs (slack variables and rows against bounded states). For
+    the RTI the slacked QP itself (90 variables, which the solver only runs when the hard
+    QP does not certify itself) is solved on every visited (state, warm start) and must
+    give the hard QP's controls.
+    """
+    for name in ("rti", "ipopt"):
+        _, states_h, res_h = closed_loop(hard[name])
+        _, states_s, res_s = loops[name]
+        assert all(r.status == "ok" for r in res_h)
+        u_h = np.array([r.u0 for r in res_h])
+        u_s = np.array([r.u0 for r in res_s])
+        np.testing.assert_allclose(u_s, u_h, atol=1e-6, rtol=0)
+        np.testing.assert_allclose(states_s, states_h, atol=1e-6, rtol=0)
+
+    hard_step = build_rti_step(PH, error_on_fail=False)
+    soft_step = build_rti_step(P, error_on_fail=False, slacked=True)
+    _, states, results = loops["rti"]
+    Xp, Up = np.tile(states[0], (P.N + 1, 1)), np.zeros((P.N, 4))
+    worst = 0.0
+    for k in range(0, STEPS, 4):
+        nu_c = servo_reference(k, states[k][2])
+        if k > 0:
+            Xp, Up = results[k - 1].x_pred, results[k - 1].u_pred
+        args = (states[k], nu_c, Xp.T, Up.T)
+        uh, us = np.array(hard_step(*args)[0]), np.array(soft_step(*args)[0])
+        worst = max(worst, float(np.max(np.abs(uh - us))))
+    assert worst < 1e-6
+
+
+def _neutral(k: int, z: float) -> np.ndarray:
+    """Forward flight at constant height rate 0: only the soft bounds ask to come back."""
+    return np.array([0.5, 0.0, 0.0, 0.1])
+
+
+OUTSIDE = {
+    "high": (np.array([0.0, 0.0, 6.0, 0.5, 0.3, 0.0, 0.0, 0.0]), 2, -1.0),
+    "fast": (np.array([0.0, 0.0, 3.0, 0.5, 2.5, 0.0, 0.0, 0.0]), 4, -1.0),
+}
+"""A start outside the bounds, the violated component and the sign that reduces it."""
+
+
+@pytest.mark.parametrize("case", sorted(OUTSIDE))
+@pytest.mark.parametrize("solver_name", ["rti", "rti_interp", "ipopt"])
+def test_start_outside_the_bounds_comes_back(
+    case: str, solver_name: str, rti: RtiNmpc, rti_interp: RtiNmpc, ipopt: IpoptNmpc
+) -> None:
+    solver = {"rti": rti, "rti_interp": rti_interp, "ipopt": ipopt}[solver_name]
+    x0, comp, sign = OUTSIDE[case]
+    solver.reset()
+    first = solver.solve(x0, _neutral(0, x0[2]))
+    assert first.status == "ok"
+    # The reported violation is the prediction's, computed here independently.
+    assert first.max_violation > 0.1
+    assert first.max_violation == pytest.approx(state_violation(first.x_pred, P), abs=1e-9)
+    assert np.all(np.abs(first.u_pred) <= np.array(P.u_max) + 1e-6)  # control bounds stay hard
+    # Command towards the bounds: down (w_ref < 0) when high, slower (u_ref < u) when fast.
+    if case == "high":
+        assert -2.0 - 1e-6 <= first.u0[2] < -1.0
+    else:
+        assert first.u0[0] < 2.0
+    viol = [state_violation(np.vstack((x0, x0)), P)]
+    x = x0.copy()
+    back = None
+    for k in range(100):
+        res = solver.solve(x, _neutral(k, x[2]))
+        assert res.status == "ok"
+        x = rk4_step(x, res.u0, P.dt, P.dynamics)
+        xw = x.copy()
+        xw[3] = wrap_angle(x[3])
+        viol.append(state_violation(np.vstack((xw, xw)), P))
+        if back is None and viol[-1] <= 1e-6:
+            back = k + 1
+    # Monotone decrease of the plant's violation, back inside within 1.5 s, and it stays there.
+    assert back is not None and back * P.dt <= 1.5
+    assert np.all(np.diff(viol[: back + 1]) < 0.0)
+    assert max(viol[back:]) <= 1e-6
+    assert res.max_violation == 0.0
+    assert sign * (x[comp] - x0[comp]) > 0
+
+
+@pytest.mark.parametrize("x0", [OUTSIDE["high"][0], np.array([0.0, 0.0, 6.0, 3.0, 2.3, -2.2, 0.0, 1.7])])
+def test_rti_matches_ipopt_on_the_soft_problem(
+    rti: RtiNmpc, ipopt: IpoptNmpc, hard: dict[str, RtiNmpc | IpoptNmpc], x0: np.ndarray
+) -> None:
+    """Closed loop from outside the bounds: soft objective (stage cost + penalty) within 1 %."""
+    costs = {}
+    for name, solver in (("rti", rti), ("ipopt", ipopt)):
+        solver.reset()
+        x = x0.copy()
+        total = 0.0
+        for k in range(STEPS):
+            nu_c = servo_reference(k, x[2])
+            res = solver.solve(x, nu_c)
+            assert res.status == "ok"
+            xw = x.copy()
+            xw[3] = wrap_angle(x[3])
+            total += stage_cost(x, res.u0, nu_c, P) + slack_penalty(np.vstack((xw, xw)), P)
+            x = rk4_step(x, res.u0, P.dt, P.dynamics)
+        costs[name] = total
+    assert abs(costs["rti"] - costs["ipopt"]) / costs["ipopt"] < 0.01
+    # Hard bounds: that start is infeasible.
+    for name in ("rti", "ipopt"):
+        hard[name].reset()
+        assert hard[name].solve(x0, servo_reference(0, x0[2])).status == "solver_fail"
+
+
+def _scipy_soft_ocp(x0: np.ndarray, nu_c: np.ndarray, p: NmpcParams) -> float:
+    """The soft OCP in single shooting with explicit slacks, scipy's SLSQP and the numpy model."""
+    N = p.N
+    Q, R = np.array(p.Q), np.array(p.R)
+    rows = [2, 4, 5, 6, 7]
+    lo, hi = np.array(p.x_min)[rows], np.array(p.x_max)[rows]
+    nS = N * len(rows)
+
+    def rollout(w: np.ndarray) -> np.ndarray:
+        xs = [x0]
+        for k in range(N):
+            xs.append(rk4_step(xs[-1], w[4 * k : 4 * k + 4], p.dt, p.dynamics))
+        return np.array(xs)
+
+    def cost(w: np.ndarray) -> float:
+        e = rollout(w)[:, 4:8] - nu_c
+        s = w[4 * N :]
+        return float(
+            np.sum(Q * e * e)
+            + np.sum(R * w[: 4 * N].reshape(N, 4) ** 2)
+            + p.slack_l1 * s.sum()
+            + p.slack_l2 * s @ s
+        )
+
+    def ineq(w: np.ndarray) -> np.ndarray:
+        xs = rollout(w)[1:, rows].ravel()
+        s = w[4 * N :]
+        return np.concatenate((xs + s - np.tile(lo, N), np.tile(hi, N) - xs + s))
+
+    umax = np.tile(p.u_max, N)
+    bounds = list(zip(-umax, umax, strict=True)) + [(0.0, None)] * nS
+    w0 = np.concatenate((np.zeros(4 * N), np.full(nS, 2.0)))
+    sol = minimize(
+        cost, w0, method="SLSQP", bounds=bounds, constraints=[{"type": "ineq", "fun": ineq}],
+        options={"ftol": 1e-12, "maxiter": 500},
+    )  # fmt: skip
+    assert sol.success, sol.message
+    return float(sol.fun)
+
+
+def test_ipopt_solves_the_soft_ocp(ipopt: IpoptNmpc) -> None:
+    x0 = OUTSIDE["high"][0]
+    nu_c = np.array([0.5, 0.0, 0.5, 0.1])
+    ipopt.reset()
+    res = ipopt.solve(x0, nu_c)
+    assert res.status == "ok" and res.max_violation > 1.0
+    assert soft_objective(res.x_pred, res.u_pred, nu_c, P) == pytest.approx(
+        _scipy_soft_ocp(x0, nu_c, P), rel=1e-5
+    )
 
 
 def test_wrong_shapes_are_usage_errors(rti: RtiNmpc) -> None:

@@ -10,6 +10,18 @@ other constraints depends on ``psi`` (it only rotates the unconstrained ``x, y``
 solvers wrap the measured yaw into ``[-pi, pi)``, leave the predicted yaw unbounded while
 solving, and wrap the returned prediction back into ``[-pi, pi)``, where it satisfies the
 bound. The optimal controls are the same as with any yaw offset.
+
+Soft state bounds (default): pvreplay replays real flights open loop, so the measured
+initial state can lie outside the state bounds (a pilot 6 m over the array, a gust at
+2.3 m/s); with hard bounds the OCP is then infeasible. Each bound row ``i`` of
+``x_1..x_N`` gets a slack ``s_i >= 0`` (``lo - s_i <= x_i <= hi + s_i``: one slack per row
+suffices, only one side of a row can be violated) with the penalty
+``slack_l1 * s_i + slack_l2 * s_i^2``. The L1 term makes it an exact penalty: whenever the
+hard problem is feasible and every state-bound multiplier is below ``slack_l1``, its
+solution with ``s = 0`` satisfies the soft problem's KKT conditions (the L2 term has zero
+slope at ``s = 0``), and the soft problem is strictly convex in ``s``, so both solutions
+are the same. The L2 term keeps the slack block of the QP Hessian positive definite
+(DAQP needs that). The control bounds stay hard: they are actuator limits.
 """
 
 from __future__ import annotations
@@ -42,6 +54,16 @@ class NmpcParams:
         x_min: lower state bounds on ``x_1..x_N`` (8); ``-inf`` for none.
         x_max: upper state bounds (8); the z bound is the 4.5 m height limit.
         dynamics: parameters of the UAV model.
+        soft_state_bounds: slack the state bounds (default; see the module doc), else hard.
+        slack_l1: exact-penalty weight per metre (or m/s, rad/s) of violation and stage.
+            It must exceed the state-bound multipliers for the soft and hard solutions to
+            coincide: the largest measured on the tests' 200-step closed loop (servo
+            reference with vz = 10 tanh(5 - z), height bound active) is 263, and they grow
+            with the tracking error; 1e3 leaves a margin of about 4. Not more, because a
+            larger weight buys tiny reductions of a violation with large other commands
+            (measured at 1e4 from u = 2.5 m/s: full sway and yaw-rate commands to shed
+            0.006 m/s of overspeed through the model's coupling).
+        slack_l2: quadratic penalty weight (conditioning only; small against ``slack_l1``).
     """
 
     N: int = 10
@@ -52,6 +74,9 @@ class NmpcParams:
     x_min: tuple[float, ...] = (-_INF, -_INF, 0.0, -math.pi, -2.0, -2.0, -2.0, -1.5)
     x_max: tuple[float, ...] = (_INF, _INF, 4.5, math.pi, 2.0, 2.0, 2.0, 1.5)
     dynamics: DynamicsParams = field(default_factory=DynamicsParams)
+    soft_state_bounds: bool = True
+    slack_l1: float = 1e3
+    slack_l2: float = 1.0
 
     def __post_init__(self) -> None:
         if self.N < 1:
@@ -69,6 +94,17 @@ class NmpcParams:
             raise ValueError("NmpcParams.u_max must be > 0")
         if any(lo > hi for lo, hi in zip(self.x_min, self.x_max, strict=True)):
             raise ValueError("NmpcParams.x_min must not exceed x_max")
+        object.__setattr__(self, "soft_state_bounds", bool(self.soft_state_bounds))
+        for name in ("slack_l1", "slack_l2"):
+            value = float(getattr(self, name))
+            if not (value > 0.0 and math.isfinite(value)):
+                raise ValueError(f"NmpcParams.{name} must be finite and > 0, got {value}")
+            object.__setattr__(self, name, value)
+
+    def soft_rows(self) -> np.ndarray:
+        """Indices of the state components with a finite solver bound: one slack each per stage."""
+        lo, hi = self.solver_x_bounds()
+        return np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
 
     def solver_x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """State bounds as the solvers impose them: the yaw is left free (see the module doc)."""
@@ -95,19 +131,43 @@ def stage_cost(x: np.ndarray, u: np.ndarray, nu_c: np.ndarray, p: NmpcParams) ->
     return float(np.sum(e * e * np.asarray(p.Q)) + np.sum(np.asarray(u) ** 2 * np.asarray(p.R)))
 
 
+def state_violations(x_pred: np.ndarray, p: NmpcParams) -> np.ndarray:
+    """Per-row violation ``max(lo - x, x - hi, 0)`` of ``x_1..x_N`` (N, 8): what the slacks measure.
+
+    For a returned (yaw-wrapped) prediction the yaw bound of ``p.x_min``/``p.x_max`` holds.
+    """
+    x = np.asarray(x_pred, dtype=np.float64)[1:]
+    with np.errstate(invalid="ignore"):
+        return np.maximum(np.maximum(np.array(p.x_min) - x, x - np.array(p.x_max)), 0.0)
+
+
+def state_violation(x_pred: np.ndarray, p: NmpcParams) -> float:
+    """Largest violation of the state bounds by ``x_1..x_N`` (0 when none, inf when not finite)."""
+    x = np.asarray(x_pred)
+    if not np.all(np.isfinite(x)):
+        return math.inf
+    return float(np.max(state_violations(x, p), initial=0.0))
+
+
+def slack_penalty(x_pred: np.ndarray, p: NmpcParams) -> float:
+    """The soft-bound penalty ``sum slack_l1 s + slack_l2 s^2`` of a prediction (s = violations)."""
+    v = state_violations(x_pred, p)
+    return float(p.slack_l1 * np.sum(v) + p.slack_l2 * np.sum(v * v))
+
+
+def soft_objective(x_pred: np.ndarray, u_pred: np.ndarray, nu_c: np.ndarray, p: NmpcParams) -> float:
+    """What the soft OCP minimises: the cost of eq. mpc:5 plus the slack penalty."""
+    return ocp_cost(x_pred, u_pred, nu_c, p) + slack_penalty(x_pred, p)
+
+
+def control_violation(u_pred: np.ndarray, p: NmpcParams) -> float:
+    """Largest violation of the (always hard) control bounds, 0 when none, inf when not finite."""
+    u = np.asarray(u_pred)
+    if not np.all(np.isfinite(u)):
+        return math.inf
+    return float(np.max(np.abs(u) - np.array(p.u_max), initial=0.0))
+
+
 def constraint_violation(x_pred: np.ndarray, u_pred: np.ndarray, p: NmpcParams) -> float:
     """Largest violation of the bounds by a returned prediction (``x_1..x_N`` and ``u``), 0 when none."""
-    lo = np.array(p.x_min)
-    hi = np.array(p.x_max)
-    x = np.asarray(x_pred)[1:]
-    u = np.asarray(u_pred)
-    umax = np.array(p.u_max)
-    with np.errstate(invalid="ignore"):
-        v = max(
-            float(np.max(lo - x, initial=0.0)),
-            float(np.max(x - hi, initial=0.0)),
-            float(np.max(np.abs(u) - umax, initial=0.0)),
-        )
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
-        return math.inf
-    return v
+    return max(state_violation(x_pred, p), control_violation(u_pred, p))

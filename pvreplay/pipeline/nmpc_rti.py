@@ -13,6 +13,11 @@ bounds are linear rows of G. Structural zeros (x, y and yaw never act on the vel
 or the height) are dropped by CasADi's SX graph, so only the rows that matter are formed.
 The dense QP (40 variables, 50 rows with the default bounds) is solved by DAQP, a dual
 active-set solver made for small dense MPC problems, which CasADi can code-generate.
+
+Soft state bounds add one slack per state row (90 variables, 100 rows, about 12 times
+the hard QP's time). They are only needed when the hard QP cannot certify itself as the
+soft solution (in practice: a measured state outside the bounds), so the solver runs the
+hard step first and the slacked one only then (``build_rti_step``).
 """
 
 from __future__ import annotations
@@ -107,46 +112,107 @@ def build_rti_prep(p: NmpcParams) -> ca.Function:
     )
 
 
-def build_rti_step(p: NmpcParams, *, error_on_fail: bool = True) -> ca.Function:
-    """The RTI step ``rti(x0, nu_c, X_prev, U_prev) -> (U, X, cost, viol)``.
+def _soft_qp_solver(p: NmpcParams, prep: ca.Function, *, error_on_fail: bool) -> ca.Function:
+    """The QP with slacked state rows: ``(H, g, A, lba, uba) -> (U, lam_a)``.
+
+    Variables ``(U, S)`` with one slack per state row: ``A U + S >= lba``, ``A U - S <= uba``,
+    ``S >= 0``, objective ``1/2 U'HU + g'U + slack_l1 sum S + slack_l2 S'S``. Always feasible
+    (``S`` is unbounded above), so a failure here is a real solver failure.
+
+    Why explicit slacks and not DAQP's own soft constraints: those carry a quadratic
+    penalty only (no exact L1 term without its ``SOFT_WEIGHTS`` build), and CasADi's DAQP
+    interface and its generated code set every constraint's sense to hard (0 or 5).
+    """
+    N = p.N
+    nU = NU * N
+    nr = prep.sparsity_out("A").size1()
+    umax = np.tile(np.array(p.u_max), N)
+    H = ca.MX.sym("H", prep.sparsity_out("H"))
+    g = ca.MX.sym("g", nU)
+    A = ca.MX.sym("A", prep.sparsity_out("A"))
+    lba = ca.MX.sym("lba", nr)
+    uba = ca.MX.sym("uba", nr)
+    eye = ca.DM.eye(nr)
+    Hs = ca.diagcat(H, 2.0 * p.slack_l2 * eye)
+    gs = ca.vertcat(g, p.slack_l1 * ca.DM.ones(nr))
+    As = ca.vertcat(ca.horzcat(A, eye), ca.horzcat(A, -eye))
+    inf = ca.DM.inf(nr)
+    lbs = ca.vertcat(lba, -inf)
+    ubs = ca.vertcat(inf, uba)
+    qp = ca.conic(
+        "rti_soft_qp",
+        "daqp",
+        {"h": Hs.sparsity(), "a": As.sparsity()},
+        {"daqp": DAQP_OPTIONS, "error_on_fail": error_on_fail},
+    )
+    lbx = np.concatenate((-umax, np.zeros(nr)))
+    ubx = np.concatenate((umax, np.full(nr, np.inf)))
+    sol = qp(h=Hs, g=gs, a=As, lba=lbs, uba=ubs, lbx=lbx, ubx=ubx)
+    # Multipliers of the state rows: of each pair at most one is nonzero.
+    lam = sol["lam_a"][:nr] + sol["lam_a"][nr:]
+    return ca.Function(
+        "rti_soft", [H, g, A, lba, uba], [sol["x"][:nU], lam], ["H", "g", "A", "lba", "uba"], ["U", "lam_a"]
+    )
+
+
+def build_rti_step(p: NmpcParams, *, error_on_fail: bool = True, slacked: bool = False) -> ca.Function:
+    """The RTI step ``rti(x0, nu_c, X_prev, U_prev) -> (U, X, cost, viol, xviol, lam_max)``.
 
     Inputs: measured state x0 (8), reference nu_c (4), and the previous solution
     ``X_prev`` (8 x N+1) and ``U_prev`` (4 x N), unshifted (the function shifts them).
     Outputs: the new controls U (4 x N), the predicted states X (8 x N+1, linear
-    prediction of the QP, which satisfies the bounds), the QP's objective value (the OCP cost
-    of that prediction) and the largest bound violation of the solution (<= 0 when feasible),
-    so the caller can verify the solve without touching the arrays.
-    With ``error_on_fail`` the evaluation fails (flag != 0) when the QP is infeasible or the
-    solver does not finish: right for the compiled step, which fails silently. Interpreted,
-    CasADi would print the QP's inputs on such a failure, so that variant is built without
-    it and a failed QP shows as ``viol > 0`` (an infeasible QP has no point that meets the
+    prediction of the QP), the cost of eq. mpc:5 at that prediction (the QP objective
+    without any slack penalty), the largest violation of the QP's hard constraints (<= 0
+    when solved: control bounds, and the state rows unless ``slacked``), ``xviol``, the
+    largest violation of the state bounds by the prediction (0 when none), and
+    ``lam_max``, the largest state-row multiplier magnitude, so the caller can verify the
+    solve without touching the arrays.
+
+    ``slacked=False`` solves the hard QP (40 variables, 50 rows). ``slacked=True`` solves
+    the QP with slacked state rows (``_soft_qp_solver``: 90 variables, 100 rows), which
+    costs several times more. With soft bounds the caller runs the hard step first and
+    keeps it when it certifies itself as the soft solution: primal feasible and
+    ``lam_max <= slack_l1`` are the slacked QP's KKT conditions at ``S = 0``, and the slacked
+    QP is strictly convex, so that point is its unique solution. Only otherwise (a state
+    outside the bounds: the hard QP is infeasible) the slacked step runs. Two Functions,
+    not one with a conditional, because generated code turns any failed QP inside a
+    Function into a failed evaluation of the whole Function.
+
+    With ``error_on_fail`` the evaluation fails (flag != 0) when the QP is infeasible or
+    does not finish: right for the compiled step, which fails silently. Interpreted, CasADi
+    would print the QP's inputs on such a failure, so that variant is built without it
+    and a failed QP shows as ``viol > 0`` (an infeasible QP has no point that meets the
     bounds) or as NaN.
     """
     N = p.N
     prep = build_rti_prep(p)
     umax = np.tile(np.array(p.u_max), N)
-    qp = ca.conic(
-        "rti_qp",
-        "daqp",
-        {"h": prep.sparsity_out("H"), "a": prep.sparsity_out("A")},
-        {"daqp": DAQP_OPTIONS, "error_on_fail": error_on_fail},
-    )
-
     mx0 = ca.MX.sym("x0", NX)
     mnu = ca.MX.sym("nu_c", NU)
     mXp = ca.MX.sym("X_prev", NX, N + 1)
     mUp = ca.MX.sym("U_prev", NU, N)
     Hm, gm, Am, lbam, ubam, Gm, cm, constm = prep(mx0, mnu, mXp, mUp)
-    sol = qp(h=Hm, g=gm, a=Am, lba=lbam, uba=ubam, lbx=-umax, ubx=umax)
-    U = sol["x"]
+    if slacked:
+        U, lam_a = _soft_qp_solver(p, prep, error_on_fail=error_on_fail)(Hm, gm, Am, lbam, ubam)
+    else:
+        qp = ca.conic(
+            "rti_qp",
+            "daqp",
+            {"h": prep.sparsity_out("H"), "a": prep.sparsity_out("A")},
+            {"daqp": DAQP_OPTIONS, "error_on_fail": error_on_fail},
+        )
+        sol = qp(h=Hm, g=gm, a=Am, lba=lbam, uba=ubam, lbx=-umax, ubx=umax)
+        U, lam_a = sol["x"], sol["lam_a"]
     X = ca.reshape(ca.mtimes(Gm, U) + cm, NX, N + 1)
-    cost = sol["cost"] + constm
+    cost = 0.5 * ca.bilin(Hm, U, U) + ca.dot(gm, U) + constm
     AU = ca.mtimes(Am, U)
-    viol = ca.mmax(ca.vertcat(lbam - AU, AU - ubam, ca.fabs(U) - umax))
+    state_viol = ca.mmax(ca.vertcat(lbam - AU, AU - ubam))
+    ctrl_viol = ca.mmax(ca.fabs(U) - umax)
+    viol = ctrl_viol if slacked else ca.fmax(ctrl_viol, state_viol)
     return ca.Function(
-        "pvreplay_rti",
+        "pvreplay_rti_soft" if slacked else "pvreplay_rti",
         [mx0, mnu, mXp, mUp],
-        [ca.reshape(U, NU, N), X, cost, viol],
+        [ca.reshape(U, NU, N), X, cost, viol, ca.fmax(state_viol, 0.0), ca.mmax(ca.fabs(lam_a))],
         ["x0", "nu_c", "X_prev", "U_prev"],
-        ["U", "X", "cost", "viol"],
+        ["U", "X", "cost", "viol", "xviol", "lam_max"],
     )
