@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.pvreplay-installed
 SAMPLE := data/samples/inspection.mcap
 
-.PHONY: run test lint bench samples clean
+.PHONY: run test lint bench samples default-model clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,12 @@ bench: $(STAMP)
 # Regenerate data/samples/*.mcap from their committed TOML configs (deterministic bytes).
 samples: $(STAMP)
 	$(BIN)/python -m pvreplay.sim.samples
+
+# The Kalman model shipped with pvreplay: DMDc (and the UAV dynamics) identified on the
+# bundled manual flight. The simulator never rolls or pitches, so wx, wy are left out.
+default-model: $(STAMP)
+	$(BIN)/pvreplay identify data/samples/manual.mcap --preset sim --inputs vx,vy,vz,wz --dynamics \
+		--out out/default-model --model-out pvreplay/data/default_model.json --force
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -322,6 +322,9 @@ def finish(
         left_fit, right_fit = fit_line(left_points, params), fit_line(right_points, params)
     else:
         left_fit, right_fit = fit_pair(left_points, right_points)
+    anchor_row = (rgb_mask.shape[0] - 1) / 2.0  # a fixed point on each line: see Line.anchored
+    left_fit = None if left_fit is None else left_fit.anchored(anchor_row)
+    right_fit = None if right_fit is None else right_fit.anchored(anchor_row)
     problems = []
     for side, fit in (("left", left_fit), ("right", right_fit)):
         if fit is None:

@@ -43,6 +43,18 @@ class Line:
         """Column where the line crosses image row ``v`` (the line is never horizontal when valid)."""
         return self.x0 + (v - self.y0) * self.vx / self.vy
 
+    def anchored(self, v: float) -> Line:
+        """The same line with its point moved along it to row ``v``.
+
+        ``cv2.fitLine`` with the L1 distance returns as ``(x0, y0)`` the weighted mean of
+        its last iteration, which lands anywhere along the line and jumps between frames.
+        Anchoring the point at a fixed row makes ``(vx, vy, x0, y0)`` a well-defined state
+        for the Kalman filter and DMDc without changing the line.
+        """
+        if abs(self.vy) < 1e-9:
+            return self
+        return Line(self.vx, self.vy, self.u_at(v), float(v))
+
     def angle_deg(self) -> float:
         """Angle to the image horizontal in degrees, in [0, 180)."""
         return math.degrees(math.atan2(self.vy, self.vx)) % 180.0
