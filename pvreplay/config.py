@@ -167,6 +167,11 @@ class NmpcConfig:
     X: tuple[float, ...] = field(default=AUTHORS_X, metadata=_vec(19, "finite"))
     a: float = field(default=0.0, metadata=_num())
     b: float = field(default=0.0, metadata=_num())
+    #: Soft state bounds (exact L1 penalty): a recorded state outside the bounds (a pilot
+    #: flying 6 m high) still gets a solution that steers back instead of ``solver_fail``.
+    soft_state_bounds: bool = field(default=True, metadata=_BOOL)
+    slack_l1: float = field(default=1e3, metadata=_num(0, lo_open=True))
+    slack_l2: float = field(default=1.0, metadata=_num(0, lo_open=True))
 
     def params(self) -> Any:
         """The pipeline's ``NmpcParams``."""
@@ -182,6 +187,9 @@ class NmpcConfig:
             x_min=self.x_min,
             x_max=self.x_max,
             dynamics=DynamicsParams(X=self.X, a=self.a, b=self.b),
+            soft_state_bounds=self.soft_state_bounds,
+            slack_l1=self.slack_l1,
+            slack_l2=self.slack_l2,
         )
 
 

@@ -287,6 +287,21 @@ def test_nmpc_constraints_hold_when_the_servo_asks_to_climb() -> None:
         assert row.nu_ref_w < row.nu_c_vz  # the ceiling, not the servo, decides the climb
 
 
+def test_recorded_state_above_the_ceiling_is_steered_back_not_failed() -> None:
+    # a pilot flying 6 m over the array: soft state bounds keep the NMPC solvable
+    c = load_config(overrides={"features.height_source": "odometry"})
+    p = ReplayPipeline(c, INTR)
+    row = p.step(make_frame(0, odometry=odom(T0, z=6.0, w=0.0)))
+    assert row.status == "ok", row.flags
+    assert row.nmpc_status == "ok"
+    assert row.nmpc_max_violation > 0.5  # reported, not hidden
+    assert row.nu_ref_w < 0.0  # descend towards the 4.5 m ceiling
+    hard = ReplayPipeline(
+        load_config(overrides={"features.height_source": "odometry", "nmpc.soft_state_bounds": False}), INTR
+    )
+    assert hard.step(make_frame(0, odometry=odom(T0, z=6.0, w=0.0))).status == "solver_fail"
+
+
 def test_weighting_matrix_keeps_roll_pitch_rates_small() -> None:
     frames = [make_frame(i, offset_px=60.0, angle_rad=0.15) for i in range(4)]
     table2 = run_frames(load_config(), frames)

@@ -149,6 +149,7 @@ class FrameResult:
     p_f: float = NAN
     nmpc_cost: float = NAN
     nmpc_z_max: float = NAN
+    nmpc_max_violation: float = NAN
     cmd_vx: float = NAN
     cmd_vy: float = NAN
     cmd_vz: float = NAN
@@ -377,6 +378,7 @@ class ReplayPipeline:
             )  # fmt: skip
             zs = res.x_pred[1:, 2]
             out["nmpc_z_max"] = float(np.max(zs)) if np.all(np.isfinite(zs)) else NAN
+            out["nmpc_max_violation"] = float(res.max_violation)
             if res.status != "ok":
                 flags.append("solver_fail")
         t5 = time.perf_counter_ns()
