@@ -296,6 +296,9 @@ def _replay(
     size, sha = input_digest(log_path)
     reader = source.reader
     sync_stats = source.stats
+    if sync_stats is not None:
+        for sentence in sync_stats.explain():  # e.g. depth recorded on another clock
+            log.warning("%s: %s", log_path, sentence)
     summary = {
         "pvreplay_version": __version__,
         "input": {

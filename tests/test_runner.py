@@ -346,3 +346,23 @@ def test_unreachable_dask_scheduler_is_one_error_line(tmp_path: Path) -> None:
     r = run_cli("run", str(a), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9")
     assert r.code == 2
     assert r.err.startswith("error: cannot reach the Dask scheduler")
+
+
+def test_depth_on_another_clock_is_explained(tmp_path: Path) -> None:
+    import numpy as np
+
+    from pvreplay.io.write import open_writer
+
+    log = tmp_path / "offset.mcap"
+    rng = np.random.default_rng(0)
+    with open_writer(log, "mcap") as w:
+        for i in range(5):
+            t = 1_000_000_000 + i * 66_000_000
+            w.add_color("/camera/color/image_raw", t, rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+            depth = np.full((48, 64), 3000, np.uint16)
+            w.add_depth("/camera/aligned_depth_to_color/image_raw", t + 12_300_000_000, depth)
+    r = run_cli("run", str(log), "--out", str(tmp_path / "o"))
+    assert r.code == 0, r.err
+    assert "no color frame got a depth image" in r.err and "after color stamps" in r.err
+    _, rows = read_rows(tmp_path / "o" / "offset" / "frames.csv")
+    assert len(rows) == 5
