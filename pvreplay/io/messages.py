@@ -19,7 +19,7 @@ import functools
 import math
 import struct
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -514,21 +514,8 @@ class MessageDecoder:
             DecodeError: corrupt or short data.
             UnsupportedEncodingError: an encoding outside ``COLOR_ENCODINGS`` / jpeg / png.
         """
-        typename = self._expect(raw, KIND_TYPES["color"], "color")
-        try:
-            if typename == IMAGE:
-                img = self.image_fields(raw)
-                pixels, enc = _color_from_image(img, raw.topic), img.encoding
-                sec, nsec, frame_id = img.sec, img.nsec, img.frame_id
-            else:
-                cmp = self.compressed_fields(raw)
-                pixels, enc = _color_from_compressed(cmp, raw.topic)
-                sec, nsec, frame_id = cmp.sec, cmp.nsec, cmp.frame_id
-        except UnsupportedEncodingError as exc:
-            raise UnsupportedEncodingError(exc.message, path=self.path) from None
-        except DecodeError as exc:
-            raise self._fail(raw, exc) from None
-        return ColorImage(_stamp(sec, nsec, raw.log_time_ns), raw.log_time_ns, frame_id, pixels, enc)
+        pixels, enc, t_ns, frame_id = self._image(raw, "color", _color_from_image, _color_from_compressed)
+        return ColorImage(t_ns, raw.log_time_ns, frame_id, pixels, enc)
 
     def depth(self, raw: RawMessage) -> DepthImage:
         """uint16 millimetres HxW (0 = no measurement); a view for native-order 16UC1/mono16.
@@ -537,21 +524,32 @@ class MessageDecoder:
             DecodeError: corrupt or short data.
             UnsupportedEncodingError: an encoding outside ``DEPTH_ENCODINGS`` / compressedDepth.
         """
-        typename = self._expect(raw, KIND_TYPES["depth"], "depth")
+        mm, enc, t_ns, frame_id = self._image(raw, "depth", _depth_from_image, _depth_from_compressed)
+        return DepthImage(t_ns, raw.log_time_ns, frame_id, mm, enc)
+
+    def _image(
+        self,
+        raw: RawMessage,
+        kind: str,
+        from_image: Callable[[_ImageFields, str], np.ndarray],
+        from_compressed: Callable[[_CompressedFields, str], tuple[np.ndarray, str]],
+    ) -> tuple[np.ndarray, str, int, str]:
+        """Pixels, source encoding, stamp and frame id of an Image or CompressedImage message."""
+        typename = self._expect(raw, KIND_TYPES[kind], kind)
         try:
             if typename == IMAGE:
                 img = self.image_fields(raw)
-                mm, enc = _depth_from_image(img, raw.topic), img.encoding
+                pixels, enc = from_image(img, raw.topic), img.encoding
                 sec, nsec, frame_id = img.sec, img.nsec, img.frame_id
             else:
                 cmp = self.compressed_fields(raw)
-                mm, enc = _depth_from_compressed(cmp, raw.topic)
+                pixels, enc = from_compressed(cmp, raw.topic)
                 sec, nsec, frame_id = cmp.sec, cmp.nsec, cmp.frame_id
         except UnsupportedEncodingError as exc:
             raise UnsupportedEncodingError(exc.message, path=self.path) from None
         except DecodeError as exc:
             raise self._fail(raw, exc) from None
-        return DepthImage(_stamp(sec, nsec, raw.log_time_ns), raw.log_time_ns, frame_id, mm, enc)
+        return pixels, enc, _stamp(sec, nsec, raw.log_time_ns), frame_id
 
     def twist_frame(self, topic: str) -> str:
         """``world`` or ``body``: the frame the topic's linear twist is published in."""
