@@ -322,6 +322,14 @@ def simulate(
     )
 
 
+def _is_usage_error(exc: BaseException) -> bool:
+    """A click-style usage error (missing argument, bad option) from typer or click itself.
+
+    typer vendors its own copy of click, so the class is not ``click.ClickException``.
+    """
+    return any(cls.__name__ == "ClickException" for cls in type(exc).__mro__) and hasattr(exc, "show")
+
+
 def main(argv: list[str] | None = None) -> Any:
     """Console-script entry point with the one place that maps errors to exit codes."""
     args = sys.argv[1:] if argv is None else argv
@@ -341,12 +349,10 @@ def main(argv: list[str] | None = None) -> Any:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         sys.exit(130)
-    except Exception as exc:  # click usage errors and pvreplay bugs
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
+    except Exception as exc:  # usage errors (typer's vendored click) and pvreplay bugs
+        if _is_usage_error(exc):
+            exc.show()  # type: ignore[attr-defined]
+            sys.exit(exc.exit_code)  # type: ignore[attr-defined]
         if debug:
             raise
         print(

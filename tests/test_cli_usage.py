@@ -1,0 +1,51 @@
+"""Usage errors and the global options go through the one exit-code mapping of ``cli.main``."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from pvreplay import __version__
+from tests.conftest import run_cli
+
+
+def test_missing_argument_is_a_usage_error_exit_2() -> None:
+    result = run_cli("info")
+    assert result.code == 2
+    assert "Missing argument" in result.err
+    assert "internal error" not in result.err
+
+
+def test_unknown_command_and_option_exit_2() -> None:
+    assert run_cli("nosuch").code == 2
+    assert run_cli("info", "--bogus", "x").code == 2
+
+
+def test_version_and_help() -> None:
+    version = run_cli("--version")
+    assert version.code == 0 and version.out.strip() == f"pvreplay {__version__}"
+    helped = run_cli("--help")
+    assert helped.code == 0
+    for command in ("info", "run", "identify", "simulate"):
+        assert command in helped.out
+
+
+def test_console_script_exit_code_through_a_real_process(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    empty = tmp_path / "empty.bag"
+    empty.write_bytes(b"")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from pvreplay.cli import main; sys.exit(main())",
+            "info",
+            str(empty),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"error: {empty}: file is empty (the recording holds no data; record again)"
+    ]
