@@ -284,10 +284,31 @@ def simulate(
         str, typer.Option("--format", "-f", help="Log format: ros1, ros2 (sqlite3), ros2-mcap or mcap.")
     ] = "mcap",
     config: Annotated[Path | None, typer.Option("--config", "-c", help="Simulation TOML file.")] = None,
-    mode: Annotated[str | None, typer.Option(help="Flight mode: manual or scripted.")] = None,
+    mode: Annotated[
+        str | None,
+        typer.Option(help="Flight mode: manual, scripted, or closed-loop (flown by the pipeline)."),
+    ] = None,
     trajectory: Annotated[
         Path | None, typer.Option(help="CSV of velocity references (t_s,u,v,w,r) for --mode scripted.")
     ] = None,
+    controller: Annotated[
+        str | None,
+        typer.Option(help="Closed loop: vs-nmpc (the NMPC's nu_ref) or vs (the servo's nu_c alone)."),
+    ] = None,
+    preset: Annotated[
+        str | None, typer.Option("--preset", help="Closed loop: pipeline preset, sim (default) or real.")
+    ] = None,
+    pipeline_config: Annotated[
+        Path | None,
+        typer.Option("--pipeline-config", help="Closed loop: a `pvreplay run` TOML for the pipeline."),
+    ] = None,
+    lateral_offset: Annotated[
+        float | None, typer.Option(help="Start this far (m) beside the array centre line (left > 0).")
+    ] = None,
+    yaw_offset: Annotated[
+        float | None, typer.Option(help="Start turned this much (deg) from the array direction.")
+    ] = None,
+    height: Annotated[float | None, typer.Option(help="Start at this height (m) over the array.")] = None,
     duration: Annotated[float | None, typer.Option(help="Flight duration in seconds.")] = None,
     fps: Annotated[int | None, typer.Option(help="Camera rate: 15 or 30.")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed (same seed, same bytes).")] = None,
@@ -308,18 +329,61 @@ def simulate(
     overrides = {
         "flight.mode": mode,
         "flight.trajectory": None if trajectory is None else str(trajectory),
+        "flight.controller": controller,
+        "flight.lateral_offset_m": lateral_offset,
+        "flight.yaw_offset_deg": yaw_offset,
+        "flight.height_over_array_m": height,
         "flight.duration_s": duration,
         "flight.fps": fps,
         "seed": seed,
         "output.compress": compress,
         "camera.preset": camera,
+        "pipeline.preset": preset,
+        "pipeline.config": None if pipeline_config is None else str(pipeline_config),
     }
     cfg = load_sim_config(config, overrides)
     result = run_simulation(cfg, out, fmt, progress=sys.stdout.isatty(), overwrite=force)
+    loop = f", closed loop under {cfg.flight.controller}" if cfg.flight.mode == "closed-loop" else ""
     typer.echo(
         f"wrote {result.path} ({result.format}): {result.frames} frames, {result.odometry} odometry, "
-        f"{result.commands} commands over {result.duration_s:.1f} s in {result.wall_s:.1f} s"
+        f"{result.commands} commands over {result.duration_s:.1f} s in {result.wall_s:.1f} s{loop}"
     )
+
+
+@app.command()
+def report(
+    run_dirs: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Folders written by `pvreplay run` (one per log), or parents holding several.",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Report folder.")] = Path("report"),
+    grid: Annotated[float, typer.Option("--grid", help="Common time grid step (s) across runs.")] = 0.05,
+    signals: Annotated[
+        str, typer.Option("--signals", help="Comma-separated frames.csv columns to summarise.")
+    ] = "err_r,err_theta,err_vx",
+    final_window: Annotated[
+        float, typer.Option("--final-window", help="Seconds before each run's end for its final values.")
+    ] = 5.0,
+    valid: Annotated[
+        str, typer.Option("--valid", help="Comma-separated statuses that count as valid.")
+    ] = "ok",
+    force: Annotated[bool, typer.Option("--force", help="Replace the report's files in --out.")] = False,
+) -> None:
+    """Batch statistics over runs: mean/std of |error| over time across runs, per-run and run-time tables."""
+    from pvreplay.reporting import ReportOptions, format_result, write_report
+
+    options = ReportOptions(
+        grid_s=grid,
+        signals=tuple(s.strip() for s in signals.split(",") if s.strip()),
+        final_window_s=final_window,
+        valid_statuses=tuple(s.strip() for s in valid.split(",") if s.strip()),
+        force=force,
+    )
+    result = write_report(run_dirs, out, options)
+    typer.echo(format_result(result))
 
 
 def _is_usage_error(exc: BaseException) -> bool:
