@@ -2,10 +2,16 @@
 
 The defaults describe the paper's field (80 panels of 2.0 m x 1.0 m, array 2.0 m wide,
 surface 1.3 m above ground) seen by a D435i from 3 m over the array. A TOML file has one
-table per section (``[scene]``, ``[camera]``, ``[noise]``, ``[flight]``, ``[output]``)
-plus top-level ``seed``; unknown keys and wrong types are ``ConfigError`` so a typo never
-passes silently. Overrides use dotted keys (``flight.duration_s``), the way CLI flags
-map onto the file.
+table per section (``[scene]``, ``[camera]``, ``[noise]``, ``[flight]``, ``[output]``,
+``[pipeline]``) plus top-level ``seed``; unknown keys and wrong types are ``ConfigError``
+so a typo never passes silently. Overrides use dotted keys (``flight.duration_s``,
+``pipeline.servo.eta_zd``), the way CLI flags map onto the file.
+
+``[pipeline]`` configures the pipeline that flies ``flight.mode = "closed-loop"``: a
+``pvreplay run`` preset (``sim`` by default: the authors' simulator thresholds and
+``vx_max`` 1 m/s), an optional ``pvreplay run`` TOML (``config``, relative to this file) and
+any ``pvreplay run`` key as a dotted override (``servo.eta_zd = 5.0``). It is checked with
+``pvreplay.config`` when the configuration is built, so a bad key fails before rendering.
 """
 
 from __future__ import annotations
@@ -19,10 +25,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pvreplay.config import PRESETS, Config, load_config
 from pvreplay.errors import ConfigError
 
-MODES = ("manual", "scripted")
+MODES = ("manual", "scripted", "closed-loop")
 FPS_CHOICES = (15, 30)
+#: Closed-loop controllers: the NMPC's ``nu_ref`` (the paper's proposal) or the servo's
+#: ``nu_c`` applied directly (the paper's "visual servoing alone").
+CONTROLLERS = ("vs-nmpc", "vs")
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,10 +114,16 @@ class NoiseConfig:
 
 @dataclass(frozen=True, slots=True)
 class FlightConfig:
-    """How the UAV moves: a manual pilot (identification flight) or a CSV of velocity references."""
+    """How the UAV moves: a manual pilot, a CSV of velocity references, or the pipeline (closed loop).
+
+    ``controller`` applies to ``mode = "closed-loop"`` only. The initial offsets
+    (``lateral_offset_m``, ``yaw_offset_deg``, ``height_over_array_m``) are where a closed
+    loop starts from, so convergence from an offset can be flown.
+    """
 
     mode: str = "manual"
     trajectory: str | None = None
+    controller: str = "vs-nmpc"
     duration_s: float = 30.0
     fps: int = 15
     odom_hz: int = 50
@@ -136,7 +152,39 @@ class OutputConfig:
     cmd_topic: str = "/m100/velocityControl"
     truth_pose_topic: str = "/pvreplay/truth/pose"
     truth_features_topic: str = "/pvreplay/truth/features"
+    closed_loop_topic: str = "/pvreplay/closed_loop/state"
     start_time_ns: int = 1_700_000_000_000_000_000
+
+
+@dataclass(frozen=True, slots=True)
+class PipelineConfig:
+    """The ``pvreplay run`` configuration of the pipeline in the loop (``flight.mode = "closed-loop"``).
+
+    ``preset`` always applies (it beats a ``preset`` line inside ``config``), so a closed loop
+    over the simulator gets the simulator thresholds unless ``real`` is asked for here.
+    ``overrides`` are ``(dotted key, value)`` pairs in file order, lists frozen to tuples,
+    so the whole ``SimConfig`` stays immutable and hashable.
+    """
+
+    preset: str = "sim"
+    config: str | None = None
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    def load(self) -> Config:
+        """The effective pipeline ``Config``: preset, then ``config``, then the overrides.
+
+        Raises:
+            ConfigError: naming the file for a bad ``config`` file, ``pipeline.<key>`` for a
+                bad override.
+        """
+        if self.preset not in PRESETS:
+            raise ConfigError(f"pipeline.preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
+        if self.config is not None:
+            load_config(self.config, preset=self.preset)  # errors in the file name the file
+        try:
+            return load_config(self.config, preset=self.preset, overrides=dict(self.overrides))
+        except ConfigError as exc:
+            raise ConfigError(f"pipeline.{exc.message}", hint=exc.hint) from None
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,6 +197,7 @@ class SimConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     flight: FlightConfig = field(default_factory=FlightConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -161,6 +210,8 @@ def validate(cfg: SimConfig) -> None:
         raise ConfigError(f"flight.mode must be one of {', '.join(MODES)}, got {f.mode!r}")
     if f.mode == "scripted" and not f.trajectory:
         raise ConfigError("flight.mode = scripted needs flight.trajectory (a CSV with t_s,u,v,w,r)")
+    if f.controller not in CONTROLLERS:
+        raise ConfigError(f"flight.controller must be one of {', '.join(CONTROLLERS)}, got {f.controller!r}")
     if f.fps not in FPS_CHOICES:
         raise ConfigError(f"flight.fps must be 15 or 30, got {f.fps}")
     if f.odom_hz != 50:
@@ -183,6 +234,7 @@ def validate(cfg: SimConfig) -> None:
         raise ConfigError("output.png_level must be in [0, 9]")
     if cfg.noise.depth_noise_block_px < 1:
         raise ConfigError("noise.depth_noise_block_px must be >= 1")
+    cfg.pipeline.load()
 
 
 _SECTIONS: dict[str, type] = {
@@ -221,11 +273,38 @@ def _build(section: str, cls: type, values: Mapping[str, Any]) -> Any:
     return cls(**{k: _coerce(f"{section}.{k}", v, hints[k]) for k, v in values.items()})
 
 
+def _freeze(value: Any) -> Any:
+    """TOML arrays as tuples, so override values are hashable like the rest of the config."""
+    if isinstance(value, list | tuple):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _flatten(prefix: str, values: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    """Nested tables to dotted keys (``{"servo": {"eta_zd": 5}}`` -> ``servo.eta_zd``)."""
+    out: list[tuple[str, Any]] = []
+    for key, value in values.items():
+        dotted = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, Mapping):
+            out += _flatten(dotted, value)
+        else:
+            out.append((dotted, _freeze(value)))
+    return out
+
+
+def _build_pipeline(values: Mapping[str, Any]) -> PipelineConfig:
+    """``[pipeline]``: ``preset`` and ``config`` are its own keys, everything else a dotted override."""
+    rest = dict(values)
+    preset = _coerce("pipeline.preset", rest.pop("preset", "sim"), str)
+    config = _coerce("pipeline.config", rest.pop("config", None), str | None)
+    return PipelineConfig(preset=preset, config=config, overrides=tuple(_flatten("", rest)))
+
+
 def from_dict(data: Mapping[str, Any]) -> SimConfig:
     """Build a ``SimConfig`` from nested mappings (a parsed TOML document)."""
-    unknown = sorted(set(data) - {"seed", *_SECTIONS})
+    unknown = sorted(set(data) - {"seed", "pipeline", *_SECTIONS})
     if unknown:
-        raise ConfigError(f"unknown key {unknown[0]} (known: seed, {', '.join(_SECTIONS)})")
+        raise ConfigError(f"unknown key {unknown[0]} (known: seed, {', '.join(_SECTIONS)}, pipeline)")
     kwargs: dict[str, Any] = {}
     if "seed" in data:
         kwargs["seed"] = _coerce("seed", data["seed"], int)
@@ -234,12 +313,18 @@ def from_dict(data: Mapping[str, Any]) -> SimConfig:
         if not isinstance(section, Mapping):
             raise ConfigError(f"[{name}] must be a table, got {section!r}")
         kwargs[name] = _build(name, cls, section)
+    pipeline = data.get("pipeline", {})
+    if not isinstance(pipeline, Mapping):
+        raise ConfigError(f"[pipeline] must be a table, got {pipeline!r}")
+    kwargs["pipeline"] = _build_pipeline(pipeline)
     return SimConfig(**kwargs)
 
 
 def to_dict(cfg: SimConfig) -> dict[str, Any]:
     """The config as plain nested dicts (for summaries and for re-running a simulation)."""
-    return dataclasses.asdict(cfg)
+    out = dataclasses.asdict(cfg)
+    out["pipeline"]["overrides"] = dict(cfg.pipeline.overrides)
+    return out
 
 
 def load_sim_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> SimConfig:
@@ -265,22 +350,23 @@ def load_sim_config(path: str | Path | None = None, overrides: Mapping[str, Any]
             raise ConfigError("config file not found", path=p) from exc
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
             raise ConfigError(f"cannot read config: {exc}", path=p) from exc
-        traj = data.get("flight", {}).get("trajectory") if isinstance(data.get("flight"), dict) else None
-        if isinstance(traj, str) and not Path(traj).is_absolute():
-            data["flight"]["trajectory"] = str(p.parent / traj)  # relative to the TOML file
+        for section, key in (("flight", "trajectory"), ("pipeline", "config")):
+            table = data.get(section)
+            ref = table.get(key) if isinstance(table, dict) else None
+            if isinstance(ref, str) and not Path(ref).is_absolute():
+                table[key] = str(p.parent / ref)  # relative to the TOML file
     for key, value in (overrides or {}).items():
         if value is None:
             continue
         parts = key.split(".")
-        if len(parts) == 1:
-            data[key] = value
-        elif len(parts) == 2:
-            section = data.setdefault(parts[0], {})
-            if not isinstance(section, dict):
-                raise ConfigError(f"[{parts[0]}] must be a table")
-            section[parts[1]] = value
-        else:
+        if len(parts) > 2 and parts[0] != "pipeline":
             raise ConfigError(f"override key {key!r} must be 'key' or 'section.key'")
+        target = data
+        for part in parts[:-1]:  # pipeline.servo.eta_zd nests one table deeper
+            target = target.setdefault(part, {})
+            if not isinstance(target, dict):
+                raise ConfigError(f"[{part}] must be a table")
+        target[parts[-1]] = value
     try:
         return from_dict(data)
     except ConfigError as exc:

@@ -154,7 +154,9 @@ def read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def make_pilot(cfg: FlightConfig, scene: Scene, seed: int) -> Pilot:
-    """The pilot of ``cfg.mode``."""
+    """The pilot of ``cfg.mode`` (open-loop modes only: in a closed loop the pipeline flies)."""
+    if cfg.mode == "closed-loop":
+        raise ConfigError("flight.mode = closed-loop has no pilot: the pipeline flies (see sim.closed_loop)")
     if cfg.mode == "manual":
         return ManualPilot(cfg, scene, seed)
     if cfg.trajectory is None:

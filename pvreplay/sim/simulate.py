@@ -3,6 +3,11 @@
 The library function behind ``pvreplay simulate``. Everything is driven by one
 ``SimConfig`` and its seed: the scene, the pilot's excitation and every noise stream are
 seeded from it, and stamps are integer ticks, so the same config gives the same bytes.
+
+In the open-loop modes a pilot gives a reference at every odometry tick (50 Hz, each one
+logged); in ``closed-loop`` the pipeline gives one per camera frame, from the frame and the
+latest odometry, logged at the frame's stamp together with the loop's state topic
+(``sim.closed_loop``).
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ def topic_names(cfg: SimConfig) -> dict[str, str]:
         "cmd": o.cmd_topic,
         "truth_pose": o.truth_pose_topic,
         "truth_features": o.truth_features_topic,
+        "closed_loop": o.closed_loop_topic,
     }
 
 
@@ -87,7 +93,8 @@ def simulate(
     renderer = Renderer(scene, k)
     noise = SensorNoise(cfg.noise, k.width, k.height, cfg.seed)
     params = load_dynamics(fl.dynamics_model)
-    pilot = make_pilot(fl, scene, cfg.seed)
+    loop = _closed_loop(cfg, k)
+    pilot = make_pilot(fl, scene, cfg.seed) if loop is None else None
     uav = Uav(initial_state(fl, scene), params)
     topics = topic_names(cfg)
 
@@ -96,6 +103,7 @@ def simulate(
     events = sorted(set(range(0, n_ticks, odom_every)) | set(range(0, n_ticks, cam_every)))
     n_frames = len(range(0, n_ticks, cam_every))
     nu_ref = np.zeros(4)
+    odom = None  # the latest odometry the pipeline can have (closed loop)
     render_s = 0.0
     counts = {"frames": 0, "odom": 0, "cmd": 0}
     bar = _progress(progress, n_frames)
@@ -111,15 +119,18 @@ def simulate(
                 t_ns = tick_ns(tick, o.start_time_ns)
                 t_s = tick / GRID_HZ
                 if tick % odom_every == 0:
-                    nu_ref = np.asarray(pilot.reference(t_s, uav.x), dtype=np.float64)
-                    w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
+                    if pilot is not None:
+                        nu_ref = np.asarray(pilot.reference(t_s, uav.x), dtype=np.float64)
+                        w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
+                        counts["cmd"] += 1
                     meas = noise.odometry(uav.x)
                     lin, ang = dji_twist(meas, params)
                     w.add_odometry(
                         topics["odom"], t_ns, position=meas[:3], yaw=meas[3], linear=lin, angular=ang
                     )
                     counts["odom"] += 1
-                    counts["cmd"] += 1
+                    if loop is not None:
+                        odom = loop.odometry(t_ns, meas)
                 if tick % cam_every == 0:
                     t0 = time.perf_counter()
                     bgr, depth_m = renderer.render(uav.x, brightness=scene.brightness(t_s))
@@ -130,6 +141,12 @@ def simulate(
                     R, C = camera_pose(uav.x)
                     w.add_pose(topics["truth_pose"], t_ns, C, quaternion_xyzw(R))
                     w.add_float_array(topics["truth_features"], t_ns, features(scene, uav.x, k), LABELS)
+                    if loop is not None:
+                        step = loop.step(t_ns, counts["frames"], bgr, depth_mm, odom)
+                        nu_ref = step.command
+                        w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
+                        w.add_float_array(topics["closed_loop"], t_ns, step.state_values(), loop.labels)
+                        counts["cmd"] += 1
                     counts["frames"] += 1
                     if bar is not None:
                         bar[0].advance(bar[1])
@@ -170,6 +187,15 @@ def _write_frame(
         cy=k.cy,
         frame_id=fid,
     )
+
+
+def _closed_loop(cfg: SimConfig, k: Any) -> Any:
+    """The pipeline in the loop for ``flight.mode = "closed-loop"`` (imported lazily: OpenCV, CasADi)."""
+    if cfg.flight.mode != "closed-loop":
+        return None
+    from pvreplay.sim.closed_loop import ClosedLoop
+
+    return ClosedLoop(cfg, k)
 
 
 def _progress(enabled: bool, total: int) -> tuple[Any, Any] | None:

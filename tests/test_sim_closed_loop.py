@@ -1,0 +1,274 @@
+"""Closed-loop simulation (``flight.mode = "closed-loop"``), scored against the simulator's own truth.
+
+The truth is what the renderer and the UAV model know (``/pvreplay/truth/features``: the
+exact projection of the array's centre line and the true height; ``/pvreplay/truth/pose``),
+never the pipeline's estimates. Logs are read back with the ``mcap`` library directly.
+The runs reproduce the paper's Sec. III: convergence from an offset under visual servoing +
+NMPC, and visual servoing alone vs + NMPC with ``eta_zd`` = 5 m against the 4.5 m ceiling.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pvreplay.errors import ConfigError
+from pvreplay.pipeline.replay import STATUSES
+from pvreplay.sim.closed_loop import STATE_LABELS, STATE_TOPIC
+from pvreplay.sim.config import load_sim_config
+from pvreplay.sim.simulate import simulate
+from pvreplay.sim.truth import LABELS
+
+FPS = 15
+CMD = "/m100/velocityControl"
+#: The webots camera (fx 204 px) keeps the whole array and the ground strips of the depth
+#: branch in view from 0.5 m beside it at 2.5 m, which the D435i's 605 px would not.
+BASE: dict[str, Any] = {
+    "flight.mode": "closed-loop",
+    "camera.preset": "webots",
+    "flight.fps": FPS,
+    "flight.start_along_m": 3.0,
+    "seed": 4,
+}
+OFFSET = {"flight.lateral_offset_m": 0.5, "flight.yaw_offset_deg": 10.0, "flight.height_over_array_m": 2.5}
+
+
+def _read(path: Path) -> dict[str, list[tuple[int, Any]]]:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out: dict[str, list[tuple[int, Any]]] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            out.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return out
+
+
+class Flight:
+    """A closed-loop log as arrays: truth per frame, the applied commands, the loop's state."""
+
+    def __init__(self, path: Path) -> None:
+        msgs = _read(path)
+        self.truth = np.array([m.data for _, m in msgs["/pvreplay/truth/features"]])
+        poses = msgs["/pvreplay/truth/pose"]
+        self.pose = np.array([[m.pose.position.x, m.pose.position.y] for _, m in poses])
+        self.cmd = np.array(
+            [[m.twist.linear.x, m.twist.linear.y, m.twist.linear.z, m.twist.angular.z] for _, m in msgs[CMD]]
+        )
+        self.cmd_t = np.array([t for t, _ in msgs[CMD]])
+        self.frame_t = np.array([t for t, _ in msgs["/pvreplay/truth/features"]])
+        self.state = np.array([m.data for _, m in msgs[STATE_TOPIC]])
+        self.state_labels = [d.label for d in msgs[STATE_TOPIC][0][1].layout.dim]
+        self.t = np.arange(len(self.truth)) / FPS
+
+    def col(self, label: str) -> np.ndarray:
+        return self.truth[:, LABELS.index(label)]
+
+    def st(self, label: str) -> np.ndarray:
+        return self.state[:, STATE_LABELS.index(label)]
+
+    def settling_time(self) -> float:
+        """First time after which the true |r| < 10 px and |theta| < 0.03 rad hold to the end."""
+        bad = (np.abs(self.col("r_px")) >= 10.0) | (np.abs(self.col("theta_rad")) >= 0.03)
+        idx = np.flatnonzero(bad)
+        if idx.size == 0:
+            return 0.0
+        return float(self.t[idx[-1] + 1]) if idx[-1] + 1 < len(self.t) else math.inf
+
+    def forward_speed(self) -> np.ndarray:
+        """True speed along the array (world x), from the truth poses."""
+        return np.gradient(self.pose[:, 0]) * FPS
+
+
+def _fly(tmp: Path, name: str, **overrides: Any) -> Flight:
+    cfg = load_sim_config(None, {**BASE, **overrides})
+    out = tmp / f"{name}.mcap"
+    simulate(cfg, out, "mcap")
+    return Flight(out)
+
+
+@pytest.fixture(scope="module")
+def converge(tmp_path_factory: pytest.TempPathFactory) -> Flight:
+    """Visual servoing + NMPC from 0.5 m beside the array, 10 deg of yaw and 0.5 m too low."""
+    return _fly(tmp_path_factory.mktemp("cl"), "converge", **OFFSET, **{"flight.duration_s": 20.0})
+
+
+@pytest.fixture(scope="module")
+def ceiling(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Flight]:
+    """The paper's second experiment: eta_zd = 5 m above the NMPC's 4.5 m bound, both controllers."""
+    tmp = tmp_path_factory.mktemp("ceiling")
+    common = {"flight.duration_s": 6.0, "pipeline.servo.eta_zd": 5.0}
+    return {c: _fly(tmp, c, **common, **{"flight.controller": c}) for c in ("vs-nmpc", "vs")}
+
+
+def test_vs_nmpc_converges_onto_the_centre_line_from_an_offset(converge: Flight) -> None:
+    f = converge
+    assert f.col("r_px")[0] > 30 and f.col("theta_rad")[0] == pytest.approx(-math.radians(10), abs=1e-3)
+    assert f.col("height_over_array_m")[0] == pytest.approx(2.5, abs=0.01)
+    t_settle = f.settling_time()
+    assert t_settle < 13.0, t_settle  # measured 10.1 s
+    late = f.t >= 15.0
+    assert np.abs(f.col("r_px")[late]).max() < 5.0
+    assert np.abs(f.col("theta_rad")[late]).max() < 0.01
+    assert np.abs(f.col("lateral_offset_m")[late]).max() < 0.08  # still closing in (r ~ 4 px)
+    # height: up to eta_zd = 3 m within a few seconds, and held
+    h = f.col("height_over_array_m")
+    assert np.abs(h[f.t >= 4.0] - 3.0).max() < 0.05
+    assert h.max() < 3.2
+    # every frame controlled, and what was applied is the NMPC's first control
+    assert set(f.st("status")) == {float(STATUSES.index("ok"))}
+    nu_ref = np.stack([f.st(n) for n in ("nu_ref_u", "nu_ref_v", "nu_ref_w", "nu_ref_r")], axis=1)
+    np.testing.assert_allclose(f.cmd, nu_ref, atol=1e-12)
+    np.testing.assert_array_equal(f.cmd_t, f.frame_t)
+
+
+def test_vs_nmpc_forward_speed_grows_and_settles(converge: Flight) -> None:
+    v = converge.forward_speed()
+    t = converge.t
+    assert v[t < 1.0].max() < 0.15  # from hover
+    means = [v[(t >= a) & (t < a + 2.0)].mean() for a in (4.0, 8.0, 12.0, 16.0)]
+    assert all(b > a for a, b in itertools.pairwise(means)), means
+    assert means[-1] > 0.35  # measured 0.39 m/s at 16-18 s
+    assert np.abs(np.diff(v[t >= 16.0])).max() < 0.02  # smooth, no oscillation
+
+
+def test_vs_nmpc_forward_speed_settles_where_the_stated_cost_puts_it(converge: Flight) -> None:
+    """DESIGN's NMPC cost penalises the input itself (``||u||_R``, R = 1.4), not its change.
+
+    For a constant ``nu_c = vx_max`` the infinite-horizon resting point of
+    ``(vx_max - v)^2 + R (X10 v)^2`` is ``vx_max / (1 + R X10^2)``; the 0.5 s horizon, shorter
+    than the 1.1 s velocity time constant, settles below that. So the UAV does not reach
+    ``vx_max`` under vs-nmpc (the paper claims it does); this pins the behaviour down.
+    """
+    v = converge.forward_speed()
+    steady = v[converge.t >= 16.0].mean()
+    x10, r_weight, vx_max = 0.5941, 1.4, 1.0
+    assert 0.25 < steady < vx_max / (1.0 + r_weight * x10**2)
+    assert np.abs(np.diff(v[converge.t >= 16.0])).max() < 0.02
+
+
+def test_nmpc_keeps_the_height_under_the_bound_where_servoing_alone_climbs_past_it(
+    ceiling: dict[str, Flight],
+) -> None:
+    nmpc, vs = ceiling["vs-nmpc"], ceiling["vs"]
+    h_nmpc, h_vs = nmpc.col("height_over_array_m"), vs.col("height_over_array_m")
+    assert h_nmpc.max() <= 4.5 + 0.05  # measured 4.49 m
+    assert h_nmpc[nmpc.t >= 3.0].min() > 4.4  # it does go up to the bound
+    assert h_vs.max() > 4.5 + 0.5  # measured 5.34 m: eta_zd = 5 m, overshoot included
+    assert np.abs(h_vs[vs.t >= 5.0] - 5.0).max() < 0.2
+    # both keep the array in view and under control through the climb
+    for f in (nmpc, vs):
+        assert np.abs(f.col("r_px")).max() < 15.0
+        assert f.st("valid").all()
+
+
+def test_vs_applies_the_servo_command_clipped_to_the_input_bounds(ceiling: dict[str, Flight]) -> None:
+    f = ceiling["vs"]
+    nu_c = np.stack([f.st(n) for n in ("nu_c_vx", "nu_c_vy", "nu_c_vz", "nu_c_wz")], axis=1)
+    u_max = np.array([2.0, 2.0, 2.0, 1.5])  # pvreplay.config NmpcConfig.u_max defaults
+    np.testing.assert_allclose(f.cmd, np.clip(nu_c, -u_max, u_max), atol=1e-12)
+    assert nu_c[0, 2] > 2.0 and f.cmd[0, 2] == 2.0  # the climb command did saturate
+
+
+def test_hovers_when_the_array_is_out_of_view(tmp_path: Path) -> None:
+    f = _fly(tmp_path, "away", **{"flight.lateral_offset_m": 10.0, "flight.duration_s": 1.0})
+    assert (f.col("in_view") == 0.0).all()
+    assert set(f.st("status")) == {float(STATUSES.index("no_lines"))}
+    assert not f.st("valid").any()
+    assert (f.cmd == 0.0).all()
+    assert np.abs(f.pose - f.pose[0]).max() < 1e-9  # zero command from rest: the UAV stays put
+
+
+def test_same_seed_same_bytes(tmp_path: Path) -> None:
+    def digest(name: str, seed: int) -> str:
+        cfg = load_sim_config(None, {**BASE, **OFFSET, "flight.duration_s": 1.0, "seed": seed})
+        out = tmp_path / name
+        simulate(cfg, out, "mcap")
+        return hashlib.sha256(out.read_bytes()).hexdigest()
+
+    assert digest("a.mcap", 3) == digest("b.mcap", 3)
+    assert digest("c.mcap", 3) != digest("d.mcap", 5)
+
+
+def test_pipeline_table_is_validated_and_applied(tmp_path: Path) -> None:
+    toml = tmp_path / "sim.toml"
+    run_cfg = tmp_path / "run.toml"
+    run_cfg.write_text("[nmpc]\nN = 12\n")
+    toml.write_text(
+        '[flight]\nmode = "closed-loop"\ncontroller = "vs"\n\n'
+        '[pipeline]\npreset = "real"\nconfig = "run.toml"\nservo.eta_zd = 5\nservo.K = [100, 0.4]\n'
+    )
+    cfg = load_sim_config(toml)
+    pipe = cfg.pipeline.load()
+    assert cfg.flight.controller == "vs" and pipe.preset == "real"
+    assert pipe.servo.eta_zd == 5.0 and pipe.servo.K == (100.0, 0.4) and pipe.nmpc.N == 12
+    assert pipe.servo.vx_max == 0.5  # the real preset's
+    assert load_sim_config(None).pipeline.load().servo.vx_max == 1.0  # default preset: sim
+    over = load_sim_config(toml, {"pipeline.servo.eta_zd": 4.0, "pipeline.preset": "sim"})
+    assert over.pipeline.load().servo.eta_zd == 4.0 and over.pipeline.load().servo.vx_max == 1.0
+    toml.write_text("[pipeline]\nservo.bogus = 1\n")
+    with pytest.raises(ConfigError, match=r"pipeline\.servo\.bogus"):
+        load_sim_config(toml)
+    toml.write_text("[pipeline]\nservos.eta_zd = 1\n")
+    with pytest.raises(ConfigError, match=r"pipeline\.servos\.eta_zd"):
+        load_sim_config(toml)
+    with pytest.raises(ConfigError, match=r"pipeline\.servo\.eta_zd"):
+        load_sim_config(None, {"pipeline.servo.eta_zd": -1.0})
+    with pytest.raises(ConfigError, match=r"pipeline\.preset"):
+        load_sim_config(None, {"pipeline.preset": "webots"})
+    with pytest.raises(ConfigError, match=r"flight\.controller"):
+        load_sim_config(None, {"flight.controller": "pid"})
+    with pytest.raises(ConfigError, match=r"section\.key"):
+        load_sim_config(None, {"flight.a.b": 1})
+
+
+def test_cli_flies_a_closed_loop(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from pvreplay.cli import app
+
+    out = tmp_path / "cl.mcap"
+    args = ["simulate", "-o", str(out), "--mode", "closed-loop", "--controller", "vs", "--camera", "webots"]
+    args += ["--duration", "1", "--lateral-offset", "0.4", "--yaw-offset", "-5", "--height", "3.5"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "closed loop under vs" in result.output
+    f = Flight(out)
+    assert len(f.cmd) == len(f.truth) == FPS
+    assert f.col("height_over_array_m")[0] == pytest.approx(3.5, abs=0.01)
+    assert f.col("yaw_error_rad")[0] == pytest.approx(math.radians(-5), abs=1e-9)
+    psi = math.radians(-5)  # the truth is the camera's offset: B_t_C = (0.11, 0.0325) m from the body
+    assert f.col("lateral_offset_m")[0] == pytest.approx(0.4 + 0.11 * math.sin(psi) + 0.0325 * math.cos(psi))
+    assert f.st("valid").all()
+
+
+def test_pvreplay_run_on_the_log_reproduces_the_loop(tmp_path: Path) -> None:
+    """The log is self-consistent: an open-loop replay sees the frames and commands the loop had."""
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from pvreplay.cli import app
+
+    cfg = load_sim_config(None, {**BASE, **OFFSET, "flight.duration_s": 2.0, "output.compress": False})
+    log = tmp_path / "cl.mcap"
+    simulate(cfg, log, "mcap")
+    result = CliRunner().invoke(app, ["run", str(log), "--preset", "sim", "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    rows = pd.read_csv(tmp_path / "out" / "cl" / "frames.csv")
+    f = Flight(log)
+    assert len(rows) == len(f.cmd) and (rows["status"] == "ok").all()
+    # the command matched to each frame is the one the loop applied at that frame
+    np.testing.assert_array_equal(rows[["cmd_vx", "cmd_vy", "cmd_vz", "cmd_wz"]].to_numpy(), f.cmd)
+    # same images, same features; the replay interpolates odometry to the frame stamp where
+    # the loop used the latest sample (<= 20 ms old), so the NMPC's x0 differs slightly
+    for name in ("err_r", "err_theta", "eta_z", "nu_c_vx", "nu_c_vy", "nu_c_vz", "nu_c_wz"):
+        np.testing.assert_allclose(rows[name].to_numpy(), f.st(name), atol=1e-4, err_msg=name)
+    nu_ref = rows[["nu_ref_u", "nu_ref_v", "nu_ref_w", "nu_ref_r"]].to_numpy()
+    assert np.abs(nu_ref - f.cmd).max() < 0.05
