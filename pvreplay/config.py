@@ -137,11 +137,13 @@ class ServoConfig:
 
     def params(self) -> Any:
         """The pipeline's ``ServoParams``."""
+        import numpy as np
+
         from pvreplay.pipeline.servo import ServoParams
 
         return ServoParams(
-            K=list(self.K),
-            W=list(self.W),
+            K=np.array(self.K, dtype=np.float64),
+            W=np.array(self.W, dtype=np.float64),
             k1=self.k1,
             k2=self.k2,
             vx_max=self.vx_max,

@@ -11,6 +11,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import TYPE_CHECKING
 
 from pvreplay.errors import TopicError
 from pvreplay.io.base import LogReader
@@ -18,6 +19,9 @@ from pvreplay.io.inspect import make_probe
 from pvreplay.io.open import open_log
 from pvreplay.io.select import Selection, select_topics
 from pvreplay.records import CameraIntrinsics, Frame
+
+if TYPE_CHECKING:
+    from pvreplay.io.sync import Synchronised, SyncStats
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,10 +76,10 @@ class FrameSource:
         except BaseException:
             self.reader.close()
             raise
-        self._stream = None
+        self._stream: Synchronised | None = None
 
     @property
-    def stats(self):  # type: ignore[no-untyped-def]
+    def stats(self) -> SyncStats | None:
         """The synchroniser's counts (after or during iteration), or None before it starts."""
         return None if self._stream is None else self._stream.stats
 

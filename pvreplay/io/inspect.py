@@ -144,6 +144,8 @@ def inspect_log(path: str | Path, overrides: Mapping[str, str | None] | None = N
     with open_log(path) as reader:
         topics = reader.topics()
         scanned = scan_topics(reader)
+        start_ns: int | None
+        end_ns: int | None
         if scanned:
             start_ns = min(first for _, first, _ in scanned.values())
             end_ns = max(last for _, _, last in scanned.values())

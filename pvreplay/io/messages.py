@@ -636,7 +636,7 @@ class MessageDecoder:
         msg = self._generic(raw)
         k = getattr(msg, "k", None)
         k = getattr(msg, "K", None) if k is None else k
-        d = getattr(msg, "d", None)
+        d: Any = getattr(msg, "d", None)
         d = getattr(msg, "D", ()) if d is None else d
         if k is None or len(k) < 9:
             raise self._fail(raw, "camera info has no 3x3 K matrix")

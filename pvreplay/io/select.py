@@ -152,8 +152,8 @@ def select_topics(
     without any color topic yields ``color=None``; the caller decides whether that is
     fatal (``run``) or just reported (``info``).
     """
-    overrides = {k: v for k, v in (overrides or {}).items() if v}
-    unknown = set(overrides) - set(ROLES)
+    given: dict[str, str] = {k: v for k, v in (overrides or {}).items() if v}
+    unknown = set(given) - set(ROLES)
     if unknown:
         raise ValueError(f"unknown roles {sorted(unknown)}")
     chosen: dict[str, str | None] = {}
@@ -161,8 +161,8 @@ def select_topics(
     names = {t.name for t in topics}
     for role in ROLES:
         taken = {v for v in chosen.values() if v}
-        if role in overrides:
-            topic = _existing(topics, overrides[role], path)
+        if role in given:
+            topic = _existing(topics, given[role], path)
             if base_type(topic.msgtype) not in TYPES[role]:
                 raise TopicError(
                     f"topic {topic.name!r} has type {topic.msgtype}, not usable as {role} "

@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -309,7 +309,7 @@ class Synchronised:
 
     def _run(self) -> Iterator[Frame]:
         topics = self._topics
-        handlers = {
+        handlers: dict[str | None, Callable[[RawMessage], None]] = {
             topics["color"]: self._on_color,
             **({topics["depth"]: self._on_depth} if topics["depth"] else {}),
             **({topics["odom"]: self._on_odom} if topics["odom"] else {}),

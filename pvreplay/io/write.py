@@ -37,6 +37,9 @@ from pvreplay.io.write_formats import (
 
 FORMATS = ("ros1", "ros2", "ros2-mcap", "mcap")
 
+#: A vector argument of the ``add_*`` methods: a sequence of floats or a 1-D array.
+FloatVector = Sequence[float] | np.ndarray
+
 #: Raw colour encodings and their channel counts.
 COLOR_ENCODINGS: dict[str, int] = {"bgr8": 3, "rgb8": 3, "bgra8": 4, "rgba8": 4, "mono8": 1}
 #: Raw depth encodings and their bytes per pixel.
@@ -215,7 +218,7 @@ class LogWriter:
         name = _normalize(msgtype)
         if name not in self._store.types:
             raise InputError(f"unknown message type {msgtype} (register it with register_msg first)")
-        return self._store.types[name]  # type: ignore[no-any-return]
+        return self._store.types[name]
 
     # -- messages ---------------------------------------------------------------------
 
@@ -310,10 +313,10 @@ class LogWriter:
         topic: str,
         t_ns: int,
         *,
-        position: Sequence[float],
+        position: FloatVector,
         yaw: float,
-        linear: Sequence[float],
-        angular: Sequence[float],
+        linear: FloatVector,
+        angular: FloatVector,
         frame_id: str = "world",
         child_frame_id: str = "base_link",
     ) -> None:
@@ -341,8 +344,8 @@ class LogWriter:
         self,
         topic: str,
         t_ns: int,
-        linear: Sequence[float],
-        angular: Sequence[float],
+        linear: FloatVector,
+        angular: FloatVector,
         *,
         stamped: bool = True,
         frame_id: str = "base_link",
@@ -369,7 +372,7 @@ class LogWriter:
         cx: float,
         cy: float,
         frame_id: str = _DEFAULT_CAMERA_FRAME,
-        distortion: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0),
+        distortion: FloatVector = (0.0, 0.0, 0.0, 0.0, 0.0),
         distortion_model: str | None = None,
     ) -> None:
         """Write a ``sensor_msgs/CameraInfo`` of an unrectified pinhole camera."""
@@ -392,8 +395,8 @@ class LogWriter:
         self,
         topic: str,
         t_ns: int,
-        position: Sequence[float],
-        quaternion_xyzw: Sequence[float],
+        position: FloatVector,
+        quaternion_xyzw: FloatVector,
         *,
         frame_id: str = "world",
     ) -> None:
@@ -408,7 +411,7 @@ class LogWriter:
         pose = ty["geometry_msgs/msg/Pose"](point, ty["geometry_msgs/msg/Quaternion"](*q))
         self._write_obj(st, t_ns, ty["geometry_msgs/msg/PoseStamped"](self._header(st, t_ns, frame_id), pose))
 
-    def add_float_array(self, topic: str, t_ns: int, values: Sequence[float], labels: Sequence[str]) -> None:
+    def add_float_array(self, topic: str, t_ns: int, values: FloatVector, labels: Sequence[str]) -> None:
         """Write ``std_msgs/Float64MultiArray`` whose dimension labels name the values in order.
 
         One dimension (size 1, stride 1) per value: a self-describing row for truth
@@ -445,7 +448,7 @@ class LogWriter:
             return self._types["std_msgs/msg/Header"](seq=st.count, stamp=stamp, frame_id=frame_id)
         return self._types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
 
-    def _twist(self, linear: Sequence[float], angular: Sequence[float]) -> Any:
+    def _twist(self, linear: FloatVector, angular: FloatVector) -> Any:
         vec = self._types["geometry_msgs/msg/Vector3"]
         return self._types["geometry_msgs/msg/Twist"](
             vec(**_vec3(linear, "linear")), vec(**_vec3(angular, "angular"))
@@ -657,7 +660,7 @@ def _png_params(level: int) -> list[int]:
     return [cv2.IMWRITE_PNG_COMPRESSION, level]
 
 
-def _vec3(values: Sequence[float], name: str) -> dict[str, float]:
+def _vec3(values: FloatVector, name: str) -> dict[str, float]:
     v = [float(x) for x in values]
     if len(v) != 3:
         raise ValueError(f"{name} needs 3 values, got {len(v)}")
@@ -701,6 +704,7 @@ def _field(store: Any, node: int, detail: Any, raw: Any, nodetype: Any) -> Any:
     if node == nodetype.NAME:
         return _build(store, detail, {} if raw is None else raw)
     sub, length = detail
+    out: list[Any] | np.ndarray
     if sub[0] == nodetype.NAME:
         items = [] if raw is None else list(raw)
         if node == nodetype.ARRAY and raw is None:

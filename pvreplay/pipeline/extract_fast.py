@@ -191,7 +191,7 @@ class FastExtractor:
         return {"params": self.params, "parallel_fit": self.parallel_fit}
 
     def __setstate__(self, state: dict[str, object]) -> None:
-        self.__init__(state["params"], parallel_fit=state["parallel_fit"])  # type: ignore[misc, arg-type]
+        self.__init__(state["params"], parallel_fit=state["parallel_fit"])  # type: ignore[misc]
 
     def _fit_in_parallel(self) -> bool:
         if self.parallel_fit is None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -145,7 +146,8 @@ class DMDc:
         """
         n, q = segs[0].states.shape[1], segs[0].inputs.shape[1]
         blocks = [np.hstack([s.states[:-1], s.inputs[:-1], s.states[1:]]) for s in segs]
-        r_aug = np.linalg.qr(np.vstack(blocks), mode="r")
+        # numpy's stubs type every mode as QRResult; mode="r" returns R alone.
+        r_aug = cast(np.ndarray, np.linalg.qr(np.vstack(blocks), mode="r"))
         r, c = r_aug[: n + q, : n + q], r_aug[: n + q, n + q :]  # c = Q^T X'^T
         u_r, sv, vt_r = np.linalg.svd(r)
         keep = len(sv) if self.rank is None else min(self.rank, len(sv))

@@ -26,7 +26,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import numpy as np
 
@@ -325,7 +325,7 @@ class IpoptNmpc:
         nu_c = ca.SX.sym("nu_c", NU)
         Q = ca.DM(p.Q)
         R = ca.DM(p.R)
-        J = 0
+        J: ca.SX | int = 0
         for k in range(N + 1):
             e = X[4:8, k] - nu_c
             J += ca.dot(Q * e, e)
@@ -350,8 +350,8 @@ class IpoptNmpc:
             ubg += [inf, np.tile(hi[rows], N)]
             wv.append(ca.vec(S))
         w = ca.vertcat(*wv)
-        nlp = {"x": w, "p": ca.vertcat(x0, nu_c), "f": J, "g": ca.vertcat(*g)}
-        opts = {
+        nlp: dict[str, ca.SX | int] = {"x": w, "p": ca.vertcat(x0, nu_c), "f": J, "g": ca.vertcat(*g)}
+        opts: dict[str, Any] = {
             "print_time": False,
             "error_on_fail": False,
             "ipopt": {
@@ -413,7 +413,7 @@ class IpoptNmpc:
             "lbg": self._lbg,
             "ubg": self._ubg,
         }
-        if self._lam_g is not None:
+        if self._lam_g is not None and self._lam_x is not None:  # set and cleared together
             args["lam_g0"] = self._lam_g
             args["lam_x0"] = self._lam_x
         try:

@@ -135,7 +135,8 @@ def compile_function(f: casadi.Function, libs: tuple[str, ...] = ()) -> NativeFu
         source = (Path(tmp) / src_name).read_text()
         link = _link_args(libs)
         key = hashlib.sha256(
-            "\n".join([source, compiler, *(_CFLAGS), *link, ca.__version__]).encode()
+            # casadi's bundled stubs omit __version__, which the module has at run time.
+            "\n".join([source, compiler, *(_CFLAGS), *link, ca.__version__]).encode()  # type: ignore[attr-defined]
         ).hexdigest()[:24]
         target = cache_dir() / f"{f.name()}_{key}.so"
         if not target.exists():

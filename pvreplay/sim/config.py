@@ -352,7 +352,9 @@ def load_sim_config(path: str | Path | None = None, overrides: Mapping[str, Any]
             raise ConfigError(f"cannot read config: {exc}", path=p) from exc
         for section, key in (("flight", "trajectory"), ("pipeline", "config")):
             table = data.get(section)
-            ref = table.get(key) if isinstance(table, dict) else None
+            if not isinstance(table, dict):
+                continue
+            ref = table.get(key)
             if isinstance(ref, str) and not Path(ref).is_absolute():
                 table[key] = str(p.parent / ref)  # relative to the TOML file
     for key, value in (overrides or {}).items():
