@@ -65,6 +65,13 @@ def _main(
 TopicOption = Annotated[str | None, typer.Option(help="Use this topic instead of the automatic choice.")]
 
 
+def _topics(
+    color: str | None, depth: str | None, odom: str | None, camera_info: str | None, cmd: str | None
+) -> dict[str, str | None]:
+    """The ``--*-topic`` overrides keyed by selection role."""
+    return {"color": color, "depth": depth, "odom": odom, "camera_info": camera_info, "cmd": cmd}
+
+
 @app.command()
 def info(
     log: Annotated[Path, typer.Argument(help="A ROS 1 bag, ROS 2 bag directory/.db3/.mcap, or MCAP file.")],
@@ -78,14 +85,7 @@ def info(
     """Formats, topics, counts, duration and rates; which topics pvreplay would use, and why."""
     from pvreplay.io.inspect import inspect_log
 
-    overrides = {
-        "color": color_topic,
-        "depth": depth_topic,
-        "odom": odom_topic,
-        "camera_info": info_topic,
-        "cmd": cmd_topic,
-    }
-    result = inspect_log(log, overrides)
+    result = inspect_log(log, _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic))
     if as_json:
         typer.echo(json.dumps(result.as_json(), indent=1))
         return
@@ -144,13 +144,7 @@ def run(
         sample = runner.default_sample()
         typer.echo(f"no LOG given: replaying the bundled inspection sample {sample}")
         paths = [sample]
-    topics = {
-        "color": color_topic,
-        "depth": depth_topic,
-        "odom": odom_topic,
-        "camera_info": info_topic,
-        "cmd": cmd_topic,
-    }
+    topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
     results = runner.run_logs(
         paths,
         out,

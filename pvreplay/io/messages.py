@@ -21,7 +21,7 @@ import struct
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -36,6 +36,8 @@ from pvreplay.records import (
     TopicInfo,
     TwistCommand,
 )
+
+_T = TypeVar("_T")
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -461,13 +463,7 @@ class MessageDecoder:
     def image_fields(self, raw: RawMessage) -> _ImageFields:
         """Header and pixel fields of a ``sensor_msgs/Image`` (fast path when standard)."""
         if self._is_fast(raw, IMAGE):
-            buf = memoryview(raw.data)
-            try:
-                return _parse_image_ros1(buf) if raw.encoding == "ros1" else _parse_image_cdr(buf)
-            except DecodeError as exc:
-                raise self._fail(raw, exc) from None
-            except (struct.error, IndexError, ValueError) as exc:
-                raise self._fail(raw, f"message truncated or corrupt: {exc}") from None
+            return self._parse_fast(raw, _parse_image_ros1, _parse_image_cdr)
         msg = self._generic(raw)
         stamp = msg.header.stamp
         return _ImageFields(
@@ -485,16 +481,22 @@ class MessageDecoder:
     def compressed_fields(self, raw: RawMessage) -> _CompressedFields:
         """Header, format and payload of a ``sensor_msgs/CompressedImage``."""
         if self._is_fast(raw, COMPRESSED):
-            buf = memoryview(raw.data)
-            try:
-                return _parse_compressed_ros1(buf) if raw.encoding == "ros1" else _parse_compressed_cdr(buf)
-            except DecodeError as exc:
-                raise self._fail(raw, exc) from None
-            except (struct.error, IndexError, ValueError) as exc:
-                raise self._fail(raw, f"message truncated or corrupt: {exc}") from None
+            return self._parse_fast(raw, _parse_compressed_ros1, _parse_compressed_cdr)
         msg = self._generic(raw)
         stamp = msg.header.stamp
         return _CompressedFields(stamp.sec, stamp.nanosec, msg.header.frame_id, msg.format, msg.data)
+
+    def _parse_fast(
+        self, raw: RawMessage, ros1: Callable[[memoryview], _T], cdr: Callable[[memoryview], _T]
+    ) -> _T:
+        """Run the hand-written parser of the message's serialization; damage is a DecodeError."""
+        buf = memoryview(raw.data)
+        try:
+            return ros1(buf) if raw.encoding == "ros1" else cdr(buf)
+        except DecodeError as exc:
+            raise self._fail(raw, exc) from None
+        except (struct.error, IndexError, ValueError) as exc:
+            raise self._fail(raw, f"message truncated or corrupt: {exc}") from None
 
     # -- public decoders ------------------------------------------------------------------
 
