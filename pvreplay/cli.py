@@ -257,6 +257,7 @@ def identify(
         savgol_window=savgol_window,
         savgol_order=savgol_order,
         plots=not no_plots,
+        progress=sys.stdout.isatty(),
     )
     if model_out is not None and (per_line or dynamics_only):
         raise InputError("--model-out needs one pooled line model (not --per-line or --dynamics-only)")

@@ -38,6 +38,7 @@ import numpy as np
 from pvreplay import __version__
 from pvreplay.errors import InputError, TopicError
 from pvreplay.pipeline.identify import IllPosedError
+from pvreplay.progress import ProgressBar
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +81,7 @@ class IdentifyOptions:
         offset_a, offset_b: known body-frame offsets from the centre of mass (m).
         cmd_max_age_s: a held command older than this splits the dynamics data.
         plots: write the figures.
+        progress: show a progress bar while the extractor runs (the CLI: on a terminal).
     """
 
     input_frame: str = "camera"
@@ -105,6 +107,7 @@ class IdentifyOptions:
     offset_b: float = 0.0
     cmd_max_age_s: float = 0.5
     plots: bool = True
+    progress: bool = False
 
     def __post_init__(self) -> None:
         if self.input_frame not in ("camera", "body"):
@@ -319,7 +322,10 @@ def read_log_streams(
     nan4 = np.full(4, np.nan)
     with FrameSource(path, config.read_options(overrides), config.camera.intrinsics()) as source_:
         selection = source_.selection.as_dict()
+        color = source_.reader.topic(source_.selection.color or "")
+        bar = ProgressBar(options.progress, None if color is None else color.count, path.name)
         for frame in source_:
+            bar.advance()
             t_list.append(frame.t_ns)
             row = np.full(14, np.nan)
             bad = any(tag.startswith(BAD_ISSUES) for tag in frame.issues)
@@ -332,6 +338,7 @@ def read_log_streams(
                 if odom is not None and odom.finite:
                     row[8:14] = conv @ np.array([odom.u, odom.v, odom.w, odom.p, odom.q, odom.r])
             rows.append(row)
+        bar.stop()
         truncated = bool(source_.reader.truncated)
     if not rows:
         raise IllPosedError("the log has no color frames", path=path)

@@ -26,6 +26,7 @@ from typing import Any
 
 from pvreplay import __version__
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
+from pvreplay.progress import ProgressBar
 
 log = logging.getLogger(__name__)
 
@@ -99,34 +100,6 @@ def _cell(value: Any) -> Any:
     if isinstance(value, float):
         return "" if math.isnan(value) else repr(value)
     return value
-
-
-class _Progress:
-    """A rich progress bar on a terminal; nothing otherwise."""
-
-    def __init__(self, enabled: bool, total: int | None, label: str) -> None:
-        self._bar: Any = None
-        if not enabled:
-            return
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self._bar = Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-            transient=True,
-        )
-        self._bar.start()
-        self._task = self._bar.add_task(label, total=total)
-
-    def advance(self) -> None:
-        if self._bar is not None:
-            self._bar.advance(self._task)
-
-    def stop(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
 
 
 def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
@@ -250,7 +223,7 @@ def _replay(
         from pvreplay.io.annotate import AnnotatedWriter
 
         annot = AnnotatedWriter(mcap_out, overwrite=force)
-    bar = _Progress(progress, total, log_path.name)
+    bar = ProgressBar(progress, total, log_path.name)
     n = 0
     camera_used = None
     annot_failed = False

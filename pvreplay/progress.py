@@ -1,0 +1,33 @@
+"""A rich progress bar shown only on a terminal (DESIGN: long work stays quiet otherwise)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class ProgressBar:
+    """``advance()`` per item and ``stop()`` at the end; does nothing when ``enabled`` is False."""
+
+    def __init__(self, enabled: bool, total: int | None, label: str) -> None:
+        self._bar: Any = None
+        if not enabled:
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._bar = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            transient=True,
+        )
+        self._bar.start()
+        self._task = self._bar.add_task(label, total=total)
+
+    def advance(self) -> None:
+        if self._bar is not None:
+            self._bar.advance(self._task)
+
+    def stop(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
