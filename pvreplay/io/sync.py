@@ -288,8 +288,8 @@ class Synchronised:
         self._depth = _Window()
         self._odom = _Window()
         self._cmd = _Window()
-        self._depth_max: int | None = None
-        self._odom_max: int | None = None
+        #: latest header stamp seen per partner stream (what a pending frame waits for)
+        self._latest: dict[str, int | None] = {"depth": None, "odom": None}
         self._last_color: int | None = None
         self._index = 0
         self._started = False
@@ -339,9 +339,10 @@ class Synchronised:
             return True
         if waited < self._settle:
             return False
-        if self._topics["depth"] and (self._depth_max is None or self._depth_max < head.t_ns + self._slop):
+        depth_max, odom_max = self._latest["depth"], self._latest["odom"]
+        if self._topics["depth"] and (depth_max is None or depth_max < head.t_ns + self._slop):
             return False
-        return not (self._topics["odom"] and (self._odom_max is None or self._odom_max < head.t_ns))
+        return not (self._topics["odom"] and (odom_max is None or odom_max < head.t_ns))
 
     def _track_peak(self) -> None:
         images = len(self._pending) + len(self._depth)
@@ -392,13 +393,18 @@ class Synchronised:
         self._pending.append(_Pending(t_ns, raw.log_time_ns, image, issues))
         self._track_peak()
 
+    def _arrived(self, stream: str, t_ns: int) -> None:
+        """Bookkeeping shared by the partner streams: ranges, latest stamp, offset to color."""
+        self.stats._seen(stream, t_ns)
+        latest = self._latest[stream]
+        self._latest[stream] = t_ns if latest is None else max(latest, t_ns)
+        if self._last_color is not None:
+            self._offsets[stream].append(t_ns - self._last_color)
+
     def _on_depth(self, raw: RawMessage) -> None:
         t_ns = self._decoder.stamp_ns(raw)
         self.stats.depth_messages += 1
-        self.stats._seen("depth", t_ns)
-        self._depth_max = t_ns if self._depth_max is None else max(self._depth_max, t_ns)
-        if self._last_color is not None:
-            self._offsets["depth"].append(t_ns - self._last_color)
+        self._arrived("depth", t_ns)
         self._depth.append(t_ns, _DepthEntry(t_ns, raw))
         self._prune(odom=False, cmd=False)
         self._track_peak()
@@ -411,10 +417,7 @@ class Synchronised:
             log.debug("odometry skipped: %s", exc)
             return
         self.stats.odom_messages += 1
-        self.stats._seen("odom", odom.t_ns)
-        self._odom_max = odom.t_ns if self._odom_max is None else max(self._odom_max, odom.t_ns)
-        if self._last_color is not None:
-            self._offsets["odom"].append(odom.t_ns - self._last_color)
+        self._arrived("odom", odom.t_ns)
         self._odom.append(odom.t_ns, odom)
         self._prune(depth=False, cmd=False)
         self._track_peak()
