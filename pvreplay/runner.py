@@ -437,56 +437,60 @@ def run_logs(
     results: list[RunResult] = []
     failures: list[tuple[Path, BaseException]] = []
     if scheduler is not None:
-        for log_path, r_or_exc in _run_on_dask(scheduler, jobs):
-            if isinstance(r_or_exc, PvreplayError):
-                failures.append((log_path, r_or_exc))
-                log.warning("%s", r_or_exc.line())
-                continue
-            results.append(r_or_exc)
-            if on_done is not None:
-                on_done(r_or_exc)
-        order = {p: i for i, p in enumerate(paths)}
-        results.sort(key=lambda r: order[r.log])
+        outcomes = _run_on_dask(scheduler, jobs)
     elif workers <= 1 or len(jobs) == 1:
-        for job in jobs:
-            try:
-                r = run_log(
-                    job[0], job[1], config, topics=job[3], mcap_out=job[4], force=force, progress=progress
-                )
-            except PvreplayError as exc:
-                if not several:
-                    raise
-                failures.append((job[0], exc))
-                log.warning("%s", exc.line())
-                continue
-            results.append(r)
-            if on_done is not None:
-                on_done(r)
+        outcomes = _run_serially(jobs, config, force=force, progress=progress, several=several)
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-            futures = {pool.submit(_run_one, job): job[0] for job in jobs}
-            for fut in as_completed(futures):
-                try:
-                    r = fut.result()
-                except PvreplayError as exc:
-                    failures.append((futures[fut], exc))
-                    log.warning("%s", exc.line())
-                    continue
-                results.append(r)
-                if on_done is not None:
-                    on_done(r)
-        order = {p: i for i, p in enumerate(paths)}
-        results.sort(key=lambda r: order[r.log])
+        outcomes = _run_in_processes(jobs, workers)
+    for log_path, outcome in outcomes:
+        if isinstance(outcome, PvreplayError):
+            failures.append((log_path, outcome))
+            log.warning("%s", outcome.line())
+            continue
+        results.append(outcome)
+        if on_done is not None:
+            on_done(outcome)
+    order = {p: i for i, p in enumerate(paths)}
+    results.sort(key=lambda r: order[r.log])
     if failures:
         first = failures[0][1]
         if results:
             log.warning("%d of %d logs failed; the others were written", len(failures), len(paths))
         raise first
     return results
+
+
+def _run_serially(
+    jobs: list[tuple[Any, ...]], config: Any, *, force: bool, progress: bool, several: bool
+) -> Iterator[tuple[Path, Any]]:
+    """Replay the logs one after the other in this process; a lone log's failure is raised at once."""
+    for job in jobs:
+        try:
+            yield (
+                job[0],
+                run_log(
+                    job[0], job[1], config, topics=job[3], mcap_out=job[4], force=force, progress=progress
+                ),
+            )
+        except PvreplayError as exc:
+            if not several:
+                raise
+            yield job[0], exc
+
+
+def _run_in_processes(jobs: list[tuple[Any, ...]], workers: int) -> Iterator[tuple[Path, Any]]:
+    """Replay the logs in a pool of fresh processes; yield results as they finish."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+        futures = {pool.submit(_run_one, job): job[0] for job in jobs}
+        for fut in as_completed(futures):
+            try:
+                yield futures[fut], fut.result()
+            except PvreplayError as exc:
+                yield futures[fut], exc
 
 
 def _run_on_dask(scheduler: str, jobs: list[tuple[Any, ...]]) -> Iterator[tuple[Path, Any]]:
