@@ -138,11 +138,21 @@ def _payload(buf: memoryview, pos: int, length: int) -> memoryview:
     return data
 
 
+def _header_ros1(buf: memoryview) -> tuple[int, int, str, int]:
+    """``std_msgs/Header`` (seq, stamp, frame_id) of ROS 1: sec, nsec, frame_id, next offset."""
+    sec, nsec, n = _U32x3.unpack_from(buf, 4)
+    return sec, nsec, _text(buf, 16, n), 16 + n
+
+
+def _header_cdr(body: memoryview, s_stamp: struct.Struct) -> tuple[int, int, str, int]:
+    """``std_msgs/Header`` (stamp, frame_id) in CDR: sec, nsec, frame_id, next 4-aligned offset."""
+    sec, nsec, n = s_stamp.unpack_from(body, 0)
+    return sec, nsec, _text(body, 12, max(n - 1, 0)), (12 + n + 3) & ~3
+
+
 def _parse_image_ros1(buf: memoryview) -> _ImageFields:
     """ROS 1 layout: seq, stamp, frame_id, height, width, encoding, is_bigendian, step, data."""
-    sec, nsec, n = _U32x3.unpack_from(buf, 4)
-    frame_id = _text(buf, 16, n)
-    pos = 16 + n
+    sec, nsec, frame_id, pos = _header_ros1(buf)
     height, width, n = _U32x3.unpack_from(buf, pos)
     encoding = _text(buf, pos + 12, n)
     pos += 12 + n
@@ -162,9 +172,7 @@ def _parse_image_cdr(buf: memoryview) -> _ImageFields:
     """CDR layout: fields aligned to their size, relative to the byte after the encapsulation."""
     body, little = _cdr_body(buf)
     s_stamp, s_three, s_two, _ = _CDR[little]
-    sec, nsec, n = s_stamp.unpack_from(body, 0)
-    frame_id = _text(body, 12, max(n - 1, 0))
-    pos = (12 + n + 3) & ~3
+    sec, nsec, frame_id, pos = _header_cdr(body, s_stamp)
     height, width, n = s_three.unpack_from(body, pos)
     encoding = _text(body, pos + 12, max(n - 1, 0))
     pos += 12 + n
@@ -176,9 +184,7 @@ def _parse_image_cdr(buf: memoryview) -> _ImageFields:
 
 
 def _parse_compressed_ros1(buf: memoryview) -> _CompressedFields:
-    sec, nsec, n = _U32x3.unpack_from(buf, 4)
-    frame_id = _text(buf, 16, n)
-    pos = 16 + n
+    sec, nsec, frame_id, pos = _header_ros1(buf)
     (n,) = struct.unpack_from("<I", buf, pos)
     fmt = _text(buf, pos + 4, n)
     pos += 4 + n
@@ -189,9 +195,7 @@ def _parse_compressed_ros1(buf: memoryview) -> _CompressedFields:
 def _parse_compressed_cdr(buf: memoryview) -> _CompressedFields:
     body, little = _cdr_body(buf)
     s_stamp, _, _, s_one = _CDR[little]
-    sec, nsec, n = s_stamp.unpack_from(body, 0)
-    frame_id = _text(body, 12, max(n - 1, 0))
-    pos = (12 + n + 3) & ~3
+    sec, nsec, frame_id, pos = _header_cdr(body, s_stamp)
     (n,) = s_one.unpack_from(body, pos)
     fmt = _text(body, pos + 4, max(n - 1, 0))
     pos = (pos + 4 + n + 3) & ~3
