@@ -425,8 +425,24 @@ def test_rti_matches_ipopt_on_the_soft_problem(
         assert hard[name].solve(x0, servo_reference(0, x0[2])).status == "solver_fail"
 
 
+def _central_jacobian(f: Callable[[np.ndarray], np.ndarray], w: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """Central differences: SLSQP's default forward differences are too coarse for its line search
+    on this badly scaled problem (the slack penalty dwarfs the tracking cost)."""
+    cols = []
+    for i in range(w.size):
+        e = np.zeros_like(w)
+        e[i] = h
+        cols.append((np.atleast_1d(f(w + e)) - np.atleast_1d(f(w - e))) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
 def _scipy_soft_ocp(x0: np.ndarray, nu_c: np.ndarray, p: NmpcParams) -> float:
-    """The soft OCP in single shooting with explicit slacks, scipy's SLSQP and the numpy model."""
+    """The soft OCP in single shooting with explicit slacks, scipy's SLSQP and the numpy model.
+
+    SLSQP may stop on "Positive directional derivative for linesearch" (exit mode 8) short of the
+    optimum, depending on the scipy release and BLAS; it is restarted from where it stopped until the
+    objective no longer moves; the final slacks are those the inputs need (a feasible point).
+    """
     N = p.N
     Q, R = np.array(p.Q), np.array(p.R)
     rows = [2, 4, 5, 6, 7]
@@ -456,13 +472,23 @@ def _scipy_soft_ocp(x0: np.ndarray, nu_c: np.ndarray, p: NmpcParams) -> float:
 
     umax = np.tile(p.u_max, N)
     bounds = list(zip(-umax, umax, strict=True)) + [(0.0, None)] * nS
-    w0 = np.concatenate((np.zeros(4 * N), np.full(nS, 2.0)))
-    sol = minimize(
-        cost, w0, method="SLSQP", bounds=bounds, constraints=[{"type": "ineq", "fun": ineq}],
-        options={"ftol": 1e-12, "maxiter": 500},
-    )  # fmt: skip
-    assert sol.success, sol.message
-    return float(sol.fun)
+    w = np.concatenate((np.zeros(4 * N), np.full(nS, 2.0)))
+    best = math.inf
+    for _ in range(20):
+        sol = minimize(
+            cost, w, method="SLSQP", jac=lambda v: _central_jacobian(cost, v)[0], bounds=bounds,
+            constraints=[{"type": "ineq", "fun": ineq, "jac": lambda v: _central_jacobian(ineq, v)}],
+            options={"ftol": 1e-12, "maxiter": 500},
+        )  # fmt: skip
+        assert sol.success or sol.status == 8, sol.message
+        w = sol.x
+        if abs(best - sol.fun) <= 1e-10 * abs(sol.fun):
+            break
+        best = float(sol.fun)
+    # SLSQP tolerates a small constraint violation: charge the slacks the final inputs really need
+    xs = rollout(w)[1:, rows]
+    w[4 * N :] = np.maximum(0.0, np.maximum(xs - hi, lo - xs)).ravel()
+    return float(cost(w))
 
 
 def test_ipopt_solves_the_soft_ocp(ipopt: IpoptNmpc) -> None:
