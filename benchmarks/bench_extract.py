@@ -32,8 +32,8 @@ Frames = list[tuple[np.ndarray, np.ndarray]]
 
 def rendered_frames(n: int) -> Frames:
     """Noisy simulator frames at 3 m over the array, sweeping lateral offset and yaw."""
+    from pvreplay.settings.simulate import CameraConfig, NoiseConfig, SceneConfig
     from pvreplay.sim.camera import SensorNoise, intrinsics
-    from pvreplay.sim.config import CameraConfig, NoiseConfig, SceneConfig
     from pvreplay.sim.render import Renderer
     from pvreplay.sim.scene import build_scene
 

@@ -34,8 +34,8 @@ SAMPLE = REPO / "data" / "samples" / "inspection.mcap"
 
 
 def load_frames(log: Path, limit: int) -> list[Any]:
-    from pvreplay.config import load_config
     from pvreplay.io.frames import FrameSource
+    from pvreplay.settings.pipeline import load_config
 
     cfg = load_config()
     frames = []
@@ -49,7 +49,7 @@ def load_frames(log: Path, limit: int) -> list[Any]:
 
 
 def simulated_log(folder: Path, seconds: float) -> Path:
-    from pvreplay.sim.config import load_sim_config
+    from pvreplay.settings.simulate import load_sim_config
     from pvreplay.sim.simulate import simulate
 
     path = folder / "bench_flight.mcap"
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-seconds", type=float, default=6.0, help="simulated flight when there is no sample")
     args = ap.parse_args(argv)
 
-    from pvreplay.config import load_config
+    from pvreplay.settings.pipeline import load_config
 
     cfg = load_config()
     with tempfile.TemporaryDirectory() as tmp:

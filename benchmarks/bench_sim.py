@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pvreplay.settings.simulate import load_sim_config
 from pvreplay.sim.camera import SensorNoise, intrinsics
-from pvreplay.sim.config import load_sim_config
 from pvreplay.sim.render import Renderer
 from pvreplay.sim.scene import build_scene
 from pvreplay.sim.simulate import simulate

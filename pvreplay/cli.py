@@ -130,7 +130,7 @@ def run(
     cmd_topic: TopicOption = None,
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
-    from pvreplay.config import load_config
+    from pvreplay.settings.pipeline import load_config
 
     overrides = {"kalman.model": model, "nmpc.solver": nmpc, "extract.impl": extractor}
     cfg = load_config(config, preset=preset, overrides=overrides)
@@ -230,10 +230,10 @@ def identify(
     """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
     import shutil
 
-    from pvreplay.config import load_config
     from pvreplay.errors import InputError
     from pvreplay.identification import IdentifyOptions, format_result
     from pvreplay.identification import identify as run_identify
+    from pvreplay.settings.pipeline import load_config
 
     options = IdentifyOptions(
         input_frame=input_frame,
@@ -316,7 +316,7 @@ def simulate(
     """Render an RGB-D flight over a PV array and write it as a log, with ground-truth topics."""
     from pvreplay.errors import InputError
     from pvreplay.io.write import FORMATS
-    from pvreplay.sim.config import load_sim_config
+    from pvreplay.settings.simulate import load_sim_config
     from pvreplay.sim.simulate import simulate as run_simulation
 
     if fmt not in FORMATS:

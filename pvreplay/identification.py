@@ -693,8 +693,8 @@ def identify(
     Raises:
         InputError: bad input (too few samples, unexcited inputs, missing topics or columns).
     """
-    from pvreplay.config import load_config
     from pvreplay.pipeline.kalman import model_from_dict, save_model
+    from pvreplay.settings.pipeline import load_config
 
     options = options or IdentifyOptions()
     config = config if config is not None else load_config()

@@ -1,15 +1,17 @@
-"""``pvreplay/config.py``: Table 2 defaults, presets, TOML loading, precedence and key-naming errors."""
+"""The run schema (``settings/pipeline.py``) on ``config.py``: Table 2, presets, TOML, precedence, errors."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from pathlib import Path
 
 import pytest
 
-from pvreplay.config import Config, from_mapping, load_config
 from pvreplay.errors import ConfigError
+from pvreplay.settings.pipeline import Config, from_mapping, load_config
+from pvreplay.settings.simulate import SimConfig
 from tests.conftest import run_cli
 
 
@@ -110,6 +112,40 @@ def test_bad_values_name_the_key(tmp_path: Path, text: str, message: str) -> Non
     assert info.value.exit_code == 2
 
 
+@pytest.mark.parametrize("key", ["dilate_height", "dilate_width"])
+def test_huge_kernels_are_refused_naming_the_key(tmp_path: Path, key: str) -> None:
+    """Issue 8: a kernel of 1e8 px ran out of memory (height) or never finished (width)."""
+    p = tmp_path / "huge.toml"
+    p.write_text(f"[extract]\n{key} = 100000000\n")
+    with pytest.raises(ConfigError, match=rf"extract\.{key}: expected an integer >= 1 and <= \d+"):
+        load_config(p)
+    r = run_cli("run", "--config", str(p), "--print-config")
+    assert r.code == 2 and f"extract.{key}" in r.err and str(p) in r.err
+
+
+def _rules(schema: type, prefix: str = "") -> list[tuple[str, dict]]:
+    """Every (dotted key, rule) of a schema, sections included."""
+    out: list[tuple[str, dict]] = []
+    for f in dataclasses.fields(schema):
+        if dataclasses.is_dataclass(f.default_factory):
+            out += _rules(f.default_factory, f"{f.name}.")  # type: ignore[arg-type]
+        else:
+            out.append((prefix + f.name, dict(f.metadata)))
+    return out
+
+
+@pytest.mark.parametrize("schema", [Config, SimConfig])
+def test_every_numeric_key_has_an_upper_bound(schema: type) -> None:
+    """Issue 8: no number without a range that makes sense for a 640x480 to 4K image."""
+    rules = _rules(schema)
+    assert all("kind" in rule for _, rule in rules), [k for k, r in rules if "kind" not in r]
+    unbounded = [k for k, r in rules if r["kind"] == "num" and r["hi"] is None]
+    unbounded += [
+        k for k, r in rules if r["kind"] == "vec" and r["bound"] is None and k != "camera.R_bc"
+    ]  # R_bc is bounded by being a rotation (cross_check)
+    assert unbounded == []
+
+
 def test_bad_override_and_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"nmpc\.solver: expected one of rti, ipopt, got 'osqp'"):
         load_config(overrides={"nmpc.solver": "osqp"})
@@ -128,6 +164,6 @@ def test_cli_print_config_and_bad_config(tmp_path: Path) -> None:
     bad.write_text("[servo]\nK = [1, 2, 3]\n")
     r = run_cli("run", "--config", str(bad), "--print-config")
     assert r.code == 2
-    assert r.err.strip() == f"error: {bad}: servo.K: expected 2 positive numbers, got [1, 2, 3]"
+    assert r.err.strip() == f"error: {bad}: servo.K: expected 2 positive numbers <= 10000.0, got [1, 2, 3]"
     r = run_cli("run", "--nmpc", "acados", "--print-config")
     assert r.code == 2 and "nmpc.solver" in r.err

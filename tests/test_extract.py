@@ -486,9 +486,9 @@ def test_bad_images_are_input_errors(impl: str) -> None:
 def test_rendered_frames_match_truth_and_agree() -> None:
     """Frames of the simulator (``pvreplay.sim``): fast == reference, centre line on the truth."""
     try:
+        from pvreplay.settings.simulate import CameraConfig, NoiseConfig, SceneConfig
         from pvreplay.sim import truth
         from pvreplay.sim.camera import B_T_C, SensorNoise, intrinsics
-        from pvreplay.sim.config import CameraConfig, NoiseConfig, SceneConfig
         from pvreplay.sim.render import Renderer
         from pvreplay.sim.scene import build_scene
     except ImportError as exc:  # the renderer is developed in parallel

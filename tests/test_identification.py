@@ -190,7 +190,7 @@ def test_cli_end_to_end_and_error_lines(tmp_path: Path, capsys: pytest.CaptureFi
 
 @pytest.mark.skipif(not SAMPLE.exists(), reason="bundled manual-flight sample not generated")
 def test_manual_sample_model_beats_persistence(tmp_path: Path) -> None:
-    from pvreplay.config import load_config
+    from pvreplay.settings.pipeline import load_config
 
     opts = IdentifyOptions(inputs=("vx", "vy", "vz", "wz"), dynamics=True)
     res = identify([SAMPLE], tmp_path / "out", opts, load_config(preset="sim"))

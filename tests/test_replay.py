@@ -15,9 +15,9 @@ import cv2
 import numpy as np
 import pytest
 
-from pvreplay.config import load_config
 from pvreplay.pipeline.replay import COLUMNS, STATUSES, ReplayPipeline
 from pvreplay.records import CameraIntrinsics, ColorImage, DepthImage, Frame, Odometry
+from pvreplay.settings.pipeline import load_config
 
 INTR = CameraIntrinsics(640, 480, 605.1937, 604.9555, 316.9394, 243.1880, source="test")
 T0 = 1_700_000_000_000_000_000

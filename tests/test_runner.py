@@ -18,7 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pvreplay.config import load_config
+from pvreplay.settings.pipeline import load_config
 from tests.conftest import run_cli
 from tests.test_replay import INTR, draw_scene, truth_nu_c
 

@@ -20,8 +20,8 @@ import pytest
 
 from pvreplay.errors import ConfigError
 from pvreplay.pipeline.replay import STATUSES
+from pvreplay.settings.simulate import load_sim_config
 from pvreplay.sim.closed_loop import STATE_LABELS, STATE_TOPIC
-from pvreplay.sim.config import load_sim_config
 from pvreplay.sim.simulate import simulate
 from pvreplay.sim.truth import LABELS
 

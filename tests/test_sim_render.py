@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
+from pvreplay.settings.simulate import CameraConfig, NoiseConfig, SceneConfig, SimConfig
 from pvreplay.sim.camera import SensorNoise, intrinsics
-from pvreplay.sim.config import CameraConfig, NoiseConfig, SceneConfig, SimConfig
 from pvreplay.sim.render import Renderer
 from pvreplay.sim.scene import build_scene
 from pvreplay.sim.truth import LABELS, features

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pvreplay.errors import ConfigError
-from pvreplay.sim.config import load_sim_config
+from pvreplay.settings.simulate import load_sim_config, to_toml
 from pvreplay.sim.flight import ScriptedPilot
 from pvreplay.sim.simulate import simulate
 from pvreplay.sim.truth import LABELS
@@ -176,10 +176,21 @@ def test_config_rejects_unknown_keys_and_bad_values(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="fps"):
         load_sim_config(toml)
     toml.write_text("[scene]\npanels = 3\n")
-    with pytest.raises(ConfigError, match=r"unknown key scene\.panels"):
+    with pytest.raises(ConfigError, match=r"scene\.panels: unknown key"):
         load_sim_config(toml)
     toml.write_text('[flight]\nmode = "scripted"\ntrajectory = "t.csv"\n')
     cfg = load_sim_config(toml, {"flight.duration_s": 4, "seed": None})
     assert cfg.flight.trajectory == str(tmp_path / "t.csv") and cfg.flight.duration_s == 4.0
-    with pytest.raises(ConfigError, match="duration_s must be float"):
+    with pytest.raises(ConfigError, match=r"flight\.duration_s: expected a number"):
         load_sim_config(None, {"flight.duration_s": "x"})
+    toml.write_text("[camera]\nwidth = 100000\n")  # issue 8: every number has a range
+    with pytest.raises(ConfigError, match=r"camera\.width: expected an integer >= 16 and <= 3840"):
+        load_sim_config(toml)
+
+
+def test_config_prints_and_reads_back(tmp_path: Path) -> None:
+    """``to_toml`` (``simulate --print-config``) is read back to the same configuration."""
+    cfg = load_sim_config(None, {"seed": 7, "flight.fps": 30, "pipeline.servo.K": [100, 0.4]})
+    toml = tmp_path / "printed.toml"
+    toml.write_text(to_toml(cfg))
+    assert load_sim_config(toml) == cfg

@@ -21,7 +21,7 @@ from pvreplay.pipeline.camera import (
     rot_z,
 )
 from pvreplay.records import CameraIntrinsics
-from pvreplay.sim.config import CameraConfig, NoiseConfig
+from pvreplay.settings.simulate import CameraConfig, NoiseConfig
 
 #: Rotation of the camera optical frame in the body frame (DESIGN, from ``pipeline.camera``).
 B_R_C = np.array(DEFAULT_R_BC)

@@ -25,7 +25,7 @@ import numpy as np
 
 from pvreplay.pipeline.replay import STATUSES, FrameResult, ReplayPipeline
 from pvreplay.records import CameraIntrinsics, ColorImage, DepthImage, Frame, Odometry
-from pvreplay.sim.config import CONTROLLERS, SimConfig
+from pvreplay.settings.simulate import CONTROLLERS, SimConfig
 
 STATE_TOPIC = "/pvreplay/closed_loop/state"
 """Per-frame record of what the in-loop pipeline computed and what was applied."""

@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from pvreplay.errors import ConfigError
-from pvreplay.sim.config import FlightConfig
+from pvreplay.settings.simulate import FlightConfig
 from pvreplay.sim.scene import Scene
 
 COLUMNS = ("t_s", "u", "v", "w", "r")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from pvreplay.sim.config import load_sim_config
+from pvreplay.settings.simulate import load_sim_config
 from pvreplay.sim.simulate import simulate
 
 SAMPLES_DIR = Path(__file__).resolve().parents[2] / "data" / "samples"

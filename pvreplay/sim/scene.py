@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pvreplay.sim.config import SceneConfig
+from pvreplay.settings.simulate import SceneConfig
 
 GROUND_TILE = 1024
 """Ground texture side in texels (a power of two, so wrapping is a bit mask)."""

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from pvreplay.settings.simulate import SimConfig, to_dict
 from pvreplay.sim.camera import SensorNoise, camera_pose, intrinsics, quaternion_xyzw
-from pvreplay.sim.config import SimConfig, to_dict
 from pvreplay.sim.flight import initial_state, make_pilot
 from pvreplay.sim.render import Renderer
 from pvreplay.sim.scene import build_scene
