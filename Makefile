@@ -30,7 +30,7 @@ bench: $(STAMP)
 
 # Regenerate data/samples/*.mcap from their committed TOML configs (deterministic bytes).
 samples: $(STAMP)
-	$(BIN)/python -m pvreplay.sim.samples
+	$(BIN)/python -m pvreplay.commands.samples
 
 # The Kalman model shipped with pvreplay: DMDc (and the UAV dynamics) identified on the
 # bundled manual flight. The simulator never rolls or pitches, so wx, wy are left out.

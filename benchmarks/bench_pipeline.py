@@ -49,8 +49,8 @@ def load_frames(log: Path, limit: int) -> list[Any]:
 
 
 def simulated_log(folder: Path, seconds: float) -> Path:
+    from pvreplay.commands.simulate import simulate
     from pvreplay.settings.simulate import load_sim_config
-    from pvreplay.sim.simulate import simulate
 
     path = folder / "bench_flight.mcap"
     simulate(load_sim_config(None, {"flight.duration_s": seconds}), path, "mcap", overwrite=True)

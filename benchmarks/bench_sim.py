@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from pvreplay.commands.simulate import simulate
 from pvreplay.settings.simulate import load_sim_config
 from pvreplay.sim.camera import SensorNoise, intrinsics
 from pvreplay.sim.render import Renderer
 from pvreplay.sim.scene import build_scene
-from pvreplay.sim.simulate import simulate
 
 
 def _render_fps(frames: int, preset: str, noise: bool) -> float:

@@ -1,5 +1,9 @@
 """The ``pvreplay`` command line: parse, call one library function per command, print.
 
+Each command's function lives in ``pvreplay.commands.<command>`` (``info.inspect_log``,
+``run.run_logs``, ``identify.identify``, ``report.write_report``, ``simulate.simulate``);
+the Python API calls the same functions.
+
 Errors are mapped to exit codes here and only here: a ``PvreplayError`` prints one
 ``error: ...`` line (exit 2 for bad input, 1 when the work failed); anything else is a
 pvreplay bug, reported as one line too unless ``--debug`` asks for the traceback.
@@ -17,7 +21,7 @@ from typing import Annotated, Any
 import typer
 
 from pvreplay import __version__
-from pvreplay.errors import PvreplayError
+from pvreplay.errors import InputError, PvreplayError
 
 app = typer.Typer(
     name="pvreplay",
@@ -83,7 +87,7 @@ def info(
     cmd_topic: TopicOption = None,
 ) -> None:
     """Formats, topics, counts, duration and rates; which topics pvreplay would use, and why."""
-    from pvreplay.io.inspect import inspect_log
+    from pvreplay.commands.info import inspect_log
 
     result = inspect_log(log, _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic))
     if as_json:
@@ -137,7 +141,7 @@ def run(
     if print_config:
         typer.echo(cfg.to_toml(), nl=False)
         return
-    from pvreplay import runner
+    from pvreplay.commands import run as runner
 
     paths = list(logs or [])
     if not paths:
@@ -228,11 +232,8 @@ def identify(
     cmd_topic: TopicOption = None,
 ) -> None:
     """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
-    import shutil
-
-    from pvreplay.errors import InputError
-    from pvreplay.identification import IdentifyOptions, format_result
-    from pvreplay.identification import identify as run_identify
+    from pvreplay.commands.identify import IdentifyOptions, format_result
+    from pvreplay.commands.identify import identify as run_identify
     from pvreplay.settings.pipeline import load_config
 
     options = IdentifyOptions(
@@ -259,22 +260,19 @@ def identify(
         plots=not no_plots,
         progress=sys.stdout.isatty(),
     )
-    if model_out is not None and (per_line or dynamics_only):
-        raise InputError("--model-out needs one pooled line model (not --per-line or --dynamics-only)")
-    if model_out is not None and model_out.exists() and not force:
-        raise InputError("the --model-out file exists", path=model_out, hint="use --force")
     cfg = load_config(config, preset=preset)
-    result = run_identify(inputs, out, options, cfg, force=force)
+    result = run_identify(inputs, out, options, cfg, force=force, model_out=model_out)
     typer.echo(format_result(result))
-    if model_out is not None:
-        model_out.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(result.models["pooled"], model_out)
-        typer.echo(f"copied the model to {model_out}")
 
 
 @app.command()
 def simulate(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output file (ros1, mcap) or bag dir (ros2*).")],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", "-o", help="Output file (ros1, mcap) or bag dir (ros2*); required to simulate."
+        ),
+    ] = None,
     fmt: Annotated[
         str, typer.Option("--format", "-f", help="Log format: ros1, ros2 (sqlite3), ros2-mcap or mcap.")
     ] = "mcap",
@@ -312,15 +310,13 @@ def simulate(
     ] = None,
     camera: Annotated[str | None, typer.Option(help="Intrinsics preset: d435i or webots.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+    print_config: Annotated[
+        bool, typer.Option("--print-config", help="Print the effective configuration (TOML) and exit.")
+    ] = False,
 ) -> None:
     """Render an RGB-D flight over a PV array and write it as a log, with ground-truth topics."""
-    from pvreplay.errors import InputError
-    from pvreplay.io.write import FORMATS
-    from pvreplay.settings.simulate import load_sim_config
-    from pvreplay.sim.simulate import simulate as run_simulation
+    from pvreplay.settings.simulate import load_sim_config, to_toml
 
-    if fmt not in FORMATS:
-        raise InputError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     overrides = {
         "flight.mode": mode,
         "flight.trajectory": None if trajectory is None else str(trajectory),
@@ -337,12 +333,16 @@ def simulate(
         "pipeline.config": None if pipeline_config is None else str(pipeline_config),
     }
     cfg = load_sim_config(config, overrides)
+    if print_config:
+        typer.echo(to_toml(cfg), nl=False)
+        return
+    if out is None:
+        raise InputError("simulate needs --out (the log to write)", hint="or --print-config")
+    from pvreplay.commands.simulate import format_result
+    from pvreplay.commands.simulate import simulate as run_simulation
+
     result = run_simulation(cfg, out, fmt, progress=sys.stdout.isatty(), overwrite=force)
-    loop = f", closed loop under {cfg.flight.controller}" if cfg.flight.mode == "closed-loop" else ""
-    typer.echo(
-        f"wrote {result.path} ({result.format}): {result.frames} frames, {result.odometry} odometry, "
-        f"{result.commands} commands over {result.duration_s:.1f} s in {result.wall_s:.1f} s{loop}"
-    )
+    typer.echo(format_result(result))
 
 
 @app.command()
@@ -368,7 +368,7 @@ def report(
     force: Annotated[bool, typer.Option("--force", help="Replace the report's files in --out.")] = False,
 ) -> None:
     """Batch statistics over runs: mean/std of |error| over time across runs, per-run and run-time tables."""
-    from pvreplay.reporting import ReportOptions, format_result, write_report
+    from pvreplay.commands.report import ReportOptions, format_result, write_report
 
     options = ReportOptions(
         grid_s=grid,

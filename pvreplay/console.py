@@ -7,7 +7,7 @@ from datetime import UTC, datetime
 from rich.console import Console
 from rich.table import Table
 
-from pvreplay.io.inspect import LogInfo
+from pvreplay.commands.info import LogInfo
 from pvreplay.io.select import ROLES
 
 

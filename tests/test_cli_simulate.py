@@ -40,3 +40,28 @@ def test_simulate_refuses_to_overwrite_and_rejects_bad_options(tmp_path: Path) -
     assert bad.code == 2 and bad.err.startswith("error: unknown format")
     neg = run_cli("simulate", "--out", str(tmp_path / "y.mcap"), "--duration", "-1")
     assert neg.code == 2 and "duration" in neg.err
+
+
+def test_simulate_print_config_round_trips(tmp_path: Path) -> None:
+    """``--print-config`` prints the TOML ``--config`` reads back to the same configuration."""
+    from pvreplay.settings.simulate import load_sim_config
+
+    flags = {"flight.mode": "closed-loop", "flight.duration_s": 4.0, "seed": 3, "pipeline.preset": "real"}
+    r = run_cli(
+        "simulate",
+        "--print-config",
+        "--mode",
+        "closed-loop",
+        "--duration",
+        "4",
+        "--seed",
+        "3",
+        "--preset",
+        "real",
+    )
+    assert r.code == 0, r.err
+    printed = tmp_path / "printed.toml"
+    printed.write_text(r.out)
+    assert load_sim_config(printed) == load_sim_config(None, flags)
+    r = run_cli("simulate")
+    assert r.code == 2 and "--out" in r.err

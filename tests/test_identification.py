@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from pvreplay.cli import main
-from pvreplay.identification import (
+from pvreplay.commands.identify import (
     LINE_COLUMNS,
     TWIST_COLUMNS,
     ColumnsError,

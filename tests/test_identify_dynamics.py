@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pvreplay.commands.identify import IdentifyOptions, identify
 from pvreplay.errors import TopicError
-from pvreplay.identification import IdentifyOptions, identify
 from pvreplay.io.write import open_writer
 from pvreplay.pipeline.dynamics import AUTHORS_X, DynamicsParams, kinematic_matrix, rk4_step
 from pvreplay.pipeline.identify import IllPosedError

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pvreplay.reporting import OUTPUTS, ReportOptions, write_report
+from pvreplay.commands.report import OUTPUTS, ReportOptions, write_report
 from tests.conftest import run_cli
 from tests.test_report_batch import write_run
 

@@ -311,7 +311,7 @@ def test_several_logs_with_workers(tmp_path: Path) -> None:
 
 
 def test_no_log_runs_the_bundled_sample(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from pvreplay import runner
+    from pvreplay.commands import run as runner
 
     log = write_log(tmp_path / "inspection.mcap", n=2, broken=False)
     monkeypatch.setattr(runner, "default_sample", lambda: log)

@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from pvreplay.commands.simulate import simulate
 from pvreplay.errors import ConfigError
 from pvreplay.pipeline.replay import STATUSES
 from pvreplay.settings.simulate import load_sim_config
 from pvreplay.sim.closed_loop import STATE_LABELS, STATE_TOPIC
-from pvreplay.sim.simulate import simulate
 from pvreplay.sim.truth import LABELS
 
 FPS = 15

@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
+from pvreplay.commands.simulate import simulate
 from pvreplay.errors import ConfigError
 from pvreplay.settings.simulate import load_sim_config, to_toml
 from pvreplay.sim.flight import ScriptedPilot
-from pvreplay.sim.simulate import simulate
 from pvreplay.sim.truth import LABELS
 
 COLOR = "/camera/color/image_raw"

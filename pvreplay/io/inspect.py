@@ -1,21 +1,17 @@
-"""``inspect_log``: what ``pvreplay info`` reports about one log, as a plain typed result.
+"""Facts about a log read in one pass: per-topic counts and rates, and the image-encoding probe.
 
-Kept apart from the CLI so that tests, ``run`` and reports get the same facts as the
-table a user sees.
+``pvreplay info`` (``pvreplay.commands.info``) shows them; the frame reader uses the probe
+to choose the color and depth topics the same way.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from itertools import islice
-from pathlib import Path
 from typing import Any
 
 from pvreplay.errors import PvreplayError
 from pvreplay.io.base import LogReader
-from pvreplay.io.open import open_log
-from pvreplay.io.select import Selection, base_type, select_topics
 from pvreplay.records import TopicInfo
 
 
@@ -26,55 +22,6 @@ class TopicSummary:
     encoding: str
     count: int
     rate_hz: float | None
-
-
-@dataclass(frozen=True, slots=True)
-class LogInfo:
-    """Everything ``pvreplay info`` shows; ``as_json`` is the ``--json`` object."""
-
-    path: str
-    format: str
-    storage: str | None
-    version: str | None
-    start_ns: int | None
-    end_ns: int | None
-    message_count: int
-    truncated: bool
-    topics: tuple[TopicSummary, ...]
-    selection: Selection
-    warnings: tuple[str, ...] = field(default_factory=tuple)
-
-    @property
-    def duration_s(self) -> float | None:
-        if self.start_ns is None or self.end_ns is None:
-            return None
-        return (self.end_ns - self.start_ns) / 1e9
-
-    def as_json(self) -> dict[str, Any]:
-        return {
-            "format": self.format,
-            "path": self.path,
-            "storage": self.storage,
-            "version": self.version,
-            "start_ns": self.start_ns,
-            "end_ns": self.end_ns,
-            "duration_s": self.duration_s,
-            "message_count": self.message_count,
-            "truncated": self.truncated,
-            "topics": [
-                {
-                    "name": t.name,
-                    "type": t.type,
-                    "encoding": t.encoding,
-                    "count": t.count,
-                    "rate_hz": t.rate_hz,
-                }
-                for t in self.topics
-            ],
-            "selected": self.selection.as_dict(),
-            "reasons": dict(self.selection.reasons),
-            "warnings": list(self.warnings),
-        }
 
 
 def make_probe(reader: LogReader, decoder: Any = None) -> Any:
@@ -137,37 +84,3 @@ def summarise_topics(
         rate = round((n - 1) / span, 3) if n > 1 and span > 0 else None
         rows.append(TopicSummary(name, msgtype, enc, count, rate))
     return tuple(rows)
-
-
-def inspect_log(path: str | Path, overrides: Mapping[str, str | None] | None = None) -> LogInfo:
-    """Open ``path``, read it through once, and choose the pipeline's topics."""
-    with open_log(path) as reader:
-        topics = reader.topics()
-        scanned = scan_topics(reader)
-        start_ns: int | None
-        end_ns: int | None
-        if scanned:
-            start_ns = min(first for _, first, _ in scanned.values())
-            end_ns = max(last for _, _, last in scanned.values())
-        else:
-            start_ns = end_ns = None
-        probe = (
-            make_probe(reader)
-            if any(base_type(t.msgtype).startswith("sensor_msgs/") for t in topics)
-            else None
-        )
-        selection = select_topics(topics, overrides=dict(overrides or {}), probe=probe, path=str(path))
-        summaries = summarise_topics(topics, scanned, reader.truncated)
-        return LogInfo(
-            path=str(path),
-            format=reader.format,
-            storage=reader.storage,
-            version=reader.version,
-            start_ns=start_ns,
-            end_ns=end_ns,
-            message_count=sum(t.count for t in summaries),
-            truncated=reader.truncated,
-            topics=summaries,
-            selection=selection,
-            warnings=tuple(reader.warnings),
-        )

@@ -1,6 +1,6 @@
 """Regenerate the bundled samples in ``data/samples`` from their committed TOML configs.
 
-Run ``python -m pvreplay.sim.samples`` (``make samples``). The configs, the trajectory
+Run ``python -m pvreplay.commands.samples`` (``make samples``). The configs, the trajectory
 CSV and the seed fully determine the bytes, so a regenerated sample is identical.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from pvreplay.commands.simulate import simulate
 from pvreplay.settings.simulate import load_sim_config
-from pvreplay.sim.simulate import simulate
 
 SAMPLES_DIR = Path(__file__).resolve().parents[2] / "data" / "samples"
 SAMPLES = ("manual", "inspection")

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from pvreplay import __version__
+from pvreplay.commands._files import check_outputs
 from pvreplay.errors import InputError, WorkFailedError
 from pvreplay.report.batch import DEFAULT_SIGNALS, DEFAULT_VALID
 
@@ -76,18 +77,6 @@ class ReportResult:
     files: dict[str, Path] = field(default_factory=dict)
 
 
-def _check_outputs(out_dir: Path, force: bool) -> None:
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError("--out is a file, not a folder", path=out_dir)
-    existing = [n for n in OUTPUTS if (out_dir / n).exists()]
-    if existing and not force:
-        raise InputError(
-            f"report output exists ({', '.join(existing)})",
-            path=out_dir,
-            hint="use --force to replace it, or another --out",
-        )
-
-
 def _ordered_statuses(statuses: Iterable[str]) -> list[str]:
     """``ok`` first (the valid frames), then the others by name: stable columns across reports."""
     seen = set(statuses)
@@ -113,7 +102,7 @@ def write_report(
     out_dir = Path(out_dir)
     if not run_dirs:
         raise InputError("no RUN_DIR given")
-    _check_outputs(out_dir, opts.force)
+    check_outputs(out_dir, OUTPUTS, opts.force, "report")
     runs = batch.load_runs(run_dirs, opts.signals)
     across = batch.across_runs(runs, opts.signals, opts.grid_s, opts.valid_statuses)
     known = _ordered_statuses(s for r in runs for s in r.status.tolist())

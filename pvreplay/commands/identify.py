@@ -28,6 +28,7 @@ import datetime as dt_mod
 import json
 import logging
 import math
+import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -36,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from pvreplay import __version__
+from pvreplay.commands._files import check_outputs, input_digest
 from pvreplay.errors import InputError, TopicError
 from pvreplay.pipeline.identify import IllPosedError
 from pvreplay.progress import ProgressBar
@@ -157,6 +159,7 @@ class IdentifyResult:
     report_path: Path
     report: dict[str, Any]
     plots: list[Path] = field(default_factory=list)
+    model_copy: Path | None = None
 
 
 # -- snapshot streams ----------------------------------------------------------------------
@@ -628,20 +631,7 @@ def fit_dynamics(datas: Sequence[Mapping[str, Any]], options: IdentifyOptions) -
 # -- files ---------------------------------------------------------------------------------
 
 
-def _prepare_out(out_dir: Path, names: Sequence[str], force: bool) -> None:
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError("the output path exists and is not a directory", path=out_dir)
-    clash = [n for n in names if (out_dir / n).exists()]
-    if clash and not force:
-        raise InputError(
-            f"{', '.join(clash)} already exist(s) in the output directory", path=out_dir, hint="use --force"
-        )
-    out_dir.mkdir(parents=True, exist_ok=True)
-
-
 def _digest(path: Path) -> dict[str, Any]:
-    from pvreplay.runner import input_digest
-
     size, sha = input_digest(path)
     return {"path": str(path.resolve()), "size_bytes": size, "sha256": sha}
 
@@ -677,8 +667,11 @@ def identify(
     config: Any = None,
     *,
     force: bool = False,
+    model_out: str | Path | None = None,
 ) -> IdentifyResult:
     """Identify the line model (and optionally the UAV dynamics) from logs or ``frames.csv`` files.
+
+    The library function behind ``pvreplay identify``.
 
     Args:
         inputs: logs and/or ``frames.csv`` files.
@@ -686,9 +679,11 @@ def identify(
             ``per_line``, ``dynamics.json`` with ``dynamics_only``), ``identify_report.json``
             and ``plots/``.
         options: the settings; defaults when None.
-        config: the ``pvreplay.config.Config`` for the extractor, camera and sync (preset
-            ``real`` when None).
+        config: the ``pvreplay.settings.pipeline.Config`` for the extractor, camera and sync
+            (preset ``real`` when None).
         force: overwrite existing outputs.
+        model_out: also copy the pooled ``model.json`` here (``--model-out``, e.g. the
+            model shipped with pvreplay).
 
     Raises:
         InputError: bad input (too few samples, unexcited inputs, missing topics or columns).
@@ -698,6 +693,12 @@ def identify(
 
     options = options or IdentifyOptions()
     config = config if config is not None else load_config()
+    if model_out is not None:
+        model_out = Path(model_out)
+        if options.per_line or options.dynamics_only:
+            raise InputError("--model-out needs one pooled line model (not --per-line or --dynamics-only)")
+        if model_out.exists() and not force:
+            raise InputError("the --model-out file exists", path=model_out, hint="use --force")
     paths = [Path(p) for p in inputs]
     if not paths:
         raise InputError("identify needs at least one log or frames.csv")
@@ -711,7 +712,8 @@ def identify(
         else (["model_left.json", "model_right.json"] if options.per_line else ["model.json"])
     )
     file_names = [*model_names, "identify_report.json"] + (["dynamics.json"] if options.dynamics_only else [])
-    _prepare_out(out, file_names, force)
+    check_outputs(out, file_names, force, "identify")
+    out.mkdir(parents=True, exist_ok=True)
 
     report: dict[str, Any] = {
         "pvreplay_version": __version__,
@@ -816,7 +818,10 @@ def identify(
                 name,
                 ", ".join(k.replace("_", "-") for k in lost),
             )
-    return IdentifyResult(out, models, report_path, report, plots)
+    if model_out is not None:
+        model_out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(models["pooled"], model_out)
+    return IdentifyResult(out, models, report_path, report, plots, model_copy=model_out)
 
 
 def format_result(result: IdentifyResult) -> str:
@@ -846,4 +851,6 @@ def format_result(result: IdentifyResult) -> str:
             f"dynamics: identified {', '.join(d['identified'])}; fixed {len(d['fixed'])}; "
             f"free-run NRMSE {v['fitted']:.3f} (authors' parameters {v['authors']:.3f})"
         )
+    if result.model_copy is not None:
+        lines.append(f"copied the model to {result.model_copy}")
     return "\n".join(lines)

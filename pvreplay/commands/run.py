@@ -11,7 +11,6 @@ from it afterwards.
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import logging
 import math
@@ -25,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from pvreplay import __version__
+from pvreplay.commands._files import input_digest
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
 from pvreplay.progress import ProgressBar
 
@@ -64,7 +64,7 @@ class RunResult:
 
 def default_sample() -> Path:
     """The bundled sample, found relative to the package (a source checkout or an install)."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the pvreplay package
     for root in (here.parent, here):
         candidate = root / SAMPLE_RELATIVE
         if candidate.exists():
@@ -73,21 +73,6 @@ def default_sample() -> Path:
         f"no LOG given and the bundled sample is missing (looked for {here.parent / SAMPLE_RELATIVE})",
         hint="pass a LOG, or create the sample with `pvreplay simulate`",
     )
-
-
-def input_digest(path: Path) -> tuple[int, str]:
-    """Size in bytes and sha256 of a log; for a bag directory, over its files in name order."""
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    h = hashlib.sha256()
-    size = 0
-    for f in files:
-        if path.is_dir():
-            h.update(str(f.relative_to(path)).encode() + b"\0")
-        with f.open("rb") as fh:
-            while chunk := fh.read(1 << 20):
-                h.update(chunk)
-                size += len(chunk)
-    return size, h.hexdigest()
 
 
 def output_dir_for(log_path: Path, out_root: Path) -> Path:
@@ -144,7 +129,7 @@ def run_log(
     Args:
         log_path: any log ``pvreplay info`` reads.
         out_dir: the folder for ``frames.csv``, ``summary.json`` and ``plots/``.
-        config: the run's ``pvreplay.config.Config``.
+        config: the run's ``pvreplay.settings.pipeline.Config``.
         topics: topic overrides per role (``color``, ``depth``, ``odom``, ``camera_info``, ``cmd``).
         mcap_out: also write the annotated MCAP there.
         force: replace an existing ``out_dir`` / ``mcap_out``.

@@ -1,6 +1,8 @@
-"""``simulate()``: fly the UAV, render the camera, write a log with ground truth.
+"""``pvreplay simulate``: fly the UAV, render the camera, write a log with ground truth.
 
-The library function behind ``pvreplay simulate``. Everything is driven by one
+``simulate()`` is the library function behind the command: it ties the simulator's parts
+(``pvreplay.sim``: scene, renderer, sensor noise, UAV, pilot, closed loop) to a log writer
+(``pvreplay.io.write``). Everything is driven by one
 ``SimConfig`` and its seed: the scene, the pilot's excitation and every noise stream are
 seeded from it, and stamps are integer ticks, so the same config gives the same bytes.
 
@@ -19,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from pvreplay.errors import InputError
+from pvreplay.progress import ProgressBar
 from pvreplay.settings.simulate import SimConfig, to_dict
 from pvreplay.sim.camera import SensorNoise, camera_pose, intrinsics, quaternion_xyzw
 from pvreplay.sim.flight import initial_state, make_pilot
@@ -70,7 +74,7 @@ def simulate(
     """Simulate a flight and write it as a log.
 
     Args:
-        config: the whole simulation (see ``pvreplay.sim.config``).
+        config: the whole simulation (see ``pvreplay.settings.simulate``).
         out: output file (``ros1``, ``mcap``) or bag directory (``ros2``, ``ros2-mcap``).
         fmt: one of ``pvreplay.io.write.FORMATS``.
         progress: show a progress bar (the CLI passes True on a terminal).
@@ -81,9 +85,13 @@ def simulate(
 
     Raises:
         ConfigError: a bad trajectory CSV or dynamics model.
-        InputError: the output exists (without ``overwrite``) or cannot be written.
+        InputError: an unknown ``fmt``, or the output exists (without ``overwrite``) or
+            cannot be written.
     """
-    from pvreplay.io.write import open_writer
+    from pvreplay.io.write import FORMATS, open_writer
+
+    if fmt not in FORMATS:
+        raise InputError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
 
     t_start = time.perf_counter()
     cfg = config
@@ -106,7 +114,7 @@ def simulate(
     odom = None  # the latest odometry the pipeline can have (closed loop)
     render_s = 0.0
     counts = {"frames": 0, "odom": 0, "cmd": 0}
-    bar = _progress(progress, n_frames)
+    bar = ProgressBar(progress, n_frames, "simulating")
     try:
         writer = open_writer(
             out, fmt, overwrite=overwrite, jpeg_quality=o.jpeg_quality, png_level=o.png_level
@@ -148,12 +156,10 @@ def simulate(
                         w.add_float_array(topics["closed_loop"], t_ns, step.state_values(), loop.labels)
                         counts["cmd"] += 1
                     counts["frames"] += 1
-                    if bar is not None:
-                        bar[0].advance(bar[1])
+                    bar.advance()
             written = dict(w.counts)
     finally:
-        if bar is not None:
-            bar[0].stop()
+        bar.stop()
     return SimResult(
         path=Path(out),
         format=fmt,
@@ -198,12 +204,11 @@ def _closed_loop(cfg: SimConfig, k: Any) -> Any:
     return ClosedLoop(cfg, k)
 
 
-def _progress(enabled: bool, total: int) -> tuple[Any, Any] | None:
-    if not enabled:
-        return None
-    from rich.progress import Progress
-
-    bar = Progress(transient=True)
-    task = bar.add_task("simulating", total=total)
-    bar.start()
-    return bar, task
+def format_result(result: SimResult) -> str:
+    """The line ``pvreplay simulate`` prints."""
+    flight = result.config["flight"]
+    loop = f", closed loop under {flight['controller']}" if flight["mode"] == "closed-loop" else ""
+    return (
+        f"wrote {result.path} ({result.format}): {result.frames} frames, {result.odometry} odometry, "
+        f"{result.commands} commands over {result.duration_s:.1f} s in {result.wall_s:.1f} s{loop}"
+    )
