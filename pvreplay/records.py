@@ -162,3 +162,145 @@ class Frame:
     depth_dt_ns: int | None = None
     odom_dt_ns: int | None = None
     issues: tuple[str, ...] = field(default_factory=tuple)
+
+
+# -- the columns of frames.csv -----------------------------------------------------------------
+
+#: Unit and meaning of every ``frames.csv`` column, in file order. ``FrameResult``
+#: (``pipeline/replay.py``) defines the pipeline's columns; the runner adds ``t_s``.
+#: ``docs/outputs.md`` is generated from this table, and a test checks that its keys are
+#: exactly the written columns, so a new field cannot go undocumented.
+FRAME_COLUMNS: dict[str, tuple[str, str]] = {
+    "t_ns": ("ns", "color header stamp (the record time when the stamp is zero)"),
+    "frame": ("", "index of the color message in the log, from 0; every color message has a row"),
+    "status": (
+        "",
+        "first that applies of decode_error, time_backwards, nan_odom, no_odom, "
+        "no_lines, solver_fail, no_depth, ok (error: a pvreplay bug on this frame)",
+    ),
+    **{
+        f"{p}_{k}": (unit, f"{what} line (absolute pixels), {part}")
+        for p, what in (
+            ("l", "left fitted"),
+            ("r", "right fitted"),
+            ("lf", "left filtered"),
+            ("rf", "right filtered"),
+        )
+        for k, unit, part in (
+            ("vx", "", "unit direction, x"),
+            ("vy", "", "unit direction, y"),
+            ("x0", "px", "a point on it, x"),
+            ("y0", "px", "a point on it, y"),
+        )
+    },
+    "u1": ("px", "feature point zeta1, u, centred (u - cx)"),
+    "v1": ("px", "feature point zeta1, v, centred (v - cy)"),
+    "u2": ("px", "feature point zeta2, u, centred"),
+    "v2": ("px", "feature point zeta2, v, centred"),
+    "r_px": ("px", "image feature r: distance of the centre line from the image centre"),
+    "theta_rad": ("rad", "image feature theta: angle of the centre line"),
+    "err_r": ("px", "r - r_d (paper's r~)"),
+    "err_theta": ("rad", "theta - theta_d (paper's theta~)"),
+    "depth_m": ("m", "depth z of the feature points used in J_f (source in depth_src)"),
+    "eta_z": ("m", "height over the array used by the servo law and as the NMPC's z (source in height_src)"),
+    "x": ("m", "odometry position x (world), at the color stamp"),
+    "y": ("m", "odometry position y (world)"),
+    "z": ("m", "odometry position z (world)"),
+    "psi": ("rad", "odometry yaw"),
+    "u": ("m/s", "odometry body velocity, forward"),
+    "v": ("m/s", "odometry body velocity, lateral"),
+    "w": ("m/s", "odometry body velocity, vertical"),
+    "wz": ("rad/s", "odometry yaw rate"),
+    **{
+        f"tw_{k}": (unit, f"twist fed to the Kalman model, {part}, in the model's input frame")
+        for k, unit, part in (
+            ("vx", "m/s", "linear x"),
+            ("vy", "m/s", "linear y"),
+            ("vz", "m/s", "linear z"),
+            ("wx", "rad/s", "angular x"),
+            ("wy", "rad/s", "angular y"),
+            ("wz", "rad/s", "angular z"),
+        )
+    },
+    **{
+        f"nu_c_{k}": (unit, f"servo command nu_c (body frame), {part}")
+        for k, unit, part in (
+            ("vx", "m/s", "linear x"),
+            ("vy", "m/s", "linear y"),
+            ("vz", "m/s", "linear z"),
+            ("wx", "rad/s", "angular x"),
+            ("wy", "rad/s", "angular y"),
+            ("wz", "rad/s", "angular z"),
+        )
+    },
+    "nu_d_vx": ("m/s", "desired forward speed of the servo law (nu_d, x)"),
+    "nu_d_vz": ("m/s", "desired vertical speed of the servo law (nu_d, z: height keeping)"),
+    "nu_ref_u": ("m/s", "NMPC first control, forward velocity reference"),
+    "nu_ref_v": ("m/s", "NMPC first control, lateral velocity reference"),
+    "nu_ref_w": ("m/s", "NMPC first control, vertical velocity reference"),
+    "nu_ref_r": ("rad/s", "NMPC first control, yaw rate reference"),
+    "nmpc_status": ("", "solver outcome (ok, or why it failed); empty when the NMPC did not run"),
+    "nmpc_iters": ("", "solver iterations"),
+    "t_decode_ms": ("ms", "reading, decoding and synchronising the frame"),
+    "t_extract_ms": ("ms", "line extractor"),
+    "t_kalman_ms": ("ms", "Kalman filter step"),
+    "t_servo_ms": ("ms", "features, depth, Jacobian and servo law"),
+    "t_nmpc_ms": ("ms", "NMPC solve"),
+    "t_total_ms": ("ms", "whole pipeline step, without decoding"),
+    "err_vx": ("m/s", "nu_c_vx - u: forward velocity error (paper's vx~)"),
+    "flags": ("", "every status tag that applied, '|'-separated, with details after ':'"),
+    "depth_src": ("", "where depth_m came from: measured, last, height or constant"),
+    "height_src": ("", "where eta_z came from: depth, odometry, last or desired"),
+    "ground_mm": ("mm", "ground (array) depth the depth mask was cut at"),
+    "p_f": ("px", "distance of each feature point from the centre point along the centre line"),
+    "nmpc_cost": ("", "NMPC objective at the solution"),
+    "nmpc_z_max": ("m", "largest predicted z over the horizon"),
+    "nmpc_max_violation": ("", "largest violation of the state bounds by the prediction"),
+    **{
+        f"cmd_{k}": (unit, f"logged command, {part} (only when the log has a command topic)")
+        for k, unit, part in (
+            ("vx", "m/s", "linear x"),
+            ("vy", "m/s", "linear y"),
+            ("vz", "m/s", "linear z"),
+            ("wx", "rad/s", "angular x"),
+            ("wy", "rad/s", "angular y"),
+            ("wz", "rad/s", "angular z"),
+        )
+    },
+    "t_s": ("s", "t_ns - t_ns of the first row, in seconds (for plotting)"),
+}
+#: The column the runner derives (not a ``FrameResult`` field).
+DERIVED_COLUMNS: tuple[str, ...] = ("t_s",)
+
+
+def seconds_from_start(t_ns: int, t0_ns: int) -> float:
+    """The ``t_s`` column: seconds since the first frame (integer ns subtracted before scaling)."""
+    return (t_ns - t0_ns) / 1e9
+
+
+def columns_markdown() -> str:
+    """``docs/outputs.md``: the ``frames.csv`` column reference, generated from ``FRAME_COLUMNS``."""
+    lines = [
+        "# `frames.csv` columns",
+        "",
+        "<!-- Generated by `python -m pvreplay.records --markdown > docs/outputs.md`; edit",
+        "     `FRAME_COLUMNS` in `pvreplay/records.py`, not this file (a test compares them). -->",
+        "",
+        "`pvreplay run` writes one row per color message of the log, in this column order. An",
+        "empty cell is a value not computed on that frame (NaN); floats are written at full",
+        "precision. The `cmd_*` columns are present only when the log has a command topic.",
+        "",
+        "| column | unit | meaning |",
+        "| --- | --- | --- |",
+    ]
+    for name, (unit, text) in FRAME_COLUMNS.items():
+        lines.append(f"| `{name}` | {unit or '-'} | {text} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--markdown"]:
+        sys.exit("usage: python -m pvreplay.records --markdown > docs/outputs.md")
+    sys.stdout.write(columns_markdown())

@@ -27,6 +27,7 @@ from typing import Any
 from pvreplay import __version__
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
 from pvreplay.progress import ProgressBar
+from pvreplay.records import seconds_from_start
 
 log = logging.getLogger(__name__)
 
@@ -216,6 +217,8 @@ def _replay(
 
     sel = source.selection
     columns = [c for c in COLUMNS if sel.cmd is not None or c not in CMD_COLUMNS]
+    columns.append("t_s")  # issue 12: seconds from the first frame (pvreplay.records.FRAME_COLUMNS)
+    t0_ns: int | None = None
     color_info = source.reader.topic(sel.color)
     total = color_info.count if color_info is not None else None
     annot = None
@@ -234,7 +237,9 @@ def _replay(
             writer.writerow(columns)
             for frame, decode_ns in _timed(iter(source)):
                 row, detail = pipeline.step_detailed(frame, decode_ns)
-                values = {c: getattr(row, c) for c in columns}
+                t0_ns = row.t_ns if t0_ns is None else t0_ns
+                values = {c: getattr(row, c) for c in columns[:-1]}
+                values["t_s"] = seconds_from_start(row.t_ns, t0_ns)
                 writer.writerow([_cell(values[c]) for c in columns])
                 if camera_used is None and detail.camera is not None:
                     camera_used = detail.camera
