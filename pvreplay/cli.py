@@ -19,6 +19,15 @@ import typer
 from pvreplay import __version__
 from pvreplay.errors import PvreplayError
 
+# -- issue 12 (the lead ports these with the commands/ move) --
+#: ``--ros2-distro`` of ``run`` (the annotated MCAP) and ``simulate``.
+ROS2_DISTRO_OPTION = typer.Option(
+    "--ros2-distro",
+    help="ROS 2 distribution that must read the output: humble (rosbag2 metadata v5, read by all)"
+    " or jazzy (v9).",
+)
+# -- end issue 12 --
+
 app = typer.Typer(
     name="pvreplay",
     help="Replay UAV flights over PV arrays through the visual-servoing + NMPC pipeline, without ROS.",
@@ -312,6 +321,7 @@ def simulate(
     ] = None,
     camera: Annotated[str | None, typer.Option(help="Intrinsics preset: d435i or webots.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+    ros2_distro: Annotated[str, ROS2_DISTRO_OPTION] = "humble",
 ) -> None:
     """Render an RGB-D flight over a PV array and write it as a log, with ground-truth topics."""
     from pvreplay.errors import InputError
@@ -337,7 +347,9 @@ def simulate(
         "pipeline.config": None if pipeline_config is None else str(pipeline_config),
     }
     cfg = load_sim_config(config, overrides)
-    result = run_simulation(cfg, out, fmt, progress=sys.stdout.isatty(), overwrite=force)
+    result = run_simulation(
+        cfg, out, fmt, progress=sys.stdout.isatty(), overwrite=force, ros2_distro=ros2_distro
+    )
     loop = f", closed loop under {cfg.flight.controller}" if cfg.flight.mode == "closed-loop" else ""
     typer.echo(
         f"wrote {result.path} ({result.format}): {result.frames} frames, {result.odometry} odometry, "

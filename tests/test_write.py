@@ -1,7 +1,8 @@
 """Log writers: every format is read back with the peer libraries users' tools rely on.
 
 ROS 1 and ROS 2 bags are read with ``rosbags.highlevel.AnyReader`` without a default type
-store (so the definitions must be in the log), plain MCAP with ``mcap`` + ``mcap_ros2``.
+store (so the definitions must be in the log; Humble's sqlite3 layout has no place rosbags
+reads them from, so those bags get the Humble store), plain MCAP with ``mcap`` + ``mcap_ros2``.
 Pixel decoding, the compressedDepth header and the inverse-depth formula are
 re-implemented here from the ROS definitions, not taken from the writer.
 """
@@ -58,8 +59,23 @@ def read_back(path: Path, fmt: str) -> list[Rec]:
                 out.append(Rec(channel.topic, schema.name, message.log_time, decoded, bytes(message.data)))
             return out
     from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
 
-    with AnyReader([path]) as reader:
+    # rosbags reads definitions from sqlite3 bags of schema 4 (Jazzy) only: a Humble (v5)
+    # sqlite3 bag is read as Humble users read theirs, with the Humble type store
+    # (plus the definitions the bag carries in its extra table, as a user registers them)
+    humble_db3 = fmt == "ros2" and "version: 5" in (path / "metadata.yaml").read_text()
+    store = get_typestore(Stores.ROS2_HUMBLE) if humble_db3 else None
+    if store is not None:
+        from rosbags.typesys import get_types_from_msg
+
+        con = sqlite3.connect(next(path.glob("*.db3")))
+        for name, text in con.execute(
+            "SELECT topic_type, encoded_message_definition FROM message_definitions"
+        ):
+            store.register(get_types_from_msg(text, name))
+        con.close()
+    with AnyReader([path], default_typestore=store) as reader:
         return [
             Rec(c.topic, c.msgtype, t, reader.deserialize(raw, c.msgtype), bytes(raw))
             for c, t, raw in reader.messages()
@@ -397,11 +413,13 @@ def test_ros1_connections_carry_definition_and_md5(tmp_path: Path) -> None:
     assert "MSG: geometry_msgs/TwistWithCovariance" in conns["/o"].msgdef.data
 
 
-def test_ros2_bags_store_message_definitions(tmp_path: Path) -> None:
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+def test_ros2_bags_store_message_definitions(tmp_path: Path, distro: str) -> None:
     path = tmp_path / "bag"
-    with open_writer(path, "ros2") as w:
+    with open_writer(path, "ros2", ros2_distro=distro) as w:
         w.add_color("/c", T0, np.zeros((2, 2, 3), np.uint8))
-    con = sqlite3.connect(path / "bag.db3")
+    (db3,) = path.glob("*.db3")
+    con = sqlite3.connect(db3)
     rows = con.execute(
         "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
     ).fetchall()
@@ -613,3 +631,129 @@ def test_float_metres_become_rounded_millimetres_in_16uc1(tmp_path: Path) -> Non
     recs = read_back(tmp_path / "d.mcap", "mcap")
     np.testing.assert_array_equal(raw_pixels(recs[0].msg), [[1234, 1235, 0, 0], [0, 0, 65535, 0]])
     np.testing.assert_array_equal(raw_pixels(recs[1].msg), np.array([[1.234, 0.0]], np.float32))
+
+
+# -- ROS 2 distributions: rosbag2 metadata version and QoS serialization (issue 12, item 6) -----
+
+# Metadata version each distribution's rosbag2 writes (Humble 0.15: 5; Jazzy 0.26: 9).
+DISTRO_VERSIONS = {"humble": 5, "jazzy": 9}
+QOS_KEYS = {
+    "history",
+    "depth",
+    "reliability",
+    "durability",
+    "deadline",
+    "lifespan",
+    "liveliness",
+    "liveliness_lease_duration",
+    "avoid_ros_namespace_conventions",
+}
+
+
+def _write_small_bag(path: Path, fmt: str, distro: str) -> None:
+    with open_writer(path, fmt, ros2_distro=distro) as w:
+        for i in range(3):
+            w.add_color("/c", T0 + i * DT, np.full((H, W, 3), 40 * i, np.uint8))
+            w.add_odometry(
+                "/o", T0 + i * DT, position=(i, 0, 4), yaw=0.1, linear=(0.3, 0, 0), angular=(0, 0, 0)
+            )
+
+
+def _profiles(value: Any) -> list[dict[str, Any]]:
+    """offered_qos_profiles as stored: a YAML string (v5 and MCAP metadata) or a list (v9)."""
+    import yaml
+
+    loaded = yaml.safe_load(value) if isinstance(value, str) else value
+    assert isinstance(loaded, list) and loaded
+    return loaded
+
+
+@pytest.mark.parametrize("fmt", ["ros2", "ros2-mcap"])
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+def test_ros2_distro_sets_the_metadata_version(tmp_path: Path, fmt: str, distro: str) -> None:
+    import yaml
+
+    path = tmp_path / "bag"
+    _write_small_bag(path, fmt, distro)
+    info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == DISTRO_VERSIONS[distro]
+    assert info["storage_identifier"] == ("mcap" if fmt == "ros2-mcap" else "sqlite3")
+    assert info["message_count"] == 6 and info["starting_time"]["nanoseconds_since_epoch"] == T0
+    assert info["duration"]["nanoseconds"] == 2 * DT
+    assert [f["path"] for f in info["files"]] == info["relative_file_paths"]
+    for entry in info["topics_with_message_count"]:
+        meta = entry["topic_metadata"]
+        assert entry["message_count"] == 3
+        # Humble's yaml-cpp reads offered_qos_profiles as a string holding YAML (policies as
+        # numbers); v9 stores the list itself with named policies
+        assert isinstance(meta["offered_qos_profiles"], str) == (distro == "humble")
+        (qos,) = _profiles(meta["offered_qos_profiles"])
+        assert set(qos) == QOS_KEYS
+        assert qos["reliability"] == (1 if distro == "humble" else "reliable")
+        assert qos["durability"] == (2 if distro == "humble" else "volatile")
+        if distro == "humble":  # fields Humble does not know are not written
+            assert "type_description_hash" not in meta
+    assert ("ros_distro" in info) == (distro == "jazzy")
+    recs = read_back(path, fmt)  # rosbags
+    assert [(r.topic, r.log_time) for r in recs] == [(t, T0 + i * DT) for i in range(3) for t in ("/c", "/o")]
+    assert np.array_equal(raw_pixels(recs[4].msg), np.full((H, W, 3), 80, np.uint8))
+
+
+@pytest.mark.parametrize("fmt", ["ros2", "ros2-mcap"])
+def test_own_reader_reads_the_humble_bag(tmp_path: Path, fmt: str) -> None:
+    from pvreplay.io.messages import MessageDecoder
+    from pvreplay.io.open import open_log
+
+    path = tmp_path / "bag"
+    _write_small_bag(path, fmt, "humble")
+    with open_log(path) as reader:
+        topics = {t.name: t for t in reader.topics()}
+        assert {n: (t.msgtype, t.count) for n, t in topics.items()} == {
+            "/c": ("sensor_msgs/msg/Image", 3),
+            "/o": ("nav_msgs/msg/Odometry", 3),
+        }
+        assert all(t.definition for t in topics.values())  # the bag carries its definitions
+        decoder = MessageDecoder(list(topics.values()), path=path)
+        raws = list(reader.messages(["/c", "/o"]))
+    colors = [decoder.color(r) for r in raws if r.topic == "/c"]
+    assert [c.t_ns for c in colors] == [T0, T0 + DT, T0 + 2 * DT]
+    assert int(colors[2].image[0, 0, 0]) == 80
+    odom = [decoder.odometry(r) for r in raws if r.topic == "/o"]
+    assert [o.x for o in odom] == [0.0, 1.0, 2.0]
+
+
+def test_humble_sqlite_layout(tmp_path: Path) -> None:
+    path = tmp_path / "bag"
+    _write_small_bag(path, "ros2", "humble")
+    (db3,) = path.glob("*.db3")
+    con = sqlite3.connect(db3)
+    columns = [row[1] for row in con.execute("PRAGMA table_info(topics)")]
+    schema = con.execute("SELECT schema_version, ros_distro FROM schema").fetchall()
+    qos = con.execute("SELECT offered_qos_profiles FROM topics").fetchall()
+    con.close()
+    # Humble's topics table (schema 3) has no type_description_hash column
+    assert columns == ["id", "name", "type", "serialization_format", "offered_qos_profiles"]
+    assert schema == [(3, "humble")]
+    assert all(_profiles(q)[0]["history"] == 1 for (q,) in qos)
+
+
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+@pytest.mark.parametrize("fmt", ["mcap", "ros2-mcap"])
+def test_mcap_channels_offer_qos_profiles(tmp_path: Path, fmt: str, distro: str) -> None:
+    from mcap.reader import make_reader
+
+    path = out_path(tmp_path, fmt)
+    _write_small_bag(path, fmt, distro)
+    (file,) = [path] if path.is_file() else list(path.glob("*.mcap"))
+    with file.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.channels) == 2
+    for channel in summary.channels.values():
+        (qos,) = _profiles(channel.metadata["offered_qos_profiles"])
+        assert qos["reliability"] == (1 if distro == "humble" else "reliable")
+
+
+def test_unknown_ros2_distro_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="unknown ROS 2 distribution 'iron'"):
+        open_writer(tmp_path / "bag", "ros2", ros2_distro="iron")
+    assert list(tmp_path.iterdir()) == []

@@ -28,7 +28,9 @@ import numpy as np
 from pvreplay import __version__
 from pvreplay.errors import InputError
 from pvreplay.io.write_formats import (
+    DEFAULT_ROS2_DISTRO,
     Backend,
+    check_ros2_distro,
     compressed_image_bytes,
     image_buffer,
     make_backend,
@@ -65,6 +67,7 @@ def open_writer(
     chunk_size: int | None = None,
     jpeg_quality: int = 90,
     png_level: int = 1,
+    ros2_distro: str = DEFAULT_ROS2_DISTRO,
 ) -> LogWriter:
     """Open a log for writing in ``fmt`` (one of ``FORMATS``).
 
@@ -81,6 +84,9 @@ def open_writer(
             small chunks make small test logs span several chunks.
         jpeg_quality: Quality of ``compressed="jpeg"`` colour images.
         png_level: zlib level of PNG payloads (image_transport uses 9; 1 is much faster).
+        ros2_distro: the ROS 2 distribution that must read the log (``ROS2_DISTROS``):
+            rosbag2 metadata v5 for ``humble`` (read by every later one), v9 for ``jazzy``,
+            and the matching ``offered_qos_profiles`` serialization on every channel.
 
     Raises:
         InputError: Unknown format or compression, output exists, or it cannot be created.
@@ -94,6 +100,7 @@ def open_writer(
         chunk_size=chunk_size,
         jpeg_quality=jpeg_quality,
         png_level=png_level,
+        ros2_distro=ros2_distro,
     )
 
 
@@ -127,6 +134,7 @@ class LogWriter:
         chunk_size: int | None = None,
         jpeg_quality: int = 90,
         png_level: int = 1,
+        ros2_distro: str = DEFAULT_ROS2_DISTRO,
     ) -> None:
         from rosbags.typesys import Stores, get_typestore
 
@@ -140,6 +148,7 @@ class LogWriter:
         self.format = fmt
         self.jpeg_quality = int(jpeg_quality)
         self.png_level = int(png_level)
+        self.ros2_distro = check_ros2_distro(ros2_distro)
         compression = resolve_compression(fmt, compress_chunks, chunk_compression)
         self._final: Path | None = None
         target = _prepare_output(self.path, fmt, overwrite)
@@ -147,7 +156,7 @@ class LogWriter:
             self._final = self.path
         with _os_errors(self.path):
             self._backend: Backend | None = make_backend(
-                target, fmt, compression, chunk_size, f"pvreplay {__version__}"
+                target, fmt, compression, chunk_size, f"pvreplay {__version__}", self.ros2_distro
             )
         self.ros_version = self._backend.ros_version
         self._store = get_typestore(Stores.ROS1_NOETIC if self.ros_version == 1 else Stores.ROS2_HUMBLE)

@@ -14,6 +14,7 @@ pre-sized buffer straight from numpy skips the generic serializer's intermediate
 
 from __future__ import annotations
 
+import json
 import shutil
 import struct
 from abc import ABC, abstractmethod
@@ -31,6 +32,78 @@ CHUNK_COMPRESSIONS: dict[str, tuple[str, ...]] = {
 }
 
 _CDR_LE_HEADER = b"\x00\x01\x00\x00"
+
+#: The rosbag2 metadata version each supported ROS 2 distribution writes. Humble's
+#: rosbag2 (0.15) cannot parse the newer files (v9 stores ``offered_qos_profiles`` as a
+#: YAML list with named enums, Humble expects a string with numbers), while every later
+#: distribution reads v5, so Humble is the default: the widest-read.
+ROS2_DISTROS: dict[str, int] = {"humble": 5, "jazzy": 9}
+DEFAULT_ROS2_DISTRO = "humble"
+
+#: The QoS every pvreplay channel offers: a default ROS 2 publisher (keep last 10, reliable,
+#: volatile, automatic liveliness), as (name for v9, number for v5) per policy.
+_QOS_POLICIES: tuple[tuple[str, str, int], ...] = (
+    ("history", "keep_last", 1),
+    ("reliability", "reliable", 1),
+    ("durability", "volatile", 2),
+    ("liveliness", "automatic", 1),
+)
+_QOS_DEPTH = 10
+
+
+def check_ros2_distro(distro: str) -> str:
+    """``distro`` if pvreplay writes for it, else an ``InputError`` naming the choices."""
+    if distro not in ROS2_DISTROS:
+        raise InputError(f"unknown ROS 2 distribution {distro!r} (choose: {', '.join(ROS2_DISTROS)})")
+    return distro
+
+
+def qos_profiles_yaml(distro: str) -> str:
+    """``offered_qos_profiles`` as rosbag2 of ``distro`` serializes it: a YAML list of one profile.
+
+    Humble (metadata v5) writes the policies as numbers, Jazzy (v9) as lower-case names;
+    the same text goes into ``metadata.yaml`` (v5), the sqlite3 ``topics`` table and the
+    MCAP channel metadata that the ``ros2`` profile requires.
+    """
+    named = ROS2_DISTROS[check_ros2_distro(distro)] >= 9
+    policy = {key: name if named else str(number) for key, name, number in _QOS_POLICIES}
+    zero = ["    sec: 0", "    nsec: 0"]  # zero durations: "unspecified", the rmw default
+    return "\n".join(
+        [
+            f"- history: {policy['history']}",
+            f"  depth: {_QOS_DEPTH}",
+            f"  reliability: {policy['reliability']}",
+            f"  durability: {policy['durability']}",
+            "  deadline:",
+            *zero,
+            "  lifespan:",
+            *zero,
+            f"  liveliness: {policy['liveliness']}",
+            "  liveliness_lease_duration:",
+            *zero,
+            "  avoid_ros_namespace_conventions: false",
+        ]
+    )
+
+
+def _rosbags_qos() -> list[Any]:
+    """The same profile as rosbags' ``Qos`` (its v9 writer serializes it itself)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(0, 0)
+    return [
+        Qos(
+            QosHistory.KEEP_LAST,
+            _QOS_DEPTH,
+            QosReliability.RELIABLE,
+            QosDurability.VOLATILE,
+            zero,
+            zero,
+            QosLiveliness.AUTOMATIC,
+            zero,
+            False,
+        )
+    ]
 
 
 class Backend(ABC):
@@ -91,12 +164,11 @@ class Ros1Backend(Backend):
 
 
 class Ros2Backend(Backend):
-    """ROS 2 bag directory through ``rosbags.rosbag2.Writer`` (sqlite3 or mcap storage).
+    """ROS 2 bag directory for Jazzy (metadata v9) through ``rosbags.rosbag2.Writer``.
 
-    The latest metadata version rosbags writes is used; with mcap storage and
-    compression on, chunks are zstd-compressed inside the storage file (rosbag2's
-    ``storage`` compression mode, readable by every MCAP reader), which keeps the
-    ``metadata.yaml`` free of the deprecated file/message compression modes.
+    With mcap storage and compression on, chunks are zstd-compressed inside the storage
+    file (rosbag2's ``storage`` compression mode, readable by every MCAP reader), which
+    keeps the ``metadata.yaml`` free of the deprecated file/message compression modes.
     """
 
     def __init__(self, path: Path, storage: str, compression: str | None) -> None:
@@ -105,13 +177,15 @@ class Ros2Backend(Backend):
 
         super().__init__(path)
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        self._writer = Writer(path, version=Writer.VERSION_LATEST, storage_plugin=plugin)
+        self._writer = Writer(path, version=9, storage_plugin=plugin)
         if compression is not None:
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
 
     def add_channel(self, topic: str, msgtype: str, msgdef: str, digest: str) -> Any:
-        return self._writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01=digest)
+        return self._writer.add_connection(
+            topic, msgtype, msgdef=msgdef, rihs01=digest, offered_qos_profiles=_rosbags_qos()
+        )
 
     def write(self, channel: Any, t_ns: int, data: bytes | bytearray | memoryview) -> None:
         self._writer.write(channel, t_ns, data)
@@ -125,12 +199,24 @@ class Ros2Backend(Backend):
 
 
 class McapBackend(Backend):
-    """Plain MCAP through ``mcap.writer.Writer``: ``ros2`` profile, ``ros2msg`` schemas, ``cdr``."""
+    """Plain MCAP through ``mcap.writer.Writer``: ``ros2`` profile, ``ros2msg`` schemas, ``cdr``.
 
-    def __init__(self, path: Path, compression: str | None, chunk_size: int | None, library: str) -> None:
+    Every channel carries the ``offered_qos_profiles`` metadata the ``ros2`` profile
+    requires, in the serialization of ``distro``'s rosbag2.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        compression: str | None,
+        chunk_size: int | None,
+        library: str,
+        distro: str = DEFAULT_ROS2_DISTRO,
+    ) -> None:
         from mcap.writer import CompressionType, Writer
 
         super().__init__(path)
+        self._qos = qos_profiles_yaml(distro)
         self._stream = path.open("xb")
         kind = CompressionType[compression.upper()] if compression else CompressionType.NONE
         size = chunk_size if chunk_size is not None else 1 << 20
@@ -144,7 +230,9 @@ class McapBackend(Backend):
         if schema_id is None:
             schema_id = self._writer.register_schema(msgtype, "ros2msg", msgdef.encode())
             self._schemas[msgtype] = schema_id
-        channel = self._writer.register_channel(topic, "cdr", schema_id)
+        channel = self._writer.register_channel(
+            topic, "cdr", schema_id, metadata={"offered_qos_profiles": self._qos}
+        )
         self._sequence[channel] = 0
         return channel
 
@@ -164,22 +252,175 @@ class McapBackend(Backend):
         self.path.unlink(missing_ok=True)
 
 
+class HumbleBagBackend(Backend):
+    """ROS 2 bag directory as Humble's rosbag2 writes it: ``metadata.yaml`` v5.
+
+    rosbags writes only v8/v9, which Humble cannot read, so this is written here: sqlite3
+    storage in the schema-3 layout of Humble (``topics`` without a type hash), plus a
+    ``message_definitions`` table Humble ignores and newer readers (pvreplay's own) use;
+    or mcap storage through ``McapBackend`` (definitions in the MCAP schemas).
+    """
+
+    def __init__(
+        self, path: Path, storage: str, compression: str | None, chunk_size: int | None, library: str
+    ) -> None:
+        super().__init__(path)
+        self.storage = storage
+        self._qos = qos_profiles_yaml("humble")
+        path.mkdir(parents=True)
+        self._file = path / f"{path.name}_0.{'mcap' if storage == 'mcap' else 'db3'}"
+        self._topics: list[tuple[str, str]] = []
+        self._counts: list[int] = []
+        self._defined: set[str] = set()
+        self._t_min, self._t_max = 2**63 - 1, 0
+        self._inner: McapBackend | None = None
+        self._db: Any = None
+        try:
+            if storage == "mcap":
+                self._inner = McapBackend(self._file, compression, chunk_size, library, "humble")
+            else:
+                import sqlite3
+
+                self._db = sqlite3.connect(self._file)
+                self._db.executescript(_HUMBLE_SQLITE_SCHEMA)
+        except BaseException:
+            self.abort()
+            raise
+
+    def add_channel(self, topic: str, msgtype: str, msgdef: str, digest: str) -> Any:
+        cid = len(self._topics)
+        self._topics.append((topic, msgtype))
+        self._counts.append(0)
+        if self._inner is not None:
+            return (cid, self._inner.add_channel(topic, msgtype, msgdef, digest))
+        self._db.execute(
+            "INSERT INTO topics VALUES (?, ?, ?, ?, ?)", (cid + 1, topic, msgtype, "cdr", self._qos)
+        )
+        if msgtype not in self._defined:
+            self._defined.add(msgtype)
+            self._db.execute(
+                "INSERT INTO message_definitions (topic_type, encoding, encoded_message_definition,"
+                " type_description_hash) VALUES (?, 'ros2msg', ?, ?)",
+                (msgtype, msgdef, digest),
+            )
+        return (cid, None)
+
+    def write(self, channel: Any, t_ns: int, data: bytes | bytearray | memoryview) -> None:
+        cid, inner = channel
+        if self._inner is not None:
+            self._inner.write(inner, t_ns, data)
+        else:
+            self._db.execute(
+                "INSERT INTO messages (topic_id, timestamp, data) VALUES (?, ?, ?)",
+                (cid + 1, t_ns, bytes(data)),
+            )
+        self._counts[cid] += 1
+        self._t_min, self._t_max = min(self._t_min, t_ns), max(self._t_max, t_ns)
+
+    def close(self) -> None:
+        text = self._metadata()
+        if self._inner is not None:
+            self._inner.close()
+        else:
+            self._db.execute("INSERT INTO metadata (metadata_version, metadata) VALUES (5, ?)", (text,))
+            self._db.commit()
+            self._db.close()
+        tmp = self.path / "metadata.yaml.tmp"
+        tmp.write_text("rosbag2_bagfile_information:\n" + _indent(text) + "\n", encoding="utf-8")
+        tmp.replace(self.path / "metadata.yaml")
+
+    def abort(self) -> None:
+        if self._inner is not None:
+            self._inner.abort()
+        if self._db is not None:
+            self._db.close()
+        shutil.rmtree(self.path, ignore_errors=True)
+
+    def _metadata(self) -> str:
+        """The ``rosbag2_bagfile_information`` mapping of v5, as Humble's yaml-cpp writes its fields."""
+        total = sum(self._counts)
+        start = self._t_min if total else 0
+        duration = self._t_max - self._t_min if total else 0
+        out = [
+            "version: 5",
+            f"storage_identifier: {self.storage}",
+            "duration:",
+            f"  nanoseconds: {duration}",
+            "starting_time:",
+            f"  nanoseconds_since_epoch: {start}",
+            f"message_count: {total}",
+            "topics_with_message_count:" + ("" if self._topics else " []"),
+        ]
+        for (topic, msgtype), count in zip(self._topics, self._counts, strict=True):
+            out += [
+                "  - topic_metadata:",
+                f"      name: {json.dumps(topic)}",
+                f"      type: {json.dumps(msgtype)}",
+                "      serialization_format: cdr",
+                f"      offered_qos_profiles: {json.dumps(self._qos)}",
+                f"    message_count: {count}",
+            ]
+        out += [
+            'compression_format: ""',
+            'compression_mode: ""',
+            "relative_file_paths:",
+            f"  - {self._file.name}",
+            "files:",
+            f"  - path: {self._file.name}",
+            "    starting_time:",
+            f"      nanoseconds_since_epoch: {start}",
+            "    duration:",
+            f"      nanoseconds: {duration}",
+            f"    message_count: {total}",
+        ]
+        return "\n".join(out)
+
+
+#: Humble's sqlite3 layout (schema version 3), plus ``message_definitions`` (schema 4's
+#: table, which Humble never queries) so the bag still carries its definitions.
+_HUMBLE_SQLITE_SCHEMA = """
+CREATE TABLE schema(schema_version INTEGER PRIMARY KEY, ros_distro TEXT NOT NULL);
+CREATE TABLE metadata(id INTEGER PRIMARY KEY, metadata_version INTEGER NOT NULL, metadata TEXT NOT NULL);
+CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL,
+  serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL);
+CREATE TABLE message_definitions(id INTEGER PRIMARY KEY, topic_type TEXT NOT NULL, encoding TEXT NOT NULL,
+  encoded_message_definition TEXT NOT NULL, type_description_hash TEXT NOT NULL);
+CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL, timestamp INTEGER NOT NULL,
+  data BLOB NOT NULL);
+CREATE INDEX timestamp_idx ON messages (timestamp ASC);
+INSERT INTO schema (schema_version, ros_distro) VALUES (3, 'humble');
+"""
+
+
+def _indent(text: str) -> str:
+    return "\n".join("  " + line for line in text.splitlines())
+
+
 def make_backend(
-    path: Path, fmt: str, compression: str | None, chunk_size: int | None, library: str
+    path: Path,
+    fmt: str,
+    compression: str | None,
+    chunk_size: int | None,
+    library: str,
+    distro: str = DEFAULT_ROS2_DISTRO,
 ) -> Backend:
     """The backend for ``fmt`` (one of ``write.FORMATS``) writing to ``path``.
 
-    ``chunk_size`` (bytes before a chunk is closed) applies to ROS 1 bags and plain MCAP;
-    rosbags' rosbag2 mcap storage uses a fixed 1 MiB.
+    ``chunk_size`` (bytes before a chunk is closed) applies to ROS 1 bags and plain MCAP
+    (and Humble's mcap storage); rosbags' rosbag2 mcap storage uses a fixed 1 MiB.
+    ``distro`` picks the rosbag2 metadata version of ROS 2 bags (``ROS2_DISTROS``) and the
+    QoS serialization of every ROS 2 channel.
     """
+    check_ros2_distro(distro)
     if fmt == "ros1":
         return Ros1Backend(path, compression, chunk_size)
-    if fmt == "ros2":
-        return Ros2Backend(path, "sqlite3", compression)
-    if fmt == "ros2-mcap":
-        return Ros2Backend(path, "mcap", compression)
+    if fmt in ("ros2", "ros2-mcap"):
+        storage = "mcap" if fmt == "ros2-mcap" else "sqlite3"
+        if distro == "humble":
+            return HumbleBagBackend(path, storage, compression, chunk_size, library)
+        return Ros2Backend(path, storage, compression)
     if fmt == "mcap":
-        return McapBackend(path, compression, chunk_size, library)
+        return McapBackend(path, compression, chunk_size, library, distro)
     raise InputError(f"unknown log format {fmt!r} (choose one of ros1, ros2, ros2-mcap, mcap)")
 
 

@@ -65,7 +65,13 @@ def topic_names(cfg: SimConfig) -> dict[str, str]:
 
 
 def simulate(
-    config: SimConfig, out: str | Path, fmt: str, *, progress: bool = False, overwrite: bool = False
+    config: SimConfig,
+    out: str | Path,
+    fmt: str,
+    *,
+    progress: bool = False,
+    overwrite: bool = False,
+    ros2_distro: str = "humble",
 ) -> SimResult:
     """Simulate a flight and write it as a log.
 
@@ -75,6 +81,8 @@ def simulate(
         fmt: one of ``pvreplay.io.write.FORMATS``.
         progress: show a progress bar (the CLI passes True on a terminal).
         overwrite: replace an existing output.
+        ros2_distro: ROS 2 distribution that must read a ROS 2 / MCAP log (``humble``: rosbag2
+            metadata v5, read by all later ones; ``jazzy``: v9).
 
     Returns:
         A ``SimResult`` with the message counts per topic.
@@ -109,7 +117,12 @@ def simulate(
     bar = _progress(progress, n_frames)
     try:
         writer = open_writer(
-            out, fmt, overwrite=overwrite, jpeg_quality=o.jpeg_quality, png_level=o.png_level
+            out,
+            fmt,
+            overwrite=overwrite,
+            jpeg_quality=o.jpeg_quality,
+            png_level=o.png_level,
+            ros2_distro=ros2_distro,  # issue 12
         )
         with writer as w:
             last = 0
