@@ -26,6 +26,10 @@ ROS2_DISTRO_OPTION = typer.Option(
     help="ROS 2 distribution that must read the output: humble (rosbag2 metadata v5, read by all)"
     " or jazzy (v9).",
 )
+#: ``--mcap-out-full`` of ``run``.
+MCAP_FULL_OPTION = typer.Option(
+    "--mcap-out-full", help="With --mcap-out: also write the input depth, odometry and commands."
+)
 # -- end issue 12 --
 
 app = typer.Typer(
@@ -137,6 +141,8 @@ def run(
     odom_topic: TopicOption = None,
     info_topic: TopicOption = None,
     cmd_topic: TopicOption = None,
+    mcap_out_full: Annotated[bool, MCAP_FULL_OPTION] = False,
+    ros2_distro: Annotated[str, ROS2_DISTRO_OPTION] = "humble",
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
     from pvreplay.config import load_config
@@ -165,6 +171,7 @@ def run(
         scheduler=scheduler,
         progress=sys.stdout.isatty(),
         on_done=lambda r: typer.echo(runner.format_result(r)),
+        mcap_options={"full": mcap_out_full, "ros2_distro": ros2_distro},  # issue 12
     )
     if len(results) > 1:
         typer.echo(f"{len(results)} logs replayed into {out}")

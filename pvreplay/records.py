@@ -53,6 +53,8 @@ class ColorImage:
 
     ``t_ns`` is the header stamp when non-zero, else the record time ``record_ns``.
     ``source_encoding`` is the encoding found in the log (``rgb8``, ``jpeg``, ...).
+    ``raw`` is the message it was decoded from, when the reader kept it: the annotated
+    MCAP passes the input image through unchanged instead of re-encoding it.
     """
 
     t_ns: int
@@ -60,6 +62,7 @@ class ColorImage:
     frame_id: str
     image: np.ndarray
     source_encoding: str
+    raw: RawMessage | None = None
 
 
 @dataclass(frozen=True, slots=True)

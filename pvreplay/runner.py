@@ -139,6 +139,7 @@ def run_log(
     mcap_out: str | Path | None = None,
     force: bool = False,
     progress: bool = False,
+    mcap_options: Mapping[str, Any] | None = None,
 ) -> RunResult:
     """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
 
@@ -150,6 +151,8 @@ def run_log(
         mcap_out: also write the annotated MCAP there.
         force: replace an existing ``out_dir`` / ``mcap_out``.
         progress: show a progress bar (the CLI passes True on a terminal).
+        mcap_options: keyword arguments of ``io.annotate.AnnotatedWriter`` (``full``,
+            ``ros2_distro``) for ``mcap_out``.
 
     Raises:
         InputError: unreadable log, missing topic, existing outputs without ``force``.
@@ -168,7 +171,8 @@ def run_log(
         pipeline = ReplayPipeline(config, camera)
         tmp = _prepare_dir(out_dir, force)
         try:
-            result = _replay(source, pipeline, log_path, tmp, out_dir, config, mcap_out, force, progress)
+            annot = (mcap_out, dict(mcap_options or {}))
+            result = _replay(source, pipeline, log_path, tmp, out_dir, config, annot, force, progress)
             _commit_dir(tmp, out_dir)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -209,7 +213,7 @@ def _replay(
     tmp: Path,
     out_dir: Path,
     config: Any,
-    mcap_out: str | Path | None,
+    mcap: tuple[str | Path | None, dict[str, Any]],
     force: bool,
     progress: bool,
 ) -> RunResult:
@@ -221,11 +225,14 @@ def _replay(
     t0_ns: int | None = None
     color_info = source.reader.topic(sel.color)
     total = color_info.count if color_info is not None else None
+    mcap_out, mcap_options = mcap
     annot = None
     if mcap_out is not None:
         from pvreplay.io.annotate import AnnotatedWriter
 
-        annot = AnnotatedWriter(mcap_out, overwrite=force)
+        annot = AnnotatedWriter(
+            mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
+        )
     bar = ProgressBar(progress, total, log_path.name)
     n = 0
     camera_used = None
@@ -245,7 +252,7 @@ def _replay(
                     camera_used = detail.camera
                 if annot is not None and not annot_failed:
                     try:
-                        annot.add(row, detail)
+                        annot.add(row, detail, frame)
                     except (ValueError, InputError) as exc:
                         annot_failed = True
                         log.warning("%s: annotated MCAP stopped at frame %d: %s", mcap_out, frame.index, exc)
@@ -367,9 +374,18 @@ def _plain(value: Any) -> Any:
 
 def _run_one(args: tuple[Any, ...]) -> RunResult:
     """Worker entry point (module level so it pickles)."""
-    log_path, out_dir, config, topics, mcap_out, force = args
+    log_path, out_dir, config, topics, mcap_out, force, mcap_options = args
     _quiet_worker_logging()
-    return run_log(log_path, out_dir, config, topics=topics, mcap_out=mcap_out, force=force, progress=False)
+    return run_log(
+        log_path,
+        out_dir,
+        config,
+        topics=topics,
+        mcap_out=mcap_out,
+        force=force,
+        progress=False,
+        mcap_options=mcap_options,
+    )
 
 
 def _quiet_worker_logging() -> None:
@@ -403,11 +419,13 @@ def run_logs(
     progress: bool = False,
     on_done: Callable[[RunResult], None] | None = None,
     scheduler: str | None = None,
+    mcap_options: Mapping[str, Any] | None = None,
 ) -> list[RunResult]:
     """Replay several logs into ``out_root/<stem>`` each; ``workers > 1`` runs them in processes.
 
     ``scheduler`` (a Dask ``tcp://host:port`` address) sends the logs to a Dask cluster
-    instead; its workers must see the same paths (a shared file system).
+    instead; its workers must see the same paths (a shared file system). ``mcap_options``
+    go to each log's ``AnnotatedWriter`` (see ``run_log``).
 
     Every log is attempted; a log that fails is reported as a warning and, once all are
     done, the first failure is raised (so the exit code reflects it) unless none failed.
@@ -436,6 +454,7 @@ def run_logs(
             dict(topics or {}),
             mcap_out_for(None if mcap_out is None else Path(mcap_out), p, several),
             force,
+            dict(mcap_options or {}),
         )
         for p, t in zip(paths, targets, strict=True)
     ]
@@ -474,7 +493,14 @@ def _run_serially(
             yield (
                 job[0],
                 run_log(
-                    job[0], job[1], config, topics=job[3], mcap_out=job[4], force=force, progress=progress
+                    job[0],
+                    job[1],
+                    config,
+                    topics=job[3],
+                    mcap_out=job[4],
+                    force=force,
+                    progress=progress,
+                    mcap_options=job[6],
                 ),
             )
         except PvreplayError as exc:

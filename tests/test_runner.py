@@ -229,14 +229,15 @@ def test_annotated_mcap_has_standard_types(replayed: SimpleNamespace) -> None:
 
     with open_log(replayed.root / "annotated.mcap") as reader:
         topics = {t.name: t for t in reader.topics()}
-    assert topics["/pvreplay/overlay"].msgtype == "sensor_msgs/msg/CompressedImage"
-    assert topics["/pvreplay/overlay"].count == 11
+    assert topics["/pvreplay/annotations"].msgtype == "foxglove_msgs/msg/ImageAnnotations"
+    assert topics["/pvreplay/annotations"].count == 11
+    assert topics["/pvreplay/color"].msgtype == "sensor_msgs/msg/Image"  # the input, passed through
     assert topics["/pvreplay/mask/rgb"].count == 11
     # the frame stamped 200 ms in the past has no depth partner within the 20 ms slop
     assert topics["/pvreplay/mask/depth"].count == 10
     assert topics["/pvreplay/nu_c"].msgtype == "geometry_msgs/msg/TwistStamped"
     assert topics["/pvreplay/nu_c"].count == 10  # no command on the decode_error and nan_odom frames
-    assert topics["/pvreplay/status"].count == 12
+    assert topics["/pvreplay/state"].count == 12
     assert all(t.encoding == "cdr" for t in topics.values())
     import cv2
     from mcap.reader import make_reader
@@ -247,17 +248,11 @@ def test_annotated_mcap_has_standard_types(replayed: SimpleNamespace) -> None:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for _, channel, _, msg in reader.iter_decoded_messages():
             seen.setdefault(channel.topic, msg)
-    overlay, mask = seen["/pvreplay/overlay"], seen["/pvreplay/mask/rgb"]
-    assert overlay.format == "jpeg" and mask.format == "png"
-    assert cv2.imdecode(np.frombuffer(bytes(overlay.data), np.uint8), cv2.IMREAD_UNCHANGED).shape == (
-        480,
-        640,
-        3,
-    )
+    mask = seen["/pvreplay/mask/rgb"]
+    assert mask.format == "png"
     assert cv2.imdecode(np.frombuffer(bytes(mask.data), np.uint8), cv2.IMREAD_UNCHANGED).shape == (480, 640)
     nu_c = seen["/pvreplay/nu_c"].twist
-    assert math.isfinite(nu_c.linear.x) and seen["/pvreplay/status"].data == "ok"
-    assert list(seen["/pvreplay/features"].layout.dim[0].label) != []
+    assert math.isfinite(nu_c.linear.x) and seen["/pvreplay/state"].status == "ok"
 
 
 def test_existing_output_needs_force(replayed: SimpleNamespace) -> None:

@@ -37,9 +37,11 @@ def _expected(compress: bool, fps: int = 15, duration: float = 1.0) -> dict[str,
 
 def _read_rosbags(path: Path) -> dict[str, list[tuple[str, int, object]]]:
     from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
 
     out: dict[str, list[tuple[str, int, object]]] = {}
-    with AnyReader([path]) as reader:
+    # a Humble (default) sqlite3 bag has no definitions rosbags reads: Humble users give the store
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
         for conn, t, raw in reader.messages():
             out.setdefault(conn.topic, []).append((conn.msgtype, t, reader.deserialize(raw, conn.msgtype)))
     return out

@@ -521,7 +521,7 @@ class MessageDecoder:
             UnsupportedEncodingError: an encoding outside ``COLOR_ENCODINGS`` / jpeg / png.
         """
         pixels, enc, t_ns, frame_id = self._image(raw, "color", _color_from_image, _color_from_compressed)
-        return ColorImage(t_ns, raw.log_time_ns, frame_id, pixels, enc)
+        return ColorImage(t_ns, raw.log_time_ns, frame_id, pixels, enc, raw)
 
     def depth(self, raw: RawMessage) -> DepthImage:
         """uint16 millimetres HxW (0 = no measurement); a view for native-order 16UC1/mono16.

@@ -163,6 +163,7 @@ class LogWriter:
         self._serialize = self._store.serialize_ros1 if self.ros_version == 1 else self._store.serialize_cdr
         self._types: dict[str, Any] = self._store.types
         self._topics: dict[str, _Topic] = {}
+        self._schemas: dict[str, str] = {}
 
     # -- lifecycle --------------------------------------------------------------------
 
@@ -208,11 +209,13 @@ class LogWriter:
 
     # -- types ------------------------------------------------------------------------
 
-    def register_msg(self, msgtype: str, definition: str) -> None:
+    def register_msg(self, msgtype: str, definition: str, *, schema: str | None = None) -> None:
         """Make a custom ``.msg`` type (and the types it defines) known to this writer.
 
         The full definition is then stored in the log with every connection of that
-        type, so readers decode it without knowing the package.
+        type, so readers decode it without knowing the package: the one rosbags
+        generates (comments dropped), or ``schema`` verbatim when given (a ROS 2
+        ``ros2msg`` text with its dependencies, as rosbag2 stores the upstream files).
         """
         from rosbags.typesys import get_types_from_msg
 
@@ -221,6 +224,8 @@ class LogWriter:
             self._store.register(types)
         except Exception as exc:  # rosbags raises several unrelated types on bad text
             raise InputError(f"cannot register message type {msgtype}: {exc}") from exc
+        if schema is not None:
+            self._schemas[_normalize(msgtype)] = schema
 
     def msgclass(self, msgtype: str) -> type:
         """The type-store class of ``msgtype``, to build messages for ``add_message``."""
@@ -265,6 +270,45 @@ class LogWriter:
         dst = np.frombuffer(buf, np.uint8, height * width * channels, offset).reshape(height, width, channels)
         _convert_bgr(img, encoding, dst)
         self._emit(st, t_ns, buf)
+
+    def add_image_bytes(
+        self,
+        topic: str,
+        t_ns: int,
+        *,
+        height: int,
+        width: int,
+        encoding: str,
+        step: int,
+        data: bytes | memoryview | np.ndarray,
+        is_bigendian: int = 0,
+        frame_id: str = _DEFAULT_CAMERA_FRAME,
+    ) -> None:
+        """Write a ``sensor_msgs/Image`` whose pixel bytes are given as they are (a pass-through)."""
+        payload = np.frombuffer(data, np.uint8).data
+        if payload.nbytes != height * step:
+            raise ValueError(f"image data is {payload.nbytes} bytes, height*step is {height * step}")
+        if is_bigendian:  # rare (16-bit images from big-endian hosts): the generic serializer
+            header = {"stamp": int(t_ns), "frame_id": frame_id}
+            fields = {"height": height, "width": width, "encoding": encoding, "step": step}
+            msg = {"header": header, **fields, "is_bigendian": 1, "data": np.asarray(payload)}
+            self.add_message(topic, _IMAGE, t_ns, msg)
+            return
+        t_ns = self._time(t_ns)
+        st = self._channel(topic, _IMAGE)
+        buf, offset = image_buffer(self.ros_version, st.count, t_ns, frame_id, height, width, encoding, step)
+        buf[offset:] = payload
+        self._emit(st, t_ns, buf)
+
+    def add_compressed_bytes(
+        self, topic: str, t_ns: int, fmt: str, payload: bytes, *, frame_id: str = _DEFAULT_CAMERA_FRAME
+    ) -> None:
+        """Write a ``sensor_msgs/CompressedImage`` with ``format`` and payload exactly as given."""
+        t_ns = self._time(t_ns)
+        st = self._channel(topic, _COMPRESSED)
+        self._emit(
+            st, t_ns, compressed_image_bytes(self.ros_version, st.count, t_ns, frame_id, fmt, bytes(payload))
+        )
 
     def add_depth(
         self,
@@ -534,7 +578,7 @@ class LogWriter:
         if self.ros_version == 1:
             msgdef, digest = self._store.generate_msgdef(msgtype)
         else:
-            msgdef, _ = self._store.generate_msgdef(msgtype, ros_version=2)
+            msgdef = self._schemas.get(msgtype) or self._store.generate_msgdef(msgtype, ros_version=2)[0]
             digest = self._store.hash_rihs01(msgtype)
         with _os_errors(self.path):
             st = _Topic(msgtype, self._backend.add_channel(topic, msgtype, msgdef, digest))
