@@ -757,3 +757,36 @@ def test_unknown_ros2_distro_is_refused(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="unknown ROS 2 distribution 'iron'"):
         open_writer(tmp_path / "bag", "ros2", ros2_distro="iron")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("big", [0, 1])
+def test_pass_through_images_keep_their_fields_and_bytes(tmp_path: Path, big: int) -> None:
+    rng = np.random.default_rng(7)
+    data = rng.integers(0, 256, H * (2 * W + 3), dtype=np.uint8).tobytes()  # padded rows
+    payload = b"\xff\xd8 not decoded, only carried \xff\xd9"
+    path = tmp_path / "p.mcap"
+    with open_writer(path, "mcap") as w:
+        w.add_image_bytes(
+            "/i",
+            T0,
+            height=H,
+            width=W,
+            encoding="16UC1",
+            step=2 * W + 3,
+            data=data,
+            is_bigendian=big,
+            frame_id="f",
+        )
+        w.add_compressed_bytes("/c", T0 + 1, "rgb8; jpeg compressed bgr8", payload, frame_id="g")
+    image, comp = (r.msg for r in read_back(path, "mcap"))
+    assert (image.height, image.width, image.encoding, image.step, image.is_bigendian) == (
+        H,
+        W,
+        "16UC1",
+        2 * W + 3,
+        big,
+    )
+    assert bytes(image.data) == data and image.header.frame_id == "f" and stamp_ns(image) == T0
+    assert comp.format == "rgb8; jpeg compressed bgr8" and bytes(comp.data) == payload
+    with pytest.raises(ValueError, match="height\\*step"), open_writer(tmp_path / "q.mcap", "mcap") as w:
+        w.add_image_bytes("/i", T0, height=H, width=W, encoding="mono8", step=W, data=data)

@@ -71,7 +71,7 @@ COLORS: dict[str, tuple[float, float, float, float]] = {
     "text": (1.0, 1.0, 1.0, 1.0),
     "text_background": (0.0, 0.0, 0.0, 0.6),
 }
-_NONE = (0.0, 0.0, 0.0, 0.0)
+_TRANSPARENT = {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.0}
 _POINTS, _LINE_STRIP = 1, 3  # foxglove_msgs/PointsAnnotation types
 _CAMERA_FRAME = "camera_color_optical_frame"
 _ANNOTATIONS = "foxglove_msgs/msg/ImageAnnotations"
@@ -83,7 +83,7 @@ def _finite(*values: Any) -> bool:
 
 
 def _color(name: str) -> dict[str, float]:
-    r, g, b, a = COLORS.get(name, _NONE)
+    r, g, b, a = COLORS[name]
     return {"r": r, "g": g, "b": b, "a": a}
 
 
@@ -121,7 +121,7 @@ def image_annotations(row: Any, detail: Any, t_ns: int) -> dict[str, Any]:
                     "type": kind,
                     "points": pts,
                     "outline_color": _color(color),
-                    "fill_color": _color(color) if kind == _POINTS else _color("none"),
+                    "fill_color": _color(color) if kind == _POINTS else _TRANSPARENT,
                     "thickness": thickness,
                 }
             )
@@ -147,7 +147,7 @@ def image_annotations(row: Any, detail: Any, t_ns: int) -> dict[str, Any]:
                             "position": {"x": zu + cam.cx + 0.5, "y": zv + cam.cy + 0.5},
                             "diameter": 12.0,
                             "thickness": 2.0,
-                            "fill_color": _color("none"),
+                            "fill_color": _TRANSPARENT,
                             "outline_color": _color(name),
                         }
                     )
