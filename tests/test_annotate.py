@@ -397,3 +397,20 @@ def test_plotjuggler_layout_uses_state_fields() -> None:
     for name in curves:
         assert name.startswith(TOPICS["state"] + "/") and name.split("/")[-1] in _state_fields(), name
     assert [p.get("ID") for p in root.iter("plugin")] == ["DataLoad MCAP"]
+
+
+def test_cli_options(tmp_path: Path) -> None:
+    """``run --mcap-out-full --ros2-distro`` reach the writer (the options the CLI adds)."""
+    from tests.conftest import run_cli
+
+    log = write_log(tmp_path / "flight.mcap", n=3, broken=False)
+    mcap = tmp_path / "a.mcap"
+    args = ("run", str(log), "--out", str(tmp_path / "out"), "--mcap-out", str(mcap))
+    r = run_cli(*args, "--mcap-out-full", "--ros2-distro", "jazzy")
+    assert r.code == 0, r.err
+    out = _read_mcap(mcap)
+    assert {TOPICS[k] for k in FULL_TOPICS} <= set(out.topic)
+    for channel in out.summary.channels.values():
+        assert yaml.safe_load(channel.metadata["offered_qos_profiles"])[0]["durability"] == "volatile"
+    bad = run_cli(*args, "--force", "--ros2-distro", "iron")
+    assert bad.code == 2 and "unknown ROS 2 distribution 'iron'" in bad.err
