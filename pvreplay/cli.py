@@ -23,6 +23,17 @@ import typer
 from pvreplay import __version__
 from pvreplay.errors import InputError, PvreplayError
 
+#: ``--ros2-distro`` of ``run`` (the annotated MCAP) and ``simulate``.
+ROS2_DISTRO_OPTION = typer.Option(
+    "--ros2-distro",
+    help="ROS 2 distribution that must read the output: humble (rosbag2 metadata v5, read by all)"
+    " or jazzy (v9).",
+)
+#: ``--mcap-out-full`` of ``run``.
+MCAP_FULL_OPTION = typer.Option(
+    "--mcap-out-full", help="With --mcap-out: also write the input depth, odometry and commands."
+)
+
 app = typer.Typer(
     name="pvreplay",
     help="Replay UAV flights over PV arrays through the visual-servoing + NMPC pipeline, without ROS.",
@@ -132,6 +143,8 @@ def run(
     odom_topic: TopicOption = None,
     info_topic: TopicOption = None,
     cmd_topic: TopicOption = None,
+    mcap_out_full: Annotated[bool, MCAP_FULL_OPTION] = False,
+    ros2_distro: Annotated[str, ROS2_DISTRO_OPTION] = "humble",
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
     from pvreplay.settings.pipeline import load_config
@@ -160,6 +173,7 @@ def run(
         scheduler=scheduler,
         progress=sys.stdout.isatty(),
         on_done=lambda r: typer.echo(runner.format_result(r)),
+        mcap_options={"full": mcap_out_full, "ros2_distro": ros2_distro},
     )
     if len(results) > 1:
         typer.echo(f"{len(results)} logs replayed into {out}")
@@ -313,6 +327,7 @@ def simulate(
     print_config: Annotated[
         bool, typer.Option("--print-config", help="Print the effective configuration (TOML) and exit.")
     ] = False,
+    ros2_distro: Annotated[str, ROS2_DISTRO_OPTION] = "humble",
 ) -> None:
     """Render an RGB-D flight over a PV array and write it as a log, with ground-truth topics."""
     from pvreplay.settings.simulate import load_sim_config, to_toml
@@ -341,7 +356,9 @@ def simulate(
     from pvreplay.commands.simulate import format_result
     from pvreplay.commands.simulate import simulate as run_simulation
 
-    result = run_simulation(cfg, out, fmt, progress=sys.stdout.isatty(), overwrite=force)
+    result = run_simulation(
+        cfg, out, fmt, progress=sys.stdout.isatty(), overwrite=force, ros2_distro=ros2_distro
+    )
     typer.echo(format_result(result))
 
 

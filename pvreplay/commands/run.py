@@ -27,6 +27,7 @@ from pvreplay import __version__
 from pvreplay.commands._files import input_digest
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
 from pvreplay.progress import ProgressBar
+from pvreplay.records import seconds_from_start
 
 log = logging.getLogger(__name__)
 
@@ -123,6 +124,7 @@ def run_log(
     mcap_out: str | Path | None = None,
     force: bool = False,
     progress: bool = False,
+    mcap_options: Mapping[str, Any] | None = None,
 ) -> RunResult:
     """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
 
@@ -134,6 +136,8 @@ def run_log(
         mcap_out: also write the annotated MCAP there.
         force: replace an existing ``out_dir`` / ``mcap_out``.
         progress: show a progress bar (the CLI passes True on a terminal).
+        mcap_options: keyword arguments of ``io.annotate.AnnotatedWriter`` (``full``,
+            ``ros2_distro``) for ``mcap_out``.
 
     Raises:
         InputError: unreadable log, missing topic, existing outputs without ``force``.
@@ -152,7 +156,8 @@ def run_log(
         pipeline = ReplayPipeline(config, camera)
         tmp = _prepare_dir(out_dir, force)
         try:
-            result = _replay(source, pipeline, log_path, tmp, out_dir, config, mcap_out, force, progress)
+            annot = (mcap_out, dict(mcap_options or {}))
+            result = _replay(source, pipeline, log_path, tmp, out_dir, config, annot, force, progress)
             _commit_dir(tmp, out_dir)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -193,7 +198,7 @@ def _replay(
     tmp: Path,
     out_dir: Path,
     config: Any,
-    mcap_out: str | Path | None,
+    mcap: tuple[str | Path | None, dict[str, Any]],
     force: bool,
     progress: bool,
 ) -> RunResult:
@@ -201,13 +206,18 @@ def _replay(
 
     sel = source.selection
     columns = [c for c in COLUMNS if sel.cmd is not None or c not in CMD_COLUMNS]
+    columns.append("t_s")  # seconds from the first frame (pvreplay.records.FRAME_COLUMNS)
+    t0_ns: int | None = None
     color_info = source.reader.topic(sel.color)
     total = color_info.count if color_info is not None else None
+    mcap_out, mcap_options = mcap
     annot = None
     if mcap_out is not None:
         from pvreplay.io.annotate import AnnotatedWriter
 
-        annot = AnnotatedWriter(mcap_out, overwrite=force)
+        annot = AnnotatedWriter(
+            mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
+        )
     bar = ProgressBar(progress, total, log_path.name)
     n = 0
     camera_used = None
@@ -219,13 +229,15 @@ def _replay(
             writer.writerow(columns)
             for frame, decode_ns in _timed(iter(source)):
                 row, detail = pipeline.step_detailed(frame, decode_ns)
-                values = {c: getattr(row, c) for c in columns}
+                t0_ns = row.t_ns if t0_ns is None else t0_ns
+                values = {c: getattr(row, c) for c in columns[:-1]}
+                values["t_s"] = seconds_from_start(row.t_ns, t0_ns)
                 writer.writerow([_cell(values[c]) for c in columns])
                 if camera_used is None and detail.camera is not None:
                     camera_used = detail.camera
                 if annot is not None and not annot_failed:
                     try:
-                        annot.add(row, detail)
+                        annot.add(row, detail, frame)
                     except (ValueError, InputError) as exc:
                         annot_failed = True
                         log.warning("%s: annotated MCAP stopped at frame %d: %s", mcap_out, frame.index, exc)
@@ -347,9 +359,18 @@ def _plain(value: Any) -> Any:
 
 def _run_one(args: tuple[Any, ...]) -> RunResult:
     """Worker entry point (module level so it pickles)."""
-    log_path, out_dir, config, topics, mcap_out, force = args
+    log_path, out_dir, config, topics, mcap_out, force, mcap_options = args
     _quiet_worker_logging()
-    return run_log(log_path, out_dir, config, topics=topics, mcap_out=mcap_out, force=force, progress=False)
+    return run_log(
+        log_path,
+        out_dir,
+        config,
+        topics=topics,
+        mcap_out=mcap_out,
+        force=force,
+        progress=False,
+        mcap_options=mcap_options,
+    )
 
 
 def _quiet_worker_logging() -> None:
@@ -383,11 +404,13 @@ def run_logs(
     progress: bool = False,
     on_done: Callable[[RunResult], None] | None = None,
     scheduler: str | None = None,
+    mcap_options: Mapping[str, Any] | None = None,
 ) -> list[RunResult]:
     """Replay several logs into ``out_root/<stem>`` each; ``workers > 1`` runs them in processes.
 
     ``scheduler`` (a Dask ``tcp://host:port`` address) sends the logs to a Dask cluster
-    instead; its workers must see the same paths (a shared file system).
+    instead; its workers must see the same paths (a shared file system). ``mcap_options``
+    go to each log's ``AnnotatedWriter`` (see ``run_log``).
 
     Every log is attempted; a log that fails is reported as a warning and, once all are
     done, the first failure is raised (so the exit code reflects it) unless none failed.
@@ -416,6 +439,7 @@ def run_logs(
             dict(topics or {}),
             mcap_out_for(None if mcap_out is None else Path(mcap_out), p, several),
             force,
+            dict(mcap_options or {}),
         )
         for p, t in zip(paths, targets, strict=True)
     ]
@@ -454,7 +478,14 @@ def _run_serially(
             yield (
                 job[0],
                 run_log(
-                    job[0], job[1], config, topics=job[3], mcap_out=job[4], force=force, progress=progress
+                    job[0],
+                    job[1],
+                    config,
+                    topics=job[3],
+                    mcap_out=job[4],
+                    force=force,
+                    progress=progress,
+                    mcap_options=job[6],
                 ),
             )
         except PvreplayError as exc:

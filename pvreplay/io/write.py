@@ -28,7 +28,9 @@ import numpy as np
 from pvreplay import __version__
 from pvreplay.errors import InputError
 from pvreplay.io.write_formats import (
+    DEFAULT_ROS2_DISTRO,
     Backend,
+    check_ros2_distro,
     compressed_image_bytes,
     image_buffer,
     make_backend,
@@ -65,6 +67,7 @@ def open_writer(
     chunk_size: int | None = None,
     jpeg_quality: int = 90,
     png_level: int = 1,
+    ros2_distro: str = DEFAULT_ROS2_DISTRO,
 ) -> LogWriter:
     """Open a log for writing in ``fmt`` (one of ``FORMATS``).
 
@@ -81,6 +84,9 @@ def open_writer(
             small chunks make small test logs span several chunks.
         jpeg_quality: Quality of ``compressed="jpeg"`` colour images.
         png_level: zlib level of PNG payloads (image_transport uses 9; 1 is much faster).
+        ros2_distro: the ROS 2 distribution that must read the log (``ROS2_DISTROS``):
+            rosbag2 metadata v5 for ``humble`` (read by every later one), v9 for ``jazzy``,
+            and the matching ``offered_qos_profiles`` serialization on every channel.
 
     Raises:
         InputError: Unknown format or compression, output exists, or it cannot be created.
@@ -94,6 +100,7 @@ def open_writer(
         chunk_size=chunk_size,
         jpeg_quality=jpeg_quality,
         png_level=png_level,
+        ros2_distro=ros2_distro,
     )
 
 
@@ -127,6 +134,7 @@ class LogWriter:
         chunk_size: int | None = None,
         jpeg_quality: int = 90,
         png_level: int = 1,
+        ros2_distro: str = DEFAULT_ROS2_DISTRO,
     ) -> None:
         from rosbags.typesys import Stores, get_typestore
 
@@ -140,6 +148,7 @@ class LogWriter:
         self.format = fmt
         self.jpeg_quality = int(jpeg_quality)
         self.png_level = int(png_level)
+        self.ros2_distro = check_ros2_distro(ros2_distro)
         compression = resolve_compression(fmt, compress_chunks, chunk_compression)
         self._final: Path | None = None
         target = _prepare_output(self.path, fmt, overwrite)
@@ -147,13 +156,14 @@ class LogWriter:
             self._final = self.path
         with _os_errors(self.path):
             self._backend: Backend | None = make_backend(
-                target, fmt, compression, chunk_size, f"pvreplay {__version__}"
+                target, fmt, compression, chunk_size, f"pvreplay {__version__}", self.ros2_distro
             )
         self.ros_version = self._backend.ros_version
         self._store = get_typestore(Stores.ROS1_NOETIC if self.ros_version == 1 else Stores.ROS2_HUMBLE)
         self._serialize = self._store.serialize_ros1 if self.ros_version == 1 else self._store.serialize_cdr
         self._types: dict[str, Any] = self._store.types
         self._topics: dict[str, _Topic] = {}
+        self._schemas: dict[str, str] = {}
 
     # -- lifecycle --------------------------------------------------------------------
 
@@ -199,11 +209,13 @@ class LogWriter:
 
     # -- types ------------------------------------------------------------------------
 
-    def register_msg(self, msgtype: str, definition: str) -> None:
+    def register_msg(self, msgtype: str, definition: str, *, schema: str | None = None) -> None:
         """Make a custom ``.msg`` type (and the types it defines) known to this writer.
 
         The full definition is then stored in the log with every connection of that
-        type, so readers decode it without knowing the package.
+        type, so readers decode it without knowing the package: the one rosbags
+        generates (comments dropped), or ``schema`` verbatim when given (a ROS 2
+        ``ros2msg`` text with its dependencies, as rosbag2 stores the upstream files).
         """
         from rosbags.typesys import get_types_from_msg
 
@@ -212,6 +224,8 @@ class LogWriter:
             self._store.register(types)
         except Exception as exc:  # rosbags raises several unrelated types on bad text
             raise InputError(f"cannot register message type {msgtype}: {exc}") from exc
+        if schema is not None:
+            self._schemas[_normalize(msgtype)] = schema
 
     def msgclass(self, msgtype: str) -> type:
         """The type-store class of ``msgtype``, to build messages for ``add_message``."""
@@ -256,6 +270,45 @@ class LogWriter:
         dst = np.frombuffer(buf, np.uint8, height * width * channels, offset).reshape(height, width, channels)
         _convert_bgr(img, encoding, dst)
         self._emit(st, t_ns, buf)
+
+    def add_image_bytes(
+        self,
+        topic: str,
+        t_ns: int,
+        *,
+        height: int,
+        width: int,
+        encoding: str,
+        step: int,
+        data: bytes | memoryview | np.ndarray,
+        is_bigendian: int = 0,
+        frame_id: str = _DEFAULT_CAMERA_FRAME,
+    ) -> None:
+        """Write a ``sensor_msgs/Image`` whose pixel bytes are given as they are (a pass-through)."""
+        payload = np.frombuffer(data, np.uint8).data
+        if payload.nbytes != height * step:
+            raise ValueError(f"image data is {payload.nbytes} bytes, height*step is {height * step}")
+        if is_bigendian:  # rare (16-bit images from big-endian hosts): the generic serializer
+            header = {"stamp": int(t_ns), "frame_id": frame_id}
+            fields = {"height": height, "width": width, "encoding": encoding, "step": step}
+            msg = {"header": header, **fields, "is_bigendian": 1, "data": np.asarray(payload)}
+            self.add_message(topic, _IMAGE, t_ns, msg)
+            return
+        t_ns = self._time(t_ns)
+        st = self._channel(topic, _IMAGE)
+        buf, offset = image_buffer(self.ros_version, st.count, t_ns, frame_id, height, width, encoding, step)
+        buf[offset:] = payload
+        self._emit(st, t_ns, buf)
+
+    def add_compressed_bytes(
+        self, topic: str, t_ns: int, fmt: str, payload: bytes, *, frame_id: str = _DEFAULT_CAMERA_FRAME
+    ) -> None:
+        """Write a ``sensor_msgs/CompressedImage`` with ``format`` and payload exactly as given."""
+        t_ns = self._time(t_ns)
+        st = self._channel(topic, _COMPRESSED)
+        self._emit(
+            st, t_ns, compressed_image_bytes(self.ros_version, st.count, t_ns, frame_id, fmt, bytes(payload))
+        )
 
     def add_depth(
         self,
@@ -525,7 +578,7 @@ class LogWriter:
         if self.ros_version == 1:
             msgdef, digest = self._store.generate_msgdef(msgtype)
         else:
-            msgdef, _ = self._store.generate_msgdef(msgtype, ros_version=2)
+            msgdef = self._schemas.get(msgtype) or self._store.generate_msgdef(msgtype, ros_version=2)[0]
             digest = self._store.hash_rihs01(msgtype)
         with _os_errors(self.path):
             st = _Topic(msgtype, self._backend.add_channel(topic, msgtype, msgdef, digest))
