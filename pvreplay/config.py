@@ -83,6 +83,7 @@ class ExtractConfig:
     angle_max_deg: float = field(default=135.0, metadata=_num(90, 180))
     fit_reps: float = field(default=0.01, metadata=_num(0, lo_open=True))
     fit_aeps: float = field(default=0.01, metadata=_num(0, lo_open=True))
+    line_fit: str = field(default="huber", metadata=_choice("huber", "l1", "l2"))
 
     def params(self) -> Any:
         """The pipeline's ``ExtractParams`` (imported here: it pulls in OpenCV)."""

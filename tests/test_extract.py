@@ -1,5 +1,8 @@
 """Algorithm 3 extractor: geometry on drawn frames, fast == reference point for point, bad input.
 
+``fast`` fits its points with ``line_fit`` (default ``huber``); with ``line_fit = l1`` its lines
+must be the reference's exactly, with ``huber`` its points and masks still are.
+
 Frames are drawn here with cv2.fillPoly (sub-pixel, ``shift``): a dark ground, a dark-blue
 panel strip whose long sides carry a bright white frame band, and a matching depth image
 (panel 1800 mm, ground 3100 mm, zeros sprinkled). The truth is the drawn geometry.
@@ -7,6 +10,7 @@ panel strip whose long sides carry a bright white frame band, and a matching dep
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import pickle
 from dataclasses import dataclass
@@ -94,7 +98,12 @@ def draw(
     return color, depth
 
 
-def assert_same(a, b) -> None:
+def l1(params: ExtractParams) -> ExtractParams:
+    """The same thresholds with the reference's fit, for the fast == reference identity."""
+    return dataclasses.replace(params, line_fit="l1")
+
+
+def assert_same(a, b, *, lines: bool = True) -> None:
     """Two extractions agree exactly: every point array (order included), masks, ground and lines."""
     for name in ("rgb_left", "rgb_right", "depth_left", "depth_right", "left_points", "right_points"):
         x, y = getattr(a, name), getattr(b, name)
@@ -106,8 +115,9 @@ def assert_same(a, b) -> None:
         if x is not None:
             np.testing.assert_array_equal(x, y, err_msg=name)
     assert a.ground_mm == b.ground_mm
-    assert (a.left, a.right, a.left_fit, a.right_fit) == (b.left, b.right, b.left_fit, b.right_fit)
-    assert a.reason == b.reason
+    if lines:
+        assert (a.left, a.right, a.left_fit, a.right_fit) == (b.left, b.right, b.left_fit, b.right_fit)
+        assert a.reason == b.reason
 
 
 # --- geometry against the drawn truth -------------------------------------------------
@@ -230,9 +240,14 @@ def test_fast_equals_reference_on_random_frames() -> None:
     for _ in range(80):
         color, depth, params = random_case(rng)
         ref = ReferenceExtractor(params)(color, depth)
-        fx = fast.setdefault(params, FastExtractor(params))  # reused across sizes: buffers reallocate
+        fx = fast.setdefault(params, FastExtractor(l1(params)))  # reused across sizes: buffers reallocate
         got = fx(color, depth)
         assert_same(ref, got)
+        huber = FastExtractor(params)(color, depth)
+        assert_same(ref, huber, lines=False)  # same points, its own fit
+        for line in (huber.left_fit, huber.right_fit):
+            if line is not None:
+                assert line.vy >= 0.0 and math.isclose(math.hypot(line.vx, line.vy), 1.0, rel_tol=1e-12)
         outcomes.add((got.ok, depth is None, got.ground_mm is None, got.depth_left.size > 0))
     # the seeded cases cover lines found and not, RGB-only, and depth present with and without ground
     assert {o[0] for o in outcomes} == {True, False}
@@ -243,8 +258,8 @@ def test_fast_equals_reference_on_random_frames() -> None:
 
 def test_parallel_fit_gives_the_same_lines() -> None:
     rng = np.random.default_rng(13)
-    seq = FastExtractor(ExtractParams.sim(), parallel_fit=False)
-    par = FastExtractor(ExtractParams.sim(), parallel_fit=True)
+    seq = FastExtractor(l1(ExtractParams.sim()), parallel_fit=False)
+    par = FastExtractor(l1(ExtractParams.sim()), parallel_fit=True)
     try:
         for _ in range(6):
             color, depth, _ = random_case(rng)
@@ -260,7 +275,7 @@ def test_read_only_inputs_and_pickled_extractor() -> None:
     expected = ReferenceExtractor()(color, depth)
     color.setflags(write=False)
     depth.setflags(write=False)
-    fx = FastExtractor(parallel_fit=True)
+    fx = FastExtractor(l1(ExtractParams()), parallel_fit=True)
     fx(color, depth)  # buffers and helper thread exist before pickling
     clone = pickle.loads(pickle.dumps(fx))
     assert clone.params == fx.params and clone.parallel_fit is True
@@ -458,6 +473,9 @@ def test_presets_and_validation() -> None:
         ExtractParams(v_min=300)
     with pytest.raises(ConfigError, match="depth_row_stop"):
         ExtractParams(depth_row_start=20, depth_row_stop=10)
+    with pytest.raises(ConfigError, match="line_fit"):
+        ExtractParams(line_fit="l3")
+    assert ExtractParams().line_fit == "huber"
     with pytest.raises(ConfigError, match="fast, reference"):
         make_extractor("quick")
     assert isinstance(make_extractor("reference"), ReferenceExtractor)
@@ -498,7 +516,7 @@ def test_rendered_frames_match_truth_and_agree() -> None:
     renderer = Renderer(scene, k)
     noise = SensorNoise(NoiseConfig(), k.width, k.height, 3)
     params = ExtractParams.sim()
-    fast, ref = FastExtractor(params), ReferenceExtractor(params)
+    fast, huber, ref = FastExtractor(l1(params)), FastExtractor(params), ReferenceExtractor(params)
     height = scene.strips[0].height
     for x, y, yaw in ((5.0, 0.0, 0.0), (8.0, 0.25, 0.08), (12.0, -0.3, -0.1), (15.0, 0.1, 0.15)):
         state = np.array([x, y, height + 3.0, yaw, 0, 0, 0, 0])
@@ -506,12 +524,15 @@ def test_rendered_frames_match_truth_and_agree() -> None:
         color, depth = noise.color(bgr), noise.depth(depth_m)
         got = fast(color, depth)
         assert_same(ref(color, depth), got)
-        assert got.ok, got.reason
+        robust = huber(color, depth)
+        assert_same(got, robust, lines=False)
         f = dict(zip(truth.LABELS, truth.features(scene, state, k), strict=True))
-        centre_u = 0.5 * (got.left.u_at(k.cy) + got.right.u_at(k.cy))
-        assert abs(centre_u - f["centre_u_px"]) <= 3.0
-        # mean direction of the two edges against the truth theta (0 along the v axis)
-        du, dv = got.left.vx + got.right.vx, got.left.vy + got.right.vy
-        assert abs(math.atan2(du, dv) - f["theta_rad"]) <= 0.01
+        for ex in (got, robust):
+            assert ex.ok, ex.reason
+            centre_u = 0.5 * (ex.left.u_at(k.cy) + ex.right.u_at(k.cy))
+            assert abs(centre_u - f["centre_u_px"]) <= 3.0
+            # mean direction of the two edges against the truth theta (0 along the v axis)
+            du, dv = ex.left.vx + ex.right.vx, ex.left.vy + ex.right.vy
+            assert abs(math.atan2(du, dv) - f["theta_rad"]) <= 0.01
         camera_z = state[2] + B_T_C[2]  # looking straight down: depth of the ground = camera height
         assert abs(got.ground_mm - 1000 * (camera_z - scene.ground_z)) <= 40

@@ -2,7 +2,8 @@
 
 One interface, two implementations selected by name (``EXTRACTORS``): ``reference``
 follows DESIGN step 1 literally and is the baseline; ``fast`` (default) gives the same
-points, hence the same lines, several times faster. Build an extractor once with
+points several times faster, and fits them with ``params.line_fit`` (default ``huber``; with
+``l1`` its lines are the reference's too). Build an extractor once with
 ``make_extractor`` and call it per frame to reuse its buffers; ``extract`` does that for
 you with a per-thread cache.
 """

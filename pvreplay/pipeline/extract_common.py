@@ -2,7 +2,8 @@
 
 The ``reference`` and ``fast`` extractors must give the same edge points, so everything
 that is not the costly part (mask building and row scans) lives here once: input checks,
-the ground-distance rule, the union of point sets, ``cv2.fitLine`` and the validity rule.
+the ground-distance rule, the union of point sets, the line fit (``extract_fit``) and the
+validity rule.
 
 Scan bounds, all in pixels of a ``W x H`` image (half-open ranges ``[start, stop)``):
 
@@ -33,6 +34,7 @@ import cv2
 import numpy as np
 
 from pvreplay.errors import ConfigError, InputError
+from pvreplay.pipeline.extract_fit import FITS, LINE_FITS
 from pvreplay.pipeline.lines import Line
 
 RGB_ROW_MARGIN = 100
@@ -71,6 +73,8 @@ class ExtractParams:
         angle_max_deg: largest accepted angle (inclusive).
         fit_reps: ``cv2.fitLine`` radius accuracy.
         fit_aeps: ``cv2.fitLine`` angle accuracy.
+        line_fit: the fit of the ``fast`` extractor (``extract_fit.LINE_FITS``); the
+            ``reference`` extractor always fits ``l1``, the authors' call.
     """
 
     v_min: int = 250
@@ -91,6 +95,7 @@ class ExtractParams:
     angle_max_deg: float = 135.0
     fit_reps: float = 0.01
     fit_aeps: float = 0.01
+    line_fit: str = "huber"
 
     def __post_init__(self) -> None:
         checks = {
@@ -111,6 +116,7 @@ class ExtractParams:
             "angle_max_deg": 90 <= self.angle_max_deg <= 180,
             "fit_reps": self.fit_reps > 0,
             "fit_aeps": self.fit_aeps > 0,
+            "line_fit": self.line_fit in LINE_FITS,
         }
         for name, ok in checks.items():
             if not ok:
@@ -267,21 +273,9 @@ def union_points(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return np.concatenate((rgb, depth))
 
 
-def fit_line(points: np.ndarray, params: ExtractParams) -> Line | None:
-    """``cv2.fitLine`` with the L1 distance, direction normalised to ``vy > 0``; None under 2 points."""
-    if points.shape[0] < 2:
-        return None
-    vx, vy, x0, y0 = (
-        float(v)
-        for v in cv2.fitLine(
-            points.reshape(-1, 1, 2).astype(np.float32), cv2.DIST_L1, 0, params.fit_reps, params.fit_aeps
-        ).ravel()
-    )
-    if not all(math.isfinite(v) for v in (vx, vy, x0, y0)):
-        return None
-    if vy < 0.0:
-        vx, vy = -vx, -vy
-    return Line(vx, vy, x0, y0)
+def fit_line(points: np.ndarray, params: ExtractParams, method: str = "l1") -> Line | None:
+    """One side's line by the named fit of ``extract_fit``, direction ``vy > 0``; None under 2 points."""
+    return FITS[method](points, params.fit_reps, params.fit_aeps)
 
 
 def line_is_valid(line: Line | None, params: ExtractParams) -> bool:
@@ -310,16 +304,18 @@ def finish(
     panel_mask: np.ndarray | None,
     *,
     fit_pair: FitPair | None = None,
+    method: str = "l1",
 ) -> Extraction:
     """Fit both sides on the union of their points and apply the two-valid-lines rule.
 
-    ``fit_pair`` replaces the two sequential ``fit_line`` calls (e.g. by a concurrent
-    pair); it must return what ``fit_line`` returns for each side.
+    ``fit_pair`` replaces the two sequential ``fit_line(..., method)`` calls (e.g. by a
+    concurrent pair); it must return what ``fit_line`` returns for each side.
     """
     left_points = union_points(rgb_left, depth_left)
     right_points = union_points(rgb_right, depth_right)
     if fit_pair is None:
-        left_fit, right_fit = fit_line(left_points, params), fit_line(right_points, params)
+        left_fit = fit_line(left_points, params, method)
+        right_fit = fit_line(right_points, params, method)
     else:
         left_fit, right_fit = fit_pair(left_points, right_points)
     anchor_row = (rgb_mask.shape[0] - 1) / 2.0  # a fixed point on each line: see Line.anchored

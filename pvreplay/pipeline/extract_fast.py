@@ -1,5 +1,8 @@
 """The ``fast`` extractor: the same edge points as ``reference``, without per-pixel Python loops.
 
+With ``line_fit = l1`` its lines are the reference's too; the default ``huber`` fits the
+same points with the faster robust fit of ``extract_fit``.
+
 Where the time goes and what is saved (640x480, one core):
 
 - The white HSV mask and its contours stay full-frame: a contour's area, which decides
@@ -15,10 +18,11 @@ Where the time goes and what is saved (640x480, one core):
 - Work buffers are allocated once per image size and written with ``dst=``; what goes into
   the returned ``Extraction`` is freshly allocated, so results never alias the buffers.
 
-Line fits: ``cv2.fitLine`` with ``DIST_L1`` (20 random restarts of iteratively reweighted
-least squares) costs about 3.7 us per point, ~1.7 ms per side for the ~465 points of a
-640x480 frame, which is most of the frame's time; it must stay the same call for the lines
-to be identical. With ``parallel_fit`` the left fit runs on a helper thread while the main
+Line fits (``params.line_fit``, see ``extract_fit``): the default ``huber`` is a numpy fit
+of a few reweighting rounds. ``l1``, the authors' ``cv2.fitLine(DIST_L1)`` (20 random restarts
+of iteratively reweighted least squares), costs about 3.7 us per point, ~1.7 ms per side for
+the ~465 points of a 640x480 frame, and gives the ``reference`` extractor's lines exactly.
+For the cv2 fits, ``parallel_fit`` runs the left fit on a helper thread while the main
 thread fits the right one (cv2 releases the GIL): nearly halves that cost in a process
 that has a spare core. The default (``None``) follows cv2's own threading setting, checked
 per frame: parallel when ``cv2.getNumThreads() > 1`` and the process may use more than one
@@ -182,8 +186,9 @@ class FastExtractor:
         if self._pool is None or self._pool_pid != os.getpid():  # a forked child has no helper thread
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pvreplay-fit")
             self._pool_pid = os.getpid()
-        pending = self._pool.submit(fit_line, left, self.params)
-        right_fit = fit_line(right, self.params)
+        method = self.params.line_fit
+        pending = self._pool.submit(fit_line, left, self.params, method)
+        right_fit = fit_line(right, self.params, method)
         return pending.result(), right_fit
 
     def __getstate__(self) -> dict[str, object]:
@@ -194,6 +199,8 @@ class FastExtractor:
         self.__init__(state["params"], parallel_fit=state["parallel_fit"])  # type: ignore[misc]
 
     def _fit_in_parallel(self) -> bool:
+        if self.params.line_fit == "huber":  # numpy holds the GIL: a helper thread only adds cost
+            return False
         if self.parallel_fit is None:
             return self._cpus > 1 and cv2.getNumThreads() > 1
         return self.parallel_fit
@@ -227,4 +234,5 @@ class FastExtractor:
             depth_seen,
             panel,
             fit_pair=self._fit_pair if self._fit_in_parallel() else None,
+            method=self.params.line_fit,
         )

@@ -1,0 +1,205 @@
+"""The line fits of DESIGN step 1 ("Line fit", ``extract.line_fit``): ``huber``, ``l1``, ``l2``.
+
+``l1`` is ``cv2.fitLine(DIST_L1)``, the authors' call. cv2 fits every robust distance with 20
+restarts from random 10-point subsets, 30 reweighting rounds each, so it costs ~3.7 us per
+point (~3.5 ms per 640x480 frame), which was most of the frame's time. ``huber`` reaches the
+same accuracy against truth in a few reweighting rounds from one deterministic start:
+
+- start: the L2 (total least squares) line, the principal axis of the points;
+- each round: perpendicular residuals ``r_i`` to the current line, scale
+  ``s = max(1.4826 median |r_i|, SCALE_FLOOR_PX)`` (the MAD about the fitted line, as in
+  statsmodels' RLM; the floor lets a perfect line converge instead of dividing by zero),
+  Huber weights ``w_i = min(1, k s / |r_i|)`` with ``k = 1.345`` (95 % efficiency at the
+  normal), and the weighted principal axis as the next line (weighted TLS minimises the
+  reweighted objective exactly, so at a fixed scale a round never increases the Huber loss);
+- stop when the line moves less than ``TOL_PX`` anywhere over the points (the shift of its
+  point at the points' mean plus its turn times the points' largest distance from that
+  mean), or after ``MAX_ROUNDS`` rounds.
+
+The weighted moments of a round are one product ``w @ M`` with the per-point monomials
+``M = [1, x, y, x^2, xy, y^2]`` built once, and the 2x2 principal axis is closed form, so a
+round is a handful of numpy calls on ~500 points. Coordinates are centred on the points'
+mean before squaring, so the moments keep their precision at any image size.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import cv2
+import numpy as np
+
+from pvreplay.pipeline.lines import Line
+
+#: Names accepted by ``extract.line_fit``; the ``reference`` extractor always uses ``l1``.
+LINE_FITS: tuple[str, ...] = ("huber", "l1", "l2")
+HUBER_K = 1.345
+MAD_TO_SIGMA = 1.4826
+SCALE_FLOOR_PX = 0.1
+TOL_PX = 1e-3
+MAX_ROUNDS = 50
+SCALE_ROUNDS = 2
+
+LineFit = Callable[[np.ndarray, float, float], Line | None]
+"""``fit(points, reps, aeps)``: ``(n, 2)`` int32 ``(u, v)`` points -> line with ``vy > 0``, or None."""
+
+
+def _finish(vx: float, vy: float, x0: float, y0: float) -> Line | None:
+    if not all(math.isfinite(v) for v in (vx, vy, x0, y0)):
+        return None
+    if vy < 0.0:
+        vx, vy = -vx, -vy
+    return Line(vx, vy, x0, y0)
+
+
+def _cv2_fit(points: np.ndarray, dist: int, reps: float, aeps: float) -> Line | None:
+    if points.shape[0] < 2:
+        return None
+    vx, vy, x0, y0 = (
+        float(v) for v in cv2.fitLine(points.reshape(-1, 1, 2).astype(np.float32), dist, 0, reps, aeps).ravel()
+    )
+    return _finish(vx, vy, x0, y0)
+
+
+def fit_l1(points: np.ndarray, reps: float = 0.01, aeps: float = 0.01) -> Line | None:
+    """``cv2.fitLine`` with ``DIST_L1`` (the authors' fit); None under 2 points."""
+    return _cv2_fit(points, cv2.DIST_L1, reps, aeps)
+
+
+def fit_l2(points: np.ndarray, reps: float = 0.01, aeps: float = 0.01) -> Line | None:
+    """``cv2.fitLine`` with ``DIST_L2`` (total least squares, not robust); None under 2 points."""
+    return _cv2_fit(points, cv2.DIST_L2, reps, aeps)
+
+
+_Axis = tuple[float, float, float, float]
+"""``(dx, dy, mx, my)``: unit direction and a point of a line in the centred frame."""
+
+
+def _axis(m: np.ndarray) -> _Axis | None:
+    """Principal axis ``(dx, dy)`` and weighted mean ``(mx, my)`` from the moments ``[S, Sx, Sy, Sxx, Sxy, Syy]``."""
+    sw, sx, sy, sxx, sxy, syy = m.tolist()
+    if not sw > 0.0:
+        return None
+    mx, my = sx / sw, sy / sw
+    cxx = sxx / sw - mx * mx
+    cxy = sxy / sw - mx * my
+    cyy = syy / sw - my * my
+    # major eigenvector of [[cxx, cxy], [cxy, cyy]]: angle 0.5 atan2(2 cxy, cxx - cyy)
+    phi = 0.5 * math.atan2(2.0 * cxy, cxx - cyy)
+    dx, dy = math.cos(phi), math.sin(phi)
+    if dy < 0.0 or (dy == 0.0 and dx < 0.0):
+        dx, dy = -dx, -dy
+    return dx, dy, mx, my
+
+
+def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, int]]:
+    """The Huber fit of the module notes for each point set, and the rounds each took.
+
+    The sets are fitted side by side in one block (set ``i``'s monomials in rows ``i``,
+    ``m + i``, ... of a ``6m x N`` matrix, zero over the other sets' columns), so a round is
+    the same few numpy calls for both edges of a frame. A set whose line has converged
+    stops changing, so its line does not depend on the others' (up to rounding).
+    """
+    m = len(point_sets)
+    counts = [int(s.shape[0]) for s in point_sets]
+    stops = np.cumsum(counts).tolist()
+    slices = [slice(stop - n, stop) for stop, n in zip(stops, counts, strict=True)]
+    total = int(stops[-1]) if m else 0
+    block = np.zeros((6 * m, total))  # rows [1 | x | y | x^2 | xy | y^2], m rows each
+    for i, (pts, sl) in enumerate(zip(point_sets, slices, strict=True)):
+        block[i, sl] = 1.0
+        block[m + i : 3 * m : m, sl] = pts.T
+    ones = np.ones(total)
+    sums = (block[: 3 * m] @ ones).tolist()
+    centres: list[tuple[float, float]] = []
+    for i, (sl, n) in enumerate(zip(slices, counts, strict=True)):
+        centre = (sums[m + i] / n, sums[2 * m + i] / n) if n else (0.0, 0.0)
+        centres.append(centre)
+        xy = block[m + i : 3 * m : m, sl]
+        np.subtract(xy, np.array(centre)[:, None], out=xy)
+    x, y = block[m : 2 * m], block[2 * m : 3 * m]
+    np.multiply(x, x, out=block[3 * m : 4 * m])
+    np.multiply(x, y, out=block[4 * m : 5 * m])
+    np.multiply(y, y, out=block[5 * m :])
+    start = (block @ ones).reshape(6, m).T
+    lines: list[_Axis | None] = []
+    reach: list[float] = []
+    for i, col in enumerate(start):
+        lines.append(_axis(col) if counts[i] >= 2 else None)
+        # twice the RMS distance from the mean: beyond the ends of an evenly covered segment
+        reach.append(max(2.0 * math.sqrt((col[3] + col[5]) / col[0]) if counts[i] else 0.0, 1.0))
+    active = [line is not None for line in lines]
+    rounds = [0] * m
+    linear = block[: 3 * m]
+    coef = np.zeros(3 * m)
+    scales = np.zeros(m)
+    resid = np.empty(total)
+    w = np.empty(total)
+    t = np.empty(total)
+    while any(active) and max(rounds) < MAX_ROUNDS:
+        for i, line in enumerate(lines):
+            if active[i] and line is not None:
+                dx, dy, mx, my = line
+                coef[i], coef[m + i], coef[2 * m + i] = dy * mx - dx * my, -dy, dx
+        np.matmul(coef, linear, out=resid)
+        np.abs(resid, out=resid)
+        if max(rounds) < SCALE_ROUNDS:
+            np.copyto(w, resid)
+            for i, sl in enumerate(slices):
+                if active[i]:
+                    part = w[sl]
+                    k = counts[i] // 2  # the upper median for even n: the scale need only be robust
+                    part.partition(k)
+                    scales[i] = HUBER_K * max(MAD_TO_SIGMA * float(part[k]), SCALE_FLOOR_PX)
+            np.matmul(scales, block[:m], out=t)
+        np.maximum(resid, t, out=w)
+        np.divide(t, w, out=w)
+        moments = (block @ w).reshape(6, m).T
+        for i in range(m):
+            old = lines[i]
+            if not active[i] or old is None:
+                continue
+            new = _axis(moments[i])
+            rounds[i] += 1
+            if new is None:
+                active[i] = False
+                continue
+            lines[i] = new
+            if _movement(old, new, reach[i]) < TOL_PX:
+                active[i] = False
+    out: list[tuple[Line | None, int]] = []
+    for line, (cu, cv), n_rounds in zip(lines, centres, rounds, strict=True):
+        fit = None if line is None else _finish(line[0], line[1], line[2] + cu, line[3] + cv)
+        out.append((fit, n_rounds))
+    return out
+
+
+def _movement(a: _Axis, b: _Axis, reach: float) -> float:
+    """How far line ``b`` lies from line ``a`` (px) within ``reach`` of ``a``'s mean point.
+
+    The larger perpendicular distance to ``b`` of the two points of ``a`` at ``+-reach``:
+    it bounds both the shift of the anchor and the turn of the direction over the points.
+    """
+    dx, dy, mx, my = a
+    nx, ny = -b[1], b[0]
+    off = nx * (mx - b[2]) + ny * (my - b[3])
+    turn = reach * (nx * dx + ny * dy)
+    return abs(off) + abs(turn)
+
+
+def fit_huber(points: np.ndarray, reps: float = 0.01, aeps: float = 0.01) -> Line | None:
+    """Robust TLS line with Huber weights (module notes); None under 2 points.
+
+    ``reps``/``aeps`` are cv2's accuracies, unused: the stopping rule is ``TOL_PX``.
+    """
+    return huber_rounds([points])[0][0]
+
+
+def fit_huber_pair(left: np.ndarray, right: np.ndarray) -> tuple[Line | None, Line | None]:
+    """Both edges of a frame in one block (the ``FitPair`` of the extractors)."""
+    (a, _), (b, _) = huber_rounds([left, right])
+    return a, b
+
+
+FITS: dict[str, LineFit] = {"huber": fit_huber, "l1": fit_l1, "l2": fit_l2}
