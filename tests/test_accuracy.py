@@ -1,7 +1,9 @@
 """The whole replay on the bundled simulated inspection flight, scored against its truth topic.
 
 Independent truth: the simulator's exact projection of the array centre line
-(``/pvreplay/truth/features``), not anything the pipeline computed.
+(``/pvreplay/truth/features``), not anything the pipeline computed. Three replays: ``fast``
+with its default ``huber`` line fit, ``fast`` with ``extract.line_fit = "l1"`` (the authors'
+fit, which must reproduce ``reference`` row for row) and ``reference``.
 """
 
 from __future__ import annotations
@@ -36,11 +38,20 @@ def replays(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pd.DataFrame]
     if not SAMPLE.is_file():
         pytest.fail(f"bundled sample missing: {SAMPLE} (regenerate with make samples)")
     out = {}
-    for impl in ("fast", "reference"):
-        root = tmp_path_factory.mktemp(impl)
-        result = run_cli("run", str(SAMPLE), "--out", str(root), "--preset", "sim", "--extractor", impl)
+    for name, impl, line_fit in (
+        ("fast", "fast", None),
+        ("fast_l1", "fast", "l1"),
+        ("reference", "reference", None),
+    ):
+        root = tmp_path_factory.mktemp(name)
+        args = ["run", str(SAMPLE), "--out", str(root), "--preset", "sim", "--extractor", impl]
+        if line_fit is not None:
+            config = root / "config.toml"
+            config.write_text(f'[extract]\nline_fit = "{line_fit}"\n', encoding="utf-8")
+            args += ["--config", str(config)]
+        result = run_cli(*args)
         assert result.code == 0, result.err
-        out[impl] = pd.read_csv(root / "inspection" / "frames.csv")
+        out[name] = pd.read_csv(root / "inspection" / "frames.csv")
     return out
 
 
@@ -61,6 +72,24 @@ def test_extractor_accuracy_against_truth(replays: dict[str, pd.DataFrame]) -> N
     assert np.median(np.abs(ok["theta_rad"] - ok["true_theta_rad"])) <= 0.01
 
 
-def test_fast_and_reference_extractors_give_identical_rows(replays: dict[str, pd.DataFrame]) -> None:
+def test_fast_with_l1_and_reference_extractors_give_identical_rows(replays: dict[str, pd.DataFrame]) -> None:
     cols = ["l_vx", "l_vy", "l_x0", "l_y0", "r_vx", "r_vy", "r_x0", "r_y0", "status"]
-    pd.testing.assert_frame_equal(replays["fast"][cols], replays["reference"][cols])
+    pd.testing.assert_frame_equal(replays["fast_l1"][cols], replays["reference"][cols])
+
+
+def test_huber_line_fit_is_no_less_accurate_than_l1(replays: dict[str, pd.DataFrame]) -> None:
+    """DESIGN step 1 "Line fit": median and p95 of both errors within 5 % of the authors' fit."""
+    truth = _truth(SAMPLE).add_prefix("true_")
+    errors = {}
+    for name in ("fast", "fast_l1"):
+        joined = replays[name].set_index("t_ns").join(truth, how="inner")
+        ok = joined[joined["status"] == "ok"]
+        errors[name] = {
+            "r": np.abs(ok["r_px"] - ok["true_r_px"]),
+            "theta": np.abs(ok["theta_rad"] - ok["true_theta_rad"]),
+        }
+    for feature in ("r", "theta"):
+        for q in (50, 95):
+            huber = float(np.percentile(errors["fast"][feature], q))
+            l1 = float(np.percentile(errors["fast_l1"][feature], q))
+            assert huber <= 1.05 * l1, f"{feature} p{q}: huber {huber:.4g} > 1.05 x l1 {l1:.4g}"

@@ -30,7 +30,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Protocol
 
-import cv2
 import numpy as np
 
 from pvreplay.errors import ConfigError, InputError

@@ -3,18 +3,27 @@
 ``l1`` is ``cv2.fitLine(DIST_L1)``, the authors' call. cv2 fits every robust distance with 20
 restarts from random 10-point subsets, 30 reweighting rounds each, so it costs ~3.7 us per
 point (~3.5 ms per 640x480 frame), which was most of the frame's time. ``huber`` reaches the
-same accuracy against truth in a few reweighting rounds from one deterministic start:
+same accuracy against truth in about ten cheap reweighting rounds from one deterministic start:
 
 - start: the L2 (total least squares) line, the principal axis of the points;
-- each round: perpendicular residuals ``r_i`` to the current line, scale
-  ``s = max(1.4826 median |r_i|, SCALE_FLOOR_PX)`` (the MAD about the fitted line, as in
-  statsmodels' RLM; the floor lets a perfect line converge instead of dividing by zero),
-  Huber weights ``w_i = min(1, k s / |r_i|)`` with ``k = 1.345`` (95 % efficiency at the
-  normal), and the weighted principal axis as the next line (weighted TLS minimises the
-  reweighted objective exactly, so at a fixed scale a round never increases the Huber loss);
+- scale: ``s = max(1.4826 median |r_i|, SCALE_FLOOR_PX)`` of the perpendicular residuals
+  ``r_i`` to that start (the MAD about the fitted line, as in statsmodels' RLM; the floor lets
+  a perfect line converge instead of dividing by zero), then held fixed, so every round
+  minimises one fixed Huber loss;
+- each round: Huber weights ``w_i = min(1, k s / |r_i|)`` of the residuals to the current
+  line and the weighted principal axis as the next line. Weighted TLS minimises the
+  reweighted objective exactly and the weights are the Huber loss's quadratic majoriser, so
+  a round never increases the loss (majorise-minimise): the rounds converge;
 - stop when the line moves less than ``TOL_PX`` anywhere over the points (the shift of its
-  point at the points' mean plus its turn times the points' largest distance from that
+  point at the points' mean plus its turn times twice the points' RMS distance from that
   mean), or after ``MAX_ROUNDS`` rounds.
+
+``k = 0.2`` rather than the textbook 1.345 (95 % efficiency under Gaussian noise): the edge
+scans' outliers are one-sided runs of rows (a white blob beside the frame, spread over 50 rows
+by the dilation; a depth hole), not Gaussian tails, and with 1.345 they tilt the line: on the
+simulated frames of ``tests/test_line_fit_accuracy.py`` the 95th percentile of the theta error
+was 2.4x ``l1``'s. As ``k -> 0`` the Huber loss tends to L1; 0.2 keeps a quadratic core of
+``0.2 s`` that makes each round a well-posed weighted PCA, and matches ``l1`` there.
 
 The weighted moments of a round are one product ``w @ M`` with the per-point monomials
 ``M = [1, x, y, x^2, xy, y^2]`` built once, and the 2x2 principal axis is closed form, so a
@@ -34,12 +43,11 @@ from pvreplay.pipeline.lines import Line
 
 #: Names accepted by ``extract.line_fit``; the ``reference`` extractor always uses ``l1``.
 LINE_FITS: tuple[str, ...] = ("huber", "l1", "l2")
-HUBER_K = 1.345
+HUBER_K = 0.2
 MAD_TO_SIGMA = 1.4826
 SCALE_FLOOR_PX = 0.1
 TOL_PX = 1e-3
-MAX_ROUNDS = 50
-SCALE_ROUNDS = 2
+MAX_ROUNDS = 100
 
 LineFit = Callable[[np.ndarray, float, float], Line | None]
 """``fit(points, reps, aeps)``: ``(n, 2)`` int32 ``(u, v)`` points -> line with ``vy > 0``, or None."""
@@ -57,7 +65,8 @@ def _cv2_fit(points: np.ndarray, dist: int, reps: float, aeps: float) -> Line | 
     if points.shape[0] < 2:
         return None
     vx, vy, x0, y0 = (
-        float(v) for v in cv2.fitLine(points.reshape(-1, 1, 2).astype(np.float32), dist, 0, reps, aeps).ravel()
+        float(v)
+        for v in cv2.fitLine(points.reshape(-1, 1, 2).astype(np.float32), dist, 0, reps, aeps).ravel()
     )
     return _finish(vx, vy, x0, y0)
 
@@ -77,7 +86,7 @@ _Axis = tuple[float, float, float, float]
 
 
 def _axis(m: np.ndarray) -> _Axis | None:
-    """Principal axis ``(dx, dy)`` and weighted mean ``(mx, my)`` from the moments ``[S, Sx, Sy, Sxx, Sxy, Syy]``."""
+    """Principal axis ``(dx, dy)`` and mean ``(mx, my)`` of weighted moments ``[S, Sx, Sy, Sxx, Sxy, Syy]``."""
     sw, sx, sy, sxx, sxy, syy = m.tolist()
     if not sw > 0.0:
         return None
@@ -144,7 +153,7 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
                 coef[i], coef[m + i], coef[2 * m + i] = dy * mx - dx * my, -dy, dx
         np.matmul(coef, linear, out=resid)
         np.abs(resid, out=resid)
-        if max(rounds) < SCALE_ROUNDS:
+        if not any(rounds):  # the scale, from the residuals to the L2 start
             np.copyto(w, resid)
             for i, sl in enumerate(slices):
                 if active[i]:
