@@ -90,6 +90,28 @@ def test_filter_matches_an_independent_kalman_filter() -> None:
         np.testing.assert_allclose(out.state(), Line.from_state(x).state(), atol=1e-9)
 
 
+def test_fast_step_equals_filterpy_predict_update() -> None:
+    """The per-frame path applies filterpy's equations itself: same states and covariances."""
+    model, Q, R, _, meas, inputs = synthetic_system(seed=2, n=120)
+    rng = np.random.default_rng(3)
+    fast = LineKalmanFilter(model, Q=Q, R=R, max_coast=3)
+    ref = LineKalmanFilter(model, Q=Q, R=R, max_coast=3, filterpy_step=True)
+    for z, nu in zip(meas, inputs, strict=True):
+        line = None if rng.random() < 0.2 else Line(*z)  # coasting, losses and re-initialisations
+        twist = None if rng.random() < 0.1 else nu
+        a, b = fast.step(line, twist), ref.step(line, twist)
+        assert (a is None) == (b is None)
+        if a is not None and b is not None:
+            np.testing.assert_allclose(a.state(), b.state(), rtol=1e-9, atol=0)
+            np.testing.assert_allclose(fast.state, ref.state, rtol=1e-9, atol=0)
+            np.testing.assert_allclose(fast.covariance, ref.covariance, rtol=1e-9, atol=1e-12)
+        assert fast.coasted == ref.coasted
+    settled = LineKalmanFilter(model, Q=Q, R=R)
+    for z, nu in zip(meas, inputs, strict=True):
+        settled.step(Line(*z), nu)
+    assert len(settled._steps) < len(meas) // 2  # the covariance steps repeat: the memo is used
+
+
 def test_coasting_then_loss_then_reinitialisation() -> None:
     model = AUTHORS_MODEL
     kf = LineKalmanFilter(model, max_coast=5)

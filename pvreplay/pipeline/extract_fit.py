@@ -86,7 +86,7 @@ _Axis = tuple[float, float, float, float]
 
 
 def _axis(m: np.ndarray) -> _Axis | None:
-    """Principal axis ``(dx, dy)`` and mean ``(mx, my)`` of weighted moments ``[S, Sx, Sy, Sxx, Sxy, Syy]``."""
+    """Principal axis ``(dx, dy)`` and mean ``(mx, my)`` of moments ``[S, Sx, Sy, Sxx, Sxy, Syy]``."""
     sw, sx, sy, sxx, sxy, syy = m.tolist()
     if not sw > 0.0:
         return None

@@ -28,6 +28,8 @@ INPUT_FRAMES: tuple[str, ...] = ("camera", "body")
 MODEL_KEYS: frozenset[str] = frozenset(
     {"A", "B", "input_frame", "dt", "Q", "R", "rank", "dynamics", "provenance"}
 )
+#: Covariance steps a filter remembers (see ``LineKalmanFilter``); a settled filter needs a few.
+_MEMO_SIZE = 64
 #: The authors' noise (DESIGN step 2).
 DEFAULT_Q = 100.0 * np.eye(4)
 DEFAULT_R = 0.01 * np.diag([10.0, 10.0, 100.0, 100.0])
@@ -204,6 +206,17 @@ class LineKalmanFilter:
     """Kalman filter of one edge line around filterpy's ``KalmanFilter`` (dim_x 4, dim_z 4, dim_u 6).
 
     ``Q``/``R`` default to the model's when it carries them, else to the authors' values.
+
+    The filter's matrices and state live in the filterpy object; the per-frame step applies
+    filterpy's own predict and update equations to them (the same products in the same order,
+    ``H = I`` being exact) without its per-call bookkeeping (input reshaping and checks, deep
+    copies of ``z``, prior/posterior copies). The covariance and the gain do not depend on
+    the data, only on the previous covariance and on whether the frame had a measurement,
+    and with ``F``, ``Q``, ``R`` fixed for the filter's life the Riccati recursion settles on a
+    few bitwise-repeating covariances within tens of frames; so the covariance step is
+    memoised on the exact bytes of ``P`` (a hit returns what the products would give), and a
+    settled frame costs the two state products only. ``filterpy_step=True`` calls
+    ``KalmanFilter.predict``/``update`` instead: the reference the fast path is tested against.
     """
 
     def __init__(
@@ -214,6 +227,7 @@ class LineKalmanFilter:
         P0: np.ndarray | None = None,
         *,
         max_coast: int = 5,
+        filterpy_step: bool = False,
     ) -> None:
         if max_coast < 0:
             raise ConfigError(f"kalman.max_coast: must be >= 0, got {max_coast}")
@@ -229,6 +243,9 @@ class LineKalmanFilter:
         kf.R = _matrix("R", r, (4, 4), None, diag_ok=True).copy()
         self.P0 = _matrix("P0", DEFAULT_P0 if P0 is None else P0, (4, 4), None, diag_ok=True)
         self._kf = kf
+        self._I = np.eye(4)
+        self.filterpy_step = filterpy_step
+        self._steps: dict[tuple[bytes, bool], tuple[np.ndarray | None, np.ndarray]] = {}
         self._initialised = False
         self._coasted = 0
 
@@ -270,7 +287,7 @@ class LineKalmanFilter:
         """
         if measurement is not None:
             z = measurement.state()
-            if not np.isfinite(z).all():
+            if not math.isfinite(measurement.vx + measurement.vy + measurement.x0 + measurement.y0):
                 measurement = None
         if not self._initialised:
             if measurement is None:
@@ -283,19 +300,44 @@ class LineKalmanFilter:
         u = None
         if nu is not None:
             u = np.asarray(nu, dtype=np.float64).reshape(6, 1)
-            if not np.isfinite(u).all():
+            if not math.isfinite(float(u.sum())):
                 u = None
-        self._kf.predict(u=u)
-        if measurement is None:
-            self._coasted += 1
+        kf = self._kf
+        if self.filterpy_step:
+            kf.predict(u=u)
+            if measurement is not None:
+                kf.update(z.reshape(4, 1))
         else:
-            self._kf.update(z.reshape(4, 1))
-            self._coasted = 0
-        x = self._kf.x[:, 0]
-        if not np.isfinite(x).all():
+            K, kf.P = self._covariance_step(measurement is not None)
+            kf.x = kf.F @ kf.x + kf.B @ u if u is not None else kf.F @ kf.x  # filterpy's predict
+            if K is not None:
+                kf.x = kf.x + K @ (z.reshape(4, 1) - kf.x)  # filterpy's update, H = I
+        self._coasted = self._coasted + 1 if measurement is None else 0
+        vx, vy, x0, y0 = self._kf.x[:, 0].tolist()
+        if not math.isfinite(vx + vy + x0 + y0):
             self.reset()
             return None
-        return Line.from_state(x)
+        return Line.from_state((vx, vy, x0, y0))
+
+    def _covariance_step(self, measured: bool) -> tuple[np.ndarray | None, np.ndarray]:
+        """Gain (None without a measurement) and the new ``P``: filterpy's equations, memoised."""
+        kf = self._kf
+        key = (kf.P.tobytes(), measured)
+        hit = self._steps.get(key)
+        if hit is not None:
+            return hit
+        P = kf.F @ kf.P @ kf.F.T + kf.Q  # predict (fading memory 1)
+        K = None
+        if measured:  # update with H = I: S = P + R, K = P S^-1, Joseph form
+            K = P @ np.linalg.inv(P + kf.R)
+            I_KH = self._I - K
+            P = I_KH @ P @ I_KH.T + K @ kf.R @ K.T
+            K.setflags(write=False)
+        P.setflags(write=False)
+        if len(self._steps) >= _MEMO_SIZE:  # a covariance that never settles: start over
+            self._steps.clear()
+        self._steps[key] = (K, P)
+        return K, P
 
 
 class TwinLineFilter:

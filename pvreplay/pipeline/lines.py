@@ -26,7 +26,7 @@ class Line:
     y0: float
 
     @classmethod
-    def from_state(cls, s: np.ndarray) -> Line:
+    def from_state(cls, s: np.ndarray | tuple[float, float, float, float]) -> Line:
         """Build from a state vector, re-normalising the direction (the filter does not keep it unit)."""
         vx, vy, x0, y0 = (float(v) for v in s)
         norm = math.hypot(vx, vy)
