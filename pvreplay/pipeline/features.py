@@ -29,6 +29,9 @@ from pvreplay.records import CameraIntrinsics
 DepthMode = Literal["measured", "constant"]
 HeightSource = Literal["depth", "odometry"]
 
+Point = np.ndarray | tuple[float, float]
+"""A centred image point ``(ubar, vbar)``."""
+
 #: Feature-point half distance (px) when flying at the desired height (DESIGN step 3).
 P_F_NOMINAL_PX = 100.0
 
@@ -131,7 +134,7 @@ def feature_points(
     return zeta1, zeta2
 
 
-def line_features(zeta1: np.ndarray, zeta2: np.ndarray) -> tuple[float, float]:
+def line_features(zeta1: Point, zeta2: Point) -> tuple[float, float]:
     """``(r, theta)`` of the line through two centred points (DESIGN step 4).
 
     ``theta = atan2(du, dv)`` with ``(du, dv) = zeta2 - zeta1`` and
@@ -172,17 +175,19 @@ def features_from_lines(
             centre.d_l1l2_px, intr.fx, array_width_m=array_width_m, eta_zd=eta_zd, d_desired_px=d_desired_px
         )
     )
-    z1, z2 = feature_points(centre, intr, p_f_override=p_f)
+    # feature_points, line_features and task_error on plain floats (the same operations)
+    uo, vo = centre.u_o - intr.cx, centre.v_o - intr.cy
+    z1 = (uo - p_f * centre.dx, vo - p_f * centre.dy)
+    z2 = (uo + p_f * centre.dx, vo + p_f * centre.dy)
     r, theta = line_features(z1, z2)
-    err = task_error(r, theta, r_max=intr.width / 2.0, r_d=r_d, theta_d=theta_d)
     return LineFeatures(
         centre=centre,
-        zeta1=(float(z1[0]), float(z1[1])),
-        zeta2=(float(z2[0]), float(z2[1])),
+        zeta1=z1,
+        zeta2=z2,
         p_f=float(p_f),
         r=r,
         theta=theta,
-        xi_tilde=(float(err[0]), float(err[1])),
+        xi_tilde=((r_d - r) / (intr.width / 2.0), theta_d - theta),
     )
 
 
@@ -195,32 +200,32 @@ def point_interaction_matrix(ubar: float, vbar: float, z: float, fx: float, fy: 
     fixed feature point, ``zeta_dot = J_f T^-1 nu_b``): the twist is the camera's own velocity
     in C, the scene is still, and ``z`` is the depth along the optical axis.
     """
+    return np.array(_point_rows(ubar, vbar, z, fx, fy))
+
+
+def _point_rows(ubar: float, vbar: float, z: float, fx: float, fy: float) -> list[list[float]]:
     iz = 1.0 / z
-    return np.array(
-        [
-            [-fx * iz, 0.0, ubar * iz, ubar * vbar / fy, -(fx + ubar * ubar / fx), fx * vbar / fy],
-            [0.0, -fy * iz, vbar * iz, fy + vbar * vbar / fy, -ubar * vbar / fx, -fy * ubar / fx],
-        ]
-    )
+    return [
+        [-fx * iz, 0.0, ubar * iz, ubar * vbar / fy, -(fx + ubar * ubar / fx), fx * vbar / fy],
+        [0.0, -fy * iz, vbar * iz, fy + vbar * vbar / fy, -ubar * vbar / fx, -fy * ubar / fx],
+    ]
 
 
 def feature_jacobian(
-    zeta1: np.ndarray, zeta2: np.ndarray, z: float | tuple[float, float], fx: float, fy: float
+    zeta1: Point, zeta2: Point, z: float | tuple[float, float], fx: float, fy: float
 ) -> np.ndarray:
     """``J_f`` (4x6): the two point interaction matrices stacked, rows ``(u1, v1, u2, v2)``.
 
     ``z`` is one depth for both points (the pipeline's median depth) or one per point.
     """
     z1, z2 = (float(z), float(z)) if np.ndim(z) == 0 else (float(z[0]), float(z[1]))  # type: ignore[arg-type,index]
-    return np.vstack(
-        [
-            point_interaction_matrix(float(zeta1[0]), float(zeta1[1]), float(z1), fx, fy),
-            point_interaction_matrix(float(zeta2[0]), float(zeta2[1]), float(z2), fx, fy),
-        ]
+    return np.array(
+        _point_rows(float(zeta1[0]), float(zeta1[1]), z1, fx, fy)
+        + _point_rows(float(zeta2[0]), float(zeta2[1]), z2, fx, fy)
     )
 
 
-def line_jacobian(zeta1: np.ndarray, zeta2: np.ndarray) -> np.ndarray:
+def line_jacobian(zeta1: Point, zeta2: Point) -> np.ndarray:
     """``J_l`` (2x4): exact derivative of ``(r, theta)`` (pixels, radians) w.r.t. ``(u1, v1, u2, v2)``.
 
     ``d theta = (dv d(du) - du d(dv)) / rho^2`` and ``d r = d ubar1 cos - d vbar1 sin
@@ -231,18 +236,21 @@ def line_jacobian(zeta1: np.ndarray, zeta2: np.ndarray) -> np.ndarray:
     rho2 = du * du + dv * dv
     theta = math.atan2(du, dv)
     c, s = math.cos(theta), math.sin(theta)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        g = np.array([-dv, du, dv, -du]) / np.float64(rho2)  # d theta / d(u1, v1, u2, v2)
     k = -(u1 * s + v1 * c)  # d r / d theta at fixed (u1, v1)
-    dr = k * g
-    dr[0] += c
-    dr[1] -= s
-    return np.vstack([dr, g])
+    if rho2 == 0.0 or not math.isfinite(rho2):  # numpy gives the inf / NaN entries
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.array([-dv, du, dv, -du]) / np.float64(rho2)  # d theta / d(u1, v1, u2, v2)
+        dr = k * g
+        dr[0] += c
+        dr[1] -= s
+        return np.vstack([dr, g])
+    g0, g1, g2, g3 = -dv / rho2, du / rho2, dv / rho2, -du / rho2
+    return np.array([[k * g0 + c, k * g1 - s, k * g2, k * g3], [g0, g1, g2, g3]])
 
 
 def task_jacobian(
-    zeta1: np.ndarray,
-    zeta2: np.ndarray,
+    zeta1: Point,
+    zeta2: Point,
     z: float | tuple[float, float],
     intr: CameraIntrinsics,
     ext: Extrinsics = DEFAULT_EXTRINSICS,
@@ -271,19 +279,44 @@ def depth_along_centre_line(
     Zeros (no measurement) are ignored; with ``panel_mask`` only its non-zero pixels count,
     so ground seen between or beside the panels does not bias the depth. ``None`` when no
     pixel qualifies (the caller falls back to the last value).
+
+    Per frame this is a handful of numpy calls on one value per row: the line's columns
+    (rounded half to even, like ``np.rint``), one flat gather each from the depth and the
+    mask, and the median of the kept values by a sort (the mean of the two middle values for
+    an even count, as ``np.median`` gives).
     """
     h, w = depth_mm.shape[:2]
-    v = np.arange(h)
-    u = np.rint(centre.u_at(v.astype(np.float64))).astype(np.intp)
-    inside = (u >= 0) & (u < w)
-    v, u = v[inside], u[inside]
-    d = depth_mm[v, u].astype(np.float64)
-    keep = np.isfinite(d) & (d > 0.0)
+    rows = _rows(h)
+    u = np.rint(centre.u_at(rows))
+    inside = (u >= 0.0) & (u < w)
+    flat = rows[inside] * w + u[inside]
+    index = flat.astype(np.intp)
+    d = np.take(depth_mm.ravel(), index)  # a view for the usual contiguous image
+    keep = d > 0
+    if d.dtype.kind == "f":
+        keep &= np.isfinite(d)
     if panel_mask is not None:
-        keep &= panel_mask[v, u] != 0
-    if not keep.any():
+        keep &= np.take(panel_mask.ravel(), index) != 0
+    kept = np.sort(d[keep])
+    n = kept.shape[0]
+    if n == 0:
         return None
-    return float(np.median(d[keep])) / 1000.0
+    mid = n // 2
+    median = float(kept[mid]) if n % 2 else (float(kept[mid - 1]) + float(kept[mid])) / 2.0
+    return median / 1000.0
+
+
+_ROWS: dict[int, np.ndarray] = {}
+
+
+def _rows(height: int) -> np.ndarray:
+    """``0 .. height-1`` as float64, built once per image height (read-only)."""
+    rows = _ROWS.get(height)
+    if rows is None:
+        rows = np.arange(height, dtype=np.float64)
+        rows.setflags(write=False)
+        _ROWS[height] = rows
+    return rows
 
 
 def jacobian_depth(

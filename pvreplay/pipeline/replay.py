@@ -344,8 +344,8 @@ class ReplayPipeline:
         controls = odom_ok and decoded
         if controls:
             if feats is not None:
-                J = task_jacobian(np.array(feats.zeta1), np.array(feats.zeta2), depth_m, intr, self.ext)
-                so = servo_law(J, np.array(feats.xi_tilde), eta_z, self.servo, self.xi_d_dot)
+                J = task_jacobian(feats.zeta1, feats.zeta2, depth_m, intr, self.ext)
+                so = servo_law(J, feats.xi_tilde, eta_z, self.servo, self.xi_d_dot)
                 if so.singular:
                     flags.append("singular")
                 nu_c = so.nu_c

@@ -3,7 +3,8 @@
 ``nu_c = J_dag (xi_d_dot + K xi_tilde) + (I - J_dag J) nu_d`` with the W-weighted
 pseudo-inverse ``J_dag = W^-1 J^T (J W^-1 J^T)^-1``. ``J`` is 2x6, so the only inverse is
 of a 2x2 matrix; it is written out by hand (and ``W^-1`` is a vector when ``W`` is
-diagonal, as in Table 2) so that a call stays in the tens of microseconds.
+diagonal, as in Table 2), and the scalar parts (``nu_d``, the 2x2) stay plain floats, so a
+call is a few small numpy products.
 """
 
 from __future__ import annotations
@@ -97,30 +98,35 @@ class ServoOutput:
     singular: bool = False
 
 
-def desired_twist(xi_tilde: np.ndarray, eta_z: float, params: ServoParams) -> np.ndarray:
+def desired_twist(xi_tilde: np.ndarray | tuple[float, float], eta_z: float, params: ServoParams) -> np.ndarray:
     """Eq. 7: ``nu_d = [vx_max / (1 + k1 |xi_tilde|), 0, eta_zd_dot + k2 tanh(eta_zd - eta_z), 0, 0, 0]``."""
-    e0, e1 = float(xi_tilde[0]), float(xi_tilde[1])
+    return np.array(_desired(float(xi_tilde[0]), float(xi_tilde[1]), eta_z, params))
+
+
+def _desired(e0: float, e1: float, eta_z: float, params: ServoParams) -> list[float]:
     vxd = params.vx_max / (1.0 + params.k1 * math.sqrt(e0 * e0 + e1 * e1))
     vzd = params.eta_zd_dot + params.k2 * math.tanh(params.eta_zd - eta_z)
-    return np.array([vxd, 0.0, vzd, 0.0, 0.0, 0.0])
+    return [vxd, 0.0, vzd, 0.0, 0.0, 0.0]
 
 
 def weighted_pseudoinverse(J: np.ndarray, params: ServoParams) -> np.ndarray | None:
-    """``W^-1 J^T (J W^-1 J^T)^-1`` (6x2), or None when ``J W^-1 J^T`` is singular."""
+    """``W^-1 J^T (J W^-1 J^T)^-1`` (6x2), or None when ``J W^-1 J^T`` is singular.
+
+    The 2x2 ``J W^-1 J^T`` is one product and its inverse is written out, so the call is a
+    few numpy operations on 2x6 arrays.
+    """
     JWi = J * params.w_inv if params.w_inv is not None else J @ params.W_inv
-    a, b = JWi[0] @ J[0], JWi[0] @ J[1]
-    c, d = JWi[1] @ J[0], JWi[1] @ J[1]
+    (a, b), (c, d) = (JWi @ J.T).tolist()
     det = a * d - b * c
     scale = abs(a * d) + abs(b * c)
     if not (math.isfinite(det) and scale > 0.0 and abs(det) > SINGULAR_RCOND * scale):
         return None
-    inv = np.array([[d, -b], [-c, a]]) / det
-    return JWi.T @ inv
+    return JWi.T @ np.array([[d / det, -b / det], [-c / det, a / det]])
 
 
 def servo_law(
     J: np.ndarray,
-    xi_tilde: np.ndarray,
+    xi_tilde: np.ndarray | tuple[float, float],
     eta_z: float,
     params: ServoParams,
     xi_d_dot: np.ndarray = _ZERO2,
@@ -132,13 +138,14 @@ def servo_law(
     null-space term realises ``nu_d`` (forward speed, height) as far as it does not disturb
     the task. Never raises on singular input: see :class:`ServoOutput`.
     """
-    xi = np.asarray(xi_tilde, dtype=np.float64)
-    nu_d = desired_twist(xi, eta_z, params)
-    if not math.isfinite(nu_d[0] + nu_d[2]):
+    e0, e1 = float(xi_tilde[0]), float(xi_tilde[1])
+    desired = _desired(e0, e1, eta_z, params)
+    nu_d = np.array(desired)
+    if not math.isfinite(desired[0] + desired[2]):
         return ServoOutput(np.zeros(6), nu_d, np.zeros((6, 2)), singular=True)
     J_dag = weighted_pseudoinverse(J, params)
     if J_dag is None:
         return ServoOutput(np.zeros(6), nu_d, np.zeros((6, 2)), singular=True)
-    task = xi_d_dot + params.K @ xi
+    task = xi_d_dot + params.K @ np.array([e0, e1])
     nu_c = J_dag @ (task - J @ nu_d) + nu_d
     return ServoOutput(nu_c, nu_d, J_dag)
