@@ -4,12 +4,15 @@ Frames come from the bundled inspection sample (``data/samples/inspection.mcap``
 is absent, from a short flight simulated with ``pvreplay.sim`` into a temporary folder. They
 are decoded once and held in memory, so no stage is timed with decoding in it:
 
-* ``extract_ms``: the ``fast`` and the ``reference`` extractor on the same frames, alternately;
+* ``extract_ms``: the ``fast`` and the ``reference`` extractor on the same frames, alternately,
+  and ``fit_ms``: each ``extract.line_fit`` option (both edges) on the fast extractor's points;
 * ``kalman_ms``, ``servo_ms``, ``total_ms``: the stage columns of ``ReplayPipeline`` (fast + RTI)
   over the frames with lines (``servo`` = features, depth along the centre line, ``J`` and the
   law; ``servo_law_ms`` is the law alone on the same inputs);
 * ``nmpc_ms``: the RTI and the IPOPT solver fed the same sequence of (x0, nu_c) the pipeline
-  produced, each with its own warm start.
+  produced, each with its own warm start;
+* ``baseline_total_ms``: the whole pipeline again with the ``reference`` extractor and IPOPT
+  (the paper's path), and ``total_ratio`` = baseline / ``total_ms``.
 
 All numbers are medians in milliseconds after ``--warmup`` frames; ``ratio`` is baseline / new.
 
@@ -61,22 +64,39 @@ def _median(values: list[float]) -> float:
     return float(statistics.median(values)) if values else float("nan")
 
 
-def bench_extract(frames: list[Any], cfg: Any, warmup: int) -> dict[str, float]:
+def bench_extract(frames: list[Any], cfg: Any, warmup: int) -> dict[str, Any]:
     from pvreplay.pipeline.extract import make_extractor
+    from pvreplay.pipeline.extract_fit import FITS, fit_huber_pair
 
     params = cfg.extract.params()
     impls = {name: make_extractor(name, params) for name in ("fast", "reference")}
     times: dict[str, list[float]] = {name: [] for name in impls}
+    fits: dict[str, list[float]] = {name: [] for name in FITS}
+    pair = {name: (lambda a, b, f=fit: (f(a, 0.01, 0.01), f(b, 0.01, 0.01))) for name, fit in FITS.items()}
+    pair["huber"] = fit_huber_pair  # as the fast extractor calls it
     for k, f in enumerate(frames):
         depth = f.depth.depth_mm if f.depth is not None else None
         for name, ex in impls.items():
             t0 = time.perf_counter_ns()
-            ex(f.color.image, depth)
+            got = ex(f.color.image, depth)
             dt = (time.perf_counter_ns() - t0) / 1e6
             if k >= warmup:
                 times[name].append(dt)
+            if name == "fast":
+                left, right = got.left_points, got.right_points
+        for name, fit_pair in pair.items():
+            t0 = time.perf_counter_ns()
+            fit_pair(left, right)
+            if k >= warmup:
+                fits[name].append((time.perf_counter_ns() - t0) / 1e6)
     fast, ref = _median(times["fast"]), _median(times["reference"])
-    return {"fast": fast, "reference": ref, "ratio": ref / fast}
+    return {
+        "fast": fast,
+        "reference": ref,
+        "ratio": ref / fast,
+        "line_fit": params.line_fit,
+        "fit_ms": {name: _median(v) for name, v in fits.items()},
+    }
 
 
 def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, float], list[Any]]:
@@ -122,6 +142,21 @@ def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, 
     out = {name: _median(v) for name, v in cols.items()}
     out["frames_with_lines"] = float(len(cols["total"]))
     return out | {"statuses": statuses}, rec.calls  # type: ignore[return-value]
+
+
+def bench_baseline(frames: list[Any], warmup: int) -> float:
+    """Median whole-step time of the paper's path: the ``reference`` extractor and IPOPT."""
+    from pvreplay.config import load_config
+    from pvreplay.pipeline.replay import ReplayPipeline
+
+    cfg = load_config(overrides={"extract.impl": "reference", "nmpc.solver": "ipopt"})
+    pipe = ReplayPipeline(cfg, cfg.camera.intrinsics())
+    totals = []
+    for k, f in enumerate(frames):
+        row, detail = pipe.step_detailed(f)
+        if k >= warmup and detail.features is not None:
+            totals.append(row.t_total_ms)
+    return _median(totals)
 
 
 def bench_nmpc(calls: list[Any], cfg: Any, warmup: int) -> dict[str, float]:
@@ -171,6 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     extract = bench_extract(frames, cfg, args.warmup)
     pipe, calls = bench_pipeline(frames, cfg, args.warmup)
     nmpc = bench_nmpc(calls, cfg, args.warmup)
+    baseline = bench_baseline(frames, args.warmup)
     result = {
         "extract_ms": extract,
         "kalman_ms": pipe["kalman"],
@@ -178,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
         "servo_law_ms": pipe["servo_law"],
         "nmpc_ms": {"rti": nmpc["rti"], "ipopt": nmpc["ipopt"], "ratio": nmpc["ratio"]},
         "total_ms": pipe["total"],
+        "baseline_total_ms": baseline,
+        "total_ratio": baseline / pipe["total"],
         "frames": len(frames),
         "frames_with_lines": int(pipe["frames_with_lines"]),
         "statuses": pipe["statuses"],
@@ -191,11 +229,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"frames: {len(frames)} from {source}")
         e = result["extract_ms"]
         print(f"extract  fast {e['fast']:.3f} ms  reference {e['reference']:.3f} ms  ratio {e['ratio']:.1f}x")
+        fit = "  ".join(f"{k} {v:.3f} ms" for k, v in e["fit_ms"].items())
+        print(f"  fits (both edges, fast uses {e['line_fit']}): {fit}")
         print(f"kalman   {result['kalman_ms']:.3f} ms")
         print(f"servo    {result['servo_ms']:.3f} ms  (law alone {result['servo_law_ms']:.4f} ms)")
         n = result["nmpc_ms"]
         print(f"nmpc     rti {n['rti']:.3f} ms  ipopt {n['ipopt']:.3f} ms  ratio {n['ratio']:.1f}x")
         print(f"total    {result['total_ms']:.3f} ms (without decoding)")
+        base, ratio = result["baseline_total_ms"], result["total_ratio"]
+        print(f"baseline {base:.3f} ms (reference + IPOPT)  ratio {ratio:.1f}x")
     return 0
 
 

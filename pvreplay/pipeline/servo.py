@@ -98,7 +98,9 @@ class ServoOutput:
     singular: bool = False
 
 
-def desired_twist(xi_tilde: np.ndarray | tuple[float, float], eta_z: float, params: ServoParams) -> np.ndarray:
+def desired_twist(
+    xi_tilde: np.ndarray | tuple[float, float], eta_z: float, params: ServoParams
+) -> np.ndarray:
     """Eq. 7: ``nu_d = [vx_max / (1 + k1 |xi_tilde|), 0, eta_zd_dot + k2 tanh(eta_zd - eta_z), 0, 0, 0]``."""
     return np.array(_desired(float(xi_tilde[0]), float(xi_tilde[1]), eta_z, params))
 

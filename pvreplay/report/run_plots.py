@@ -4,6 +4,11 @@ Matplotlib's object API on the Agg canvas only: no ``pyplot``, no global state, 
 switch at import, so plotting works headless and in worker processes. Every function takes
 the ``frames.csv`` table (a pandas DataFrame) and writes one PNG; time is in seconds from
 the first frame, the only place seconds appear.
+
+Kept cheap (the four figures were 3 s of a 5 s ``pvreplay run``): fixed margins instead of
+the constrained layout (which draws each figure several times to measure it), plain-text
+labels instead of mathtext, and one figure object cleared and reused for all four
+(``write_run_plots``), PNGs written with light zlib compression.
 """
 
 from __future__ import annotations
@@ -17,14 +22,39 @@ import numpy as np
 _LOST = ("no_lines", "decode_error", "no_odom", "nan_odom", "time_backwards", "error")
 
 
-def _figure(rows: int, height: float = 2.2) -> tuple[Any, Any]:
+def _new_figure() -> Any:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(9.0, 0.6 + height * rows), layout="constrained")
+    fig = Figure()
     FigureCanvasAgg(fig)
+    return fig
+
+
+def _reset(fig: Any | None, width: float, height: float, **margins: float) -> Any:
+    """``fig`` cleared (or a new one) at ``width x height`` inches with fixed margins."""
+    fig = _new_figure() if fig is None else fig
+    fig.clear()
+    fig.set_size_inches(width, height)
+    fig.subplots_adjust(**{"left": 0.09, "right": 0.98, "top": 0.94, "bottom": 0.1, **margins})
+    return fig
+
+
+def _figure(rows: int, height: float = 2.2, fig: Any | None = None) -> tuple[Any, Any]:
+    total = 0.6 + height * rows
+    fig = _reset(fig, 9.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    for ax in axes:
+        _few_ticks(ax)
     return fig, axes
+
+
+def _few_ticks(ax: Any, x: int = 8, y: int = 4) -> None:
+    """At most ``x`` / ``y`` major ticks: every tick is four artists (marks and labels) to draw."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(x))
+    ax.yaxis.set_major_locator(MaxNLocator(y))
 
 
 def _time_s(df: Any) -> np.ndarray:
@@ -53,18 +83,18 @@ def _title(prefix: str, what: str) -> str:
 
 def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})
     return path
 
 
-def plot_errors(df: Any, path: Path, title: str = "") -> Path:
+def plot_errors(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
     """The paper's error figure: ``r~`` (r / r_max units), ``theta~`` (rad), ``vx~ = nu_c_vx - u`` (m/s)."""
-    fig, axes = _figure(3)
+    fig, axes = _figure(3, fig=fig)
     t, status = _time_s(df), df["status"].to_numpy(dtype=str)
     for ax, col, label in zip(
         axes,
         ("err_r", "err_theta", "err_vx"),
-        (r"$\tilde r$ [-]", r"$\tilde\theta$ [rad]", r"$\tilde v_x$ [m/s]"),
+        ("r~ [-]", "theta~ [rad]", "vx~ [m/s]"),
         strict=True,
     ):
         _shade_lost(ax, t, status)
@@ -77,9 +107,9 @@ def plot_errors(df: Any, path: Path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def plot_commands(df: Any, path: Path, title: str = "") -> Path:
+def plot_commands(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
     """Computed commands (servo ``nu_c``, NMPC ``nu_ref``) beside the logged ones where the log has them."""
-    fig, axes = _figure(4)
+    fig, axes = _figure(4, fig=fig)
     t, status = _time_s(df), df["status"].to_numpy(dtype=str)
     series = (
         ("vx [m/s]", "nu_c_vx", "nu_ref_u", "cmd_vx"),
@@ -101,14 +131,12 @@ def plot_commands(df: Any, path: Path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def plot_trajectory(df: Any, path: Path, title: str = "") -> Path:
+def plot_trajectory(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
     """Odometry track in the world x-y plane, coloured by time, and the height over the array."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10.0, 4.5), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = _reset(fig, 10.0, 4.5, left=0.07, bottom=0.12, top=0.92, wspace=0.3)
     ax_xy, ax_z = fig.subplots(1, 2, width_ratios=(1.2, 1.0))
+    _few_ticks(ax_xy, 6, 5)
+    _few_ticks(ax_z, 6, 5)
     t = _time_s(df)
     x, y = _col(df, "x"), _col(df, "y")
     ok = np.isfinite(x) & np.isfinite(y)
@@ -132,13 +160,9 @@ def plot_trajectory(df: Any, path: Path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def plot_runtime(df: Any, path: Path, title: str = "") -> Path:
+def plot_runtime(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
     """Per-stage run time per frame: median (bar), mean (dot) and 95th percentile (tick)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8.0, 4.0), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = _reset(fig, 8.0, 4.0, left=0.11, bottom=0.24, top=0.92)
     ax = fig.subplots()
     stages = ("decode", "extract", "kalman", "servo", "nmpc", "total")
     rows = []
@@ -169,11 +193,12 @@ def plot_runtime(df: Any, path: Path, title: str = "") -> Path:
 
 
 def write_run_plots(df: Any, plots_dir: Path, title: str = "") -> list[Path]:
-    """All four figures of one run into ``plots_dir``; returns their paths."""
+    """All four figures of one run into ``plots_dir``, on one reused figure; returns their paths."""
     plots_dir = Path(plots_dir)
+    fig = _new_figure()
     return [
-        plot_errors(df, plots_dir / "errors.png", title),
-        plot_commands(df, plots_dir / "commands.png", title),
-        plot_trajectory(df, plots_dir / "trajectory.png", title),
-        plot_runtime(df, plots_dir / "runtime.png", title),
+        plot_errors(df, plots_dir / "errors.png", title, fig),
+        plot_commands(df, plots_dir / "commands.png", title, fig),
+        plot_trajectory(df, plots_dir / "trajectory.png", title, fig),
+        plot_runtime(df, plots_dir / "runtime.png", title, fig),
     ]
