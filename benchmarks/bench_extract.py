@@ -3,11 +3,12 @@
 Frames are rendered by the simulator (``pvreplay.sim``, with sensor noise) along a short
 pass over the array with lateral and yaw excursions, or drawn with cv2 when the simulator
 is not importable. Every repeat times, frame by frame and in turn, ``reference``, ``fast``
-(its default: fits in parallel when cv2 uses more than one thread), ``fast`` with
-``parallel_fit=False`` and the two bare ``cv2.fitLine`` calls on that frame's points,
-so all of them see the same machine state. Medians of per-frame times, in ms; ``ratio`` is
-``reference_ms / fast_ms``. ``fast_without_fit_ms`` is the median of (sequential fast - fit):
-the part the two implementations differ in. The whole set is run with cv2's default
+(its defaults: the ``huber`` line fit), ``fast`` with ``line_fit = l1`` (``fast_l1``: fits in
+parallel when cv2 uses more than one thread) and with ``parallel_fit=False`` as well, and
+each line fit of ``extract.line_fit`` on that frame's two point sets (``fit_ms``), so all of
+them see the same machine state. Medians of per-frame times, in ms; ``ratio`` is
+``reference_ms / fast_ms``. ``fast_without_fit_ms`` is the median of (sequential ``l1`` fast -
+``l1`` fit): the part the two implementations differ in. The whole set is run with cv2's default
 thread count and again with ``cv2.setNumThreads(1)`` (``threads_1``).
 
     python benchmarks/bench_extract.py --json
@@ -16,6 +17,7 @@ thread count and again with ``cv2.setNumThreads(1)`` (``threads_1``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import statistics
@@ -26,6 +28,7 @@ import cv2
 import numpy as np
 
 from pvreplay.pipeline.extract import ExtractParams, FastExtractor, ReferenceExtractor
+from pvreplay.pipeline.extract_fit import FITS, fit_huber_pair
 
 Frames = list[tuple[np.ndarray, np.ndarray]]
 
@@ -86,33 +89,40 @@ def _timed(fn: Callable[[], object]) -> float:
 
 def measure(frames: Frames, params: ExtractParams, repeats: int) -> dict[str, float]:
     """Medians (ms) of interleaved per-frame timings of every variant."""
-    ref, fast = ReferenceExtractor(params), FastExtractor(params)
-    seq = FastExtractor(params, parallel_fit=False)
+    l1 = dataclasses.replace(params, line_fit="l1")
+    ref, fast, fast_l1 = ReferenceExtractor(params), FastExtractor(params), FastExtractor(l1)
+    seq = FastExtractor(l1, parallel_fit=False)
     for color, depth in frames[:2]:  # warm-up: buffers, thread, cv2 caches
         fast(color, depth)
+        fast_l1(color, depth)
         seq(color, depth)
     points = []
     for color, depth in frames:
         e = fast(color, depth)
-        points.append([np.asarray(p, np.float32).reshape(-1, 1, 2) for p in (e.left_points, e.right_points)])
-    t: dict[str, list[float]] = {"reference": [], "fast": [], "sequential": [], "fit": [], "no_fit": []}
+        points.append((e.left_points, e.right_points))
+    pairs = {name: (lambda a, b, f=fit: (f(a, 0.01, 0.01), f(b, 0.01, 0.01))) for name, fit in FITS.items()}
+    pairs["huber"] = fit_huber_pair  # as the fast extractor calls it
+    t: dict[str, list[float]] = {"reference": [], "fast": [], "fast_l1": [], "sequential": [], "no_fit": []}
+    fit_t: dict[str, list[float]] = {name: [] for name in pairs}
     for _ in range(repeats):
-        for (color, depth), pts in zip(frames, points, strict=True):
+        for (color, depth), (left, right) in zip(frames, points, strict=True):
             t["reference"].append(_timed(lambda c=color, d=depth: ref(c, d)))
             t["fast"].append(_timed(lambda c=color, d=depth: fast(c, d)))
+            t["fast_l1"].append(_timed(lambda c=color, d=depth: fast_l1(c, d)))
             t["sequential"].append(_timed(lambda c=color, d=depth: seq(c, d)))
-            fit = _timed(lambda p=pts: [cv2.fitLine(q, cv2.DIST_L1, 0, 0.01, 0.01) for q in p if len(q) >= 2])
-            t["fit"].append(fit)
-            t["no_fit"].append(t["sequential"][-1] - fit)
-    fast.close()
+            for name, pair in pairs.items():
+                fit_t[name].append(_timed(lambda a=left, b=right, f=pair: f(a, b)))
+            t["no_fit"].append(t["sequential"][-1] - fit_t["l1"][-1])
+    fast_l1.close()
     med = {k: statistics.median(v) for k, v in t.items()}
     return {
         "fast_ms": round(med["fast"], 4),
         "reference_ms": round(med["reference"], 4),
         "ratio": round(med["reference"] / med["fast"], 2),
-        "fast_sequential_fit_ms": round(med["sequential"], 4),
-        "ratio_sequential_fit": round(med["reference"] / med["sequential"], 2),
-        "fit_ms": round(med["fit"], 4),
+        "fast_l1_ms": round(med["fast_l1"], 4),
+        "fast_l1_sequential_fit_ms": round(med["sequential"], 4),
+        "ratio_l1_sequential_fit": round(med["reference"] / med["sequential"], 2),
+        "fit_ms": {name: round(statistics.median(v), 4) for name, v in fit_t.items()},
         "fast_without_fit_ms": round(med["no_fit"], 4),
         "points_per_side": statistics.median(len(p) for pair in points for p in pair),
     }
