@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from pvreplay.errors import ConfigError
 from pvreplay.pipeline.camera import DEFAULT_EXTRINSICS, Extrinsics, body_twist_to_camera
@@ -229,6 +228,10 @@ class LineKalmanFilter:
         max_coast: int = 5,
         filterpy_step: bool = False,
     ) -> None:
+        # imported here: filterpy's package imports all of it, scipy.stats included (~1 s), which
+        # model loading and ``pvreplay identify`` do not need
+        from filterpy.kalman import KalmanFilter
+
         if max_coast < 0:
             raise ConfigError(f"kalman.max_coast: must be >= 0, got {max_coast}")
         self.model = model
