@@ -72,6 +72,7 @@ class ExtractConfig:
     angle_max_deg: float = field(default=135.0, metadata=num(90, 180))
     fit_reps: float = field(default=0.01, metadata=num(0, 10, lo_open=True))
     fit_aeps: float = field(default=0.01, metadata=num(0, 1, lo_open=True))
+    line_fit: str = field(default="huber", metadata=choice("huber", "l1", "l2"))
 
     def params(self) -> Any:
         """The pipeline's ``ExtractParams`` (imported here: it pulls in OpenCV)."""
