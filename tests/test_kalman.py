@@ -215,3 +215,23 @@ def test_model_json_missing_key_and_broken_files(tmp_path: Path) -> None:
         load_model(path)
     with pytest.raises(ConfigError, match="cannot read"):
         load_model(tmp_path / "absent.json")
+
+
+def test_fast_filter_does_not_import_filterpy() -> None:
+    """The run path's filters step without filterpy (its package import costs ~1 s, scipy.stats)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from pvreplay.pipeline.kalman import AUTHORS_MODEL, TwinLineFilter\n"
+        "from pvreplay.pipeline.lines import Line\n"
+        "f = TwinLineFilter(AUTHORS_MODEL)\n"
+        "line = Line(0.1, 1.0, 300.0, 240.0)\n"
+        "for _ in range(3):\n"
+        "    f.step(line, line, [0.5, 0, 0, 0, 0, 0])\n"
+        "assert f.left.state is not None\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('filterpy', 'scipy.stats'))))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -201,13 +201,37 @@ def twist_in_model_frame(
     return body_twist_to_camera(nu, ext) if model.input_frame == "camera" else nu
 
 
+class _Matrices:
+    """The attributes of filterpy's ``KalmanFilter`` the fast step uses, without importing filterpy.
+
+    ``filterpy.kalman.kalman_filter`` imports ``filterpy.stats`` and the package imports all
+    of filterpy, scipy.stats included (~1 s of every ``pvreplay run``), for a path that only
+    reads and writes these seven arrays.
+    """
+
+    __slots__ = ("B", "F", "H", "P", "Q", "R", "x")
+
+    def __init__(self) -> None:
+        self.F = self.Q = self.R = self.P = self.H = np.eye(4)
+        self.B = np.zeros((4, 6))
+        self.x = np.zeros((4, 1))
+
+
+def _filterpy_filter() -> Any:
+    """filterpy's filter (the reference path ``filterpy_step=True``), imported only then."""
+    from filterpy.kalman import KalmanFilter
+
+    return KalmanFilter(dim_x=4, dim_z=4, dim_u=6)
+
+
 class LineKalmanFilter:
     """Kalman filter of one edge line around filterpy's ``KalmanFilter`` (dim_x 4, dim_z 4, dim_u 6).
 
     ``Q``/``R`` default to the model's when it carries them, else to the authors' values.
 
-    The filter's matrices and state live in the filterpy object; the per-frame step applies
-    filterpy's own predict and update equations to them (the same products in the same order,
+    The filter's matrices and state live in a ``_Matrices`` holder (filterpy's object only
+    with ``filterpy_step=True``); the per-frame step applies filterpy's own predict and
+    update equations to them (the same products in the same order,
     ``H = I`` being exact) without its per-call bookkeeping (input reshaping and checks, deep
     copies of ``z``, prior/posterior copies). The covariance and the gain do not depend on
     the data, only on the previous covariance and on whether the frame had a measurement,
@@ -228,15 +252,11 @@ class LineKalmanFilter:
         max_coast: int = 5,
         filterpy_step: bool = False,
     ) -> None:
-        # imported here: filterpy's package imports all of it, scipy.stats included (~1 s), which
-        # model loading and ``pvreplay identify`` do not need
-        from filterpy.kalman import KalmanFilter
-
         if max_coast < 0:
             raise ConfigError(f"kalman.max_coast: must be >= 0, got {max_coast}")
         self.model = model
         self.max_coast = int(max_coast)
-        kf = KalmanFilter(dim_x=4, dim_z=4, dim_u=6)
+        kf = _filterpy_filter() if filterpy_step else _Matrices()
         kf.F = np.array(model.A)
         kf.B = np.array(model.B)
         kf.H = np.eye(4)
