@@ -222,6 +222,9 @@ def _replay(
     n = 0
     camera_used = None
     annot_failed = False
+    from pvreplay.report.plot_worker import PlotWorkers
+
+    plotter = PlotWorkers()  # matplotlib is imported in helper processes while the frames replay
     t_loop = time.perf_counter()
     try:
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
@@ -246,6 +249,7 @@ def _replay(
         if annot is not None:
             annot.close()
     except BaseException:
+        plotter.close()
         if annot is not None:
             annot.abort()
         raise
@@ -253,17 +257,16 @@ def _replay(
         bar.stop()
     replay_s = time.perf_counter() - t_loop
 
-    import pandas as pd
-
-    from pvreplay.report.run_plots import write_run_plots
+    from pvreplay.report.run_plots import read_frames_csv
     from pvreplay.report.stats import error_statistics, runtime_table, status_counts
 
-    df = pd.read_csv(tmp / "frames.csv", keep_default_na=False, na_values=[""])
+    plotter.submit(tmp / "frames.csv", tmp / "plots", log_path.name)  # drawn while the summary is built
+    df = read_frames_csv(tmp / "frames.csv")
     counts = status_counts(df["status"].astype(str), STATUSES[:-1])
     stats = error_statistics({s: df[s].to_numpy(dtype=float) for s in ERROR_SIGNALS})
     timing = runtime_table({s: df[f"t_{s}_ms"].to_numpy(dtype=float) for s in STAGES})
-    plots = write_run_plots(df, tmp / "plots", log_path.name)
     size, sha = input_digest(log_path)
+    plots = plotter.result()
     reader = source.reader
     sync_stats = source.stats
     if sync_stats is not None:

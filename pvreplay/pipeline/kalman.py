@@ -256,7 +256,7 @@ class LineKalmanFilter:
             raise ConfigError(f"kalman.max_coast: must be >= 0, got {max_coast}")
         self.model = model
         self.max_coast = int(max_coast)
-        kf = _filterpy_filter() if filterpy_step else _Matrices()
+        kf: Any = _filterpy_filter() if filterpy_step else _Matrices()
         kf.F = np.array(model.A)
         kf.B = np.array(model.B)
         kf.H = np.eye(4)

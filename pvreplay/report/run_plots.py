@@ -192,13 +192,25 @@ def plot_runtime(df: Any, path: Path, title: str = "", fig: Any | None = None) -
     return _save(fig, path)
 
 
-def write_run_plots(df: Any, plots_dir: Path, title: str = "") -> list[Path]:
-    """All four figures of one run into ``plots_dir``, on one reused figure; returns their paths."""
+#: The figures of ``plots/``, in the order ``write_run_plots`` returns them.
+PLOTS: tuple[str, ...] = ("errors", "commands", "trajectory", "runtime")
+_PLOTTERS = {
+    "errors": plot_errors,
+    "commands": plot_commands,
+    "trajectory": plot_trajectory,
+    "runtime": plot_runtime,
+}
+
+
+def read_frames_csv(path: Path) -> Any:
+    """``frames.csv`` as the DataFrame the plots take (empty cells are NaN, ``status`` stays text)."""
+    import pandas as pd
+
+    return pd.read_csv(path, keep_default_na=False, na_values=[""])
+
+
+def write_run_plots(df: Any, plots_dir: Path, title: str = "", names: tuple[str, ...] = PLOTS) -> list[Path]:
+    """The figures ``names`` (default all four) of one run into ``plots_dir``, on one reused figure."""
     plots_dir = Path(plots_dir)
     fig = _new_figure()
-    return [
-        plot_errors(df, plots_dir / "errors.png", title, fig),
-        plot_commands(df, plots_dir / "commands.png", title, fig),
-        plot_trajectory(df, plots_dir / "trajectory.png", title, fig),
-        plot_runtime(df, plots_dir / "runtime.png", title, fig),
-    ]
+    return [_PLOTTERS[name](df, plots_dir / f"{name}.png", title, fig) for name in names]
