@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
 from pvreplay.errors import LogFormatError, PvreplayError
@@ -253,36 +256,79 @@ def test_truncated_file_reads_up_to_the_damage(tmp_path: Path) -> None:
     assert sum(t.count for t in topics) == len(got)
 
 
-def test_corrupt_chunk_stops_the_stream(tmp_path: Path) -> None:
-    written = _write(tmp_path / "g.mcap", _random_messages(np.random.default_rng(9), 200), chunk_size=2048)
+def _chunk_sequences(path: Path) -> list[set[int]]:
+    """Sequence numbers of the messages of each chunk, in file order, by the ``mcap`` library."""
+    out = []
+    with path.open("rb") as f:
+        for record in StreamReader(f, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                out.append({r.sequence for r in breakup_chunk(record) if isinstance(r, Message)})
+    return out
+
+
+@pytest.mark.parametrize("indexed", [True, False])
+def test_corrupt_chunk_costs_only_that_chunk(tmp_path: Path, indexed: bool) -> None:
+    written = _write(
+        tmp_path / "g.mcap", _random_messages(np.random.default_rng(9), 200), chunk_size=2048, indexed=indexed
+    )
+    victim = _chunk_sequences(tmp_path / "g.mcap")[1]
     data = bytearray((tmp_path / "g.mcap").read_bytes())
     with (tmp_path / "g.mcap").open("rb") as f:
-        summary = make_reader(f).get_summary()
-    assert summary is not None
-    second = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)[1]
-    data[second.chunk_start_offset + 80] ^= 0xFF  # inside the compressed records
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    second = data.index(chunks[1].data)
+    data[second + 80] ^= 0xFF  # inside the compressed records: only the CRC can tell
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    reader = McapFileReader(bad, validate_crcs=True)
+    reader = McapFileReader(bad)  # CRCs are checked by default
     got = [(m.topic, m.log_time_ns, bytes(m.data)) for m in reader.messages()]
-    assert reader.truncated
-    assert got == written[: len(got)] and len(got) < len(written)
-    assert sum(t.count for t in reader.topics()) == len(got)  # re-counted after the damage
-    # Without CRC checks (the default, for speed) a flipped payload byte stored raw by zstd
-    # goes unnoticed, as with the peer; the stream must still be complete and in order.
-    default = [(m.topic, m.log_time_ns) for m in McapFileReader(bad).messages()]
-    assert default == [(m[0], m[1]) for m in written]
+    assert got == [m for i, m in enumerate(written) if i not in victim]
+    assert not reader.truncated and reader.damaged_chunks == 1
+    assert any("damaged chunk at byte" in w and "CRC" in w for w in reader.warnings)
+    # Without CRC checks a flipped payload byte stored raw by zstd goes unnoticed, as with
+    # the peer; the stream is then complete and in order.
+    fast = [(m.topic, m.log_time_ns) for m in McapFileReader(bad, validate_crcs=False).messages()]
+    assert fast == [(m[0], m[1]) for m in written]
 
 
-def test_crc_is_checked_on_uncompressed_chunks_when_asked(tmp_path: Path) -> None:
+def test_crc_is_checked_on_uncompressed_chunks_by_default(tmp_path: Path) -> None:
     _write(tmp_path / "h.mcap", [(0, 1, b"abcdefgh" * 8)], compression=CompressionType.NONE)
     data = bytearray((tmp_path / "h.mcap").read_bytes())
     at = data.index(b"abcdefgh")
     data[at] ^= 1
     (tmp_path / "h.mcap").write_bytes(bytes(data))
-    assert len(list(McapFileReader(tmp_path / "h.mcap").messages())) == 1  # not checked by default
-    strict = McapFileReader(tmp_path / "h.mcap", validate_crcs=True)
-    assert list(strict.messages()) == [] and strict.truncated
+    assert len(list(McapFileReader(tmp_path / "h.mcap", validate_crcs=False).messages())) == 1
+    strict = McapFileReader(tmp_path / "h.mcap")
+    assert list(strict.messages()) == [] and strict.damaged_chunks == 1 and not strict.truncated
+
+
+def test_duplicate_chunk_index_offsets_read_each_chunk_once(tmp_path: Path) -> None:
+    written = _write(tmp_path / "d.mcap", _random_messages(np.random.default_rng(2), 60), chunk_size=512)
+    data = bytearray((tmp_path / "d.mcap").read_bytes())
+    with (tmp_path / "d.mcap").open("rb") as f:
+        indexes = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)  # type: ignore[union-attr]
+    first = struct.pack("<Q", indexes[0].chunk_start_offset)
+    # Point the second chunk's index entry at the first chunk (summary CRC zeroed: not checked).
+    at = data.index(struct.pack("<Q", indexes[1].chunk_start_offset), indexes[-1].chunk_start_offset)
+    data[at : at + 8] = first
+    data[-12:-8] = bytes(4)
+    (tmp_path / "d.mcap").write_bytes(bytes(data))
+    reader = McapFileReader(tmp_path / "d.mcap")
+    got = [(m.topic, m.log_time_ns, bytes(m.data)) for m in reader.messages()]
+    assert got and set(got) <= set(written) and len(got) == len(set(got))
+    assert any("twice" in w for w in reader.warnings)
+
+
+def test_footer_problem_names_the_valid_range(tmp_path: Path) -> None:
+    _write(tmp_path / "o.mcap", _random_messages(np.random.default_rng(3), 20))
+    data = bytearray((tmp_path / "o.mcap").read_bytes())
+    footer = len(data) - 8 - 29
+    data[footer + 9 : footer + 17] = struct.pack("<Q", 8)  # summary start = the header's offset
+    data[-12:-8] = bytes(4)
+    (tmp_path / "o.mcap").write_bytes(bytes(data))
+    reader = McapFileReader(tmp_path / "o.mcap")
+    reader.topics()
+    text = next(w for w in reader.warnings if "summary offset 8" in w)
+    assert "outside the file" not in text and str(footer) in text
 
 
 # -- property: damage never escapes as anything but PvreplayError ------------------------------

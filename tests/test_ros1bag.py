@@ -292,7 +292,7 @@ def test_unknown_compression_skips_only_that_chunk(tmp_path: Path) -> None:
     assert reader.message_count == len(written) - skipped
 
 
-def test_corrupt_chunk_data_stops_stream_with_warning(tmp_path: Path) -> None:
+def test_corrupt_chunk_costs_only_that_chunk(tmp_path: Path) -> None:
     path = tmp_path / "bz2.bag"
     written = write_bag(path, "bz2")
     chunks = peer_chunks(path)
@@ -306,8 +306,12 @@ def test_corrupt_chunk_data_stops_stream_with_warning(tmp_path: Path) -> None:
     reader = Ros1BagReader(patched)
     got = read_all(reader)
     before = sum(sum(c.connection_counts.values()) for c in chunks[: len(chunks) // 2])
-    assert got == written[:before]
-    assert reader.truncated
+    lost = sum(victim.connection_counts.values())
+    assert got == written[:before] + written[before + lost :]
+    assert not reader.truncated and reader.damaged_chunks == 1
+    assert any(
+        f"damaged chunk at byte {victim.pos}" in w and f"{lost} messages" in w for w in reader.warnings
+    )
 
 
 # -- bad input ---------------------------------------------------------------------------

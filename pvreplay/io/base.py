@@ -5,9 +5,13 @@ streams ``RawMessage`` records in log-time order, filtered by topic before anyth
 copied or decoded. Decoding is a separate step (``io.messages``).
 
 Damage rules (DESIGN "Bad input"): a file that cannot be opened at all raises
-``LogFormatError`` from the constructor; damage found later (a truncated or corrupt
-chunk, a bad record) stops the stream at the damage, sets ``truncated`` and adds a
-warning; it never raises anything but a ``PvreplayError``.
+``LogFormatError`` from the constructor. Damage found later costs only the damaged part:
+a chunk (or record) that fails to decompress, fails its CRC or does not parse is skipped
+with ``mark_damaged_chunk`` (a warning naming its offset and size; ``damaged_chunks``
+counts them) and reading goes on at the next chunk, found by the index or by
+resynchronising on the next record. Only where nothing after the damage can be found (a
+cut-off file) does the stream stop, with ``truncated`` set and a warning. Nothing but a
+``PvreplayError`` is ever raised.
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ class LogReader(ABC):
         self.path = Path(path)
         self.warnings: list[str] = []
         self.truncated = False
+        #: Offset -> warning of every chunk/record skipped as damaged (``damaged_chunks``).
+        self._damaged_at: dict[tuple[str, int], str] = {}
         #: Storage plugin (``sqlite3``/``mcap`` for ROS 2 bags), else None.
         self.storage: str | None = None
         #: Bag header version (``2.0``), rosbag2 metadata version, or MCAP magic version.
@@ -85,6 +91,37 @@ class LogReader(ABC):
         """Record that the stream stopped at damage; the messages before it remain valid."""
         self.truncated = True
         self.warn(f"log is damaged, read up to the damage: {why}")
+
+    def mark_damaged_chunk(
+        self, offset: int, size: int, why: str, messages: int | None = None, source: str = ""
+    ) -> None:
+        """Record that the chunk/record at ``offset`` (``size`` bytes) was skipped; reading went on.
+
+        ``messages`` is how many messages the index says it held, when the format says;
+        ``source`` names the storage file of a split bag. The same chunk found twice (a
+        second ``messages()`` pass) counts and warns once.
+        """
+        lost = f", {messages} messages" if messages is not None else ""
+        where = f"{source}: " if source else ""
+        self.mark_damaged(
+            (source, offset), f"{where}damaged chunk at byte {offset} ({size} bytes{lost}) skipped: {why}"
+        )
+
+    def mark_damaged(self, key: tuple[str, int], text: str) -> None:
+        """Count the damaged part ``key`` (storage file, offset or row id) once and warn ``text``."""
+        if key not in self._damaged_at:
+            self._damaged_at[key] = text
+            self.warn(text)
+
+    def adopt_damage(self, other: LogReader, source: str) -> None:
+        """Take over the damaged parts another reader found (a storage file of a bag)."""
+        for (_src, offset), text in other._damaged_at.items():
+            self.mark_damaged((source, offset), f"{source}: {text}")
+
+    @property
+    def damaged_chunks(self) -> int:
+        """How many chunks/records were skipped as damaged (the run summary records it)."""
+        return len(self._damaged_at)
 
     def __enter__(self) -> LogReader:
         return self

@@ -22,7 +22,7 @@ import itertools
 import struct
 import threading
 import zlib
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
@@ -60,6 +60,19 @@ _OP_FOOTER = int(Opcode.FOOTER)
 _OP_HEADER = int(Opcode.HEADER)
 _OP_STATISTICS = int(Opcode.STATISTICS)
 _OP_CHUNK_INDEX = int(Opcode.CHUNK_INDEX)
+_OP_DATA_END = int(Opcode.DATA_END)
+
+#: Largest uncompressed chunk pvreplay accepts: a sane limit on an allocation sized by a
+#: field of the file (the MCAP writers' default chunk is 4 MiB; ours 1 MiB).
+MAX_CHUNK_BYTES = 1 << 30
+#: Most output one input byte can give: lz4 (at most about 255:1) and zstd (a 128 KiB RLE
+#: block from 4 bytes). A declared size beyond this ratio is damage, not data.
+_MAX_RATIO = {"lz4": 256, "zstd": 1 << 15}
+#: Bytes read per step while resynchronising on the next Chunk record after damage.
+_RESYNC_WINDOW = 1 << 20
+
+#: Called with (offset, size, why) for each chunk skipped as damaged.
+DamageHook = Callable[[int, int, str], None]
 
 
 class McapDamageError(Exception):
@@ -201,21 +214,28 @@ def _zstd() -> zstandard.ZstdDecompressor:
 
 
 def _decompress(compression: str, data: memoryview, size: int) -> bytes | memoryview:
+    """Decompress one chunk, never allocating more than its declared (and checked) ``size``."""
     if compression == "":
         return data
+    if compression not in _MAX_RATIO:
+        raise McapDamageError(f"chunk compression {compression!r} is not supported (only none, lz4, zstd)")
+    if size > MAX_CHUNK_BYTES or size > _MAX_RATIO[compression] * len(data) + 4096:
+        raise McapDamageError(f"declares {size} uncompressed bytes from {len(data)} ({compression})")
     if compression == "zstd":
+        # decompress() allocates the frame's own content size when it has one: it must agree.
+        declared = zstandard.frame_content_size(data)
+        if declared not in (-1, size):
+            raise McapDamageError(f"zstd frame declares {declared} bytes, the chunk header {size}")
         return _zstd().decompress(data, max_output_size=size)
-    if compression == "lz4":
-        return lz4.frame.decompress(data)
-    raise McapDamageError(f"chunk compression {compression!r} is not supported (only none, lz4, zstd)")
+    out: bytes = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size)
+    return out
 
 
 def open_chunk(body: bytes, offset: int, *, validate_crc: bool) -> bytes | memoryview:
-    """The uncompressed records of a Chunk record body, checked for size (and CRC).
+    """The uncompressed records of a Chunk record body, checked for size and CRC.
 
-    The CRC is checked only when ``validate_crc``: on 640x480 image logs it costs half
-    as much again as zstd decompression, and a damaged compressed chunk nearly always
-    fails to decompress or to give the declared size, which is checked always.
+    The CRC (when the writer stored one) is checked unless ``validate_crc`` is False:
+    an uncompressed chunk with flipped pixel bytes passes every other check.
     """
     try:
         _start, _end, usize, crc, clen = _CHUNK_HEAD.unpack_from(body, 0)
@@ -323,7 +343,7 @@ def _add_definition(state: StreamState, op: int, body: memoryview | bytes, offse
 class McapFile:
     """One MCAP file: magic and header checked at open, summary read on demand."""
 
-    def __init__(self, path: str | Path, *, validate_crcs: bool = False) -> None:
+    def __init__(self, path: str | Path, *, validate_crcs: bool = True) -> None:
         self.path = Path(path)
         self.validate_crcs = validate_crcs
         try:
@@ -396,7 +416,10 @@ class McapFile:
             if start == 0:
                 return None
             if not 8 < start <= footer_at:
-                self.summary_problem = f"footer points at summary offset {start} outside the file"
+                self.summary_problem = (
+                    f"footer points at summary offset {start}, which is not between the magic "
+                    f"(byte 8) and the footer (byte {footer_at})"
+                )
                 return None
             f.seek(start)
             data = f.read(footer_at - start)
@@ -436,18 +459,35 @@ class McapFile:
             if not 8 <= ref.offset < start or ref.offset + ref.length > start:
                 self.summary_problem = f"chunk index points at offset {ref.offset} outside the data section"
                 return None
+        unique = list({ref.offset: ref for ref in summary.chunks}.values())
+        if len(unique) < len(summary.chunks):
+            self.summary_problem = (
+                f"chunk index lists {len(summary.chunks) - len(unique)} chunk offsets twice; "
+                "the duplicates are ignored"
+            )
+            summary.chunks = unique
         return summary
 
     # -- streaming (any file) --------------------------------------------------------------
 
     def iter_stream(
-        self, state: StreamState, *, want_data: bool = True, index: list[ChunkRef] | None = None
+        self,
+        state: StreamState,
+        *,
+        want_data: bool = True,
+        index: list[ChunkRef] | None = None,
+        on_damage: DamageHook | None = None,
     ) -> Iterator[tuple[int, int, bytes | memoryview | None]]:
         """``(log_time, channel_id, data)`` of wanted messages in file order; raises ``McapDamageError``.
 
         With ``index``, one ``ChunkRef`` per chunk or top-level message that holds messages
         is appended to it, so that a file found out of order can be re-read in log-time
         order with ``iter_refs`` without holding its messages in memory.
+
+        With ``on_damage``, a chunk that does not open or parse is reported to it and
+        skipped, and a record whose length runs past the end of the file is skipped up to
+        the next record that looks like a Chunk (or DataEnd); only when none follows
+        (a cut-off file) is ``McapDamageError`` raised.
         """
         last = -1
         with self.path.open("rb", buffering=1 << 16) as f:
@@ -460,7 +500,17 @@ class McapFile:
                     raise McapDamageError(f"file ends at offset {pos} without a Footer record (truncated)")
                 op, length = _REC.unpack_from(head)
                 if pos + 9 + length > size:
-                    raise McapDamageError(f"record at offset {pos} runs past the end of the file (truncated)")
+                    nxt = self._resync(f, pos + 1) if on_damage is not None else None
+                    if nxt is None or on_damage is None:
+                        raise McapDamageError(
+                            f"record at offset {pos} runs past the end of the file (truncated)"
+                        )
+                    on_damage(
+                        pos, nxt - pos, f"its length runs past the end of the file; resumed at byte {nxt}"
+                    )
+                    pos = nxt
+                    f.seek(pos)
+                    continue
                 if op == _OP_FOOTER:
                     return
                 if op in (_OP_CHUNK, _OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL):
@@ -468,8 +518,14 @@ class McapFile:
                     if len(body) != length:
                         raise McapDamageError(f"record at offset {pos} is cut short (truncated)")
                     if op == _OP_CHUNK:
-                        buf = open_chunk(body, pos, validate_crc=self.validate_crcs)
-                        items = chunk_messages(buf, pos, state, want_data=want_data)
+                        try:
+                            buf = open_chunk(body, pos, validate_crc=self.validate_crcs)
+                            items = chunk_messages(buf, pos, state, want_data=want_data)
+                        except McapDamageError as exc:
+                            if on_damage is None:
+                                raise
+                            on_damage(pos, 9 + length, str(exc))
+                            items = []
                         if items:
                             if items[0][0] < last:
                                 state.out_of_order = True
@@ -493,6 +549,41 @@ class McapFile:
                     f.seek(length, io.SEEK_CUR)
                 pos += 9 + length
 
+    def _resync(self, f: BinaryIO, start: int) -> int | None:
+        """Offset of the first record at or after ``start`` that parses as a Chunk or DataEnd.
+
+        Why: a damaged length field hides where the next record starts; a Chunk record's
+        header is self-checking (its compression name and records length must add up to
+        the record length), so a false match in compressed bytes is very unlikely.
+        """
+        pos = start
+        while pos < self.size - 9:
+            f.seek(pos)
+            window = f.read(_RESYNC_WINDOW + 64)
+            for i in range(min(len(window) - 9, _RESYNC_WINDOW)):
+                op = window[i]
+                if op not in (_OP_CHUNK, _OP_DATA_END):
+                    continue
+                _op, length = _REC.unpack_from(window, i)
+                if pos + i + 9 + length > self.size:
+                    continue
+                if op == _OP_DATA_END:
+                    if length == 4:
+                        return pos + i
+                    continue
+                if i + 53 > len(window):
+                    continue
+                t0, t1, usize, _crc, clen = _CHUNK_HEAD.unpack_from(window, i + 9)
+                if t0 > t1 or usize > MAX_CHUNK_BYTES or clen > 4:
+                    continue
+                if bytes(window[i + 41 : i + 41 + clen]) not in (b"", b"lz4", b"zstd"):
+                    continue
+                (rlen,) = _U64.unpack_from(window, i + 41 + clen)
+                if 32 + clen + 8 + rlen == length:
+                    return pos + i
+            pos += _RESYNC_WINDOW
+        return None
+
     @staticmethod
     def _top_message(
         body: bytes, pos: int, state: StreamState, want_data: bool
@@ -515,10 +606,10 @@ class McapFile:
     # -- indexed (summary chunk index, or the index of a scan) ----------------------------------
 
     def iter_indexed(
-        self, summary: Summary, topics: Collection[str] | None
+        self, summary: Summary, topics: Collection[str] | None, on_damage: DamageHook | None = None
     ) -> Iterator[tuple[int, int, bytes | memoryview | None]]:
         """Wanted messages in log-time order using the summary's chunk index."""
-        return self.iter_refs(summary.chunks, summary.channels, summary.schemas, topics)
+        return self.iter_refs(summary.chunks, summary.channels, summary.schemas, topics, on_damage)
 
     def iter_refs(
         self,
@@ -526,35 +617,50 @@ class McapFile:
         channels: Mapping[int, ChannelRec],
         schemas: Mapping[int, SchemaRec],
         topics: Collection[str] | None,
+        on_damage: DamageHook | None = None,
     ) -> Iterator[tuple[int, int, bytes | memoryview | None]]:
         """Wanted messages of the records in ``refs`` in log-time order; raises ``McapDamageError``.
 
         Records are opened lazily in start-time order and merged on a heap, so only those
         whose time ranges overlap are held at once; ties keep file order (the order of
-        the ``mcap`` library's ``log_time_order=True``).
+        the ``mcap`` library's ``log_time_order=True``). With ``on_damage``, a record that
+        does not open is reported to it and skipped: the index says where the next one is.
         """
         state = StreamState(topics=None if topics is None else frozenset(topics))
         for channel in channels.values():
             state.add_channel(channel)
         state.schemas.update(schemas)
         wanted = frozenset(state.wanted)
-        todo = [r for r in refs if r.channel_ids is None or topics is None or r.channel_ids & wanted]
+        unique = {r.offset: r for r in refs}.values()  # a duplicated index entry is read once
+        todo = [r for r in unique if r.channel_ids is None or topics is None or r.channel_ids & wanted]
         todo.sort(key=lambda r: (r.start, r.offset))
         with self.path.open("rb") as f:
             # Fast path: records that do not overlap in time stream one after the other.
             if all(b.start > a.end for a, b in itertools.pairwise(todo)):
                 for ref in todo:
-                    yield from self._load(f, ref, state)
+                    yield from self._load_or_skip(f, ref, state, on_damage)
                 return
             heap: list[tuple[int, int, int, int, object]] = [(r.start, 0, r.offset, 0, r) for r in todo]
             heapq.heapify(heap)
             while heap:
                 _t, kind, off, _i, item = heapq.heappop(heap)
                 if kind == 0:
-                    for i, msg in enumerate(self._load(f, item, state)):  # type: ignore[arg-type]
+                    loaded = self._load_or_skip(f, item, state, on_damage)  # type: ignore[arg-type]
+                    for i, msg in enumerate(loaded):
                         heapq.heappush(heap, (msg[0], 1, off, i, msg))
                 else:
                     yield item  # type: ignore[misc]
+
+    def _load_or_skip(
+        self, f: BinaryIO, ref: ChunkRef, state: StreamState, on_damage: DamageHook | None
+    ) -> list[tuple[int, int, bytes | memoryview | None]]:
+        try:
+            return self._load(f, ref, state)
+        except McapDamageError as exc:
+            if on_damage is None:
+                raise
+            on_damage(ref.offset, ref.length, str(exc))
+            return []
 
     def _load(
         self, f: BinaryIO, ref: ChunkRef, state: StreamState

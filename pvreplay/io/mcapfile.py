@@ -7,9 +7,12 @@ order (MCAP writers write in log-time order; chunks are sorted internally, and w
 messages still go backwards across records a warning says so, the messages are yielded
 in file order and the consumer's ``time_backwards`` handling applies).
 
-Damage (truncation, a chunk that does not decompress or fails its CRC, a record running
-past the end) ends the stream at the damage with ``mark_truncated``; topics are then
-re-counted from what is readable.
+Damage costs only the damaged chunk: a chunk that does not decompress, fails its CRC
+(checked by default, ``validate_crcs=False`` skips it) or does not parse is skipped with
+``mark_damaged_chunk`` and the next one is found by the chunk index, or without an index
+by resynchronising on the next Chunk record. Only a cut-off file (nothing readable after
+the damage) ends the stream, with ``mark_truncated``; topics are then re-counted from
+what is readable.
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ class McapFileReader(LogReader):
 
     format = "mcap"
 
-    def __init__(self, path: str | Path, *, validate_crcs: bool = False) -> None:
+    def __init__(self, path: str | Path, *, validate_crcs: bool = True) -> None:
         super().__init__(path)
         self._file = McapFile(self.path, validate_crcs=validate_crcs)
         self.version = self._file.version
@@ -78,6 +81,8 @@ class McapFileReader(LogReader):
             return None
         summary = self._file.summary()
         if summary is not None and summary.complete():
+            if self._file.summary_problem:
+                self.warn(self._file.summary_problem)
             return summary
         return None
 
@@ -101,7 +106,7 @@ class McapFileReader(LogReader):
         state = StreamState()
         refs: list[ChunkRef] = []
         try:
-            for _ in self._file.iter_stream(state, want_data=False, index=refs):
+            for _ in self._file.iter_stream(state, want_data=False, index=refs, on_damage=self._skip):
                 pass
         except McapDamageError as exc:
             self._damage(str(exc))
@@ -145,6 +150,9 @@ class McapFileReader(LogReader):
             self.warn(f"channel {channel.topic!r} names schema id {channel.schema_id}, which the file lacks")
         return schema
 
+    def _skip(self, offset: int, size: int, why: str) -> None:
+        self.mark_damaged_chunk(offset, size, why)
+
     def _damage(self, why: str) -> None:
         self._damaged = True
         self.mark_truncated(why)
@@ -165,7 +173,7 @@ class McapFileReader(LogReader):
         try:
             if summary is not None and summary.chunks:
                 meta = {c.id: self._meta(c, summary.schemas) for c in summary.channels.values()}
-                for log_time, cid, data in self._file.iter_indexed(summary, wanted):
+                for log_time, cid, data in self._file.iter_indexed(summary, wanted, self._skip):
                     topic, msgtype, encoding = meta[cid]
                     yield RawMessage(topic, msgtype, encoding, log_time, data)  # type: ignore[arg-type]
             elif self._scan_order() is not None:
@@ -173,14 +181,14 @@ class McapFileReader(LogReader):
                 assert scan is not None and self._scan_refs is not None
                 meta = {c.id: self._meta(c, scan.schemas) for c in scan.channels.values()}
                 for log_time, cid, data in self._file.iter_refs(
-                    self._scan_refs, scan.channels, scan.schemas, wanted
+                    self._scan_refs, scan.channels, scan.schemas, wanted, self._skip
                 ):
                     topic, msgtype, encoding = meta[cid]
                     yield RawMessage(topic, msgtype, encoding, log_time, data)  # type: ignore[arg-type]
             else:
                 state = StreamState(topics=wanted)
                 meta = {}
-                for log_time, cid, data in self._file.iter_stream(state):
+                for log_time, cid, data in self._file.iter_stream(state, on_damage=self._skip):
                     info = meta.get(cid)
                     if info is None:
                         info = meta[cid] = self._meta(state.channels[cid], state.schemas)

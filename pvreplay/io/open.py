@@ -81,8 +81,12 @@ def reader_class(kind: str) -> type[LogReader]:
     return cls
 
 
-def open_log(path: str | Path) -> LogReader:
-    """Open any supported log; raises ``LogFormatError``/``InputError`` when it cannot be read."""
+def open_log(path: str | Path, *, validate_crcs: bool = True) -> LogReader:
+    """Open any supported log; raises ``LogFormatError``/``InputError`` when it cannot be read.
+
+    ``validate_crcs=False`` skips the checksums a format stores (MCAP chunk CRCs), for
+    speed on trusted logs; damage then shows only where it breaks the framing.
+    """
     p = Path(path)
     kind = detect_kind(p)
-    return reader_class(kind)(p)
+    return reader_class(kind)(p, validate_crcs=validate_crcs)  # type: ignore[call-arg]

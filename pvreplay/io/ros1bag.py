@@ -10,8 +10,10 @@ data records (0x04, per connection: time and offset of every message in the chun
 The index is trusted only after every chunk it names has been checked to be a chunk
 record inside the data section. When it is missing (a killed recording), damaged or points
 past the end of the file, the data section is scanned record by record instead, chunks
-are decompressed once to learn their connections and messages, and whatever follows the
-first damage is dropped with ``truncated`` set. Streaming holds one decompressed chunk at
+are decompressed once to learn their connections and messages. Damage costs only the
+damaged chunk: a chunk that does not decompress or parse is skipped (``mark_damaged_chunk``)
+and the scan resynchronises on the next record that parses as a chunk header; only a
+cut-off file (nothing after the damage) ends with ``truncated`` set. Streaming holds one decompressed chunk at
 a time (more only where chunks overlap in time) and yields payloads as memoryview slices
 of it, so a 3000-image bag never sits in memory and image bytes are not copied.
 """
@@ -49,10 +51,25 @@ _U64 = struct.Struct("<Q")
 _TIME = struct.Struct("<II")
 _IDX_ENTRY = struct.Struct("<III")
 _NS = 1_000_000_000
+#: Largest chunk pvreplay decompresses: a sane limit on an allocation sized by a field of
+#: the file (rosbag's default chunk is 768 KiB).
+MAX_CHUNK_BYTES = 1 << 30
+#: Bytes searched per step, and the longest chunk header, when resynchronising after damage.
+_RESYNC_WINDOW = 1 << 20
+_MAX_CHUNK_HEADER = 256
+_CHUNK_OP_FIELD = b"\x04\x00\x00\x00op=\x05"
 
 
 class _DamageError(Exception):
     """Internal: a record that cannot be what the format says; turned into a PvreplayError or truncation."""
+
+
+class _ResyncError(Exception):
+    """Internal: damage at ``pos`` that the scan skips, going on at ``resume``."""
+
+    def __init__(self, pos: int, resume: int, why: str) -> None:
+        super().__init__(why)
+        self.pos, self.resume, self.why = pos, resume, why
 
 
 #: Everything parsing hostile bytes can raise: struct/bounds/unicode errors, bz2 (OSError,
@@ -132,6 +149,8 @@ def decompress(compression: str, data: bytes, size: int) -> bytes:
     """
     if compression == "none":
         return data
+    if size > MAX_CHUNK_BYTES:
+        raise _DamageError(f"chunk declares {size} uncompressed bytes (more than {MAX_CHUNK_BYTES})")
     if compression == "bz2":
         return bz2.BZ2Decompressor().decompress(data, max_length=size)
     if compression == "lz4":
@@ -272,7 +291,8 @@ class Ros1BagReader(LogReader):
 
     format = "ros1 bag"
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, validate_crcs: bool = True) -> None:
+        """``validate_crcs`` is accepted for a uniform ``open_log``: ROS 1 bags hold no checksums."""
         super().__init__(path)
         self.version = "2.0"
         self._layout = _Layout()
@@ -435,6 +455,29 @@ class Ros1BagReader(LogReader):
         layout = _Layout()
         end = self._size
         pos = data_start
+        while True:
+            try:
+                self._scan_records(stream, layout, pos, end)
+                break
+            except _ResyncError as exc:
+                self.mark_damaged_chunk(
+                    exc.pos, exc.resume - exc.pos, f"{exc.why}; resumed at byte {exc.resume}"
+                )
+                pos = exc.resume
+        for chunk in layout.chunks:
+            assert chunk.entries is not None
+            kept = [e for e in chunk.entries if e[3] in layout.connections]
+            if len(kept) < len(chunk.entries):
+                self.mark_truncated(
+                    f"{len(chunk.entries) - len(kept)} messages of the chunk at byte {chunk.pos} "
+                    "belong to connections never defined"
+                )
+                self._set_entries(chunk, kept)
+        layout.chunks = [c for c in layout.chunks if c.entries]
+        return layout
+
+    def _scan_records(self, stream: BinaryIO, layout: _Layout, pos: int, end: int) -> None:
+        """Scan from ``pos``; raises ``_ResyncError`` where damage is followed by another chunk."""
         loose_start = -1  # start of a run of top-level message records (killed uncompressed recording)
         loose: list[tuple[int, int, int, int]] = []
 
@@ -446,11 +489,26 @@ class Ros1BagReader(LogReader):
 
         try:
             while pos < end:
-                fields, dpos, dlen = _read_record_head(stream, pos, end)
-                op = _op(fields)
+                try:
+                    fields, dpos, dlen = _read_record_head(stream, pos, end)
+                    op = _op(fields)
+                except _PARSE_ERRORS as exc:
+                    resume = self._resync(stream, pos + 1, end)
+                    if resume is None:
+                        raise
+                    flush_loose(pos)
+                    raise _ResyncError(pos, resume, f"bad record header ({exc})") from None
                 if op == OP_CHUNK:
                     flush_loose(pos)
                     available = min(dlen, end - dpos)
+                    resume = self._resync(stream, dpos, end) if available < dlen else None
+                    if resume is not None:
+                        # The data length is damaged, not the file cut: the chunk ends where
+                        # the next one starts (decompression stops at the end of its data).
+                        self._scan_chunk(stream, layout, pos, fields, dpos, resume - dpos)
+                        raise _ResyncError(
+                            pos, resume, f"its data length {dlen} runs past the end of the file"
+                        )
                     self._scan_chunk(stream, layout, pos, fields, dpos, available)
                     if available < dlen:
                         raise _DamageError(f"chunk at byte {pos} is cut off by the end of the file")
@@ -474,17 +532,43 @@ class Ros1BagReader(LogReader):
         except _PARSE_ERRORS as exc:
             flush_loose(pos)
             self.mark_truncated(str(exc))
-        for chunk in layout.chunks:
-            assert chunk.entries is not None
-            kept = [e for e in chunk.entries if e[3] in layout.connections]
-            if len(kept) < len(chunk.entries):
-                self.mark_truncated(
-                    f"{len(chunk.entries) - len(kept)} messages of the chunk at byte {chunk.pos} "
-                    "belong to connections never defined"
-                )
-                self._set_entries(chunk, kept)
-        layout.chunks = [c for c in layout.chunks if c.entries]
-        return layout
+
+    def _resync(self, stream: BinaryIO, start: int, end: int) -> int | None:
+        """Byte offset of the first record at or after ``start`` whose header parses as a chunk's.
+
+        Why: a damaged length hides where the next record starts. A chunk header is found
+        by its ``op=\x05`` field; the record start is the one before it whose header length
+        frames fields that parse (op, compression, size) and whose data fits in the file.
+        """
+        pos = start
+        while pos < end:
+            stream.seek(pos)
+            window = stream.read(_RESYNC_WINDOW + _MAX_CHUNK_HEADER)
+            at = window.find(_CHUNK_OP_FIELD)
+            while 0 <= at < _RESYNC_WINDOW:
+                for head in range(max(0, at - _MAX_CHUNK_HEADER), at - 3):
+                    if pos + head >= start and self._is_chunk_head(window, head, at, pos + head, end):
+                        return pos + head
+                at = window.find(_CHUNK_OP_FIELD, at + 1)
+            pos += _RESYNC_WINDOW
+        return None
+
+    @staticmethod
+    def _is_chunk_head(window: bytes, head: int, field_at: int, file_pos: int, end: int) -> bool:
+        if head + 4 > len(window):
+            return False
+        (hlen,) = _U32.unpack_from(window, head)
+        hend = head + 4 + hlen
+        if not field_at < hend <= len(window) - 4 or hlen > _MAX_CHUNK_HEADER:
+            return False
+        try:
+            fields = parse_header(window, head + 4, hend)
+            ok = _op(fields) == OP_CHUNK and fields["compression"].decode() in COMPRESSIONS
+            _u32(fields, "size")
+        except _PARSE_ERRORS:
+            return False
+        (dlen,) = _U32.unpack_from(window, hend)
+        return ok and file_pos + 8 + hlen + dlen <= end
 
     def _scan_chunk(
         self, stream: BinaryIO, layout: _Layout, pos: int, fields: dict[str, bytes], dpos: int, available: int
@@ -492,14 +576,19 @@ class Ros1BagReader(LogReader):
         """Decompress one chunk found by the scan and record its connections and messages."""
         compression = fields["compression"].decode()
         if compression not in COMPRESSIONS:
-            self.mark_truncated(f"chunk at byte {pos} uses unknown compression {compression!r}; skipped")
+            self.mark_damaged_chunk(pos, available, f"unknown compression {compression!r}")
             return
         size = _u32(fields, "size")
-        raw = decompress(compression, _read_exact(stream, dpos, available), size)
+        data = _read_exact(stream, dpos, available)
+        try:
+            raw = decompress(compression, data, size)
+        except _PARSE_ERRORS as exc:
+            self.mark_damaged_chunk(pos, available, f"does not decompress ({compression}): {exc}")
+            return
         entries, damage = parse_chunk_records(raw, layout.connections)
         self._add_scanned(layout, pos, compression, dpos, available, entries, size)
         if damage:
-            self.mark_truncated(f"chunk at byte {pos}: {damage}")
+            self.mark_damaged_chunk(pos, available, f"{damage}; kept the {len(entries)} messages before it")
 
     def _add_scanned(
         self,
@@ -587,13 +676,10 @@ class Ros1BagReader(LogReader):
         while True:
             while nxt < len(chunks) and (not heap or chunks[nxt].start_ns <= heap[0][0]):
                 loaded = self._load(stream, chunks[nxt], wanted)
-                if loaded is None:
-                    # Damage: open no further chunk, but still yield what is already loaded.
-                    nxt = len(chunks)
-                    break
-                entries, view = loaded
-                if entries:
-                    heapq.heappush(heap, (entries[0][0], nxt, 0, entries, view))
+                if loaded is not None:  # None: damaged and skipped; the next chunk is read
+                    entries, view = loaded
+                    if entries:
+                        heapq.heappush(heap, (entries[0][0], nxt, 0, entries, view))
                 nxt += 1
             if not heap:
                 return
@@ -622,12 +708,12 @@ class Ros1BagReader(LogReader):
                 chunk.compression, _read_exact(stream, chunk.data_pos, chunk.data_size), chunk.size
             )
         except _PARSE_ERRORS as exc:
-            self.mark_truncated(f"chunk at byte {chunk.pos} cannot be read: {exc}")
+            self._skip(chunk, f"cannot be read: {exc}")
             return None
         if chunk.entries is not None:
             entries = [e for e in chunk.entries if e[3] in wanted]
-            if entries and entries[-1][2] > len(raw):
-                self.mark_truncated(f"chunk at byte {chunk.pos} changed since the bag was opened")
+            if entries and max(e[2] for e in entries) > len(raw):
+                self._skip(chunk, "changed since the bag was opened")
                 return None
             return entries, memoryview(raw)
         try:
@@ -637,8 +723,13 @@ class Ros1BagReader(LogReader):
             scanned, damage = parse_chunk_records(raw, None)
             entries = sorted(e for e in scanned if e[3] in wanted)
             if damage:
-                self.mark_truncated(f"chunk at byte {chunk.pos}: {damage}")
+                self.mark_damaged_chunk(
+                    chunk.pos, chunk.data_size, f"{damage}; kept the {len(scanned)} messages before it"
+                )
         return entries, memoryview(raw)
+
+    def _skip(self, chunk: _Chunk, why: str) -> None:
+        self.mark_damaged_chunk(chunk.pos, chunk.data_size, why, messages=sum(chunk.counts.values()))
 
     @staticmethod
     def _indexed_entries(

@@ -22,7 +22,7 @@ import shutil
 import sqlite3
 import tempfile
 import weakref
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from operator import attrgetter
 from pathlib import Path
@@ -120,6 +120,63 @@ def _opt_str(value: Any) -> str | None:
     return value if isinstance(value, str) else None
 
 
+# -- damaged sqlite3 storage -------------------------------------------------------------------
+
+#: Row ids probed per query while salvaging, and empty blocks in a row that end the probe.
+_SALVAGE_BLOCK = 256
+_SALVAGE_EMPTY_BLOCKS = 64
+_Row = tuple[int, int, int]  # (timestamp, id, topic_id)
+
+
+def salvage_rows(con: sqlite3.Connection) -> tuple[list[_Row], list[tuple[int, int]]]:
+    """Every readable message row as (timestamp, id, topic_id), sorted, and the unreadable id ranges.
+
+    Why by id ranges: a damaged B-tree page fails every query that touches it, so a full
+    scan (or COUNT) loses the whole file; a range query on the rowid only visits the
+    leaves holding those ids, so bisecting a failing range isolates the damaged page and
+    keeps every row outside it. Ids are rosbag2's dense autoincrement; the probe ends after
+    ``_SALVAGE_EMPTY_BLOCKS`` blocks in a row without a readable row.
+    """
+    rows: list[_Row] = []
+    bad: list[int] = []
+    query = "SELECT timestamp, id, topic_id FROM messages WHERE id >= ? AND id < ?"
+
+    def probe(lo: int, hi: int) -> bool:
+        try:
+            got = con.execute(query, (lo, hi)).fetchall()
+        except sqlite3.DatabaseError:
+            if hi - lo == 1:
+                bad.append(lo)
+                return False
+            mid = (lo + hi) // 2
+            left = probe(lo, mid)
+            return probe(mid, hi) or left
+        rows.extend((t, i, tid) for t, i, tid in got if type(t) is int and type(tid) is int)
+        return bool(got)
+
+    lo, empty = 0, 0
+    while empty < _SALVAGE_EMPTY_BLOCKS:
+        empty = 0 if probe(lo, lo + _SALVAGE_BLOCK) else empty + 1
+        lo += _SALVAGE_BLOCK
+    rows.sort()
+    found = {r[1] for r in rows}
+    ranges = _ranges(i for i in bad if i not in found)
+    if ranges and ranges[-1][1] == lo - 1:
+        ranges[-1] = (ranges[-1][0], -1)  # runs to the end of the probe: "from id N on"
+    return rows, ranges
+
+
+def _ranges(ids: Iterator[int]) -> list[tuple[int, int]]:
+    """Consecutive ids as inclusive (first, last) ranges."""
+    out: list[tuple[int, int]] = []
+    for i in sorted(ids):
+        if out and out[-1][1] == i - 1:
+            out[-1] = (out[-1][0], i)
+        else:
+            out.append((i, i))
+    return out
+
+
 # -- storage backends --------------------------------------------------------------------------
 
 
@@ -186,9 +243,16 @@ class _Sqlite3Storage:
         columns = {row[1] for row in self._con.execute("PRAGMA table_info(topics)")}
         fmt_col = "serialization_format" if "serialization_format" in columns else "''"
         rows = self._con.execute(f"SELECT id, name, type, {fmt_col} FROM topics ORDER BY id").fetchall()
-        counts = dict(
-            self._con.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall()
-        )
+        #: Readable rows of a damaged file (None while no damage was found).
+        self._salvaged: list[_Row] | None = None
+        try:
+            counts = dict(
+                self._con.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall()
+            )
+        except sqlite3.DatabaseError as exc:
+            counts = {}
+            for _t, _i, tid in self._salvage(exc):
+                counts[tid] = counts.get(tid, 0) + 1
         definitions = self._definitions() if "message_definitions" in tables else {}
         #: The v8 ``schema`` table's distribution name (``humble``, ``rolling``), when present.
         self.ros_distro: str | None = None
@@ -222,10 +286,28 @@ class _Sqlite3Storage:
     def topics(self) -> list[TopicInfo]:
         return self._topics
 
+    def _salvage(self, exc: sqlite3.Error) -> list[_Row]:
+        """Switch to reading the rows that survive damage; warn once per unreadable id range."""
+        if self._salvaged is None:
+            self._salvaged, bad = salvage_rows(self._con)
+            self._owner.warn(
+                f"{self.path.name}: sqlite3 storage is damaged ({_one_line(exc)}); reading the rows around it"
+            )
+            for first, last in bad:
+                ids = f"from {first} on" if last < 0 else f"{first} to {last}"
+                self._owner.mark_damaged(
+                    (self.path.name, first),
+                    f"{self.path.name}: message row ids {ids} are unreadable (a damaged page); skipped",
+                )
+        return self._salvaged
+
     def messages(self, topics: frozenset[str] | None) -> Iterator[RawMessage]:
         meta = self._meta
         ids = [tid for tid, info in meta.items() if topics is None or info[0] in topics]
         if not ids:
+            return
+        if self._salvaged is not None:
+            yield from self._salvaged_messages(set(ids), None)
             return
         sql = "SELECT topic_id, timestamp, data FROM messages"
         params: list[int] = []
@@ -233,17 +315,24 @@ class _Sqlite3Storage:
             sql += f" WHERE topic_id IN ({','.join('?' * len(ids))})"
             params = ids
         sql += " ORDER BY timestamp, id"
+        sql = sql.replace("SELECT topic_id,", "SELECT id, topic_id,")
         bad = 0
+        last: tuple[int, int] | None = None
         cursor = self._con.cursor()
         try:
-            for tid, stamp, data in cursor.execute(sql, params):
+            for rid, tid, stamp, data in cursor.execute(sql, params):
                 info = meta.get(tid)
                 if info is None:
                     continue  # orphan rows, reported at open
                 if type(stamp) is not int or type(data) is not bytes:
                     bad += 1
                     continue
+                last = (stamp, rid)
                 yield RawMessage(info[0], info[1], info[2], stamp, data)
+        except sqlite3.DatabaseError as exc:
+            cursor.close()
+            self._salvage(exc)
+            yield from self._salvaged_messages(set(ids), last)
         except sqlite3.Error as exc:
             self._owner.mark_truncated(f"{self.path.name}: {_one_line(exc)}")
         finally:
@@ -253,7 +342,33 @@ class _Sqlite3Storage:
                 f"{self.path.name}: {bad} message rows have a non-integer timestamp or no data; skipped"
             )
 
+    def _salvaged_messages(self, ids: set[int], after: tuple[int, int] | None) -> Iterator[RawMessage]:
+        """The salvaged rows of ``ids`` after ``after`` (timestamp, id), each fetched by its id."""
+        assert self._salvaged is not None
+        lost: list[int] = []
+        for stamp, rid, tid in self._salvaged:
+            if tid not in ids or (after is not None and (stamp, rid) <= after):
+                continue
+            try:
+                row = self._con.execute("SELECT data FROM messages WHERE id = ?", (rid,)).fetchone()
+            except sqlite3.DatabaseError:
+                row = None
+            if row is None or type(row[0]) is not bytes:
+                lost.append(rid)
+                continue
+            name, msgtype, fmt = self._meta[tid]
+            yield RawMessage(name, msgtype, fmt, stamp, row[0])
+        for first, last in _ranges(iter(lost)):
+            self._owner.mark_damaged(
+                (self.path.name, first),
+                f"{self.path.name}: the data of {last - first + 1} message rows (ids {first} to {last}) "
+                "lies in a damaged page; skipped",
+            )
+
     def time_range(self) -> tuple[int | None, int | None]:
+        if self._salvaged is not None:
+            times = [r[0] for r in self._salvaged if r[2] in self._meta]
+            return (min(times), max(times)) if times else (None, None)
         try:
             start, end = self._con.execute("SELECT MIN(timestamp), MAX(timestamp) FROM messages").fetchone()
         except sqlite3.Error as exc:
@@ -281,7 +396,7 @@ class _McapStorage:
     def __init__(self, path: Path, owner: Ros2BagReader) -> None:
         self.path = path
         self._owner = owner
-        self._reader = McapFileReader(path)
+        self._reader = McapFileReader(path, validate_crcs=owner.validate_crcs)
         types = owner.metadata.topic_types
         self._fill: dict[str, str] = {}
         self._topics: list[TopicInfo] = []
@@ -293,6 +408,7 @@ class _McapStorage:
         self._forward()
 
     def _forward(self) -> None:
+        self._owner.adopt_damage(self._reader, self.path.name)
         for text in self._reader.warnings:
             self._owner.warn(f"{self.path.name}: {text}")
         if self._reader.truncated:
@@ -318,20 +434,79 @@ class _McapStorage:
         self._reader.close()
 
 
-def _unzstd(src: Path, dst: Path) -> bool:
-    """Decompress the zstd frames of ``src`` into ``dst``; False when the last frame is cut short."""
+#: Most bytes one compressed byte may give (zstd's own limit: a 128 KiB RLE block from 4
+#: bytes); a larger declared size is damage, and bounds every allocation sized by it.
+ZSTD_MAX_RATIO = 1 << 15
+#: Largest message that message-level zstd may give (a 4K float RGBA image is 133 MB).
+MAX_MESSAGE_BYTES = 1 << 28
+_ZSTD_PIECE = 1 << 20
+_ZSTD_INPUT_PIECE = 1 << 13
+
+
+class _ZstdLimitError(Exception):
+    """File-level zstd gives more than the frame declares (or the ratio bound allows)."""
+
+
+def _zstd_limit(src: Path) -> int:
+    """Output bound of file-level zstd: the frame's declared content size, else the ratio bound."""
+    size = src.stat().st_size
+    with src.open("rb") as f:
+        head = f.read(18)
+    try:
+        declared = zstandard.get_frame_parameters(head).content_size
+    except zstandard.ZstdError:
+        declared = 0
+    if 0 < declared <= ZSTD_MAX_RATIO * size:
+        return int(declared)
+    return ZSTD_MAX_RATIO * size
+
+
+def _unzstd(src: Path, dst: Path, check: Callable[[bytes], None]) -> bool:
+    """Stream the zstd frames of ``src`` into ``dst``; False when the last frame is cut short.
+
+    Why fed in small pieces: a small damaged or hostile file can decompress to gigabytes.
+    Memory stays at what one 8 KiB input piece gives, ``check`` sees the first output (the
+    storage magic) before more is read, and the output stops at ``_zstd_limit``
+    (``_ZstdLimitError``).
+    """
+    limit = _zstd_limit(src)
     dctx = zstandard.ZstdDecompressor()
+    written = 0
     with src.open("rb") as fin, dst.open("wb") as fout:
         dobj = dctx.decompressobj()
-        started = False
-        while chunk := fin.read(1 << 20):
-            while chunk:
+        while piece := fin.read(_ZSTD_INPUT_PIECE):
+            while piece:
                 if dobj.eof:  # another frame follows
                     dobj = dctx.decompressobj()
-                fout.write(dobj.decompress(chunk))
-                started = True
-                chunk = dobj.unused_data if dobj.eof else b""
-        return started and dobj.eof
+                out = dobj.decompress(piece)
+                if written == 0 and out:
+                    check(out)
+                written += len(out)
+                if written > limit:
+                    raise _ZstdLimitError(f"decompresses to more than {limit} bytes")
+                fout.write(out)
+                piece = dobj.unused_data if dobj.eof else b""
+        return written > 0 and dobj.eof
+
+
+def unzstd_message(dctx: zstandard.ZstdDecompressor, data: bytes | memoryview) -> bytes:
+    """One message-level zstd payload, its size bounded (raises ``zstandard.ZstdError``)."""
+    declared = zstandard.frame_content_size(data)
+    limit = min(MAX_MESSAGE_BYTES, ZSTD_MAX_RATIO * len(data) + 4096)
+    if declared > limit:
+        raise zstandard.ZstdError(f"frame declares {declared} bytes")
+    if declared >= 0:
+        out: bytes = dctx.decompress(data)
+        return out
+    pieces = []
+    total = 0
+    reader = dctx.stream_reader(data)
+    while piece := reader.read(_ZSTD_PIECE):
+        total += len(piece)
+        if total > limit:
+            raise zstandard.ZstdError(f"decompresses to more than {limit} bytes")
+        pieces.append(piece)
+    return b"".join(pieces)
 
 
 # -- the reader ------------------------------------------------------------------------------------
@@ -342,8 +517,10 @@ class Ros2BagReader(LogReader):
 
     format = "ros2"
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, validate_crcs: bool = True) -> None:
         super().__init__(path)
+        #: Check the CRCs of MCAP storage chunks (sqlite3 storage has no checksums).
+        self.validate_crcs = validate_crcs
         self.metadata = BagMetadata()
         self._storages: list[_Storage] = []
         self._tmp = Path(tempfile.mkdtemp(prefix="pvreplay-ros2-"))
@@ -433,9 +610,21 @@ class Ros2BagReader(LogReader):
 
     def _decompress_file(self, src: Path) -> Path:
         dst = self._tmp / src.name.removesuffix(".zstd")
+
+        def check(head: bytes) -> None:
+            if not head.startswith((SQLITE_MAGIC, MCAP_MAGIC)):
+                raise LogFormatError(
+                    f"decompressed: storage file is neither sqlite3 nor MCAP (starts with {head[:8]!r})",
+                    path=src,
+                )
+
         try:
-            complete = _unzstd(src, dst)
+            complete = _unzstd(src, dst, check)
             problem = None if complete else "the zstd stream ends early"
+        except _ZstdLimitError as exc:
+            raise LogFormatError(
+                f"does not decompress (zstd): {exc}", path=src, hint="the file is damaged"
+            ) from None
         except zstandard.ZstdError as exc:
             problem = _one_line(exc)
         if problem is None:
@@ -510,7 +699,7 @@ class Ros2BagReader(LogReader):
         bad = 0
         for msg in stream:
             try:
-                data = dctx.decompressobj().decompress(msg.data)
+                data = unzstd_message(dctx, msg.data)
             except zstandard.ZstdError:
                 bad += 1
                 continue
