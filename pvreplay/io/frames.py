@@ -33,6 +33,8 @@ class ReadOptions:
     odom_max_gap_ns: int = 200_000_000
     odom_twist_frame: str = "auto"
     overrides: Mapping[str, str | None] = field(default_factory=dict)
+    #: Check the checksums the format stores (MCAP chunk CRCs); False is faster on trusted logs.
+    validate_crcs: bool = True
 
 
 class FrameSource:
@@ -49,7 +51,7 @@ class FrameSource:
         self.path = Path(path)
         self.options = options or ReadOptions()
         self.camera_default = camera_default
-        self.reader: LogReader = open_log(self.path)
+        self.reader: LogReader = open_log(self.path, validate_crcs=self.options.validate_crcs)
         try:
             topics = self.reader.topics()
             self.decoder = MessageDecoder(

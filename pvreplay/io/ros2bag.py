@@ -124,7 +124,7 @@ def _opt_str(value: Any) -> str | None:
 
 #: Row ids probed per query while salvaging, and empty blocks in a row that end the probe.
 _SALVAGE_BLOCK = 256
-_SALVAGE_EMPTY_BLOCKS = 64
+_SALVAGE_EMPTY_BLOCKS = 16
 _Row = tuple[int, int, int]  # (timestamp, id, topic_id)
 
 
