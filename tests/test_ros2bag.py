@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 import shutil
 import sqlite3
+import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+import zstandard
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
@@ -358,6 +360,49 @@ def test_undecompressable_file_compression(tmp_path: Path) -> None:
     zst = tmp_path / "bag" / "bag.db3.zstd"
     zst.write_bytes(zst.read_bytes()[:40])
     assert "decompress" in _error(tmp_path / "bag")
+
+
+def _zstd_of_zeros(path: Path, mib: int, head: bytes = b"") -> None:
+    """A zstd file of ``head`` then ``mib`` MiB of zeros, written in pieces (a decompression bomb)."""
+    with path.open("wb") as f, zstandard.ZstdCompressor().stream_writer(f) as out:
+        out.write(head)
+        zeros = bytes(1 << 20)
+        for _ in range(mib):
+            out.write(zeros)
+
+
+@pytest.mark.parametrize("head", [b"", b"SQLite format 3\x00"])
+def test_file_zstd_decompression_is_streamed_and_bounded(tmp_path: Path, head: bytes) -> None:
+    """A small file-level zstd bag decompressing to 256 MiB: memory stays small and the format
+    is checked on the first bytes (no magic: refused at once; sqlite magic: refused later as
+    not a readable sqlite3 file, the zeros streamed to disk, never held in memory)."""
+    _write_bag(tmp_path / "bag", _messages(np.random.default_rng(7), 5), compression=CompressionMode.FILE)
+    zst = tmp_path / "bag" / "bag.db3.zstd"
+    _zstd_of_zeros(zst, 256, head)
+    assert zst.stat().st_size < 200_000
+    tracemalloc.start()
+    try:
+        with pytest.raises(LogFormatError):
+            Ros2BagReader(tmp_path / "bag")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    # One call gives at most 32 MiB (1 KiB in, zstd's 32768:1 limit); two alive at once plus
+    # margin, against the 256 MiB a whole-frame decompression holds.
+    assert peak < 100 << 20, f"peak {peak >> 20} MiB while decompressing"
+
+
+def test_storage_file_warnings_are_logged_once(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """Damage found by the reader of an MCAP storage file gives one warning line, from the bag reader."""
+    msgs = _messages(np.random.default_rng(4), 60)
+    _write_bag(tmp_path / "bag", msgs, storage=StoragePlugin.MCAP)
+    storage = tmp_path / "bag" / "bag.mcap"
+    storage.write_bytes(storage.read_bytes()[: storage.stat().st_size * 2 // 3])
+    with caplog.at_level("WARNING", logger="pvreplay"):
+        reader = Ros2BagReader(tmp_path / "bag")
+        _read_all(reader)
+    logged = [r.getMessage() for r in caplog.records if "damaged" in r.getMessage()]
+    assert reader.truncated and len(logged) == 1, logged
 
 
 # -- property: damage never escapes as anything but PvreplayError ----------------------------------

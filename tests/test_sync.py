@@ -484,3 +484,44 @@ def test_unsupported_encoding_fatal_first_then_an_issue() -> None:
     assert stats.color_decode_errors == 1
     with pytest.raises(UnsupportedEncodingError, match="'bgr8' is not supported for depth"):
         run([color(BASE), _with_encoding(depth(BASE), "bgr8")], odom=None)
+
+
+def test_unsupported_encoding_after_a_failed_first_message_is_an_issue() -> None:
+    """One rule: fatal only when the topic's first message has an unsupported encoding."""
+    frames, stats = run(
+        [color(BASE, short=True), _with_encoding(color(BASE + 10 * MS), "bayer_rggb8")], depth=None, odom=None
+    )
+    assert [f.issues[0].split(":")[0] for f in frames] == ["decode_error", "decode_error"]
+    assert "bayer_rggb8" in frames[1].issues[0] and stats.color_decode_errors == 2
+
+
+def _sync_warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
+    return [
+        r.getMessage() for r in caplog.records if r.name == "pvreplay.io.sync" and r.levelname == "WARNING"
+    ]
+
+
+def test_decode_errors_warn_once_per_kind_with_a_count(caplog: pytest.LogCaptureFixture) -> None:
+    msgs = [color(BASE + k * 10 * MS, short=k % 2 == 1) for k in range(7)]
+    msgs.append(_with_encoding(color(BASE + 70 * MS), "bayer_rggb8"))
+    with caplog.at_level("WARNING", logger="pvreplay"):
+        frames, _ = run(msgs, depth=None, odom=None)
+    assert len(frames) == 8
+    warnings = _sync_warnings(caplog)
+    assert len(warnings) == 2, warnings  # short data (3 frames) and the unsupported encoding (1)
+    assert any(
+        w.startswith("3 color messages could not be decoded") and "decode_error" in w for w in warnings
+    )
+    assert any(w.startswith("1 color messages") and "bayer_rggb8" in w for w in warnings)
+
+
+@pytest.mark.parametrize("fx", [0.0, math.nan])
+def test_uncalibrated_camera_info_warns_and_keeps_the_preset(
+    caplog: pytest.LogCaptureFixture, fx: float
+) -> None:
+    msgs = [info(BASE, fx), color(BASE + 10 * MS), info(BASE + 15 * MS, fx), color(BASE + 20 * MS)]
+    with caplog.at_level("WARNING", logger="pvreplay"):
+        frames, stats = run(msgs, depth=None, odom=None, camera_info="/info", lookahead_ns=0)
+    assert all(f.camera == DEFAULT_CAM for f in frames) and stats.camera_info_errors == 2
+    (warning,) = _sync_warnings(caplog)
+    assert warning.startswith("2 camera info messages could not be decoded") and "preset" in warning

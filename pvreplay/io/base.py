@@ -32,6 +32,9 @@ class LogReader(ABC):
 
     #: Human name of the format, as ``pvreplay info`` prints it.
     format: str = ""
+    #: False for a reader nested in another (a bag's storage file): the outer reader logs
+    #: the warnings it takes over, so each one is printed once.
+    log_warnings: bool = True
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -85,7 +88,8 @@ class LogReader(ABC):
         """Record a non-fatal problem found in the log (shown by ``info`` and ``run``)."""
         if text not in self.warnings:
             self.warnings.append(text)
-            log.warning("%s: %s", self.path, text)
+            if self.log_warnings:
+                log.warning("%s: %s", self.path, text)
 
     def mark_truncated(self, why: str) -> None:
         """Record that the stream stopped at damage; the messages before it remain valid."""

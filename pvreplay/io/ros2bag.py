@@ -397,6 +397,7 @@ class _McapStorage:
         self.path = path
         self._owner = owner
         self._reader = McapFileReader(path, validate_crcs=owner.validate_crcs)
+        self._reader.log_warnings = False  # forwarded to the bag reader, which logs them
         types = owner.metadata.topic_types
         self._fill: dict[str, str] = {}
         self._topics: list[TopicInfo] = []
@@ -440,7 +441,8 @@ ZSTD_MAX_RATIO = 1 << 15
 #: Largest message that message-level zstd may give (a 4K float RGBA image is 133 MB).
 MAX_MESSAGE_BYTES = 1 << 28
 _ZSTD_PIECE = 1 << 20
-_ZSTD_INPUT_PIECE = 1 << 13
+#: Compressed bytes fed per call: at zstd's maximum ratio one call gives at most 32 MiB.
+_ZSTD_INPUT_PIECE = 1 << 10
 
 
 class _ZstdLimitError(Exception):
@@ -465,7 +467,7 @@ def _unzstd(src: Path, dst: Path, check: Callable[[bytes], None]) -> bool:
     """Stream the zstd frames of ``src`` into ``dst``; False when the last frame is cut short.
 
     Why fed in small pieces: a small damaged or hostile file can decompress to gigabytes.
-    Memory stays at what one 8 KiB input piece gives, ``check`` sees the first output (the
+    Memory stays at what one 1 KiB input piece gives (32 MiB at most), ``check`` sees the first output (the
     storage magic) before more is read, and the output stops at ``_zstd_limit``
     (``_ZstdLimitError``).
     """

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -293,10 +294,13 @@ class Synchronised:
         self._last_color: int | None = None
         self._index = 0
         self._started = False
-        # An unsupported encoding is fatal on a topic's first message; after good ones it
-        # can only be damage to one message, which becomes a per-frame issue.
-        self._color_ok = False
-        self._depth_ok = False
+        # DESIGN "Bad input": an unsupported encoding is fatal when the topic's FIRST
+        # message has it (the topic cannot be decoded); on any later message it is damage
+        # to that message, a per-frame decode_error with a warning, like any decode error.
+        self._color_seen = False
+        self._depth_seen = False
+        #: (stream, kind of problem) -> [count, first message]: one warning per kind at the end.
+        self._problems: dict[tuple[str, str], list[int | str]] = {}
         self._offsets: dict[str, deque[int]] = {"depth": deque(maxlen=255), "odom": deque(maxlen=255)}
 
     def __iter__(self) -> Iterator[Frame]:
@@ -317,21 +321,43 @@ class Synchronised:
             **({topics["camera_info"]: self._on_camera_info} if topics["camera_info"] else {}),
         }
         now: int | None = None
-        for raw in self._messages:
-            handler = handlers.get(raw.topic)
-            if handler is None:
-                continue
-            now = raw.log_time_ns if now is None else max(now, raw.log_time_ns)
-            handler(raw)
-            while self._pending and self._ready(self._pending[0], now):
+        try:
+            for raw in self._messages:
+                handler = handlers.get(raw.topic)
+                if handler is None:
+                    continue
+                now = raw.log_time_ns if now is None else max(now, raw.log_time_ns)
+                handler(raw)
+                while self._pending and self._ready(self._pending[0], now):
+                    yield self._emit(self._pending.popleft())
+            while self._pending:
                 yield self._emit(self._pending.popleft())
-        while self._pending:
-            yield self._emit(self._pending.popleft())
+        finally:
+            self._warn_problems()
         for stream, offsets in self._offsets.items():
             if offsets:
                 setattr(
                     self.stats, f"{stream}_offset_ns", int(np.median(np.fromiter(offsets, dtype=np.int64)))
                 )
+
+    def _problem(self, stream: str, exc: DecodeError | UnsupportedEncodingError) -> None:
+        """Count a message that did not decode, grouped by kind (its text without numbers)."""
+        key = (stream, re.sub(r"\d+", "#", exc.message))
+        entry = self._problems.setdefault(key, [0, exc.message])
+        entry[0] = int(entry[0]) + 1
+
+    def _warn_problems(self) -> None:
+        """One warning per kind of undecodable message, with its count (not one per frame)."""
+        effect = {
+            "color": "their frames have status decode_error",
+            "depth": "their frames have status depth_decode_error",
+            "odometry": "skipped",
+            "command": "skipped",
+            "camera info": "the preset intrinsics are used until a usable one arrives",
+        }
+        for (stream, _kind), (count, first) in self._problems.items():
+            log.warning("%d %s messages could not be decoded (%s); %s", count, stream, first, effect[stream])
+        self._problems.clear()
 
     def _ready(self, head: _Pending, now: int) -> bool:
         waited = now - head.record_ns
@@ -374,17 +400,18 @@ class Synchronised:
     def _on_color(self, raw: RawMessage) -> None:
         issues: list[str] = []
         image: ColorImage | None
+        first, self._color_seen = not self._color_seen, True
         try:
             image = self._decoder.color(raw)
             t_ns = image.t_ns
-            self._color_ok = True
         except (DecodeError, UnsupportedEncodingError) as exc:
-            if isinstance(exc, UnsupportedEncodingError) and not self._color_ok:
+            if isinstance(exc, UnsupportedEncodingError) and first:
                 raise  # the topic itself cannot be decoded: fatal (DESIGN "Bad input")
             image = None
             t_ns = self._decoder.stamp_ns(raw)
             issues.append(f"decode_error:{exc.message}")
             self.stats.color_decode_errors += 1
+            self._problem("color", exc)
         if self._last_color is not None and t_ns < self._last_color:
             issues.append("time_backwards")
             self.stats.time_backwards += 1
@@ -414,7 +441,7 @@ class Synchronised:
             odom = self._decoder.odometry(raw)
         except DecodeError as exc:
             self.stats.odom_decode_errors += 1
-            log.debug("odometry skipped: %s", exc)
+            self._problem("odometry", exc)
             return
         self.stats.odom_messages += 1
         self._arrived("odom", odom.t_ns)
@@ -427,7 +454,7 @@ class Synchronised:
             cmd = self._decoder.twist(raw)
         except DecodeError as exc:
             self.stats.cmd_decode_errors += 1
-            log.debug("command skipped: %s", exc)
+            self._problem("command", exc)
             return
         self.stats.cmd_messages += 1
         self.stats._seen("cmd", cmd.t_ns)
@@ -440,7 +467,7 @@ class Synchronised:
             self.stats.camera_info_messages += 1
         except DecodeError as exc:
             self.stats.camera_info_errors += 1
-            log.debug("camera info skipped: %s", exc)
+            self._problem("camera info", exc)
 
     # -- matching -------------------------------------------------------------------------
 
@@ -469,14 +496,15 @@ class Synchronised:
         entry = items[best]
         assert isinstance(entry, _DepthEntry)
         if entry.raw is not None:
+            first, self._depth_seen = not self._depth_seen, True
             try:
                 entry.depth = self._decoder.depth(entry.raw)
-                self._depth_ok = True
             except (DecodeError, UnsupportedEncodingError) as exc:
-                if isinstance(exc, UnsupportedEncodingError) and not self._depth_ok:
+                if isinstance(exc, UnsupportedEncodingError) and first:
                     raise
                 entry.error = exc.message
                 self.stats.depth_decode_errors += 1
+                self._problem("depth", exc)
             entry.raw = None
         if entry.error is not None:
             issues.append(f"depth_decode_error:{entry.error}")
@@ -589,8 +617,9 @@ def synchronise(
         ValueError: a bad ``odom_mode`` or negative tolerance.
         UnsupportedEncodingError / MessageDefinitionError: while iterating, when the
             color or depth topic turns out not to be decodable at all (fatal per DESIGN):
-            an unsupported encoding before any message of that topic decoded. Later, it
-            is damage to one message and becomes a ``decode_error`` issue.
+            an unsupported encoding on the topic's first message (the first one decoded,
+            for depth: the first matched). On a later message it is damage to that
+            message: a ``decode_error``/``depth_decode_error`` issue, and a warning.
     """
     return Synchronised(
         messages,
