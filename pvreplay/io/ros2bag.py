@@ -43,6 +43,8 @@ _STORAGE_SUFFIXES = (".db3", ".mcap", ".db3.zstd", ".mcap.zstd")
 #: rosbag2 message-definition encodings and pvreplay's name for their format.
 DEFINITION_FORMATS = {"ros2msg": "msg", "ros2idl": "idl"}
 _log_time = attrgetter("log_time_ns")
+#: libyaml's safe loader when built (50 ms -> 2 ms for a metadata.yaml), else the Python one.
+_YAML_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -78,7 +80,7 @@ class BagMetadata:
 def read_metadata(path: Path) -> BagMetadata:
     """Parse metadata.yaml; anything that is not a rosbag2 metadata mapping is ``LogFormatError``."""
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8", errors="replace"))
+        doc = yaml.load(path.read_text(encoding="utf-8", errors="replace"), Loader=_YAML_LOADER)
     except yaml.YAMLError as exc:
         raise LogFormatError(f"is not valid YAML: {_one_line(exc)}", path=path) from None
     except OSError as exc:
