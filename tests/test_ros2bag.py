@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import sqlite3
+import struct
 import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
@@ -390,6 +391,22 @@ def test_file_zstd_decompression_is_streamed_and_bounded(tmp_path: Path, head: b
     # One call gives at most 32 MiB (1 KiB in, zstd's 32768:1 limit); two alive at once plus
     # margin, against the 256 MiB a whole-frame decompression holds.
     assert peak < 100 << 20, f"peak {peak >> 20} MiB while decompressing"
+
+
+def test_sqlite_file_shorter_than_its_header_says_is_truncated(tmp_path: Path) -> None:
+    """The header's page count (valid: its version-valid-for equals the change counter) says
+    how long the file must be; here it claims 5 pages more than the file holds."""
+    msgs = _messages(np.random.default_rng(5), 40)
+    _write_bag(tmp_path / "bag", msgs)
+    db = tmp_path / "bag" / "bag.db3"
+    blob = bytearray(db.read_bytes())
+    (pages,) = struct.unpack_from(">I", blob, 28)
+    assert blob[24:28] == blob[92:96] and pages * struct.unpack_from(">H", blob, 16)[0] == len(blob)
+    blob[28:32] = struct.pack(">I", pages + 5)
+    db.write_bytes(bytes(blob))
+    reader = Ros2BagReader(tmp_path / "bag")
+    assert reader.truncated and any(f"declares {pages + 5} pages" in w for w in reader.warnings)
+    assert sorted(_read_all(reader)) == sorted(msgs)
 
 
 def test_storage_file_warnings_are_logged_once(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:

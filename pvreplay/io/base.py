@@ -57,8 +57,8 @@ class LogReader(ABC):
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
         """Stream the messages of ``topics`` (all when None) in log-time order.
 
-        Damage ends the stream early with ``truncated`` set and a warning; the
-        messages read before it are still yielded.
+        A damaged chunk is skipped with a warning (``damaged_chunks``) and the stream
+        goes on; only a cut-off file ends it early, with ``truncated`` set.
         """
 
     def close(self) -> None:  # noqa: B027 - optional hook, most readers hold no handle

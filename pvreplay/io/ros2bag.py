@@ -20,6 +20,7 @@ import heapq
 import re
 import shutil
 import sqlite3
+import struct
 import tempfile
 import weakref
 from collections.abc import Callable, Collection, Iterator
@@ -200,7 +201,7 @@ class _Sqlite3Storage:
     def __init__(self, path: Path, owner: Ros2BagReader, tmpdir: Path) -> None:
         self.path = path
         self._owner = owner
-        self._con = self._connect(path, tmpdir)
+        self._con = self._connect(self._check_size(tmpdir), tmpdir)
         try:
             self._load(owner.metadata)
         except sqlite3.Error as exc:
@@ -232,6 +233,38 @@ class _Sqlite3Storage:
         except sqlite3.Error as exc:
             raise LogFormatError(f"cannot be opened as sqlite3: {_one_line(exc)}", path=path) from None
         return con
+
+    def _check_size(self, tmpdir: Path) -> Path:
+        """sqlite's own cheap integrity check: the header's page count against the file size.
+
+        A file cut short (a copy that did not finish) declares more pages than it holds,
+        and sqlite then refuses even its schema; a copy with the count set to what the
+        file holds reads every page that is there, the rows of the lost pages being
+        skipped as damaged. Returns the file to open. (``PRAGMA quick_check`` reads every
+        page: on a 220 MB image bag it costs half the read time again, and damage in the
+        pages a read touches is found and skipped while reading anyway.)
+        """
+        with self.path.open("rb") as f:
+            head = f.read(100)
+        if len(head) < 100:
+            return self.path
+        (page,) = struct.unpack_from(">H", head, 16)
+        page = 65536 if page == 1 else page
+        (counter,) = struct.unpack_from(">I", head, 24)
+        (pages,) = struct.unpack_from(">I", head, 28)
+        (valid_for,) = struct.unpack_from(">I", head, 92)  # the page count is valid when equal
+        size = self.path.stat().st_size
+        if counter != valid_for or size >= pages * page or size < page:
+            return self.path
+        self._owner.mark_truncated(
+            f"{self.path.name} is {size} bytes, its header declares {pages} pages of {page} bytes"
+        )
+        copy = tmpdir / f"cut-{self.path.name}"
+        shutil.copyfile(self.path, copy)
+        with copy.open("r+b") as f:
+            f.seek(28)
+            f.write(struct.pack(">I", size // page))
+        return copy
 
     def _tables(self) -> set[str]:
         return {row[0] for row in self._con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
