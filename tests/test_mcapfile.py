@@ -290,6 +290,27 @@ def test_corrupt_chunk_costs_only_that_chunk(tmp_path: Path, indexed: bool) -> N
     assert fast == [(m[0], m[1]) for m in written]
 
 
+def test_bad_record_length_without_index_resyncs_on_the_next_chunk(tmp_path: Path) -> None:
+    """No summary to skip by: a chunk whose length runs past the end is passed over to the
+    next record that parses as a Chunk, and only that chunk's messages are lost."""
+    written = _write(
+        tmp_path / "r.mcap", _random_messages(np.random.default_rng(4), 200), chunk_size=2048, indexed=False
+    )
+    victim = _chunk_sequences(tmp_path / "r.mcap")[2]
+    data = bytearray((tmp_path / "r.mcap").read_bytes())
+    with (tmp_path / "r.mcap").open("rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    records_at = data.index(chunks[2].data)
+    record = records_at - 8 - len(chunks[2].compression) - 41  # opcode, length, 4 fixed fields, name length
+    assert data[record] == 0x06
+    data[record + 1 : record + 9] = struct.pack("<Q", 1 << 40)
+    (tmp_path / "r.mcap").write_bytes(bytes(data))
+    reader = McapFileReader(tmp_path / "r.mcap")
+    got = [(m.topic, m.log_time_ns, bytes(m.data)) for m in reader.messages()]
+    assert got == [m for i, m in enumerate(written) if i not in victim]
+    assert reader.damaged_chunks == 1 and not reader.truncated
+
+
 def test_crc_is_checked_on_uncompressed_chunks_by_default(tmp_path: Path) -> None:
     _write(tmp_path / "h.mcap", [(0, 1, b"abcdefgh" * 8)], compression=CompressionType.NONE)
     data = bytearray((tmp_path / "h.mcap").read_bytes())
