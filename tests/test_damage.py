@@ -262,7 +262,9 @@ _RSS_SCRIPT = """
 import json, resource, sys
 from pvreplay.errors import PvreplayError
 from pvreplay.io.open import open_log
+worst, grew = "", 0
 for path in sys.argv[1:]:
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     try:
         with open_log(path) as reader:
             reader.topics()
@@ -270,7 +272,10 @@ for path in sys.argv[1:]:
                 pass
     except PvreplayError:
         pass
-print(json.dumps({"rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    if after - before > grew:
+        worst, grew = path, after - before
+print(json.dumps({"rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "worst": worst}))
 """
 
 
@@ -292,8 +297,11 @@ def test_huge_declared_sizes_stay_under_the_memory_ceiling(logs: dict[str, Log],
     done = subprocess.run(
         [sys.executable, "-c", _RSS_SCRIPT, *paths], capture_output=True, text=True, timeout=300, check=True
     )
-    rss_mb = json.loads(done.stdout.splitlines()[-1])["rss_kb"] / 1024
-    assert rss_mb < MAX_RSS_MB, f"peak RSS {rss_mb:.0f} MB over {len(paths)} damaged logs"
+    result = json.loads(done.stdout.splitlines()[-1])
+    rss_mb = result["rss_kb"] / 1024
+    assert rss_mb < MAX_RSS_MB, (
+        f"peak RSS {rss_mb:.0f} MB over {len(paths)} damaged logs, most by {result['worst']}"
+    )
 
 
 # -- a single damaged chunk costs that chunk only ---------------------------------------------------
