@@ -258,13 +258,17 @@ def test_random_damage_never_escapes_nor_hangs(
 
 # -- memory: the worst size fields, in a fresh process ------------------------------------------------
 
+# The peak of this process alone: ru_maxrss would carry over the parent's peak across exec.
 _RSS_SCRIPT = """
-import json, resource, sys
+import json, sys
 from pvreplay.errors import PvreplayError
 from pvreplay.io.open import open_log
+def peak_kb():
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
 worst, grew = "", 0
 for path in sys.argv[1:]:
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = peak_kb()
     try:
         with open_log(path) as reader:
             reader.topics()
@@ -272,10 +276,10 @@ for path in sys.argv[1:]:
                 pass
     except PvreplayError:
         pass
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    after = peak_kb()
     if after - before > grew:
         worst, grew = path, after - before
-print(json.dumps({"rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "worst": worst}))
+print(json.dumps({"rss_kb": peak_kb(), "worst": worst}))
 """
 
 

@@ -285,7 +285,10 @@ def test_no_frame_processed_is_exit_1(tmp_path: Path) -> None:
     log = write_log(tmp_path / "dead.mcap", n=3, all_broken=True)
     r = run_cli("run", str(log), "--out", str(tmp_path / "o"))
     assert r.code == 1
-    assert "no frame could be processed" in r.err and r.err.startswith("error:")
+    # The decode problems are warned first (once per kind), then the one error line.
+    *warnings, error = r.err.strip().splitlines()
+    assert "no frame could be processed" in error and error.startswith("error:")
+    assert all(w.startswith("warning:") for w in warnings)
     _, rows = read_rows(tmp_path / "o" / "dead" / "frames.csv")
     assert [x["status"] for x in rows] == ["decode_error"] * 3
 
