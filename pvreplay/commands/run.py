@@ -277,6 +277,7 @@ def _replay(
             "sha256": sha,
             "format": reader.format,
             "truncated": bool(reader.truncated),
+            "damaged_chunks": int(reader.damaged_chunks),
             "warnings": list(reader.warnings),
         },
         "topics": {
