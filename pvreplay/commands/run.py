@@ -88,17 +88,6 @@ def _cell(value: Any) -> Any:
     return value
 
 
-def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
-    """Each frame with the time the reader took to produce it (read + decode + sync)."""
-    while True:
-        t0 = time.perf_counter_ns()
-        frame = next(frames, None)
-        dt = time.perf_counter_ns() - t0
-        if frame is None:
-            return
-        yield frame, dt
-
-
 def _prepare_dir(out_dir: Path, force: bool) -> Path:
     if out_dir.exists() and not force:
         raise InputError("output folder exists", path=out_dir, hint=_EXISTS_HINT)
@@ -230,7 +219,7 @@ def _replay(
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(columns)
-            for frame, decode_ns in _timed(iter(source)):
+            for frame, decode_ns in source.prefetched():  # the next frames decode meanwhile
                 row, detail = pipeline.step_detailed(frame, decode_ns)
                 t0_ns = row.t_ns if t0_ns is None else t0_ns
                 values = {c: getattr(row, c) for c in columns[:-1]}

@@ -7,7 +7,7 @@ topic) before any frame is produced, and streams everything else.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Generator, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -79,6 +79,7 @@ class FrameSource:
             self.reader.close()
             raise
         self._stream: Synchronised | None = None
+        self._prefetch: Generator[tuple[Frame, int], None, None] | None = None
 
     @property
     def stats(self) -> SyncStats | None:
@@ -105,7 +106,20 @@ class FrameSource:
         )
         return iter(self._stream)
 
+    def prefetched(self, depth: int = 4) -> Generator[tuple[Frame, int], None, None]:
+        """The frames with their read + decode + sync time (ns), produced by a reader thread.
+
+        See ``io.prefetch``: decoding the next frames overlaps the caller's work on this one.
+        ``close`` stops and joins the thread first, however the caller left the loop.
+        """
+        from pvreplay.io.prefetch import prefetched
+
+        self._prefetch = prefetched(iter(self), depth)
+        return self._prefetch
+
     def close(self) -> None:
+        if self._prefetch is not None:  # stop and join the reader thread before the file closes
+            self._prefetch.close()
         self.reader.close()
 
     def __enter__(self) -> FrameSource:
