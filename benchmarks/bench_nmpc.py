@@ -14,6 +14,13 @@ bounds): RTI and IPOPT per-call medians, the median of the RTI calls whose predi
 violates the bounds (they solve the slacked QP), and the gap of the closed-loop soft
 objectives (stage cost + slack penalty of the plant state).
 
+Input costs (``nmpc.input_cost``, ``input_costs`` in the output): per option, the compiled
+RTI and IPOPT on the servo-like loop (median ms per call, ratio, closed-loop cost gap) and
+on ``nu_c = (1, 0, 0, 0)`` held from hover (cost gap and the settled forward speed; the
+targets are >= 0.97 m/s for ``rate`` and ``steady_state``, the gap within 0.5 %).
+The stage cost of every loop is that of the solver's own input cost, against the control
+applied before it.
+
     .venv/bin/python benchmarks/bench_nmpc.py [--json] [--repeats 3] [--steps 200]
 """
 
@@ -24,12 +31,13 @@ import json
 import math
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 
 from pvreplay.pipeline.dynamics import rk4_step
 from pvreplay.pipeline.nmpc import IpoptNmpc, NmpcParams, RtiNmpc
-from pvreplay.pipeline.nmpc_ocp import slack_penalty, stage_cost, wrap_angle
+from pvreplay.pipeline.nmpc_ocp import INPUT_COSTS, slack_penalty, stage_cost, steady_state_input, wrap_angle
 
 P = NmpcParams()
 PH = NmpcParams(soft_state_bounds=False)
@@ -51,20 +59,27 @@ def reference(k: int, z: float) -> np.ndarray:
     )
 
 
+def hold(k: int, z: float) -> np.ndarray:
+    """1 m/s forward, held: the input-cost target."""
+    return np.array([1.0, 0.0, 0.0, 0.0])
+
+
 def closed_loop(
-    solver: RtiNmpc | IpoptNmpc, steps: int, x0: np.ndarray = X0
+    solver: RtiNmpc | IpoptNmpc, steps: int, x0: np.ndarray = X0, ref: Any = reference
 ) -> tuple[float, list[float], list[tuple], list[float]]:
     """Run the loop; returns the closed-loop cost (with the slack penalty of the plant state),
-    per-call times (ms), the visited (x, nu_c) and each call's ``max_violation``."""
+    per-call times (ms), the visited (x, nu_c, u_prev) and each call's ``max_violation``."""
+    p = solver.params
     solver.reset()
     x = x0.copy()
+    u_prev = steady_state_input(x[4:8], p.dynamics)
     cost = 0.0
     times: list[float] = []
     visited: list[tuple] = []
     viols: list[float] = []
     for k in range(steps):
-        nu_c = reference(k, x[2])
-        visited.append((x.copy(), nu_c))
+        nu_c = ref(k, x[2])
+        visited.append((x.copy(), nu_c, u_prev))
         t0 = time.perf_counter_ns()
         res = solver.solve(x, nu_c)
         times.append((time.perf_counter_ns() - t0) / 1e6)
@@ -73,8 +88,10 @@ def closed_loop(
         viols.append(res.max_violation)
         xw = x.copy()
         xw[3] = wrap_angle(x[3])
-        cost += stage_cost(x, res.u0, nu_c, P) + slack_penalty(np.vstack((xw, xw)), P)
-        x = rk4_step(x, res.u0, P.dt, P.dynamics)
+        cost += stage_cost(x, res.u0, nu_c, p, u_prev) + slack_penalty(np.vstack((xw, xw)), p)
+        u_prev = res.u0
+        x = rk4_step(x, res.u0, p.dt, p.dynamics)
+    visited.append((x.copy(), None, u_prev))
     return cost, times, visited, viols
 
 
@@ -94,13 +111,16 @@ def native_split(rti: RtiNmpc, visited: list[tuple]) -> dict[str, float]:
     t_prep: list[float] = []
     t_step: list[float] = []
     t_slacked: list[float] = []
-    for x, nu_c in visited:
+    for x, nu_c, u_prev in visited[:-1]:
         res = rti.solve(x, nu_c)  # keeps the warm start realistic
+        Xg = np.vstack((res.x_pred[1:], res.x_pred[-1:]))  # the one-step shift the solver makes
+        Ug = np.vstack((res.u_pred[1:], res.u_pred[-1:]))
         for fn, acc in ((prep, t_prep), (step, t_step), (slacked, t_slacked)):
             fn.inputs[0][:] = x
             fn.inputs[1][:] = nu_c
-            fn.inputs[2][:] = res.x_pred.reshape(-1)
-            fn.inputs[3][:] = res.u_pred.reshape(-1)
+            fn.inputs[2][:] = Xg.reshape(-1)
+            fn.inputs[3][:] = Ug.reshape(-1)
+            fn.inputs[4][:] = u_prev
             t0 = time.perf_counter_ns()
             fn()
             acc.append((time.perf_counter_ns() - t0) / 1e6)
@@ -109,6 +129,34 @@ def native_split(rti: RtiNmpc, visited: list[tuple]) -> dict[str, float]:
         "native_step_ms": statistics.median(t_step),
         "native_slacked_step_ms": statistics.median(t_slacked),
     }
+
+
+def input_costs(steps: int, repeats: int) -> dict[str, dict[str, float]]:
+    """Per input cost: compiled RTI beside IPOPT on the servo-like loop and on the held 1 m/s."""
+    out: dict[str, dict[str, float]] = {}
+    for c in INPUT_COSTS:
+        p = NmpcParams(input_cost=c)
+        rti, ipopt = RtiNmpc(p), IpoptNmpc(p)
+        t_rti: list[float] = []
+        t_ip: list[float] = []
+        costs: dict[str, float] = {}
+        for _ in range(repeats):
+            for name, solver, acc in (("rti", rti, t_rti), ("ipopt", ipopt, t_ip)):
+                cost, ts, _, _ = closed_loop(solver, steps)
+                acc += ts
+                costs[name] = cost
+        held = {name: closed_loop(s, steps, ref=hold) for name, s in (("rti", rti), ("ipopt", ipopt))}
+        out[c] = {
+            "rti_ms": statistics.median(t_rti),
+            "ipopt_ms": statistics.median(t_ip),
+            "ratio": statistics.median(t_ip) / statistics.median(t_rti),
+            "rti_compiled": float(rti.is_compiled),
+            "cost_gap_pct": 100.0 * (costs["rti"] - costs["ipopt"]) / costs["ipopt"],
+            "hold_cost_gap_pct": 100.0 * (held["rti"][0] - held["ipopt"][0]) / held["ipopt"][0],
+            "hold_settled_vx_rti": float(held["rti"][2][-1][0][4]),
+            "hold_settled_vx_ipopt": float(held["ipopt"][2][-1][0][4]),
+        }
+    return out
 
 
 def main() -> None:
@@ -184,6 +232,7 @@ def main() -> None:
         split["qp_solve_ms"] = split["native_step_ms"] - split["linearise_condense_ms"]
         split["slacked_qp_solve_ms"] = split["native_slacked_step_ms"] - split["linearise_condense_ms"]
         out["rti_stages"] = split
+    out["input_costs"] = input_costs(args.steps, args.repeats)
     if args.json:
         print(json.dumps(out))
         return

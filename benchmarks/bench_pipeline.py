@@ -91,9 +91,12 @@ def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, 
         def __init__(self, inner: Any) -> None:
             self.inner, self.params, self.calls = inner, inner.params, []
 
-        def solve(self, x0: np.ndarray, nu_c: np.ndarray) -> Any:
+        def solve(self, x0: np.ndarray, nu_c: np.ndarray, **kwargs: Any) -> Any:
             self.calls.append((np.array(x0), np.array(nu_c)))
-            return self.inner.solve(x0, nu_c)
+            return self.inner.solve(x0, nu_c, **kwargs)
+
+        def forget_input(self) -> None:
+            self.inner.forget_input()
 
         def reset(self) -> None:
             self.inner.reset()

@@ -174,6 +174,7 @@ class NmpcConfig:
     soft_state_bounds: bool = field(default=True, metadata=_BOOL)
     slack_l1: float = field(default=1e3, metadata=_num(0, lo_open=True))
     slack_l2: float = field(default=1.0, metadata=_num(0, lo_open=True))
+    input_cost: str = field(default="rate", metadata=_choice("rate", "steady_state", "absolute"))
 
     def params(self) -> Any:
         """The pipeline's ``NmpcParams``."""
@@ -192,6 +193,7 @@ class NmpcConfig:
             soft_state_bounds=self.soft_state_bounds,
             slack_l1=self.slack_l1,
             slack_l2=self.slack_l2,
+            input_cost=self.input_cost,
         )
 
 

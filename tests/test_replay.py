@@ -320,3 +320,56 @@ def test_step_never_raises_on_odd_frames(cfg) -> None:  # type: ignore[no-untype
     row = p.step(odd)
     assert row.status == "no_depth" and "depth_unusable" in row.flags
     assert math.isfinite(row.nu_c_vx)
+
+
+def test_nmpc_gets_the_frame_interval_and_the_previous_control(cfg) -> None:  # type: ignore[no-untyped-def]
+    """u_{-1} of the rate cost is the NMPC's previous output only after a frame it controlled;
+    the warm start is shifted by the time since the NMPC last ran (frames without it included)."""
+    from pvreplay.pipeline.nmpc import RtiNmpc
+
+    class Recorder:
+        def __init__(self) -> None:
+            self.inner = RtiNmpc(cfg.nmpc.params())
+            self.params = self.inner.params
+            self.calls: list[tuple[float | None, np.ndarray | None]] = []
+
+        def solve(self, x0, nu_c, **kw):  # type: ignore[no-untyped-def]
+            last = self.inner._ws.u_last  # what the rate cost will take as u_{-1} (None: steady state)
+            self.calls.append((kw.get("dt_since_last"), None if last is None else last.copy()))
+            return self.inner.solve(x0, nu_c, **kw)
+
+        def forget_input(self) -> None:
+            self.inner.forget_input()
+
+        def reset(self) -> None:
+            self.inner.reset()
+
+    blank = np.full((480, 640, 3), (60, 95, 130), np.uint8)
+    frames = [
+        make_frame(0),
+        make_frame(1),
+        make_frame(2, with_odom=False),  # no NMPC
+        make_frame(3),
+        make_frame(4, image=blank, depth_mm=np.full((480, 640), 4300, np.uint16)),  # no_lines
+        make_frame(5),
+        make_frame(7),  # frame 6 missing from the log
+    ]
+    rec = Recorder()
+    p = ReplayPipeline(cfg, INTR, solver=rec)
+    rows = [p.step(f) for f in frames]
+    assert [r.status for r in rows] == ["ok", "ok", "no_odom", "ok", "no_lines", "ok", "ok"]
+    dt = DT / 1e9
+    since = [c[0] for c in rec.calls]
+    assert since[0] is None
+    np.testing.assert_allclose(since[1:], [dt, 2 * dt, dt, dt, 2 * dt], rtol=1e-12)
+    prev = [c[1] for c in rec.calls]
+
+    def nu_ref(r: object) -> np.ndarray:
+        return np.array([getattr(r, f"nu_ref_{k}") for k in "uvwr"])
+
+    assert prev[0] is None  # first frame: the steady-state input of the measured velocity
+    np.testing.assert_array_equal(prev[1], nu_ref(rows[0]))
+    assert prev[2] is None  # after the frame without odometry
+    np.testing.assert_array_equal(prev[3], nu_ref(rows[3]))
+    assert prev[4] is None  # after no_lines: the NMPC's output was not the control
+    np.testing.assert_array_equal(prev[5], nu_ref(rows[5]))

@@ -10,7 +10,6 @@ NMPC, and visual servoing alone vs + NMPC with ``eta_zd`` = 5 m against the 4.5 
 from __future__ import annotations
 
 import hashlib
-import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -113,7 +112,7 @@ def test_vs_nmpc_converges_onto_the_centre_line_from_an_offset(converge: Flight)
     assert f.col("r_px")[0] > 30 and f.col("theta_rad")[0] == pytest.approx(-math.radians(10), abs=1e-3)
     assert f.col("height_over_array_m")[0] == pytest.approx(2.5, abs=0.01)
     t_settle = f.settling_time()
-    assert t_settle < 13.0, t_settle  # measured 10.1 s
+    assert t_settle < 13.0, t_settle
     late = f.t >= 15.0
     assert np.abs(f.col("r_px")[late]).max() < 5.0
     assert np.abs(f.col("theta_rad")[late]).max() < 0.01
@@ -129,29 +128,52 @@ def test_vs_nmpc_converges_onto_the_centre_line_from_an_offset(converge: Flight)
     np.testing.assert_array_equal(f.cmd_t, f.frame_t)
 
 
-def test_vs_nmpc_forward_speed_grows_and_settles(converge: Flight) -> None:
+def test_vs_nmpc_forward_speed_reaches_the_command(converge: Flight) -> None:
+    """With the default ``rate`` input cost the NMPC does not bias the speed: it follows the servo's
+    ``nu_c``, which rises to ``vx_max`` = 1 m/s as the error vanishes (issue 10: >= 0.95 vx_max
+    within 10 s of the standard start)."""
     v = converge.forward_speed()
     t = converge.t
-    assert v[t < 1.0].max() < 0.15  # from hover
-    means = [v[(t >= a) & (t < a + 2.0)].mean() for a in (4.0, 8.0, 12.0, 16.0)]
-    assert all(b > a for a, b in itertools.pairwise(means)), means
-    assert means[-1] > 0.35  # measured 0.39 m/s at 16-18 s
-    assert np.abs(np.diff(v[t >= 16.0])).max() < 0.02  # smooth, no oscillation
+    vx_max = 1.0
+    assert v[t < 1.0].max() < 0.3  # from hover
+    assert v[t >= 10.0].min() >= 0.95 * vx_max
+    assert v.max() < vx_max + 0.02  # no overshoot past the command
+    nu_c = converge.st("nu_c_vx")
+    assert np.abs(v[t >= 10.0] - nu_c[t >= 10.0]).max() < 0.02  # it tracks the command
+    assert np.abs(np.diff(v[t >= 10.0])).max() < 0.02  # smooth, no oscillation
 
 
-def test_vs_nmpc_forward_speed_settles_where_the_stated_cost_puts_it(converge: Flight) -> None:
-    """DESIGN's NMPC cost penalises the input itself (``||u||_R``, R = 1.4), not its change.
+@pytest.fixture(scope="module")
+def converge_absolute(tmp_path_factory: pytest.TempPathFactory) -> Flight:
+    """The same flight under the paper's printed input cost ``||u||_R``."""
+    tmp = tmp_path_factory.mktemp("cl_abs")
+    return _fly(
+        tmp, "absolute", **OFFSET, **{"flight.duration_s": 20.0, "pipeline.nmpc.input_cost": "absolute"}
+    )
 
-    For a constant ``nu_c = vx_max`` the infinite-horizon resting point of
-    ``(vx_max - v)^2 + R (X10 v)^2`` is ``vx_max / (1 + R X10^2)``; the 0.5 s horizon, shorter
-    than the 1.1 s velocity time constant, settles below that. So the UAV does not reach
-    ``vx_max`` under vs-nmpc (the paper claims it does); this pins the behaviour down.
+
+def test_absolute_input_cost_settles_the_speed_where_it_puts_it(converge_absolute: Flight) -> None:
+    """``nmpc.input_cost = absolute`` penalises the input that holds the speed (``X10 v``), not its change.
+
+    The forward channel is linear at r = 0, so the speed settles at a fixed fraction of
+    ``nu_c``, derived in ``tests.test_nmpc.absolute_settled_gain`` from the model and the
+    OCP alone (about 0.43; the infinite-horizon value ``1 / (1 + R X10^2)`` bounds it).
+    The servo's ``nu_c`` still rises (about 0.01 m/s per s at the end) and the speed lags it
+    by a closed-loop time constant of a few seconds, i.e. by about 0.01 m/s: the margin is twice that.
     """
-    v = converge.forward_speed()
-    steady = v[converge.t >= 16.0].mean()
-    x10, r_weight, vx_max = 0.5941, 1.4, 1.0
-    assert 0.25 < steady < vx_max / (1.0 + r_weight * x10**2)
-    assert np.abs(np.diff(v[converge.t >= 16.0])).max() < 0.02
+    from pvreplay.pipeline.nmpc import NmpcParams
+    from tests.test_nmpc import absolute_settled_gain
+
+    f = converge_absolute
+    v = f.forward_speed()
+    late = f.t >= 18.0
+    gain = absolute_settled_gain(NmpcParams())
+    x10, r_weight = 0.5941, 1.4
+    assert gain < 1.0 / (1.0 + r_weight * x10**2)
+    expected = gain * f.st("nu_c_vx")[late]
+    assert np.abs(v[late] - expected).max() < 0.02
+    assert v.max() < 0.5  # the bias: half the 1 m/s command is never reached
+    assert np.abs(np.diff(v[late])).max() < 0.02
 
 
 def test_nmpc_keeps_the_height_under_the_bound_where_servoing_alone_climbs_past_it(

@@ -3,7 +3,8 @@
 Two solvers behind one interface (``NMPC_SOLVERS``):
 
 * ``RtiNmpc`` - SQP in the real-time iteration scheme, as the paper did with acados: one
-  condensed QP per call, linearised at the previous solution shifted by one step. The
+  condensed QP per call, linearised at the previous solution shifted by the real interval
+  since it was computed (``dt_since_last``; one step ``dt`` when not given). The
   iteration is one CasADi Function (``nmpc_rti``) compiled to native code when a C
   compiler is available (``nmpc_native``), else interpreted.
 * ``IpoptNmpc`` - the same OCP (``nmpc_ocp``) solved to convergence by IPOPT with multiple
@@ -16,8 +17,14 @@ much the prediction violates them. With ``soft_state_bounds=False`` such a state
 infeasible and the call is a ``solver_fail``.
 
 Neither raises on a failed solve: the result has status ``"solver_fail"``, ``u0`` comes
-from the previous solution shifted by one step (zeros when there is none), and the next
+from the previous solution shifted by the interval (zeros when there is none), and the next
 call starts again from that shifted guess (or cold when it is unusable).
+
+The ``rate`` input cost (``NmpcParams.input_cost``) needs ``u_{-1}``, the control applied
+before this call. Each solver keeps its last output ``u0`` for that (what an open-loop
+replay applies); a caller that applied something else passes ``u_prev``, and after a frame
+without control (``forget_input``, or ``reset``) the solver uses the steady-state input
+``C(nu) nu`` of the measured velocity in ``x0``, the input that would hold it.
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ from pvreplay.pipeline.nmpc_ocp import (
     control_violation,
     ocp_cost,
     state_violation,
+    steady_state_input,
     wrap_angle,
 )
 
@@ -66,7 +74,8 @@ class NmpcResult:
     Attributes:
         u0: the control to apply now, ``nu_ref = (u, v, w, r)`` (4,).
         status: ``"ok"`` or ``"solver_fail"``.
-        iterations: SQP iterations (always 1 for RTI), IPOPT iterations, 0 when not solved.
+        iterations: QPs solved for RTI (1, or 2 when the slacked QP was solved after the
+            hard one), IPOPT iterations; 0 when not solved.
         x_pred: predicted states (N+1, 8), yaw wrapped to ``[-pi, pi)``.
         u_pred: predicted controls (N, 4).
         cost: objective of eq. mpc:5 at the prediction (``nan`` on failure).
@@ -92,25 +101,76 @@ class NmpcSolver(Protocol):
 
     params: NmpcParams
 
-    def solve(self, x0: np.ndarray, nu_c: np.ndarray) -> NmpcResult: ...
+    def solve(
+        self,
+        x0: np.ndarray,
+        nu_c: np.ndarray,
+        *,
+        dt_since_last: float | None = None,
+        u_prev: np.ndarray | None = None,
+    ) -> NmpcResult: ...
+
+    def forget_input(self) -> None: ...
 
     def reset(self) -> None: ...
 
 
 class _WarmStart:
-    """The previous solution, shifted for reuse after a failure (shared by both solvers)."""
+    """The previous solution, shifted by the real interval for reuse (shared by both solvers).
+
+    Also keeps the last output ``u0`` (the ``u_{-1}`` of the ``rate`` cost).
+    """
 
     def __init__(self, p: NmpcParams) -> None:
         self.p = p
         self.X: np.ndarray | None = None  # (N+1, 8)
         self.U: np.ndarray | None = None  # (N, 4)
+        self.u_last: np.ndarray | None = None
+        self._weights: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def store(self, X: np.ndarray, U: np.ndarray) -> None:
         """Keep a solution with its yaw unwrapped (continuous along the horizon)."""
         self.X, self.U = X, U
 
-    def guess(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The previous solution ``(X, U)`` (unshifted), cold when none, yaw aligned with ``x``.
+    def steps(self, dt_since_last: float | None) -> float:
+        """The shift in steps of ``dt``: one when not given, none for a time going backwards."""
+        if dt_since_last is None or not math.isfinite(dt_since_last):
+            return 1.0
+        return max(float(dt_since_last), 0.0) / self.p.dt
+
+    def _interp(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Node indices and weights that sample the previous solution at ``t = (k + s) dt``.
+
+        States are interpolated linearly between nodes; controls between the stage starts
+        (the same nodes). Beyond the horizon the last state and control are held.
+        """
+        key = round(s, 9)
+        w = self._weights.get(key)
+        if w is None:
+            N = self.p.N
+            tx = np.minimum(np.arange(N + 1) + s, N)
+            tu = np.minimum(np.arange(N) + s, N - 1)
+            ix = np.minimum(np.floor(tx).astype(np.intp), N - 1)
+            iu = np.minimum(np.floor(tu).astype(np.intp), max(N - 2, 0))
+            fx = (tx - ix)[:, None]
+            fu = (tu - iu)[:, None] if N > 1 else np.zeros((N, 1))
+            w = (ix, fx, iu, fu)
+            if len(self._weights) < 64:  # the frame intervals of a log take few values
+                self._weights[key] = w
+        return w
+
+    def shifted(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The stored solution sampled ``s`` steps later (see ``_interp``)."""
+        assert self.X is not None and self.U is not None
+        if s == 1.0:  # the common case: drop the first node, repeat the last
+            return np.vstack((self.X[1:], self.X[-1:])), np.vstack((self.U[1:], self.U[-1:]))
+        ix, fx, iu, fu = self._interp(s)
+        X = self.X[ix] * (1.0 - fx) + self.X[np.minimum(ix + 1, self.p.N)] * fx
+        U = self.U[iu] * (1.0 - fu) + self.U[np.minimum(iu + 1, self.p.N - 1)] * fu
+        return X, U
+
+    def guess(self, x: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The previous solution ``(X, U)`` shifted by ``s`` steps, cold when none, yaw aligned with ``x``.
 
         The measured yaw is wrapped; the stored one is continuous. Shifting the stored
         yaw by a whole number of turns keeps the guess next to the measurement, so the
@@ -119,13 +179,26 @@ class _WarmStart:
         N = self.p.N
         if self.X is None or self.U is None:
             return np.tile(x, (N + 1, 1)), np.zeros((N, NU))
-        turns = np.round((x[PSI] - self.X[min(1, N), PSI]) / (2.0 * math.pi))
+        X, U = self.shifted(s)
+        turns = np.round((x[PSI] - X[0, PSI]) / (2.0 * math.pi))
         if turns != 0.0:
-            self.X = self.X.copy()
-            self.X[:, PSI] += 2.0 * math.pi * turns
-        return self.X, self.U
+            X = X.copy()
+            X[:, PSI] += 2.0 * math.pi * turns
+        return X, U
 
-    def fallback(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def u_prev(self, x: np.ndarray, given: np.ndarray | None) -> np.ndarray:
+        """``u_{-1}``: the caller's, else the last output, else the input holding the measured velocity."""
+        if given is not None:
+            u = np.asarray(given, dtype=np.float64).reshape(-1)
+            if u.shape != (NU,):
+                raise ValueError(f"NMPC needs u_prev of 4 values, got {u.shape}")
+            if np.all(np.isfinite(u)):
+                return u
+        if self.u_last is not None:
+            return self.u_last
+        return steady_state_input(x[4:8], self.p.dynamics)
+
+    def fallback(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(u0, X, U)`` for a failed call, and keep the shifted guess for the next call."""
         N = self.p.N
         if (
@@ -134,17 +207,18 @@ class _WarmStart:
             or not (np.all(np.isfinite(self.U)) and np.all(np.isfinite(self.X)))
         ):
             self.X = self.U = None
+            self.u_last = np.zeros(NU)
             return np.zeros(NU), np.full((N + 1, NX), np.nan), np.zeros((N, NU))
-        U = np.vstack((self.U[1:], self.U[-1:]))
-        X = np.vstack((self.X[1:], self.X[-1:]))
+        X, U = self.shifted(s)
         self.X, self.U = X, U
+        self.u_last = U[0].copy()
         Xw = X.copy()
         Xw[:, PSI] = wrap_angle(X[:, PSI])
         return U[0].copy(), Xw, U.copy()
 
 
-def _failed(ws: _WarmStart, t0: int) -> NmpcResult:
-    u0, X, U = ws.fallback()
+def _failed(ws: _WarmStart, t0: int, s: float) -> NmpcResult:
+    u0, X, U = ws.fallback(s)
     return NmpcResult(u0, "solver_fail", 0, X, U, math.nan, (time.perf_counter_ns() - t0) / 1e6, math.nan)
 
 
@@ -184,15 +258,18 @@ class _Step:
                 raise RuntimeError("RtiNmpc(compiled=True): the RTI step could not be compiled")
         self.f = None if self.native is not None else _cached_step(p, error_on_fail=False, slacked=slacked)
 
-    def __call__(self, x: np.ndarray, nu: np.ndarray, Xp: np.ndarray, Up: np.ndarray) -> _StepOut | None:
-        """The step's outputs, or None when the evaluation failed."""
+    def __call__(
+        self, x: np.ndarray, nu: np.ndarray, Xg: np.ndarray, Ug: np.ndarray, u_prev: np.ndarray
+    ) -> _StepOut | None:
+        """The step's outputs at the shifted guess ``(Xg, Ug)``, or None when the evaluation failed."""
         N = self.N
         if self.native is not None:
             nat = self.native
             nat.inputs[0][:] = x
             nat.inputs[1][:] = nu
-            nat.inputs[2][:] = Xp.reshape(-1)
-            nat.inputs[3][:] = Up.reshape(-1)
+            nat.inputs[2][:] = Xg.reshape(-1)
+            nat.inputs[3][:] = Ug.reshape(-1)
+            nat.inputs[4][:] = u_prev
             if nat() != 0:
                 return None
             o = nat.outputs
@@ -206,7 +283,7 @@ class _Step:
             )
         assert self.f is not None
         try:
-            out = self.f(x, nu, Xp.T, Up.T)
+            out = self.f(x, nu, Xg.T, Ug.T, u_prev)
         except RuntimeError:
             return None
         U = np.array(out[0]).T.copy()
@@ -241,34 +318,60 @@ class RtiNmpc:
         return self._native is not None
 
     def reset(self) -> None:
-        """Forget the previous solution (e.g. after a gap in the log); the next call starts cold."""
+        """Forget the previous solution and input (e.g. after a gap in the log); the next call starts cold."""
         self._ws = _WarmStart(self.params)
 
-    def solve(self, x0: np.ndarray, nu_c: np.ndarray) -> NmpcResult:
-        """One real-time iteration from the measured state ``x0`` towards the velocity ``nu_c``."""
+    def forget_input(self) -> None:
+        """A frame passed without control: the next ``u_{-1}`` is the input holding the measured velocity."""
+        self._ws.u_last = None
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        nu_c: np.ndarray,
+        *,
+        dt_since_last: float | None = None,
+        u_prev: np.ndarray | None = None,
+    ) -> NmpcResult:
+        """One real-time iteration from the measured state ``x0`` towards the velocity ``nu_c``.
+
+        Args:
+            x0: measured state (8).
+            nu_c: velocity reference (4), held over the horizon.
+            dt_since_last: seconds since the previous call, by which its solution is
+                shifted for the warm start (None: one step ``dt``).
+            u_prev: the control applied before this call (``rate`` cost); None: the last
+                output, or after ``forget_input``/``reset`` the input holding x0's velocity.
+        """
         t0 = time.perf_counter_ns()
+        ws = self._ws
+        s = ws.steps(dt_since_last)
         prepared = _prepare_inputs(x0, nu_c)
         if prepared is None:
-            return _failed(self._ws, t0)
+            return _failed(ws, t0, s)
         x, nu = prepared
-        ws = self._ws
-        Xp, Up = ws.guess(x)
-        out = self._hard(x, nu, Xp, Up)
+        up = ws.u_prev(x, u_prev)
+        Xg, Ug = ws.guess(x, s)
+        out = self._hard(x, nu, Xg, Ug, up)
+        qps = 1
         # viol is NaN when anything is: the comparisons then fail too.
         if self._slacked is not None and not (
             out is not None and out[3] <= _CERT_TOL and out[5] <= self.params.slack_l1
         ):
-            out = self._slacked(x, nu, Xp, Up)
+            out = self._slacked(x, nu, Xg, Ug, up)
+            qps = 2
         if out is None:
-            return _failed(ws, t0)
+            return _failed(ws, t0, s)
         U, X, cost, viol, xviol, _ = out
         if not (viol <= _FEAS_TOL and math.isfinite(cost)):
-            return _failed(ws, t0)
+            return _failed(ws, t0, s)
         Xw = X.copy()
         Xw[:, PSI] = wrap_angle(X[:, PSI])
         ws.store(X, U)
+        u0 = U[0].copy()
+        ws.u_last = u0
         ms = (time.perf_counter_ns() - t0) / 1e6
-        return NmpcResult(U[0].copy(), "ok", 1, Xw, U.copy(), cost, ms, _reported(xviol))
+        return NmpcResult(u0.copy(), "ok", qps, Xw, U.copy(), cost, ms, _reported(xviol))
 
 
 _STEP_CACHE: dict[tuple[NmpcParams, bool, bool], casadi.Function] = {}
@@ -306,15 +409,27 @@ class IpoptNmpc:
     ``x_1..x_N``, ``>= 0``), rows ``x + s >= lo`` and ``x - s <= hi``, penalty
     ``slack_l1 sum S + slack_l2 S'S``; with hard bounds the states are bounded directly.
 
+    A call counts as solved only when IPOPT reports ``Solve_Succeeded``: CasADi's
+    ``success`` also holds for ``Solved_To_Acceptable_Level``, which is no converged
+    reference.
+
     Args:
         params: the OCP.
         tol: IPOPT's convergence tolerance.
+        ipopt_options: further IPOPT options (they win over the defaults), e.g. ``max_iter``.
     """
 
-    def __init__(self, params: NmpcParams | None = None, *, tol: float = 1e-8) -> None:
+    def __init__(
+        self,
+        params: NmpcParams | None = None,
+        *,
+        tol: float = 1e-8,
+        ipopt_options: dict[str, Any] | None = None,
+    ) -> None:
         import casadi as ca
 
         from pvreplay.pipeline.dynamics import casadi_rk4
+        from pvreplay.pipeline.nmpc_ocp import casadi_input_offset, input_difference_matrix
 
         self.params = p = params if params is not None else NmpcParams()
         N = p.N
@@ -323,14 +438,14 @@ class IpoptNmpc:
         U = ca.SX.sym("U", NU, N)
         x0 = ca.SX.sym("x0", NX)
         nu_c = ca.SX.sym("nu_c", NU)
+        u_prev = ca.SX.sym("u_prev", NU)
         Q = ca.DM(p.Q)
-        R = ca.DM(p.R)
         J: ca.SX | int = 0
         for k in range(N + 1):
             e = X[4:8, k] - nu_c
             J += ca.dot(Q * e, e)
-        for k in range(N):
-            J += ca.dot(R * U[:, k], U[:, k])
+        d = ca.mtimes(ca.DM(input_difference_matrix(p)), ca.vec(U)) - casadi_input_offset(p, nu_c, u_prev)
+        J += ca.dot(ca.repmat(ca.DM(p.R), N, 1) * d, d)
         g = [X[:, 0] - x0] + [X[:, k + 1] - F(X[:, k], U[:, k]) for k in range(N)]
         ng = NX * (N + 1)
         lo, hi = p.solver_x_bounds()
@@ -350,7 +465,12 @@ class IpoptNmpc:
             ubg += [inf, np.tile(hi[rows], N)]
             wv.append(ca.vec(S))
         w = ca.vertcat(*wv)
-        nlp: dict[str, ca.SX | int] = {"x": w, "p": ca.vertcat(x0, nu_c), "f": J, "g": ca.vertcat(*g)}
+        nlp: dict[str, ca.SX | int] = {
+            "x": w,
+            "p": ca.vertcat(x0, nu_c, u_prev),
+            "f": J,
+            "g": ca.vertcat(*g),
+        }
         opts: dict[str, Any] = {
             "print_time": False,
             "error_on_fail": False,
@@ -361,6 +481,7 @@ class IpoptNmpc:
                 "max_iter": 200,
                 "warm_start_init_point": "yes",
                 "mu_strategy": "adaptive",
+                **(ipopt_options or {}),
             },
         }
         self._solver = ca.nlpsol("pvreplay_ipopt", "ipopt", nlp, opts)
@@ -378,24 +499,36 @@ class IpoptNmpc:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the previous solution and multipliers."""
+        """Forget the previous solution, input and multipliers."""
         self._ws = _WarmStart(self.params)
         self._lam_g: np.ndarray | None = None
         self._lam_x: np.ndarray | None = None
 
-    def solve(self, x0: np.ndarray, nu_c: np.ndarray) -> NmpcResult:
-        """Solve the OCP from ``x0`` to convergence."""
+    def forget_input(self) -> None:
+        """A frame passed without control: the next ``u_{-1}`` is the input holding the measured velocity."""
+        self._ws.u_last = None
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        nu_c: np.ndarray,
+        *,
+        dt_since_last: float | None = None,
+        u_prev: np.ndarray | None = None,
+    ) -> NmpcResult:
+        """Solve the OCP from ``x0`` to convergence (arguments as ``RtiNmpc.solve``)."""
         t0 = time.perf_counter_ns()
         p = self.params
         N = p.N
+        ws = self._ws
+        s = ws.steps(dt_since_last)
         prepared = _prepare_inputs(x0, nu_c)
         if prepared is None:
-            return _failed(self._ws, t0)
+            return _failed(ws, t0, s)
         x, nu = prepared
-        ws = self._ws
-        Xp, Up = ws.guess(x)
-        Xg = np.vstack((Xp[1:], Xp[-1:]))
-        Ug = np.vstack((Up[1:], Up[-1:]))
+        up = ws.u_prev(x, u_prev)
+        Xg, Ug = ws.guess(x, s)
+        Xg = Xg.copy()
         Xg[0] = x
         parts = [Xg.reshape(-1), Ug.reshape(-1)]
         if self._nS:
@@ -407,7 +540,7 @@ class IpoptNmpc:
         w0 = np.concatenate(parts)
         args = {
             "x0": w0,
-            "p": np.concatenate((x, nu)),
+            "p": np.concatenate((x, nu, up)),
             "lbx": self._lbw,
             "ubx": self._ubw,
             "lbg": self._lbg,
@@ -419,7 +552,7 @@ class IpoptNmpc:
         try:
             sol = self._solver(**args)
         except RuntimeError:
-            return _failed(ws, t0)
+            return _failed(ws, t0, s)
         stats = self._solver.stats()
         iters = int(stats.get("iter_count", 0))
         w = np.array(sol["x"]).reshape(-1)
@@ -429,13 +562,15 @@ class IpoptNmpc:
         Xw[:, PSI] = wrap_angle(X[:, PSI])
         xviol = state_violation(Xw, p)
         viol = control_violation(U, p) if self._nS else constraint_violation(Xw, U, p)
-        if not (stats.get("success", False) and viol <= _FEAS_TOL and math.isfinite(xviol)):
+        converged = stats.get("return_status") == "Solve_Succeeded"
+        if not (converged and viol <= _FEAS_TOL and math.isfinite(xviol)):
             self._lam_g = self._lam_x = None
-            return _failed(ws, t0)
+            return _failed(ws, t0, s)
         self._lam_g = np.array(sol["lam_g"]).reshape(-1)
         self._lam_x = np.array(sol["lam_x"]).reshape(-1)
         ws.store(X, U)
-        cost = ocp_cost(X, U, nu, p)
+        ws.u_last = U[0].copy()
+        cost = ocp_cost(X, U, nu, p, up)
         ms = (time.perf_counter_ns() - t0) / 1e6
         return NmpcResult(U[0].copy(), "ok", iters, Xw, U.copy(), cost, ms, _reported(xviol))
 

@@ -22,16 +22,25 @@ solution with ``s = 0`` satisfies the soft problem's KKT conditions (the L2 term
 slope at ``s = 0``), and the soft problem is strictly convex in ``s``, so both solutions
 are the same. The L2 term keeps the slack block of the QP Hessian positive definite
 (DAQP needs that). The control bounds stay hard: they are actuator limits.
+
+Input cost (``NmpcParams.input_cost``, DESIGN step 7): ``absolute`` ``||u_k||_R^2`` is the
+paper's printed cost; since holding a speed ``v`` takes the input ``X10 v``, it trades
+tracking against that input and settles the forward speed well below the command. ``rate``
+(default) ``||u_k - u_{k-1}||_R^2`` with ``u_{-1}`` the previously applied control, and
+``steady_state`` ``||u_k - u_ss||_R^2`` with ``u_ss = C(nu_c) nu_c`` (the input that holds
+``nu_c``: ``M^-1 (u - C(nu) nu) = 0`` at ``nu = nu_c``), cost nothing at the tracked steady
+state, so they do not bias it. All three are ``||D U - r||_R^2`` (see ``input_residuals``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from pvreplay.pipeline.dynamics import NU, NX, DynamicsParams
+from pvreplay.pipeline.dynamics import NU, NX, DynamicsParams, coriolis_matrix
 
 PSI = 3
 """Index of the yaw in the state."""
@@ -39,6 +48,9 @@ VEL = slice(4, 8)
 """``C_v``: the velocities ``(u, v, w, r)`` in the state."""
 
 _INF = math.inf
+
+INPUT_COSTS: tuple[str, ...] = ("rate", "steady_state", "absolute")
+"""The ``input_cost`` options (module doc); the first is the default."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +76,7 @@ class NmpcParams:
             (measured at 1e4 from u = 2.5 m/s: full sway and yaw-rate commands to shed
             0.006 m/s of overspeed through the model's coupling).
         slack_l2: quadratic penalty weight (conditioning only; small against ``slack_l1``).
+        input_cost: ``rate``, ``steady_state`` or ``absolute`` (module doc).
     """
 
     N: int = 10
@@ -77,6 +90,7 @@ class NmpcParams:
     soft_state_bounds: bool = True
     slack_l1: float = 1e3
     slack_l2: float = 1.0
+    input_cost: str = INPUT_COSTS[0]
 
     def __post_init__(self) -> None:
         if self.N < 1:
@@ -100,6 +114,8 @@ class NmpcParams:
             if not (value > 0.0 and math.isfinite(value)):
                 raise ValueError(f"NmpcParams.{name} must be finite and > 0, got {value}")
             object.__setattr__(self, name, value)
+        if self.input_cost not in INPUT_COSTS:
+            raise ValueError(f"NmpcParams.input_cost must be one of {INPUT_COSTS}, got {self.input_cost!r}")
 
     def soft_rows(self) -> np.ndarray:
         """Indices of the state components with a finite solver bound: one slack each per stage."""
@@ -119,16 +135,81 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return (np.asarray(a, dtype=np.float64) + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def ocp_cost(x_pred: np.ndarray, u_pred: np.ndarray, nu_c: np.ndarray, p: NmpcParams) -> float:
-    """Objective of eq. mpc:5 for a prediction: ``sum_k |nu_c - C_v x_k|_Q^2 + |u_k|_R^2`` + terminal."""
+def steady_state_input(nu: np.ndarray, p: DynamicsParams) -> np.ndarray:
+    """``C(nu) nu``: the input that holds the velocity ``nu = (u, v, w, r)`` (``nu_dot = 0``)."""
+    v = np.asarray(nu, dtype=np.float64)
+    return coriolis_matrix(v, p) @ v
+
+
+def input_residuals(
+    u_pred: np.ndarray, nu_c: np.ndarray, p: NmpcParams, u_prev: np.ndarray | None = None
+) -> np.ndarray:
+    """``D U - r`` (N, 4), whose ``R``-weighted squares are the input cost of ``p.input_cost``.
+
+    ``u_prev`` (the control applied before ``u_0``) is needed by ``rate`` only.
+    """
+    u = np.asarray(u_pred, dtype=np.float64).reshape(-1, NU)
+    if p.input_cost == "absolute":
+        return u
+    if p.input_cost == "steady_state":
+        return u - steady_state_input(nu_c, p.dynamics)[None, :]
+    if u_prev is None:
+        raise ValueError("the rate input cost needs u_prev, the control applied before u_0")
+    return np.diff(np.vstack((np.asarray(u_prev, dtype=np.float64).reshape(1, NU), u)), axis=0)
+
+
+def input_difference_matrix(p: NmpcParams) -> np.ndarray:
+    """``D`` (4N x 4N) of the input cost ``||D U - r||_R^2``: first differences for ``rate``, else I."""
+    n = NU * p.N
+    D = np.eye(n)
+    if p.input_cost == "rate":
+        D -= np.eye(n, k=-NU)
+    return D
+
+
+def casadi_input_offset(p: NmpcParams, nu_c: Any, u_prev: Any) -> Any:
+    """``r`` (4N, symbolic) of ``||D U - r||_R^2``: ``(u_prev, 0, ..)``, ``u_ss`` per stage, or 0.
+
+    ``u_ss = C(nu_c) nu_c`` is read off the model itself: with zero input the velocity
+    derivative is ``-M^-1 C(nu) nu``.
+    """
+    import casadi as ca
+
+    from pvreplay.pipeline.dynamics import casadi_dynamics, mass_matrix
+
+    if p.input_cost == "absolute":
+        return ca.DM.zeros(NU * p.N)
+    if p.input_cost == "rate":
+        return ca.vertcat(u_prev, ca.DM.zeros(NU * (p.N - 1)))
+    f = casadi_dynamics(p.dynamics)
+    M = ca.DM(mass_matrix(np.zeros(NU), p.dynamics))
+    u_ss = -ca.mtimes(M, f(ca.vertcat(ca.DM.zeros(4), nu_c), ca.DM.zeros(NU))[4:8])
+    return ca.repmat(u_ss, p.N, 1)
+
+
+def ocp_cost(
+    x_pred: np.ndarray,
+    u_pred: np.ndarray,
+    nu_c: np.ndarray,
+    p: NmpcParams,
+    u_prev: np.ndarray | None = None,
+) -> float:
+    """Objective of eq. mpc:5 for a prediction: ``sum_k |nu_c - C_v x_k|_Q^2 + l_u(u_k)`` + terminal."""
     e = np.asarray(x_pred)[:, VEL] - np.asarray(nu_c)[None, :]
-    return float(np.sum(e * e * np.asarray(p.Q)) + np.sum(np.asarray(u_pred) ** 2 * np.asarray(p.R)))
+    d = input_residuals(u_pred, nu_c, p, u_prev)
+    return float(np.sum(e * e * np.asarray(p.Q)) + np.sum(d * d * np.asarray(p.R)))
 
 
-def stage_cost(x: np.ndarray, u: np.ndarray, nu_c: np.ndarray, p: NmpcParams) -> float:
-    """One closed-loop stage ``|nu_c - C_v x|_Q^2 + |u|_R^2`` (for comparing controllers)."""
+def stage_cost(
+    x: np.ndarray, u: np.ndarray, nu_c: np.ndarray, p: NmpcParams, u_prev: np.ndarray | None = None
+) -> float:
+    """One closed-loop stage ``|nu_c - C_v x|_Q^2 + l_u(u)`` (for comparing controllers).
+
+    ``u_prev`` is the control applied on the previous stage (``rate`` only).
+    """
     e = np.asarray(x)[VEL] - np.asarray(nu_c)
-    return float(np.sum(e * e * np.asarray(p.Q)) + np.sum(np.asarray(u) ** 2 * np.asarray(p.R)))
+    d = input_residuals(np.asarray(u).reshape(1, NU), nu_c, p, u_prev)
+    return float(np.sum(e * e * np.asarray(p.Q)) + np.sum(d * d * np.asarray(p.R)))
 
 
 def state_violations(x_pred: np.ndarray, p: NmpcParams) -> np.ndarray:
@@ -155,9 +236,15 @@ def slack_penalty(x_pred: np.ndarray, p: NmpcParams) -> float:
     return float(p.slack_l1 * np.sum(v) + p.slack_l2 * np.sum(v * v))
 
 
-def soft_objective(x_pred: np.ndarray, u_pred: np.ndarray, nu_c: np.ndarray, p: NmpcParams) -> float:
+def soft_objective(
+    x_pred: np.ndarray,
+    u_pred: np.ndarray,
+    nu_c: np.ndarray,
+    p: NmpcParams,
+    u_prev: np.ndarray | None = None,
+) -> float:
     """What the soft OCP minimises: the cost of eq. mpc:5 plus the slack penalty."""
-    return ocp_cost(x_pred, u_pred, nu_c, p) + slack_penalty(x_pred, p)
+    return ocp_cost(x_pred, u_pred, nu_c, p, u_prev) + slack_penalty(x_pred, p)
 
 
 def control_violation(u_pred: np.ndarray, p: NmpcParams) -> float:

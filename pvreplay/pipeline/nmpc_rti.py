@@ -1,17 +1,20 @@
 """One SQP real-time iteration of the NMPC as a single CasADi Function (condensed QP + DAQP).
 
-Why this shape: the whole iteration - shift of the previous solution, linearisation of the
-RK4 step at the N shooting nodes, condensing into a dense QP over the N*4 controls, the
-QP solve and the expansion of the predicted states - is one Function, so it can be
-compiled to one C function and called once per frame without any Python in between.
+Why this shape: the whole iteration - linearisation of the RK4 step at the N shooting
+nodes, condensing into a dense QP over the N*4 controls, the QP solve and the expansion of
+the predicted states - is one Function, so it can be compiled to one C function and called
+once per frame without any Python in between.
 
-Multiple-shooting linearisation at the shifted guess ``(Xg, Ug)`` (stage 0 at the measured
-state): ``x_{k+1} ~ f_k + A_k (x_k - xg_k) + B_k (u_k - ug_k)``, with the gaps of the guess
-carried in ``f_k``. Eliminating the states gives ``X = c + G U``, affine in the controls,
-so the tracking cost is an exact quadratic in U (Gauss-Newton Hessian) and the state
-bounds are linear rows of G. Structural zeros (x, y and yaw never act on the velocities
-or the height) are dropped by CasADi's SX graph, so only the rows that matter are formed.
-The dense QP (40 variables, 50 rows with the default bounds) is solved by DAQP, a dual
+The guess ``(Xg, Ug)`` comes in already shifted (the caller shifts the previous solution by
+the real interval since it was computed, ``nmpc._WarmStart``). Multiple-shooting
+linearisation at that guess (stage 0 at the measured state):
+``x_{k+1} ~ f_k + A_k (x_k - xg_k) + B_k (u_k - ug_k)``, with the gaps of the guess carried
+in ``f_k``. Eliminating the states gives ``X = c + G U``, affine in the controls, so the
+tracking cost is an exact quadratic in U (Gauss-Newton Hessian; the input cost
+``||D U - r||_R^2`` of ``nmpc_ocp`` is one already, with ``u_prev`` a parameter) and the
+state bounds are linear rows of G. Structural zeros (x, y and yaw never act on the
+velocities or the height) are dropped by CasADi's SX graph, so only the rows that matter
+are formed. The dense QP (40 variables, 50 rows with the default bounds) is solved by DAQP, a dual
 active-set solver made for small dense MPC problems, which CasADi can code-generate.
 
 Soft state bounds add one slack per state row (90 variables, 100 rows, about 12 times
@@ -28,14 +31,14 @@ import casadi as ca
 import numpy as np
 
 from pvreplay.pipeline.dynamics import NU, NX, casadi_rk4
-from pvreplay.pipeline.nmpc_ocp import NmpcParams
+from pvreplay.pipeline.nmpc_ocp import NmpcParams, casadi_input_offset, input_difference_matrix
 
 DAQP_OPTIONS = {"primal_tol": 1e-9, "iter_limit": 1000}
 """Tighter than DAQP's 1e-6 primal tolerance so that returned states meet the bounds to 1e-6."""
 
 
 def build_rti_prep(p: NmpcParams) -> ca.Function:
-    """Shift, linearise, condense: ``(x0, nu_c, X_prev, U_prev) -> (H, g, A, lba, uba, G, c, const)``.
+    """Linearise, condense: ``(x0, nu_c, X_guess, U_guess, u_prev) -> (H, g, A, lba, uba, G, c, const)``.
 
     The QP is ``min 1/2 U'HU + g'U`` s.t. ``lba <= A U <= uba``, ``|U| <= u_max``; the
     predicted states are ``G U + c`` and ``const`` completes the OCP cost.
@@ -49,12 +52,9 @@ def build_rti_prep(p: NmpcParams) -> ca.Function:
 
     x0 = ca.SX.sym("x0", NX)
     nu_c = ca.SX.sym("nu_c", NU)
-    Xp = ca.SX.sym("X_prev", NX, N + 1)
-    Up = ca.SX.sym("U_prev", NU, N)
-
-    # Shift: drop the first node, repeat the last control and integrate one more step.
-    Ug = ca.horzcat(Up[:, 1:], Up[:, N - 1])
-    Xg = ca.horzcat(Xp[:, 1:], F(Xp[:, N], Up[:, N - 1]))
+    Xg = ca.SX.sym("X_guess", NX, N + 1)
+    Ug = ca.SX.sym("U_guess", NU, N)
+    u_prev = ca.SX.sym("u_prev", NU)
 
     Q = ca.diag(ca.DM(p.Q))
     R = ca.diag(ca.DM(p.R))
@@ -80,9 +80,14 @@ def build_rti_prep(p: NmpcParams) -> ca.Function:
         ev = cs[k][4:8] - nu_c
         H += ca.mtimes([Gv.T, Q, Gv])
         g += ca.mtimes([Gv.T, Q, ev])
-    H = 2.0 * (H + ca.kron(ca.DM.eye(N), R))
-    g = 2.0 * g
+    # Input cost ||D U - r||_R^2 = U'D'RDU - 2 r'RDU + r'Rr.
+    D = ca.DM(input_difference_matrix(p))
+    Rb = ca.kron(ca.DM.eye(N), R)
+    r = casadi_input_offset(p, nu_c, u_prev)
+    H = 2.0 * (H + ca.mtimes([D.T, Rb, D]))
+    g = 2.0 * (g - ca.mtimes([D.T, Rb, r]))
     const = sum(ca.mtimes([(cs[k][4:8] - nu_c).T, Q, cs[k][4:8] - nu_c]) for k in range(N + 1))
+    const += ca.bilin(Rb, r, r)
 
     lo, hi = p.solver_x_bounds()
     rows, lba, uba = [], [], []
@@ -96,7 +101,7 @@ def build_rti_prep(p: NmpcParams) -> ca.Function:
 
     return ca.Function(
         "rti_prep",
-        [x0, nu_c, Xp, Up],
+        [x0, nu_c, Xg, Ug, u_prev],
         [
             H,
             g,
@@ -107,7 +112,7 @@ def build_rti_prep(p: NmpcParams) -> ca.Function:
             ca.vertcat(*cs),
             const,
         ],
-        ["x0", "nu_c", "X_prev", "U_prev"],
+        ["x0", "nu_c", "X_guess", "U_guess", "u_prev"],
         ["H", "g", "A", "lba", "uba", "G", "c", "const"],
     )
 
@@ -156,10 +161,12 @@ def _soft_qp_solver(p: NmpcParams, prep: ca.Function, *, error_on_fail: bool) ->
 
 
 def build_rti_step(p: NmpcParams, *, error_on_fail: bool = True, slacked: bool = False) -> ca.Function:
-    """The RTI step ``rti(x0, nu_c, X_prev, U_prev) -> (U, X, cost, viol, xviol, lam_max)``.
+    """The RTI step ``rti(x0, nu_c, X_guess, U_guess, u_prev) -> (U, X, cost, viol, xviol, lam_max)``.
 
-    Inputs: measured state x0 (8), reference nu_c (4), and the previous solution
-    ``X_prev`` (8 x N+1) and ``U_prev`` (4 x N), unshifted (the function shifts them).
+    Inputs: measured state x0 (8), reference nu_c (4), the linearisation guess
+    ``X_guess`` (8 x N+1, column 0 unused: stage 0 is x0) and ``U_guess`` (4 x N), i.e. the
+    previous solution shifted by the caller, and ``u_prev`` (4), the control applied before
+    ``u_0`` (used by the ``rate`` input cost only).
     Outputs: the new controls U (4 x N), the predicted states X (8 x N+1, linear
     prediction of the QP), the cost of eq. mpc:5 at that prediction (the QP objective
     without any slack penalty), the largest violation of the QP's hard constraints (<= 0
@@ -189,9 +196,10 @@ def build_rti_step(p: NmpcParams, *, error_on_fail: bool = True, slacked: bool =
     umax = np.tile(np.array(p.u_max), N)
     mx0 = ca.MX.sym("x0", NX)
     mnu = ca.MX.sym("nu_c", NU)
-    mXp = ca.MX.sym("X_prev", NX, N + 1)
-    mUp = ca.MX.sym("U_prev", NU, N)
-    Hm, gm, Am, lbam, ubam, Gm, cm, constm = prep(mx0, mnu, mXp, mUp)
+    mXp = ca.MX.sym("X_guess", NX, N + 1)
+    mUp = ca.MX.sym("U_guess", NU, N)
+    mup = ca.MX.sym("u_prev", NU)
+    Hm, gm, Am, lbam, ubam, Gm, cm, constm = prep(mx0, mnu, mXp, mUp, mup)
     if slacked:
         U, lam_a = _soft_qp_solver(p, prep, error_on_fail=error_on_fail)(Hm, gm, Am, lbam, ubam)
     else:
@@ -211,8 +219,8 @@ def build_rti_step(p: NmpcParams, *, error_on_fail: bool = True, slacked: bool =
     viol = ctrl_viol if slacked else ca.fmax(ctrl_viol, state_viol)
     return ca.Function(
         "pvreplay_rti_soft" if slacked else "pvreplay_rti",
-        [mx0, mnu, mXp, mUp],
+        [mx0, mnu, mXp, mUp, mup],
         [ca.reshape(U, NU, N), X, cost, viol, ca.fmax(state_viol, 0.0), ca.mmax(ca.fabs(lam_a))],
-        ["x0", "nu_c", "X_prev", "U_prev"],
+        ["x0", "nu_c", "X_guess", "U_guess", "u_prev"],
         ["U", "X", "cost", "viol", "xviol", "lam_max"],
     )

@@ -63,6 +63,9 @@ STATUSES: tuple[str, ...] = (
     "error",
 )
 
+#: Statuses whose NMPC output is the frame's control (the ``u_{-1}`` of the next frame's rate cost).
+_CONTROLLED = frozenset({"ok", "no_depth"})
+
 #: Stage timing columns, in pipeline order (``t_total_ms`` is the step without decoding).
 STAGES: tuple[str, ...] = ("decode", "extract", "kalman", "servo", "nmpc", "total")
 
@@ -237,6 +240,7 @@ class ReplayPipeline:
         self.nmpc = solver if solver is not None else NMPC_SOLVERS[config.nmpc.solver](config.nmpc.params())
         self._last_depth: float | None = None
         self._last_height: float | None = None
+        self._nmpc_t_ns: int | None = None  # stamp of the last NMPC call (its warm-start shift)
 
     # -- public ------------------------------------------------------------------------
 
@@ -251,6 +255,7 @@ class ReplayPipeline:
             return self._step(frame, decode_ns, t0)
         except Exception as exc:  # a pvreplay bug on one frame must not end the replay
             log.warning("frame %d: internal error %s: %s", frame.index, type(exc).__name__, exc)
+            self.nmpc.forget_input()
             row = FrameResult(
                 t_ns=frame.t_ns,
                 frame=frame.index,
@@ -370,7 +375,9 @@ class ReplayPipeline:
         # 7. NMPC from the odometry state (z = height over the array) towards nu_c
         t4 = time.perf_counter_ns()
         if x0 is not None and nu_c4 is not None:
-            res = self.nmpc.solve(x0, nu_c4)
+            since = None if self._nmpc_t_ns is None else (frame.t_ns - self._nmpc_t_ns) / 1e9
+            res = self.nmpc.solve(x0, nu_c4, dt_since_last=since)
+            self._nmpc_t_ns = frame.t_ns
             out.update(
                 nu_ref_u=float(res.u0[0]), nu_ref_v=float(res.u0[1]), nu_ref_w=float(res.u0[2]),
                 nu_ref_r=float(res.u0[3]), nmpc_status=res.status, nmpc_iters=int(res.iterations),
@@ -385,6 +392,10 @@ class ReplayPipeline:
 
         tags = {f.split(":", 1)[0] for f in flags}
         status = next((s for s in STATUSES if s in tags), "ok")
+        if status not in _CONTROLLED:
+            # No NMPC control on this frame: the next call's u_{-1} (rate cost) is the
+            # input that holds the measured velocity, not a stale or unused output.
+            self.nmpc.forget_input()
         row = FrameResult(
             t_ns=frame.t_ns,
             frame=frame.index,
