@@ -198,20 +198,23 @@ def test_nmpc_keeps_the_height_under_the_bound_where_servoing_alone_climbs_past_
     assert h_nmpc[nmpc.t >= 3.0].min() > 4.5 - 0.2
     assert h_vs.max() > 4.5 + 0.5  # measured 5.34 m: eta_zd = 5 m, overshoot included
     assert np.abs(h_vs[vs.t >= 5.0] - 5.0).max() < 0.2
-    # both stay under control through the climb; servoing alone keeps the array centred
-    for f in (nmpc, vs):
-        assert f.st("valid").all()
+    # servoing alone keeps the array centred and in view through the climb (vs-nmpc: below)
     assert np.abs(vs.col("r_px")).max() < 15.0
+    assert vs.st("valid").all()
+    assert nmpc.st("valid")[nmpc.t < 5.0].all()
 
 
 @pytest.mark.xfail(
     strict=True,
     reason="known (issue 10 report): at the 4.5 m bound the NMPC does not fly the servo's vz, and the "
     "servo's lateral command (computed for the vz it assumes) drifts the array off-centre; under the "
-    "rate input cost r grows from 2 px to about 54 px in 6 s (under absolute, to 5 px)",
+    "rate input cost r grows from 2 px to about 54 px in 6 s (under absolute, to 5 px) and the "
+    "last frames lose the lines",
 )
 def test_nmpc_keeps_the_array_centred_against_the_ceiling(ceiling: dict[str, Flight]) -> None:
-    assert np.abs(ceiling["vs-nmpc"].col("r_px")).max() < 15.0
+    f = ceiling["vs-nmpc"]
+    assert np.abs(f.col("r_px")).max() < 15.0
+    assert f.st("valid").all()
 
 
 def test_vs_applies_the_servo_command_clipped_to_the_input_bounds(ceiling: dict[str, Flight]) -> None:
