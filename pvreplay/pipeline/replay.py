@@ -179,6 +179,24 @@ class StepDetail:
     camera: CameraIntrinsics | None
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class Extracted:
+    """The extractor stage on one frame: what every pipeline with the same extract settings shares.
+
+    ``ReplayPipeline.extract`` makes it and ``step_detailed`` consumes it, so a sweep can run the
+    extractor once per frame and feed several pipelines that differ only downstream of it;
+    ``error`` is an exception the extractor raised, re-raised inside each consuming step so
+    every pipeline gets the same ``error`` row a lone ``step`` would.
+    """
+
+    extraction: Extraction | None
+    depth: np.ndarray | None
+    decoded: bool
+    flags: tuple[str, ...]
+    ns: int
+    error: Exception | None = None
+
+
 _LINE_SUFFIXES = {p: tuple(f"{p}_{k}" for k in ("vx", "vy", "x0", "y0")) for p in ("l", "r", "lf", "rf")}
 TWIST_COLUMNS = ("tw_vx", "tw_vy", "tw_vz", "tw_wx", "tw_wy", "tw_wz")
 NU_C_COLUMNS = ("nu_c_vx", "nu_c_vy", "nu_c_vz", "nu_c_wx", "nu_c_wy", "nu_c_wz")
@@ -244,11 +262,17 @@ class ReplayPipeline:
         """Run the pipeline on one frame; ``decode_ns`` is the reader's time to produce it."""
         return self.step_detailed(frame, decode_ns)[0]
 
-    def step_detailed(self, frame: Frame, decode_ns: int | None = None) -> tuple[FrameResult, StepDetail]:
-        """``step`` plus what the annotated MCAP draws."""
+    def step_detailed(
+        self, frame: Frame, decode_ns: int | None = None, extracted: Extracted | None = None
+    ) -> tuple[FrameResult, StepDetail]:
+        """``step`` plus what the annotated MCAP draws; ``extracted`` is this frame's shared extractor output."""
         t0 = time.perf_counter_ns()
         try:
-            return self._step(frame, decode_ns, t0)
+            shared = extracted is not None
+            pre = extracted if extracted is not None else self.extract(frame)
+            if pre.error is not None:
+                raise pre.error
+            return self._step(frame, decode_ns, t0, pre, shared)
         except Exception as exc:  # a pvreplay bug on one frame must not end the replay
             log.warning("frame %d: internal error %s: %s", frame.index, type(exc).__name__, exc)
             row = FrameResult(
@@ -261,9 +285,28 @@ class ReplayPipeline:
             )
             return row, StepDetail(None, None, None, None, None, frame.camera or self.camera)
 
+    def extract(self, frame: Frame) -> Extracted:
+        """Stage 1 alone (Algorithm 3); never raises (an internal error is kept in ``error``)."""
+        t = time.perf_counter_ns()
+        try:
+            decoded = _is_decoded(frame)
+            depth_img = frame.depth.depth_mm if frame.depth is not None else None
+            extraction: Extraction | None = None
+            flags: list[str] = []
+            if decoded and frame.color is not None:
+                extraction, depth_img, problem = self._extract(frame.color.image, depth_img, flags)
+                if extraction is None:  # the decoded color is not an image the extractor can read
+                    decoded = False
+                    flags.append(f"decode_error:{problem}")
+        except Exception as exc:  # the consuming step turns it into the frame's error row
+            return Extracted(None, None, False, (), time.perf_counter_ns() - t, exc)
+        return Extracted(extraction, depth_img, decoded, tuple(flags), time.perf_counter_ns() - t)
+
     # -- the step ------------------------------------------------------------------------
 
-    def _step(self, frame: Frame, decode_ns: int | None, t0: int) -> tuple[FrameResult, StepDetail]:
+    def _step(
+        self, frame: Frame, decode_ns: int | None, t0: int, pre: Extracted, shared: bool
+    ) -> tuple[FrameResult, StepDetail]:
         intr = frame.camera if frame.camera is not None else self.camera
         flags: list[str] = []
         out: dict[str, Any] = {}
@@ -271,8 +314,7 @@ class ReplayPipeline:
             tag = issue.split(":", 1)[0]
             if tag in ("decode_error", "depth_decode_error", "time_backwards", "nan_odom"):
                 flags.append(issue)
-        decoded = frame.color is not None and not any(i.startswith("decode_error") for i in frame.issues)
-        if not decoded and frame.color is None and not frame.issues:
+        if not _is_decoded(frame) and frame.color is None and not frame.issues:
             flags.append("decode_error")
 
         # odometry: state and the Kalman input twist
@@ -288,15 +330,9 @@ class ReplayPipeline:
             c = frame.cmd
             out.update(cmd_vx=c.vx, cmd_vy=c.vy, cmd_vz=c.vz, cmd_wx=c.wx, cmd_wy=c.wy, cmd_wz=c.wz)
 
-        # 1. extractor
-        t1 = time.perf_counter_ns()
-        extraction: Extraction | None = None
-        depth_img = frame.depth.depth_mm if frame.depth is not None else None
-        if decoded and frame.color is not None:
-            extraction, depth_img, problem = self._extract(frame.color.image, depth_img, flags)
-            if extraction is None:  # the decoded color is not an image the extractor can read
-                decoded = False
-                flags.append(f"decode_error:{problem}")
+        # 1. extractor (run by ``extract``, here or once for several pipelines)
+        extraction, depth_img, decoded = pre.extraction, pre.depth, pre.decoded
+        flags.extend(pre.flags)
         if depth_img is None:
             flags.append("no_depth")
         if extraction is not None:
@@ -308,6 +344,7 @@ class ReplayPipeline:
 
         # 2. Kalman filter, input twist in the model's frame
         t2 = time.perf_counter_ns()
+        t1 = t2 - pre.ns  # the extractor's time, as if it had run here
         twist = None
         if odom_ok and odom is not None:
             nu_body = np.array([odom.u, odom.v, odom.w, odom.p, odom.q, odom.r])
@@ -395,7 +432,7 @@ class ReplayPipeline:
             t_kalman_ms=_ms(t2, t3),
             t_servo_ms=_ms(t3, t4) if controls or feats is not None else NAN,
             t_nmpc_ms=_ms(t4, t5) if x0 is not None else NAN,
-            t_total_ms=_ms(t0, t5),
+            t_total_ms=_ms(t0 - (pre.ns if shared else 0), t5),
             **out,
         )
         image = frame.color.image if decoded and frame.color is not None else None
@@ -467,6 +504,11 @@ class ReplayPipeline:
         return (implied, "height") if implied > 0.0 else (f.depth_constant_m, "constant")
 
 
+def _is_decoded(frame: Frame) -> bool:
+    """The frame has a color image the reader decoded (the extractor may still refuse it)."""
+    return frame.color is not None and not any(i.startswith("decode_error") for i in frame.issues)
+
+
 def resolve_model(name: str) -> LinearModel:
     """``default`` (the bundled identified model, else the authors'), ``authors``, or a path."""
     from importlib import resources
@@ -500,6 +542,7 @@ __all__ = [
     "COLUMNS",
     "STAGES",
     "STATUSES",
+    "Extracted",
     "CentreLine",
     "FrameResult",
     "ReplayPipeline",
