@@ -255,6 +255,7 @@ def _replay(
 
     import pandas as pd
 
+    from pvreplay.report.divergence import divergence as command_divergence
     from pvreplay.report.run_plots import write_run_plots
     from pvreplay.report.stats import error_statistics, runtime_table, status_counts
 
@@ -262,7 +263,7 @@ def _replay(
     counts = status_counts(df["status"].astype(str), STATUSES[:-1])
     stats = error_statistics({s: df[s].to_numpy(dtype=float) for s in ERROR_SIGNALS})
     timing = runtime_table({s: df[f"t_{s}_ms"].to_numpy(dtype=float) for s in STAGES})
-    plots = write_run_plots(df, tmp / "plots", log_path.name)
+    plots = write_run_plots(df, tmp / "plots", log_path.name, config.divergence.threshold)
     size, sha = input_digest(log_path)
     reader = source.reader
     sync_stats = source.stats
@@ -300,6 +301,7 @@ def _replay(
         "statistics_note": "mean and std of |x| over frames where x was computed (paper Sec. III-C)",
         "runtime_ms": timing,
         "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
+        "divergence": command_divergence(df, config.divergence.threshold),
         "sync": None if sync_stats is None else _plain(sync_stats),
         "outputs": {
             "frames_csv": str(out_dir / "frames.csv"),

@@ -192,13 +192,63 @@ def plot_runtime(df: Any, path: Path, title: str = "", fig: Any | None = None) -
     return _save(fig, path)
 
 
-def write_run_plots(df: Any, plots_dir: Path, title: str = "") -> list[Path]:
-    """All four figures of one run into ``plots_dir``, on one reused figure; returns their paths."""
+def plot_divergence(
+    df: Any, path: Path, title: str = "", fig: Any | None = None, threshold: float | None = None
+) -> Path:
+    """Computed (NMPC ``nu_ref``) vs flown commands per axis (left) and the differences (right).
+
+    The right column holds ``nu_ref - cmd`` and ``nu_c - cmd`` with the divergence threshold
+    dotted, so what ``summary.json``'s divergence numbers summarise can be seen in time.
+    """
+    total = 0.6 + 1.8 * 4
+    fig = _reset(fig, 11.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12, wspace=0.22)
+    axes = fig.subplots(4, 2, sharex=True, squeeze=False)
+    t, status = _time_s(df), df["status"].to_numpy(dtype=str)
+    series = (
+        ("u [m/s]", "nu_ref_u", "nu_c_vx", "cmd_vx"),
+        ("v [m/s]", "nu_ref_v", "nu_c_vy", "cmd_vy"),
+        ("w [m/s]", "nu_ref_w", "nu_c_vz", "cmd_vz"),
+        ("r [rad/s]", "nu_ref_r", "nu_c_wz", "cmd_wz"),
+    )
+    for (ax, ax_d), (label, nmpc, servo, flown) in zip(axes, series, strict=True):
+        for a in (ax, ax_d):
+            _few_ticks(a)
+            _shade_lost(a, t, status)
+            a.grid(True, alpha=0.3)
+        cmd = _col(df, flown)
+        ax.plot(t, _col(df, nmpc), lw=1.0, label="computed nu_ref")
+        ax.plot(t, cmd, lw=1.0, ls="--", color="k", label="flown cmd")
+        ax.set_ylabel(label)
+        ax_d.plot(t, _col(df, nmpc) - cmd, lw=1.0, label="nu_ref - cmd")
+        ax_d.plot(t, _col(df, servo) - cmd, lw=1.0, alpha=0.8, label="nu_c - cmd")
+        ax_d.axhline(0.0, color="k", lw=0.5)
+        if threshold is not None:
+            for y in (threshold, -threshold):
+                ax_d.axhline(y, color="tab:red", lw=0.8, ls=":")
+    axes[0, 0].legend(loc="upper right", fontsize="small", ncols=2)
+    axes[0, 1].legend(loc="upper right", fontsize="small", ncols=2)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    axes[0, 0].set_title(_title(title, "computed vs flown commands"))
+    axes[0, 1].set_title("difference (dotted: threshold)")
+    return _save(fig, path)
+
+
+def write_run_plots(
+    df: Any, plots_dir: Path, title: str = "", divergence_threshold: float | None = None
+) -> list[Path]:
+    """All figures of one run into ``plots_dir``, on one reused figure; returns their paths.
+
+    The divergence figure is drawn only when the log carries flown commands.
+    """
     plots_dir = Path(plots_dir)
     fig = _new_figure()
-    return [
+    paths = [
         plot_errors(df, plots_dir / "errors.png", title, fig),
         plot_commands(df, plots_dir / "commands.png", title, fig),
         plot_trajectory(df, plots_dir / "trajectory.png", title, fig),
         plot_runtime(df, plots_dir / "runtime.png", title, fig),
     ]
+    if any(c in df and np.isfinite(_col(df, c)).any() for c in ("cmd_vx", "cmd_vy", "cmd_vz", "cmd_wz")):
+        paths.append(plot_divergence(df, plots_dir / "divergence.png", title, fig, divergence_threshold))
+    return paths

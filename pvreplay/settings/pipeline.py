@@ -243,6 +243,18 @@ class CameraConfig:
             raise ConfigError(f"camera.R_bc/t_bc: {exc.message}") from None
 
 
+@dataclass(frozen=True, slots=True)
+class DivergenceConfig:
+    """Computed against flown commands (``summary.json``, ``pvreplay sweep``): what counts as departing.
+
+    ``threshold`` is in the axis's unit (m/s for u, v, w; rad/s for r): a frame whose
+    ``|computed - flown|`` exceeds it counts in ``over_share``. It only reads the outputs,
+    so it never changes a replayed frame.
+    """
+
+    threshold: float = field(default=0.1, metadata=num(0, _SPEED))
+
+
 #: What each preset changes from the dataclass defaults (the authors' real / simulator values).
 PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
     "real": {"extract": {"v_min": 250, "s_max": 100, "area_min": 800.0}, "servo": {"vx_max": 0.5}},
@@ -263,6 +275,7 @@ class Config:
     nmpc: NmpcConfig = field(default_factory=NmpcConfig)
     sync: SyncConfig = field(default_factory=SyncConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+    divergence: DivergenceConfig = field(default_factory=DivergenceConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able mapping (tuples as lists, inf as the strings ``inf``/``-inf``)."""
