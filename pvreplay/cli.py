@@ -363,6 +363,40 @@ def simulate(
 
 
 @app.command()
+def sweep(
+    logs: Annotated[
+        list[Path], typer.Argument(help="Logs to replay under every combination.", show_default=False)
+    ],
+    grid: Annotated[
+        Path, typer.Option("--grid", help="TOML: configuration keys with value lists, or [[combination]]s.")
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", help="Output folder (sweep.csv, sweep.json, sweep.html, ...).")
+    ] = Path("sweep"),
+    config: Annotated[
+        Path | None, typer.Option("--config", help="Base TOML configuration the grid varies.")
+    ] = None,
+    preset: Annotated[str | None, typer.Option("--preset", help="real or sim (base preset).")] = None,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Local worker processes.")] = 1,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Dask scheduler address (tcp://host:8786) to run on.")
+    ] = None,
+    frames: Annotated[
+        bool, typer.Option("--frames/--no-frames", help="Also write runs/<combination>/<log>/frames.csv.")
+    ] = True,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out folder.")] = False,
+) -> None:
+    """Replay logs under every combination of a grid of settings; one table, plots and page."""
+    from pvreplay.commands import sweep as sweeper
+
+    result = sweeper.sweep(
+        logs, grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
+        keep_frames=frames, force=force, on_pair=lambda row: typer.echo(sweeper.format_row(row)),
+    )  # fmt: skip
+    typer.echo(sweeper.format_result(result))
+
+
+@app.command()
 def report(
     run_dirs: Annotated[
         list[Path],

@@ -265,7 +265,7 @@ class ReplayPipeline:
     def step_detailed(
         self, frame: Frame, decode_ns: int | None = None, extracted: Extracted | None = None
     ) -> tuple[FrameResult, StepDetail]:
-        """``step`` plus what the annotated MCAP draws; ``extracted`` is this frame's shared extractor output."""
+        """``step`` plus what the annotated MCAP draws; ``extracted``: the frame's shared extraction."""
         t0 = time.perf_counter_ns()
         try:
             shared = extracted is not None
@@ -542,8 +542,8 @@ __all__ = [
     "COLUMNS",
     "STAGES",
     "STATUSES",
-    "Extracted",
     "CentreLine",
+    "Extracted",
     "FrameResult",
     "ReplayPipeline",
     "StepDetail",

@@ -72,7 +72,9 @@ def _on_grid(t: np.ndarray, x: np.ndarray, grid: np.ndarray, period: float) -> n
     return out
 
 
-def best_lag_ms(t_ns: np.ndarray, computed: np.ndarray, flown: np.ndarray, max_lag_s: float = MAX_LAG_S) -> float:
+def best_lag_ms(
+    t_ns: np.ndarray, computed: np.ndarray, flown: np.ndarray, max_lag_s: float = MAX_LAG_S
+) -> float:
     """The shift (ms) maximising the correlation of ``computed(t)`` with ``flown(t + lag)``.
 
     Frames whose stamp is not after every earlier one cannot be placed on a time axis and
@@ -93,7 +95,7 @@ def best_lag_ms(t_ns: np.ndarray, computed: np.ndarray, flown: np.ndarray, max_l
     grid = np.arange(0.0, t[-1] + 0.5 * period, period)
     xg, yg = _on_grid(t, x, grid, period), _on_grid(t, y, grid, period)
     size = grid.size
-    k_max = min(int(math.floor(max_lag_s * 1e9 / period + 1e-9)), size - 1)
+    k_max = min(math.floor(max_lag_s * 1e9 / period + 1e-9), size - 1)
     best_k, best_c = None, -math.inf
     for k in range(-k_max, k_max + 1):
         # computed at i against flown at i + k
@@ -132,9 +134,7 @@ def axis_divergence(
     }
 
 
-def divergence(
-    columns: Mapping[str, Any], threshold: float, max_lag_s: float = MAX_LAG_S
-) -> dict[str, Any] | None:
+def divergence(columns: Any, threshold: float, max_lag_s: float = MAX_LAG_S) -> dict[str, Any] | None:
     """Per source and axis the metrics, from ``frames.csv``-named columns; None without flown commands.
 
     ``columns`` maps column names to arrays (a DataFrame works); a log without a command
@@ -151,7 +151,9 @@ def divergence(
         for axis, *cols in AXES:
             comp_col, cmd_col = cols[source_index], cols[2]
             comp = np.asarray(columns[comp_col], float) if comp_col in columns else np.full(size, NAN)
-            per_axis[axis] = axis_divergence(t, comp, flown.get(cmd_col, np.full(size, NAN)), threshold, max_lag_s)
+            per_axis[axis] = axis_divergence(
+                t, comp, flown.get(cmd_col, np.full(size, NAN)), threshold, max_lag_s
+            )
         result[source] = per_axis
     return result
 
