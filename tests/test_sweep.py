@@ -164,7 +164,8 @@ def test_explicit_combinations(tmp_path: Path) -> None:
 
     grid = _grid(
         tmp_path,
-        'servo.vx_max = [0.3, 0.4]\n[[combination]]\nnmpc.N = 5\n[[combination]]\nnmpc.N = 8\nnmpc.dt = 0.1\n',
+        "servo.vx_max = [0.3, 0.4]\n"
+        "[[combination]]\nnmpc.N = 5\n[[combination]]\nnmpc.N = 8\nnmpc.dt = 0.1\n",
     )
     combos = combinations(grid)
     assert [(c.config.nmpc.N, c.config.nmpc.dt, c.config.servo.vx_max) for c in combos] == [
@@ -240,7 +241,11 @@ def test_on_a_dask_cluster_equals_local(tmp_path: Path, swept: SimpleNamespace) 
         n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
     ) as cluster:
         result = sweeper.sweep(
-            swept.logs, _grid(tmp_path), tmp_path / "o", scheduler=cluster.scheduler_address, keep_frames=False
+            swept.logs,
+            _grid(tmp_path),
+            tmp_path / "o",
+            scheduler=cluster.scheduler_address,
+            keep_frames=False,
         )
     assert not (tmp_path / "o" / "runs").exists()
     keep = [k for k in result.rows[0] if not k.startswith(("t_", "unit_wall"))]
@@ -259,3 +264,16 @@ def test_workers_split_a_single_log(tmp_path: Path) -> None:
     # each half keeps one extractor setting, so each unit extracts once per frame
     assert [{c.extract.line_fit for _, c in u.combos} for u in units] == [{"huber"}, {"l1"}]
     assert len(split_units([tmp_path / "a.mcap", tmp_path / "b.mcap"], pairs, 2, {}, True)) == 2
+
+
+def test_report_across_runs_shows_divergence(tmp_path: Path) -> None:
+    from pvreplay.commands.report import write_report
+
+    log = write_log(tmp_path / "a.mcap", n=4, broken=False)
+    run = run_log(log, tmp_path / "runs" / "a", load_config())
+    summary = json.loads(run.summary_json.read_text())
+    assert (run.out_dir / "plots" / "divergence.png").is_file()
+    result = write_report([tmp_path / "runs"], tmp_path / "report")
+    row = result.per_run[0]
+    assert row["div_nu_ref_u_rms"] == summary["divergence"]["nu_ref"]["u"]["rms"]
+    assert "Command divergence" in (tmp_path / "report" / "report.html").read_text()

@@ -209,6 +209,7 @@ def _html(result: ReportResult, runs: Sequence[Any], across: Any, folder: Path, 
             "extraction includes the Kalman filter (here extract + kalman). "
             "total = extract..nmpc, without decode.",
         ),
+        *_divergence_section(result.per_run),
         html.section("Inputs", html.table(inputs, text_columns=("run", "folder", "log", "sha256"))),
     ]
     subtitle = (
@@ -216,6 +217,36 @@ def _html(result: ReportResult, runs: Sequence[Any], across: Any, folder: Path, 
         f"grid {opts.grid_s:g} s, {result.grid_steps} grid times"
     )
     return html.page(f"pvreplay report: {len(result.runs)} runs", sections, subtitle)
+
+
+def _divergence_section(per_run: Sequence[dict[str, Any]]) -> list[str]:
+    """Computed vs flown commands per run, for the runs whose log carried them (none: no section)."""
+    from pvreplay.report import html
+    from pvreplay.report.divergence import MAX_LAG_S
+    from pvreplay.report.divergence import NOTE as DIVERGENCE_NOTE
+
+    rows = [r for r in per_run if "div_nu_ref_u_n" in r]
+    if not rows:
+        return []
+    cols = [
+        f"div_{s}_{a}_{m}"
+        for s in ("nu_ref", "nu_c")
+        for a in ("u", "v", "w", "r")
+        for m in ("rms", "lag_ms")
+    ]
+    cols = ["div_nu_ref_u_corr", "div_nu_ref_u_over_share", *cols]
+    mean: dict[str, Any] = {"run": "mean over runs", "log": ""}
+    for c in cols:
+        values = [float(r[c]) for r in rows if isinstance(r.get(c), float | int) and math.isfinite(r[c])]
+        mean[c] = sum(values) / len(values) if values else math.nan
+    return [
+        html.section(
+            "Command divergence",
+            html.table([*rows, mean], ["run", "log", *cols], text_columns=("run", "log")),
+            note=DIVERGENCE_NOTE.format(max_lag=MAX_LAG_S, threshold="divergence.threshold")
+            + f" All metrics per axis are in {PER_RUN_CSV}.",
+        )
+    ]
 
 
 def _num(v: Any, width: int = 9) -> str:

@@ -285,7 +285,9 @@ def _write_outputs(
 ) -> dict[str, Path]:
     from pvreplay.commands.run import _plain
     from pvreplay.report.batch import rows_to_csv
-    from pvreplay.report.sweep_html import DIVERGENCE_NOTE, sweep_page
+    from pvreplay.report.divergence import MAX_LAG_S
+    from pvreplay.report.divergence import NOTE as DIVERGENCE_NOTE
+    from pvreplay.report.sweep_html import sweep_page
     from pvreplay.report.sweep_plots import write_sweep_plots
     from pvreplay.report.sweep_table import METRICS, present_metrics, ranked
 
@@ -334,7 +336,7 @@ def _write_outputs(
         },
     }
     (tmp / SWEEP_JSON).write_text(json.dumps(_plain(doc), indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    div_note = DIVERGENCE_NOTE.format(max_lag=1.0, threshold=" / ".join(f"{t:g}" for t in thresholds))
+    div_note = DIVERGENCE_NOTE.format(max_lag=MAX_LAG_S, threshold=" / ".join(f"{t:g}" for t in thresholds))
     shown = ["combination", "log", *keys, "status", "frames", "n_ok", "n_no_lines", "n_solver_fail"]
     shown += [f"{s}_mean" for s in _SIGNALS] + ["t_total_ms_mean"]
     shown += [f"div_nu_ref_{a}_{m}" for a in ("u", "r") for m in ("rms", "corr", "lag_ms", "over_share")]

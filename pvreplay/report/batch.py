@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from pvreplay.errors import InputError
+from pvreplay.report.divergence import flat as flat_divergence
 from pvreplay.report.stats import abs_mean_std, runtime_table
 
 log = logging.getLogger(__name__)
@@ -425,6 +426,8 @@ def per_run_row(
         else:
             fin = abs_mean_std(np.zeros(0))
         row[f"{s}_final_mean"], row[f"{s}_final_max"] = fin["mean"], fin["max"]
+    if run.summary.get("divergence"):  # the log carried the flown commands
+        row.update(flat_divergence(run.summary["divergence"]))
     return row
 
 

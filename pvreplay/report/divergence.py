@@ -44,6 +44,15 @@ _MIN_OVERLAP = 4
 
 NAN = math.nan
 
+#: What the numbers mean, for pages and reports (``str.format`` with ``max_lag`` and ``threshold``).
+NOTE = (
+    "Command divergence (logs with a command topic): per axis u, v, w (m/s) and r (rad/s), over the "
+    "frames where both exist, RMS and max of nu_ref - cmd (NMPC output against the flown command) and "
+    "nu_c - cmd (servo command), their Pearson correlation, the lag that best aligns them by "
+    "cross-correlation within +-{max_lag:g} s (positive: the flown command comes later; resolution one "
+    "frame period), and the share of frames whose |difference| exceeds {threshold}."
+)
+
 
 def _empty() -> dict[str, float]:
     return {"n": 0, "rms": NAN, "max": NAN, "corr": NAN, "lag_ms": NAN, "over_share": NAN}
@@ -159,13 +168,17 @@ def divergence(columns: Any, threshold: float, max_lag_s: float = MAX_LAG_S) -> 
 
 
 def flat(div: Mapping[str, Any] | None) -> dict[str, float]:
-    """``div_<source>_<axis>_<metric>`` columns of a ``divergence`` result (NaN without commands)."""
+    """``div_<source>_<axis>_<metric>`` columns of a ``divergence`` result (NaN without commands).
+
+    Also reads the result back from ``summary.json``, where NaN was written as null.
+    """
     out: dict[str, float] = {}
     for source in SOURCES:
         for axis, *_ in AXES:
             m = (div or {}).get(source, {}).get(axis, _empty())
             for metric in METRICS:
-                out[f"div_{source}_{axis}_{metric}"] = m[metric]
+                value = m.get(metric)
+                out[f"div_{source}_{axis}_{metric}"] = NAN if value is None else value
     return out
 
 

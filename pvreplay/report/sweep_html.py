@@ -11,14 +11,6 @@ from pvreplay.report import html
 #: Rows of the full table shown on the page (``sweep.csv`` has them all).
 HTML_ROWS = 200
 
-DIVERGENCE_NOTE = (
-    "Command divergence (logs with a command topic): per axis u, v, w (m/s) and r (rad/s), over the "
-    "frames where both exist, RMS and max of nu_ref - cmd (NMPC output against the flown command) and "
-    "nu_c - cmd (servo command), their Pearson correlation, the lag that best aligns them by "
-    "cross-correlation within +-{max_lag:g} s (positive: the flown command comes later; resolution one "
-    "frame period), and the share of frames whose |difference| exceeds {threshold}."
-)
-
 
 def sweep_page(
     *,

@@ -42,7 +42,8 @@ def plot_key(
     cols = 2 if len(metrics) > 1 else 1
     nrows = math.ceil(len(metrics) / cols)
     fig = _figure(nrows, cols)
-    fig.subplots_adjust(left=0.09, right=0.98, top=1 - 0.5 / (0.8 + 2.8 * nrows), bottom=0.12, hspace=0.55)
+    height = 0.8 + 2.8 * nrows
+    fig.subplots_adjust(left=0.09, right=0.98, top=1 - 0.75 / height, bottom=0.45 / height, hspace=0.5)
     axes = fig.subplots(nrows, cols, squeeze=False).ravel()
     for ax, metric in zip(axes, metrics, strict=False):
         xs, series = against_key(rows, metric.column, key, keys)
@@ -57,11 +58,12 @@ def plot_key(
             metric.label + (" (higher is better)" if not metric.lower_is_better else ""), fontsize="medium"
         )
         ax.grid(True, alpha=0.3)
+        ax.ticklabel_format(axis="y", useOffset=False)
         if len(series) > 1 and ax is axes[0]:
             ax.legend(fontsize="x-small")
     for ax in axes[len(metrics) :]:
         ax.set_visible(False)
-    fig.suptitle(f"metrics against {key} (mean over logs, bars: std over logs)", fontsize="medium")
+    fig.suptitle(f"metrics against {key} (mean over logs, bars: std over logs)", fontsize="medium", y=0.995)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90, pil_kwargs={"compress_level": 1})
     return path
