@@ -183,7 +183,8 @@ def test_a_failing_pair_does_not_stop_the_others(tmp_path: Path) -> None:
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not a log at all")
     grid = _grid(tmp_path, "servo.vx_max = [0.3, 0.4]\n")
-    r = run_cli("sweep", str(good), str(bad), "--grid", str(grid), "--out", str(tmp_path / "o"))
+    out = str(tmp_path / "o")
+    r = run_cli("sweep", str(good), str(bad), "--grid", str(grid), "--out", out, "--workers", "2")
     assert r.code == 1, r.err
     assert "2 of 4 pairs failed" in r.err
     with (tmp_path / "o" / "sweep.csv").open(newline="") as fh:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pvreplay.commands.run import _cell as cell
 from pvreplay.errors import PvreplayError
 from pvreplay.records import seconds_from_start
 
@@ -78,12 +79,10 @@ class _Pair:
         self.t0_ns: int | None = None
 
     def add(self, row: Any) -> None:
-        from pvreplay.commands.run import _cell
-
         self.t0_ns = row.t_ns if self.t0_ns is None else self.t0_ns
         values = [getattr(row, c) for c in self.columns[:-1]]
         values.append(seconds_from_start(row.t_ns, self.t0_ns))
-        self.writer.writerow([_cell(v) for v in values])
+        self.writer.writerow([cell(v) for v in values])
         self.n += 1
 
 
