@@ -24,11 +24,13 @@ import json
 import os
 import shutil
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's pvreplay, also in the spawned workers
 SAMPLE = REPO / "data" / "samples" / "inspection.mcap"
 GRID = """
 servo.K = [[150, 0.5], [300, 0.8]]
