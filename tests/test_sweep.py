@@ -278,3 +278,20 @@ def test_report_across_runs_shows_divergence(tmp_path: Path) -> None:
     row = result.per_run[0]
     assert row["div_nu_ref_u_rms"] == summary["divergence"]["nu_ref"]["u"]["rms"]
     assert "Command divergence" in (tmp_path / "report" / "report.html").read_text()
+
+
+def test_stage_keys_follow_what_each_stage_reads() -> None:
+    from pvreplay.commands.sweep_grid import stage_keys
+
+    base = stage_keys(load_config())
+    for key, value in {
+        "servo.vx_max": 0.3,
+        "nmpc.N": 5,
+        "kalman.max_coast": 2,
+        "camera.t_bc": (0, 0, 0),
+    }.items():
+        assert stage_keys(load_config(overrides={key: value})) == base, key
+    assert stage_keys(load_config(overrides={"extract.line_fit": "l1"}))[0] == base[0]
+    assert stage_keys(load_config(overrides={"extract.line_fit": "l1"}))[1] != base[1]
+    assert stage_keys(load_config(overrides={"sync.depth_slop_ms": 5.0}))[0] != base[0]
+    assert stage_keys(load_config(preset="sim")) != base

@@ -46,12 +46,12 @@ class Combination:
         return f"c{self.index:03d}"
 
 
-def _dotted(table: Mapping[str, Any], where: str, what: str) -> dict[str, Any]:
+def _dotted(table: Mapping[str, Any], where: str) -> dict[str, Any]:
     """``{"servo": {"K": ...}}`` -> ``{"servo.K": ...}``; a key may be written quoted or bare."""
     out: dict[str, Any] = {}
     for key, value in table.items():
         if isinstance(value, Mapping):
-            for sub, v in _dotted(value, where, what).items():
+            for sub, v in _dotted(value, where).items():
                 out[f"{key}.{sub}"] = v
         else:
             out[key] = value
@@ -72,7 +72,7 @@ def read_grid(path: str | Path) -> tuple[dict[str, list[Any]], list[dict[str, An
     explicit = data.pop(COMBINATION_TABLE, [])
     if not isinstance(explicit, list) or not all(isinstance(c, Mapping) for c in explicit):
         raise ConfigError(f"{COMBINATION_TABLE}: expected tables ([[{COMBINATION_TABLE}]])", path=where)
-    keys = _dotted(data, where, "grid")
+    keys = _dotted(data, where)
     grid: dict[str, list[Any]] = {}
     for key, values in keys.items():
         if not isinstance(values, list) or not values:
@@ -82,7 +82,7 @@ def read_grid(path: str | Path) -> tuple[dict[str, list[Any]], list[dict[str, An
                 hint=f"e.g. {key} = [a, b] (a list of lists for a vector key)",
             )
         grid[key] = values
-    combos = [_dotted(c, where, COMBINATION_TABLE) for c in explicit]
+    combos = [_dotted(c, where) for c in explicit]
     if not grid and not combos:
         raise ConfigError("the grid names no key and no combination", path=where)
     return grid, combos
@@ -166,6 +166,6 @@ def stage_keys(cfg: Config) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
     ``features``, ``servo``, ``nmpc``, ``camera`` extrinsics, ``divergence``) is downstream
     and runs per combination.
     """
-    reader = (mechanism.flatten(mechanism.to_dict(cfg)["sync"]), cfg.camera.preset)
-    extractor = tuple(mechanism.flatten(mechanism.to_dict(cfg)["extract"]))
-    return (tuple(reader[0]), reader[1]), extractor
+    values = mechanism.to_dict(cfg)
+    reader = (tuple(mechanism.flatten(values["sync"])), cfg.camera.preset)
+    return reader, tuple(mechanism.flatten(values["extract"]))
