@@ -368,7 +368,7 @@ def sweep(
         list[Path], typer.Argument(help="Logs to replay under every combination.", show_default=False)
     ],
     grid: Annotated[
-        Path, typer.Option("--grid", help="TOML: configuration keys with value lists, and/or explicit combination tables.")
+        Path, typer.Option("--grid", help="TOML: keys with value lists, and/or explicit combination tables.")
     ],
     out: Annotated[
         Path, typer.Option("--out", help="Output folder (sweep.csv, sweep.json, sweep.html, ...).")
