@@ -24,12 +24,10 @@ import numpy as np
 from pvreplay.errors import InputError
 from pvreplay.progress import ProgressBar
 from pvreplay.settings.simulate import SimConfig, to_dict
-from pvreplay.sim.camera import SensorNoise, camera_pose, intrinsics, quaternion_xyzw
-from pvreplay.sim.flight import initial_state, make_pilot
-from pvreplay.sim.render import Renderer
-from pvreplay.sim.scene import build_scene
+from pvreplay.sim.camera import camera_pose, quaternion_xyzw
+from pvreplay.sim.engine import OdomEvent, Simulation
 from pvreplay.sim.truth import LABELS, features
-from pvreplay.sim.uav import GRID_HZ, Uav, dji_twist, load_dynamics, tick_ns
+from pvreplay.sim.uav import dji_twist
 
 
 @dataclass(frozen=True)
@@ -103,73 +101,46 @@ def simulate(
 
     t_start = time.perf_counter()
     cfg = config
-    fl, o = cfg.flight, cfg.output
-    scene = build_scene(cfg.scene, cfg.seed)
-    k = intrinsics(cfg.camera)
-    renderer = Renderer(scene, k)
-    noise = SensorNoise(cfg.noise, k.width, k.height, cfg.seed)
-    params = load_dynamics(fl.dynamics_model)
-    loop = _closed_loop(cfg, k)
-    pilot = make_pilot(fl, scene, cfg.seed) if loop is None else None
-    uav = Uav(initial_state(fl, scene), params)
+    sim = Simulation(cfg)
+    k, params = sim.camera, sim.params
     topics = topic_names(cfg)
-
-    n_ticks = round(fl.duration_s * GRID_HZ)
-    odom_every, cam_every = GRID_HZ // fl.odom_hz, GRID_HZ // fl.fps
-    events = sorted(set(range(0, n_ticks, odom_every)) | set(range(0, n_ticks, cam_every)))
-    n_frames = len(range(0, n_ticks, cam_every))
-    nu_ref = np.zeros(4)
-    odom = None  # the latest odometry the pipeline can have (closed loop)
-    render_s = 0.0
     counts = {"frames": 0, "odom": 0, "cmd": 0}
-    bar = ProgressBar(progress, n_frames, "simulating")
+    labels = sim.loop.labels if sim.loop is not None else ()
+    bar = ProgressBar(progress, sim.n_frames, "simulating")
     try:
         writer = open_writer(
             out,
             fmt,
             overwrite=overwrite,
-            jpeg_quality=o.jpeg_quality,
-            png_level=o.png_level,
+            jpeg_quality=cfg.output.jpeg_quality,
+            png_level=cfg.output.png_level,
             ros2_distro=ros2_distro,
         )
         with writer as w:
-            last = 0
-            for tick in events:
-                uav.advance(nu_ref, tick - last)
-                last = tick
-                t_ns = tick_ns(tick, o.start_time_ns)
-                t_s = tick / GRID_HZ
-                if tick % odom_every == 0:
-                    if pilot is not None:
-                        nu_ref = np.asarray(pilot.reference(t_s, uav.x), dtype=np.float64)
-                        w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
+            for ev in sim.events():
+                t_ns = ev.t_ns
+                if isinstance(ev, OdomEvent):
+                    if ev.command is not None:
+                        w.add_twist(topics["cmd"], t_ns, ev.command[:3], (0.0, 0.0, ev.command[3]))
                         counts["cmd"] += 1
-                    meas = noise.odometry(uav.x)
+                    meas = ev.measured
                     lin, ang = dji_twist(meas, params)
                     w.add_odometry(
                         topics["odom"], t_ns, position=meas[:3], yaw=meas[3], linear=lin, angular=ang
                     )
                     counts["odom"] += 1
-                    if loop is not None:
-                        odom = loop.odometry(t_ns, meas)
-                if tick % cam_every == 0:
-                    t0 = time.perf_counter()
-                    bgr, depth_m = renderer.render(uav.x, brightness=scene.brightness(t_s))
-                    bgr = noise.color(bgr)
-                    depth_mm = noise.depth(depth_m)
-                    render_s += time.perf_counter() - t0
-                    _write_frame(w, cfg, topics, t_ns, bgr, depth_mm, k)
-                    R, C = camera_pose(uav.x)
-                    w.add_pose(topics["truth_pose"], t_ns, C, quaternion_xyzw(R))
-                    w.add_float_array(topics["truth_features"], t_ns, features(scene, uav.x, k), LABELS)
-                    if loop is not None:
-                        step = loop.step(t_ns, counts["frames"], bgr, depth_mm, odom)
-                        nu_ref = step.command
-                        w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
-                        w.add_float_array(topics["closed_loop"], t_ns, step.state_values(), loop.labels)
-                        counts["cmd"] += 1
-                    counts["frames"] += 1
-                    bar.advance()
+                    continue
+                _write_frame(w, cfg, topics, t_ns, ev.bgr, ev.depth_mm, k)
+                R, C = camera_pose(ev.state)
+                w.add_pose(topics["truth_pose"], t_ns, C, quaternion_xyzw(R))
+                w.add_float_array(topics["truth_features"], t_ns, features(sim.scene, ev.state, k), LABELS)
+                if ev.step is not None:
+                    nu_ref = ev.step.command
+                    w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
+                    w.add_float_array(topics["closed_loop"], t_ns, ev.step.state_values(), labels)
+                    counts["cmd"] += 1
+                counts["frames"] += 1
+                bar.advance()
             written = dict(w.counts)
     finally:
         bar.stop()
@@ -179,10 +150,10 @@ def simulate(
         frames=counts["frames"],
         odometry=counts["odom"],
         commands=counts["cmd"],
-        duration_s=n_ticks / GRID_HZ,
+        duration_s=sim.duration_s,
         topics=written,
         wall_s=time.perf_counter() - t_start,
-        render_s=render_s,
+        render_s=sim.render_s,
         config=to_dict(cfg),
     )
 
@@ -206,15 +177,6 @@ def _write_frame(
         cy=k.cy,
         frame_id=fid,
     )
-
-
-def _closed_loop(cfg: SimConfig, k: Any) -> Any:
-    """The pipeline in the loop for ``flight.mode = "closed-loop"`` (imported lazily: OpenCV, CasADi)."""
-    if cfg.flight.mode != "closed-loop":
-        return None
-    from pvreplay.sim.closed_loop import ClosedLoop
-
-    return ClosedLoop(cfg, k)
 
 
 def format_result(result: SimResult) -> str:

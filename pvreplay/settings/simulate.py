@@ -39,6 +39,7 @@ from pvreplay.config import (
     set_dotted,
     text,
     toml_value,
+    vec,
 )
 from pvreplay.errors import ConfigError
 from pvreplay.settings.pipeline import PRESETS, Config, load_config
@@ -138,7 +139,8 @@ class NoiseConfig:
 class FlightConfig:
     """How the UAV moves: a manual pilot, a CSV of velocity references, or the pipeline (closed loop).
 
-    ``controller`` applies to ``mode = "closed-loop"`` only. The initial offsets
+    ``controller`` applies to ``mode = "closed-loop"`` only. ``dynamics_model`` and
+    ``dynamics_scale`` are the simulated UAV's parameters. The initial offsets
     (``lateral_offset_m``, ``yaw_offset_deg``, ``height_over_array_m``) are where a closed
     loop starts from, so convergence from an offset can be flown.
     """
@@ -158,6 +160,9 @@ class FlightConfig:
     manual_vertical_mps: float = field(default=0.25, metadata=num(0, 20))
     manual_yaw_rate_rps: float = field(default=0.25, metadata=num(0, 5))
     dynamics_model: str | None = field(default=None, metadata=text(optional=True))
+    #: Factors on the plant's X1..X19 (the simulated UAV only, not the NMPC's model
+    #: ``pipeline.nmpc.X``): a plant that differs from the controller's model.
+    dynamics_scale: tuple[float, ...] = field(default=(1.0,) * 19, metadata=vec(19, "positive", bound=100.0))
 
     def cross_check(self) -> None:
         """A scripted flight needs its references."""
