@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.pvreplay-installed
 SAMPLE := data/samples/inspection.mcap
 
-.PHONY: run test lint bench samples default-model clean
+.PHONY: run test lint bench samples reproduce default-model clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,14 @@ bench: $(STAMP)
 # Regenerate data/samples/*.mcap from their committed TOML configs (deterministic bytes).
 samples: $(STAMP)
 	$(BIN)/python -m pvreplay.commands.samples
+
+# The paper's experiments in closed loop (about 15 min on 2 cores): out/reproduce/results.json,
+# and the committed docs/reproduction.md with its figures in docs/figures/.
+reproduce: $(STAMP)
+	$(BIN)/pvreplay reproduce --out out/reproduce --force
+	mkdir -p docs/figures
+	cp out/reproduce/figures/*.png docs/figures/
+	cp out/reproduce/reproduction.md docs/reproduction.md
 
 # The Kalman model shipped with pvreplay: DMDc (and the UAV dynamics) identified on the
 # bundled manual flight. The simulator never rolls or pitches, so wx, wy are left out.

@@ -398,6 +398,29 @@ def report(
     typer.echo(format_result(result))
 
 
+@app.command()
+def reproduce(
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Folder for results.json, figures, reproduction.md.")
+    ],
+    quick: Annotated[
+        bool, typer.Option("--quick", help="Shortened flights (same keys), about 2 minutes; for tests.")
+    ] = False,
+    workers: Annotated[
+        int | None, typer.Option("--workers", min=1, help="Flights in parallel (default: up to 2).")
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace earlier reproduce outputs in --out.")
+    ] = False,
+) -> None:
+    """Fly the paper's experiments in closed loop; the paper's value beside pvreplay's, claim by claim."""
+    from pvreplay.commands.reproduce import format_result
+    from pvreplay.commands.reproduce import reproduce as run_reproduce
+
+    result = run_reproduce(out, quick=quick, force=force, workers=workers, progress=sys.stdout.isatty())
+    typer.echo(format_result(result))
+
+
 def _is_usage_error(exc: BaseException) -> bool:
     """A click-style usage error (missing argument, bad option) from typer or click itself.
 
