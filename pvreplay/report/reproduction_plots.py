@@ -7,7 +7,6 @@ object API on the Agg canvas, 100 dpi, few ticks: the PNGs stay small enough to 
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -29,8 +28,18 @@ def _figure(size: tuple[float, float]) -> Any:
 
 def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80, pil_kwargs={"optimize": True})
-    return path
+    fig.savefig(path, dpi=80)
+    return _shrink(path, path)
+
+
+def _shrink(src: Path, dst: Path) -> Path:
+    """Rewrite a PNG with a 256-colour palette: line plots lose nothing visible, the file 2-4x."""
+    from PIL import Image
+
+    with Image.open(src) as im:
+        small = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    small.save(dst, optimize=True)
+    return dst
 
 
 def _lost(s: Series, name: str) -> np.ndarray:
@@ -122,14 +131,14 @@ def plot_input_cost(flights: Flights, path: Path, costs: tuple[str, ...], plants
 
 
 def write_figures(folder: Path, flights: Flights, eight_flights_png: Path | None) -> dict[str, Path]:
-    """Every figure into ``folder``; the eight flights' is ``pvreplay report``'s, copied."""
+    """Every figure into ``folder``; the eight flights' is ``pvreplay report``'s, with a palette."""
     folder.mkdir(parents=True, exist_ok=True)
     out = {
         "w_selection": plot_w_selection(flights, folder / "w_selection.png"),
         "workspace": plot_workspace(flights, folder / "workspace.png"),
     }
     if eight_flights_png is not None and eight_flights_png.is_file():
-        out["eight_flights"] = Path(shutil.copyfile(eight_flights_png, folder / "eight_flights.png"))
+        out["eight_flights"] = _shrink(eight_flights_png, folder / "eight_flights.png")
     costs = tuple(dict.fromkeys(name.split("/")[0] for exp, name in flights if exp == "input_cost"))
     if costs:
         plants = tuple(dict.fromkeys(name.split("/")[1] for exp, name in flights if exp == "input_cost"))
