@@ -180,3 +180,31 @@ def test_plant_scaling_changes_the_plant_not_the_nmpc_model() -> None:
     uav = Uav(np.zeros(8), params)
     uav.advance(np.array([0.5, 0.0, 0.0, 0.0]), 30 * GRID_HZ)  # 30 s >> X1 / X10 ~ 1 s
     assert uav.x[4] == pytest.approx(0.5 / x10, rel=1e-6)
+
+
+def test_fly_in_memory_is_the_flight_simulate_writes(tmp_path: Path) -> None:
+    """Same config, same flight: fly()'s rows and commands equal the log's closed-loop state topic."""
+    from pvreplay.commands.simulate import simulate
+    from pvreplay.io.messages import MessageDecoder
+    from pvreplay.io.open import open_log
+    from pvreplay.settings.simulate import load_sim_config
+    from pvreplay.sim.closed_loop import STATE_LABELS, STATE_TOPIC
+    from pvreplay.sim.engine import fly
+
+    cfg = load_sim_config(
+        None, {"flight.mode": "closed-loop", "flight.duration_s": 0.6, "flight.lateral_offset_m": 0.3}
+    )
+    flight = fly(cfg)
+    log = tmp_path / "loop.mcap"
+    simulate(cfg, log, "mcap")
+    logged = []
+    with open_log(log) as reader:
+        decoder = MessageDecoder(reader.topics(), path=log)
+        for raw in reader.messages([STATE_TOPIC]):
+            logged.append(np.asarray(decoder.deserialize(raw).data, dtype=float))
+    assert len(logged) == len(flight.rows) == 9  # 0.6 s at 15 fps
+    err_r = STATE_LABELS.index("err_r")
+    for values, row, command in zip(logged, flight.rows, flight.commands, strict=True):
+        np.testing.assert_array_equal(values[-4:], command)
+        assert values[err_r] == row.err_r or (math.isnan(values[err_r]) and math.isnan(row.err_r))
+    assert flight.height_m[0] == pytest.approx(cfg.flight.height_over_array_m)

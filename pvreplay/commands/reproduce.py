@@ -22,6 +22,7 @@ the tests. The flights run in a pool of processes; ``results.json``, the figures
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -193,8 +194,6 @@ def _plant_name(scale: float) -> str:
 
 def input_cost_available() -> bool:
     """Whether this pipeline has ``nmpc.input_cost`` (the ``input_cost`` experiment needs it)."""
-    import dataclasses
-
     from pvreplay.settings.pipeline import NmpcConfig
 
     return any(f.name == "input_cost" for f in dataclasses.fields(NmpcConfig))
@@ -313,6 +312,8 @@ def _all_settled(settle: Mapping[str, float | None], keys: Sequence[str]) -> flo
 
 # --- the experiments' results ------------------------------------------------------------------
 
+_WS = ("W_identity", "W_paper")
+
 
 def _w_selection(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
@@ -335,9 +336,6 @@ def _w_selection(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
             out[key] = dict(part, controller="vs")
     out["paper"] = PAPER["w_selection"]
     return out
-
-
-_WS = ("W_identity", "W_paper")
 
 
 def _workspace(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
@@ -501,7 +499,7 @@ def reproduce(
     Raises:
         InputError: ``out_dir`` is a file, or holds earlier outputs without ``force``.
     """
-    from pvreplay.commands.report import ReportOptions, write_report
+    from pvreplay.commands.report import ERRORS_PNG, ReportOptions, write_report
     from pvreplay.report.reproduction import write_document
     from pvreplay.report.reproduction_plots import write_figures
 
@@ -536,14 +534,14 @@ def reproduce(
         eight_dir / "report",
         ReportOptions(final_window_s=FINAL_WINDOW_S, force=True),
     )
-    report_info = {"folder": str(report.out_dir), "errors_png": str(report.files["errors_across_runs.png"])}
+    report_info = {"folder": str(report.out_dir), "errors_png": str(report.files[ERRORS_PNG])}
 
     results: dict[str, Any] = {
         "meta": {
             "pvreplay_version": __version__,
             "quick": quick,
             "fps": FPS,
-            "durations_s": dataclass_dict(QUICK if quick else FULL),
+            "durations_s": dataclasses.asdict(QUICK if quick else FULL),
             "settling_bands": BANDS,
             "final_window_s": FINAL_WINDOW_S,
             "flights": len(specs),
@@ -565,18 +563,12 @@ def reproduce(
     if has_cost:
         results["input_cost"] = _input_cost(metrics["input_cost"])
     results = _jsonable(results)
-    figures = write_figures(out / FIGURES, all_series, report.files["errors_across_runs.png"])
+    figures = write_figures(out / FIGURES, all_series, report.files[ERRORS_PNG])
     results["meta"]["wall_s"] = round(time.perf_counter() - t_start, 1)
     (out / RESULTS_JSON).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     write_document(out / REPRODUCTION_MD, results, {k: f"{FIGURES}/{p.name}" for k, p in figures.items()})
     files = {RESULTS_JSON: out / RESULTS_JSON, REPRODUCTION_MD: out / REPRODUCTION_MD, **figures}
     return ReproduceResult(results, out, files, time.perf_counter() - t_start)
-
-
-def dataclass_dict(obj: Any) -> dict[str, Any]:
-    import dataclasses
-
-    return dataclasses.asdict(obj)
 
 
 def format_result(result: ReproduceResult) -> str:
