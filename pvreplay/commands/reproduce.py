@@ -78,7 +78,10 @@ EIGHT_STARTS: tuple[tuple[float, float, float], ...] = (
 
 #: The paper's numbers, claim by claim (Sec. III-B, III-C, Table 3).
 PAPER: dict[str, Any] = {
-    "w_selection": {"settling_s": {"W_identity": 30.0, "W_paper": 7.0}},
+    "w_selection": {
+        "settling_s": {"W_identity": 30.0, "W_paper": 7.0},
+        "settling_vx_s": {"W_identity": 30.0, "W_paper": 7.0},
+    },
     "workspace": {"z_max_bound_m": 4.5, "eta_zd_m": 5.0},
     "eight_flights": {"final_abs_r_max": 0.18, "final_abs_theta_max": 0.05, "note": "real flights"},
     "runtime_ms": {"extract": 13.9, "servo": 1.2, "nmpc": 3.0, "total": 18.1},
@@ -319,9 +322,8 @@ def _w_selection(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for prefix, key in (("vs-nmpc", None), ("vs", "vs_alone")):
         part = {
-            "settling_s": {
-                w: _all_settled(m[f"{prefix}/{w}"]["settling_s"], ("r", "theta", "vx")) for w in _WS
-            },
+            "settling_s": {w: _all_settled(m[f"{prefix}/{w}"]["settling_s"], ("r", "theta")) for w in _WS},
+            "settling_vx_s": {w: m[f"{prefix}/{w}"]["settling_s"]["vx"] for w in _WS},
             "settling_s_per_signal": {w: m[f"{prefix}/{w}"]["settling_s"] for w in _WS},
             "peak_abs_wxy": {
                 w: max(m[f"{prefix}/{w}"]["peak_abs_wx"], m[f"{prefix}/{w}"]["peak_abs_wy"]) for w in _WS

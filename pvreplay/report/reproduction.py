@@ -36,9 +36,25 @@ def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
     st, pk = w["settling_s"], w["peak_abs_wxy"]
     wi, wp = st["W_identity"], st["W_paper"]
     faster = None if wp is None else (wi is None or wp < wi)
+    sv = w["settling_vx_s"]
+    vx_faster = (
+        None if sv["W_paper"] is None else (sv["W_identity"] is None or sv["W_paper"] < sv["W_identity"])
+    )
     rows = [
-        ("W = I: errors and speed settle (s)", "about 30", _n(wi), "-"),
-        ("W = diag(1,1,1,50,50,1): settle (s)", "about 7", _n(wp), _holds(faster) + " (faster than W = I)"),
+        ("W = I: r~, theta~ settle (s)", "about 30", _n(wi), "-"),
+        (
+            "W = diag(1,1,1,50,50,1): r~, theta~ settle (s)",
+            "about 7",
+            _n(wp),
+            _holds(faster) + " (faster than W = I)",
+        ),
+        ("W = I: vx settles to vx_max (s)", "about 30", _n(sv["W_identity"]), "-"),
+        (
+            "W = diag(1,1,1,50,50,1): vx settles (s)",
+            "about 7",
+            _n(sv["W_paper"]),
+            _holds(vx_faster) + " (faster than W = I)",
+        ),
         (
             "paper W keeps wx, wy commanded near 0 (peak, rad/s)",
             "W = I does not",
@@ -175,7 +191,7 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
         "",
         f"- settling time: {meta['definitions']['settling_s']}; bands |r~| <= {bands['r']:g} "
         f"(r~ = r / r_max, r_max = 320 px), |theta~| <= {bands['theta']:g} rad, "
-        f"|vx_max - u| <= {bands['vx']:g} m/s. The W-selection time is the latest of the three.",
+        f"|vx_max - u| <= {bands['vx']:g} m/s; the error vector's time is the later of r~ and theta~.",
         f"- vx~: {meta['definitions']['vx_tilde']}.",
         f"- final window: the last {meta['final_window_s']:g} s of each flight.",
         f"- max height: {meta['definitions']['max_z']}.",
@@ -205,8 +221,8 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
                     wname,
                     _n(part["settling_s_per_signal"][wname]["r"]),
                     _n(part["settling_s_per_signal"][wname]["theta"]),
-                    _n(part["settling_s_per_signal"][wname]["vx"]),
                     _n(part["settling_s"][wname]),
+                    _n(part["settling_s_per_signal"][wname]["vx"]),
                     _n(part["peak_abs_wx"][wname]),
                     _n(part["peak_abs_wy"][wname]),
                     _n(part["settled_vx"][wname]),
