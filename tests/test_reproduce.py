@@ -30,6 +30,8 @@ U_MAX = 2.0
 REQUIRED = (
     "w_selection.settling_s.W_identity",
     "w_selection.settling_s.W_paper",
+    "w_selection.settling_vx_s.W_identity",
+    "w_selection.settling_vx_s.W_paper",
     "w_selection.peak_abs_wxy.W_identity",
     "w_selection.peak_abs_wxy.W_paper",
     "workspace.vs.max_z",
@@ -50,7 +52,7 @@ INPUT_COST_KEYS = tuple(
     for key in ("settled_vx", "settling_s")
 )
 #: Settling times may be null (not settled within a shortened flight); everything else is a number.
-MAY_BE_NULL = ("settling_s",)
+MAY_BE_NULL = ("settling_s", "settling_vx_s")
 
 
 def _get(d: dict[str, Any], dotted: str) -> Any:

@@ -355,6 +355,7 @@ def _workspace(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
         "vs_exceeds_bound": out["vs"]["max_z"] > bound,
         "vs_nmpc_within_bound": out["vs_nmpc"]["max_z"] <= bound,
         "vs_loses_more_lines": out["vs"]["no_lines_share"] > out["vs_nmpc"]["no_lines_share"],
+        "vs_nmpc_keeps_lines": out["vs_nmpc"]["no_lines_share"] == 0.0,
     }
     out["paper"] = PAPER["workspace"]
     return out

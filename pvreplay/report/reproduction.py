@@ -26,6 +26,10 @@ def _holds(ok: bool | None) -> str:
     return "-" if ok is None else ("yes" if ok else "**no**")
 
 
+def _faster(ok: bool | None) -> str:
+    return "-" if ok is None else _holds(ok) + " (faster than W = I)"
+
+
 def _lt(a: Any, b: float) -> bool | None:
     return None if a is None else a < b
 
@@ -53,7 +57,7 @@ def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
             "W = diag(1,1,1,50,50,1): vx settles (s)",
             "about 7",
             _n(sv["W_paper"]),
-            _holds(vx_faster) + " (faster than W = I)",
+            _faster(vx_faster),
         ),
         (
             "paper W keeps wx, wy commanded near 0 (peak, rad/s)",
@@ -83,7 +87,7 @@ def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
             "VS + NMPC keeps tracking (share of no_lines frames)",
             "tracks",
             _n(ws["vs_nmpc"]["no_lines_share"]),
-            _holds(ws["vs_nmpc"]["no_lines_share"] <= ws["vs"]["no_lines_share"]),
+            _holds(ws["claims"]["vs_nmpc_keeps_lines"]) + " (no frame without lines)",
         ),
         (
             f"{e['flights']} VS + NMPC flights: final max abs r~",
