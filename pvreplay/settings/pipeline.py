@@ -175,6 +175,7 @@ class NmpcConfig:
     soft_state_bounds: bool = field(default=True, metadata=BOOL)
     slack_l1: float = field(default=1e3, metadata=num(0, _WEIGHT, lo_open=True))
     slack_l2: float = field(default=1.0, metadata=num(0, _WEIGHT, lo_open=True))
+    input_cost: str = field(default="rate", metadata=choice("rate", "steady_state", "absolute"))
 
     def params(self) -> Any:
         """The pipeline's ``NmpcParams``."""
@@ -193,6 +194,7 @@ class NmpcConfig:
             soft_state_bounds=self.soft_state_bounds,
             slack_l1=self.slack_l1,
             slack_l2=self.slack_l2,
+            input_cost=self.input_cost,
         )
 
     def cross_check(self) -> None:
