@@ -27,6 +27,10 @@ Z_MARGIN_M = 0.1
 #: DESIGN step 7 input bounds u_max = (2, 2, 2, 1.5).
 U_MAX = 2.0
 
+#: The quick run is about a minute of CPU on two cores; the module's tests share its fixture,
+#: and on a shared machine it can take many times that, beyond the suite's 600 s default.
+pytestmark = pytest.mark.timeout(1800)
+
 REQUIRED = (
     "w_selection.settling_s.W_identity",
     "w_selection.settling_s.W_paper",
