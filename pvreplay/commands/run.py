@@ -88,6 +88,17 @@ def _cell(value: Any) -> Any:
     return value
 
 
+def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
+    """Each frame with the time the reader took to produce it (read + decode + sync)."""
+    while True:
+        t0 = time.perf_counter_ns()
+        frame = next(frames, None)
+        dt = time.perf_counter_ns() - t0
+        if frame is None:
+            return
+        yield frame, dt
+
+
 def _prepare_dir(out_dir: Path, force: bool) -> Path:
     if out_dir.exists() and not force:
         raise InputError("output folder exists", path=out_dir, hint=_EXISTS_HINT)
@@ -246,10 +257,12 @@ def _replay(
         bar.stop()
     replay_s = time.perf_counter() - t_loop
 
+    from pvreplay.report.divergence import divergence as command_divergence
     from pvreplay.report.run_plots import read_frames_csv
     from pvreplay.report.stats import error_statistics, runtime_table, status_counts
 
-    plotter.submit(tmp / "frames.csv", tmp / "plots", log_path.name)  # drawn while the summary is built
+    # drawn while the summary is built
+    plotter.submit(tmp / "frames.csv", tmp / "plots", log_path.name, config.divergence.threshold)
     df = read_frames_csv(tmp / "frames.csv")
     counts = status_counts(df["status"].astype(str), STATUSES[:-1])
     stats = error_statistics({s: df[s].to_numpy(dtype=float) for s in ERROR_SIGNALS})
@@ -293,6 +306,7 @@ def _replay(
         "statistics_note": "mean and std of |x| over frames where x was computed (paper Sec. III-C)",
         "runtime_ms": timing,
         "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
+        "divergence": command_divergence(df, config.divergence.threshold),
         "sync": None if sync_stats is None else _plain(sync_stats),
         "outputs": {
             "frames_csv": str(out_dir / "frames.csv"),
