@@ -213,8 +213,12 @@ def identify(
         int, typer.Option("--horizon", min=1, help="Steps of the multi-step validation.")
     ] = 30,
     estimate_noise: Annotated[
-        bool, typer.Option("--estimate-noise", help="Write the residual covariance as the model's Q.")
-    ] = False,
+        bool,
+        typer.Option(
+            "--estimate-noise/--no-estimate-noise",
+            help="Write the identified Kalman noise Q, R into the model.",
+        ),
+    ] = True,
     dynamics: Annotated[
         bool, typer.Option("--dynamics", help="Also fit the UAV dynamic parameters X1..X19.")
     ] = False,

@@ -12,13 +12,19 @@ from pvreplay.errors import ConfigError
 from pvreplay.pipeline.camera import DEFAULT_EXTRINSICS
 from pvreplay.pipeline.kalman import (
     AUTHORS_MODEL,
+    DEFAULT_Q,
+    DEFAULT_R,
     LinearModel,
     LineKalmanFilter,
     TwinLineFilter,
+    convert_dt,
+    filter_noise,
     load_model,
+    model_for_interval,
     save_model,
     twist_in_model_frame,
 )
+from pvreplay.pipeline.kalman_noise import filter_segment
 from pvreplay.pipeline.lines import Line
 
 DESIGN_A = [
@@ -36,7 +42,10 @@ DESIGN_B = [
 
 
 def synthetic_system(seed: int = 0, n: int = 400):
-    """A known stable A, B; states driven by inputs plus process noise, and noisy measurements."""
+    """A known stable A, B; states driven by inputs plus process noise, and noisy measurements.
+
+    DMDc's pairing: ``inputs[k]`` drives ``states[k] -> states[k+1]``.
+    """
     rng = np.random.default_rng(seed)
     A = np.array([[0.98, 0.01, 0, 0], [0.0, 0.97, 0, 0], [0.2, 0.0, 0.95, 0.02], [0.0, 0.3, 0.01, 0.96]])
     B = rng.normal(scale=[[0.01], [0.01], [1.0], [1.0]], size=(4, 6))
@@ -46,10 +55,10 @@ def synthetic_system(seed: int = 0, n: int = 400):
     states, meas, inputs = [], [], []
     for _ in range(n):
         nu = rng.normal(scale=0.5, size=6)
-        s = A @ s + B @ nu + rng.normal(scale=q_sd)
         inputs.append(nu)
         states.append(s)
         meas.append(s + rng.normal(scale=r_sd))
+        s = A @ s + B @ nu + rng.normal(scale=q_sd)
     model = LinearModel(A, B, "camera", dt=1 / 30)
     return model, np.diag(q_sd**2), np.diag(r_sd**2), np.array(states), np.array(meas), np.array(inputs)
 
@@ -81,8 +90,8 @@ def test_filter_matches_an_independent_kalman_filter() -> None:
     A, B = model.A, model.B
     x, P = meas[0].copy(), np.eye(4)
     kf.step(Line(*meas[0]), inputs[0])
-    for z, nu in zip(meas[1:], inputs[1:], strict=True):
-        x, P = A @ x + B @ nu, A @ P @ A.T + Q
+    for z, nu_prev, nu in zip(meas[1:], inputs[:-1], inputs[1:], strict=True):
+        x, P = A @ x + B @ nu_prev, A @ P @ A.T + Q  # the twist DMDc paired with k-1 -> k
         K = np.linalg.solve((P + R).T, P.T).T  # P (P + R)^-1, H = I
         x, P = x + K @ (z - x), (np.eye(4) - K) @ P
         out = kf.step(Line(*z), nu)
@@ -215,3 +224,119 @@ def test_model_json_missing_key_and_broken_files(tmp_path: Path) -> None:
         load_model(path)
     with pytest.raises(ConfigError, match="cannot read"):
         load_model(tmp_path / "absent.json")
+
+
+def test_prediction_uses_the_twist_dmdc_paired_with_the_transition() -> None:
+    """Noise-free ``s_k+1 = A s_k + B nu_k``: coasting from ``s_0`` reproduces the states exactly.
+
+    With the twist of the frame being predicted (the old pairing, one frame late) the same
+    coasting drifts by ``B (nu_k - nu_k-1)`` per frame.
+    """
+    model, _, _, states, _, inputs = synthetic_system(seed=4, n=6)
+    clean = np.array(states[:1])
+    for nu in inputs[:5]:
+        clean = np.vstack([clean, model.A @ clean[-1] + model.B @ nu])
+    kf = LineKalmanFilter(model, max_coast=10)
+    kf.step(Line(*clean[0]), inputs[0])
+    for k in range(1, 6):
+        kf.step(None, inputs[k])
+        np.testing.assert_allclose(kf.state, clean[k], rtol=1e-12, atol=1e-9)
+    late = LineKalmanFilter(model, max_coast=10)
+    late.step(Line(*clean[0]), None)
+    late.step(None, inputs[0])  # the previous code's pairing: nu_0 arrives one frame late
+    assert np.abs(late.state - clean[1]).max() > 1e-3
+
+
+def test_numpy_validation_filter_equals_the_line_filter() -> None:
+    """``kalman_noise.filter_segment`` (identify's validation) is the run's filter, equation for equation."""
+    model, Q, R, _, meas, inputs = synthetic_system(seed=5, n=80)
+    kf = LineKalmanFilter(model, Q=Q, R=R)
+    ref = []
+    for z, nu in zip(meas, inputs, strict=True):
+        kf.step(Line(*z), nu)
+        ref.append(kf.state)
+    out, innov = filter_segment(model.A, model.B, Q, R, meas, inputs)
+    np.testing.assert_allclose(out, np.array(ref), rtol=1e-9, atol=1e-9)
+    assert np.isnan(innov[0]).all() and np.isfinite(innov[1:]).all()
+
+
+def test_noise_choice_model_or_authors() -> None:
+    model, Q, R, *_ = synthetic_system(n=1)
+    with_noise = LinearModel(model.A, model.B, "camera", dt=1 / 15, Q=Q, R=R)
+    q, r, src = filter_noise(with_noise, "model")
+    np.testing.assert_array_equal(q, Q)
+    np.testing.assert_array_equal(r, R)
+    assert src == "model"
+    q, r, src = filter_noise(with_noise, "authors")
+    np.testing.assert_array_equal(q, 100.0 * np.eye(4))  # DESIGN step 2, the authors' values
+    np.testing.assert_array_equal(r, 0.01 * np.diag([10.0, 10.0, 100.0, 100.0]))
+    assert src == "authors"
+    q, r, src = filter_noise(model, "model")  # no identified noise in the model: the authors'
+    np.testing.assert_array_equal(q, DEFAULT_Q)
+    np.testing.assert_array_equal(r, DEFAULT_R)
+    q, _, src = filter_noise(with_noise, "model", Q=np.diag([1.0, 2.0, 3.0, 4.0]))
+    np.testing.assert_array_equal(q, np.diag([1.0, 2.0, 3.0, 4.0]))
+    assert src == "model with kalman.Q"
+    with pytest.raises(ConfigError, match=r"kalman\.noise"):
+        filter_noise(model, "tuned")
+
+
+def test_pipeline_applies_kalman_noise_authors() -> None:
+    from pvreplay.pipeline.replay import ReplayPipeline
+    from pvreplay.settings.pipeline import load_config
+
+    model, Q, R, *_ = synthetic_system(n=1)
+    with_noise = LinearModel(model.A, model.B, "camera", dt=1 / 15, Q=Q, R=R)
+    for noise, q, r in (("model", Q, R), ("authors", DEFAULT_Q, DEFAULT_R)):
+        cfg = load_config(preset="sim", overrides={"kalman.noise": noise})
+        pipe = ReplayPipeline(cfg, model=with_noise, solver=object())
+        for f in (pipe.filters.left, pipe.filters.right):
+            np.testing.assert_array_equal(f._kf.Q, q)
+            np.testing.assert_array_equal(f._kf.R, r)
+        assert pipe.noise_source == noise
+
+
+def _stable_model(dt: float = 1 / 15) -> LinearModel:
+    """A model whose A is the exponential of a known continuous system (so it has a real logarithm)."""
+    from scipy.linalg import expm
+
+    rng = np.random.default_rng(6)
+    Ac = -0.5 * np.eye(4) + 0.2 * rng.standard_normal((4, 4))
+    Bc = rng.standard_normal((4, 6))
+    M = np.zeros((10, 10))
+    M[:4, :4], M[:4, 4:] = Ac, Bc
+    E = expm(M * dt)
+    return LinearModel(E[:4, :4], E[:4, 4:], "camera", dt=dt, Q=np.eye(4), R=2 * np.eye(4))
+
+
+def test_dt_conversion_same_interval_is_identity_and_double_is_two_held_steps() -> None:
+    m = _stable_model()
+    same = convert_dt(m, m.dt)
+    np.testing.assert_allclose(same.A, m.A, atol=1e-10)
+    np.testing.assert_allclose(same.B, m.B, atol=1e-10)
+    double = convert_dt(m, 2 * m.dt)
+    # two steps with nu held: s2 = A (A s0 + B nu) + B nu
+    np.testing.assert_allclose(double.A, m.A @ m.A, atol=1e-10)
+    np.testing.assert_allclose(double.B, m.A @ m.B + m.B, atol=1e-10)
+    np.testing.assert_allclose(double.Q, 2 * m.Q)
+    np.testing.assert_array_equal(double.R, m.R)
+    back = convert_dt(convert_dt(m, m.dt / 3), m.dt)
+    np.testing.assert_allclose(back.A, m.A, atol=1e-9)
+    np.testing.assert_allclose(back.B, m.B, atol=1e-9)
+    assert double.dt == 2 * m.dt and double.provenance["converted_from_dt"] == m.dt
+
+
+def test_dt_check_warns_converts_or_refuses() -> None:
+    m = _stable_model(dt=0.05)
+    same, warning = model_for_interval(m, 0.054)  # 8 % apart: used as identified
+    assert same is m and warning is None
+    assert model_for_interval(m, None) == (m, None)
+    conv, warning = model_for_interval(m, 1 / 15)
+    assert warning is not None and "50.00 ms" in warning and "66.67 ms" in warning
+    np.testing.assert_allclose(conv.A, convert_dt(m, 1 / 15).A)
+    flip = LinearModel(np.diag([1.0, -0.5, 0.9, 1.0]), m.B, "camera", dt=0.05)
+    with pytest.raises(ConfigError, match="cannot be converted") as info:
+        model_for_interval(flip, 0.1)
+    assert "0.05 s" in str(info.value) and "0.1 s" in str(info.value)
+    with pytest.raises(ConfigError, match="'dt': unknown"):
+        convert_dt(LinearModel(m.A, m.B, "camera"), 0.1)

@@ -6,7 +6,16 @@ What is identified (issue 5, DESIGN step 2 and 8):
   The snapshots are the raw fitted line states ``s = (vx, vy, x0, y0)`` per frame, both lines
   pooled as two snapshot streams (``per_line`` fits one model each); ``nu_k`` is the 6-D
   odometry twist in the chosen input frame. Inputs are logs (the extractor runs here) or the
-  ``frames.csv`` of ``pvreplay run`` (columns ``l_* r_*``, ``tw_*``, ``status``, ``t_ns``).
+  ``frames.csv`` of ``pvreplay run`` (columns ``l_* r_*``, ``tw_*``, ``status``, ``t_ns``,
+  ``flags``). Only frames whose two lines were both valid enter, as the filter sees them:
+  in a ``frames.csv`` a frame flagged ``no_lines`` (a one-sided fit, or a fit outside the
+  angle range) splits the data like a missing line.
+- **Kalman noise** ``Q``, ``R`` (``pipeline.kalman_noise``): ``R`` from a local polynomial
+  smoother's residuals of the measured states, ``Q`` from the one-step prediction residual
+  minus the measurement noise it contains; written into ``model.json``. The validation split
+  is filtered with them: the innovations' lag-1 autocorrelation says whether the filter is
+  consistent (white innovations), and on a log with truth topics (``pvreplay simulate``) the
+  filtered lines are scored against the true edges (``report.filter_quality``).
 - **UAV dynamics** X1..X19 (``dynamics``) by least squares on odometry and the logged
   velocity references (``pipeline.identify_dynamics``).
 
@@ -38,6 +47,7 @@ import numpy as np
 
 from pvreplay import __version__
 from pvreplay.commands._files import check_outputs, input_digest
+from pvreplay.commands._filter import measured_frames
 from pvreplay.errors import InputError, TopicError
 from pvreplay.pipeline.identify import IllPosedError
 from pvreplay.progress import ProgressBar
@@ -75,7 +85,7 @@ class IdentifyOptions:
         gap_factor: an interval longer than this many median intervals splits the data.
         train_fraction: time-ordered share of each input's pairs used for fitting.
         horizon: steps of the multi-step validation.
-        estimate_noise: write the residual covariance as the model's Q.
+        estimate_noise: estimate the Kalman noise Q and R and write them into the model.
         dynamics: also fit X1..X19; dynamics_only: fit only those (no line model).
         cmd_topic, odom_topic, color_topic, depth_topic: topic overrides for logs.
         csv_twist_frame: frame of a CSV's ``tw_*`` (None: from ``summary.json`` beside it, else camera).
@@ -95,7 +105,7 @@ class IdentifyOptions:
     gap_factor: float = 1.5
     train_fraction: float = 0.8
     horizon: int = 30
-    estimate_noise: bool = False
+    estimate_noise: bool = True
     dynamics: bool = False
     dynamics_only: bool = False
     cmd_topic: str | None = None
@@ -169,7 +179,8 @@ class IdentifyResult:
 class Stream:
     """One line's states and the twists of one input, frame by frame (NaN where invalid).
 
-    ``inputs`` is the full 6-D twist already in the model's input frame.
+    ``inputs`` is the full 6-D twist already in the model's input frame; ``truth`` the true
+    line per frame (simulated logs; NaN where missing), None without truth.
     """
 
     source: int
@@ -177,6 +188,7 @@ class Stream:
     t_ns: np.ndarray
     states: np.ndarray
     inputs: np.ndarray
+    truth: np.ndarray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,6 +200,12 @@ class Seg:
     t_ns: np.ndarray
     states: np.ndarray
     inputs: np.ndarray
+    truth: np.ndarray | None = None
+
+    def part(self, sl: slice) -> Seg:
+        """The frames ``sl`` of this run."""
+        truth = None if self.truth is None else self.truth[sl]
+        return Seg(self.source, self.line, self.t_ns[sl], self.states[sl], self.inputs[sl], truth)
 
 
 def _twist_converter(src: str, dst: str, ext: Any) -> np.ndarray:
@@ -220,6 +238,7 @@ def segment_stream(stream: Stream, gap_factor: float, dt: float | None, dt_ref_n
             if b - a < 2:
                 continue
             ts, s, u = t[a:b], stream.states[lo + a : lo + b], stream.inputs[lo + a : lo + b]
+            tr = None if stream.truth is None else stream.truth[lo + a : lo + b]
             if dt is not None:
                 step = round(dt * 1e9)
                 grid = ts[0] + step * np.arange((ts[-1] - ts[0]) // step + 1, dtype=np.int64)
@@ -228,8 +247,10 @@ def segment_stream(stream: Stream, gap_factor: float, dt: float | None, dt_ref_n
                 rel, rel_g = (ts - ts[0]).astype(np.float64), (grid - ts[0]).astype(np.float64)
                 s = np.column_stack([np.interp(rel_g, rel, c) for c in s.T])
                 u = np.column_stack([np.interp(rel_g, rel, c) for c in u.T])
+                if tr is not None:
+                    tr = np.column_stack([np.interp(rel_g, rel, c) for c in tr.T])
                 ts = grid
-            segs.append(Seg(stream.source, stream.line, ts, s, u))
+            segs.append(Seg(stream.source, stream.line, ts, s, u, tr))
     return segs
 
 
@@ -247,9 +268,9 @@ def split_segments(segs: Sequence[Seg], fraction: float) -> tuple[list[Seg], lis
     for s in segs:
         k = int(np.searchsorted(s.t_ns, cut_of[s.source], side="left"))
         if k >= 2:
-            train.append(Seg(s.source, s.line, s.t_ns[:k], s.states[:k], s.inputs[:k]))
+            train.append(s.part(slice(None, k)))
         if s.t_ns.size - k >= 2:
-            val.append(Seg(s.source, s.line, s.t_ns[k:], s.states[k:], s.inputs[k:]))
+            val.append(s.part(slice(k, None)))
     return train, val, cut_of
 
 
@@ -305,8 +326,18 @@ def read_csv_streams(
     if "status" in df.columns:
         bad = df["status"].astype(str).isin(BAD_STATUSES).to_numpy()
         tw[bad] = np.nan
+    flags = df["flags"].tolist() if "flags" in df.columns else [""] * len(df)
+    both = measured_frames(flags, lines["left"][:, 2], lines["right"][:, 2])
+    for s in lines.values():
+        s[~both] = np.nan  # a one-sided or out-of-range fit never reached the filter
     streams = [Stream(source, k, t_ns, s, tw) for k, s in lines.items()]
-    info = {"kind": "csv", "frames": len(df), "csv_twist_frame": frame, "csv_twist_frame_from": frame_from}
+    info = {
+        "kind": "csv",
+        "frames": len(df),
+        "frames_with_both_lines": int(both.sum()),
+        "csv_twist_frame": frame,
+        "csv_twist_frame_from": frame_from,
+    }
     return streams, info
 
 
@@ -347,9 +378,13 @@ def read_log_streams(
         raise IllPosedError("the log has no color frames", path=path)
     data = np.vstack(rows)
     t_ns = np.asarray(t_list, dtype=np.int64)
+    from pvreplay.io.truth import read_truth_lines
+
+    truth = read_truth_lines(path)
+    aligned = None if truth is None else truth.aligned(t_ns)
     streams = [
-        Stream(source, "left", t_ns, data[:, 0:4], data[:, 8:14]),
-        Stream(source, "right", t_ns, data[:, 4:8], data[:, 8:14]),
+        Stream(source, side, t_ns, data[:, cols], data[:, 8:14], None if aligned is None else aligned[side])
+        for side, cols in (("left", slice(0, 4)), ("right", slice(4, 8)))
     ]
     info = {
         "kind": "log",
@@ -359,6 +394,7 @@ def read_log_streams(
         "frames_with_left": int(np.isfinite(data[:, 0]).sum()),
         "frames_with_right": int(np.isfinite(data[:, 4]).sum()),
         "frames_with_odometry": int(np.isfinite(data[:, 8]).sum()),
+        "truth": truth is not None,
     }
     return streams, info
 
@@ -461,13 +497,14 @@ def fit_line_model(
         "residual_covariance": cov.tolist(),
         "residual_std": np.sqrt(np.diag(cov)).tolist(),
     }
+    Q, R, section["noise"] = kalman_noise(A, B, train, val)
     model = {
         "A": A.tolist(),
         "B": B.tolist(),
         "input_frame": options.input_frame,
         "dt": dt_s,
-        "Q": cov.tolist() if options.estimate_noise else None,
-        "R": None,
+        "Q": Q.tolist() if options.estimate_noise else None,
+        "R": R.tolist() if options.estimate_noise else None,
         "rank": options.rank,
         "dynamics": None,
     }
@@ -482,6 +519,61 @@ def fit_line_model(
         "horizon": options.horizon,
     }
     return model, section, plot
+
+
+def kalman_noise(
+    A: np.ndarray, B: np.ndarray, train: Sequence[Seg], val: Sequence[Seg]
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Q and R from the training runs, and the filter with them on the validation runs.
+
+    Returns ``(Q, R, report_section)``; the section has the estimates, the steady-state gain,
+    the innovations' whiteness and, for runs with truth, ``filter_quality`` per side.
+    """
+    from pvreplay.pipeline.kalman_noise import (
+        ORDER,
+        WINDOW,
+        filter_segment,
+        lag1_autocorrelation,
+        measurement_noise,
+        process_noise,
+        steady_gain,
+    )
+    from pvreplay.report.filter_quality import side_quality
+
+    R, n_res = measurement_noise([s.states for s in train])
+    Q, resid_cov = process_noise(A, B, [s.states for s in train], [s.inputs for s in train], R)
+    K = steady_gain(A, Q, R)
+    innovations: list[np.ndarray] = []
+    quality_runs: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for s in val:
+        filtered, innov = filter_segment(A, B, Q, R, s.states, s.inputs)
+        innovations.append(innov)
+        if s.truth is not None:
+            quality_runs.setdefault(s.line, []).append((s.states, filtered, s.truth))
+    white = lag1_autocorrelation(innovations)
+    quality: dict[str, Any] = {}
+    for line, runs in sorted(quality_runs.items()):
+        gap = np.full((1, 4), np.nan)  # keeps differences from spanning two runs
+        raw = np.vstack([np.vstack([r, gap]) for r, _, _ in runs])
+        filt = np.vstack([np.vstack([f, gap]) for _, f, _ in runs])
+        truth = np.vstack([np.vstack([tr, gap]) for _, _, tr in runs])
+        quality[line] = side_quality(raw, filt, truth, truth[:, 3])
+    section = {
+        "method": (
+            f"R: Savitzky-Golay (window {WINDOW}, order {ORDER}) residuals of the measured states "
+            "over (1 - central weight); Q: one-step residual covariance - R - A R A^T"
+        ),
+        "Q": Q.tolist(),
+        "R": R.tolist(),
+        "Q_std": _named(np.sqrt(np.diag(Q)), STATE_NAMES),
+        "R_std": _named(np.sqrt(np.diag(R)), STATE_NAMES),
+        "one_step_residual_std": _named(np.sqrt(np.diag(resid_cov)), STATE_NAMES),
+        "smoother_residuals": n_res,
+        "steady_gain_diag": _named(np.diag(K), STATE_NAMES),
+        "innovation_lag1_autocorrelation": _named(white, STATE_NAMES) if white.size else None,
+        "filter_quality": quality or None,
+    }
+    return Q, R, section
 
 
 # -- dynamics ------------------------------------------------------------------------------
@@ -844,6 +936,18 @@ def format_result(result: IdentifyResult) -> str:
                 f"  {label} NRMSE {sc['nrmse_total']:.3f} vs persistence "
                 f"{sc['persistence_nrmse_total']:.3f}: {verdict} persistence"
             )
+        noise = s.get("noise")
+        if noise:
+            q, r, k = noise["Q_std"], noise["R_std"], noise["steady_gain_diag"]
+            lines.append(
+                f"  Kalman noise x0: Q std {q['x0']:.3g} px, R std {r['x0']:.3g} px, "
+                f"steady gain {k['x0']:.3f}"
+            )
+            for side, fq in (noise.get("filter_quality") or {}).items():
+                lines.append(
+                    f"  filter vs truth ({side}, validation): jitter ratio {fq['jitter_ratio']:.3f}, "
+                    f"rms ratio {fq['rms_ratio']:.3f}"
+                )
     d = r.get("dynamics")
     if d:
         v = d["validation"]["nrmse_total"]

@@ -151,9 +151,12 @@ def run_log(
         raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
     camera = config.camera.intrinsics()
     with FrameSource(log_path, config.read_options(topics), camera) as source:
+        from pvreplay.io.timing import frame_interval_s
         from pvreplay.pipeline.replay import ReplayPipeline
 
-        pipeline = ReplayPipeline(config, camera)
+        pipeline = ReplayPipeline(
+            config, camera, frame_dt=frame_interval_s(source.reader, source.selection.color)
+        )
         tmp = _prepare_dir(out_dir, force)
         try:
             annot = (mcap_out, dict(mcap_options or {}))
@@ -255,6 +258,7 @@ def _replay(
 
     import pandas as pd
 
+    from pvreplay.commands._filter import filter_summary
     from pvreplay.report.run_plots import write_run_plots
     from pvreplay.report.stats import error_statistics, runtime_table, status_counts
 
@@ -288,7 +292,9 @@ def _replay(
             "source": model_source(config.kalman.model),
             "input_frame": pipeline.model.input_frame,
             "dt": pipeline.model.dt,
+            "noise": pipeline.noise_source,
         },
+        "filter": filter_summary(log_path, df, None if camera_used is None else camera_used.cy),
         "nmpc": {
             "solver": config.nmpc.solver,
             "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),

@@ -5,6 +5,13 @@ The state is the fitted line ``s = (vx, vy, x0, y0)``, ``s_k+1 = A s_k + B nu_k`
 ``body`` as the authors' code did), measured directly (``H = I4``). The filter coasts on the
 model through short losses of the lines and re-initialises from the first measurement
 after a longer one, because a stale state is worse than none.
+
+The prediction of frame k uses the twist of frame k-1: DMDc fits ``s_k+1`` on ``(s_k, nu_k)``,
+so that is the pairing ``A``, ``B`` were identified with (DESIGN step 2, "Kalman noise").
+A model identified at another frame interval is converted to the log's (``convert_dt``):
+``[[A, B], [0, I]]`` is the transition of the state augmented with the held input, so its
+matrix logarithm scaled by the ratio of the intervals and exponentiated again is the same
+continuous system sampled at the new interval with a zero-order hold on ``nu``.
 """
 
 from __future__ import annotations
@@ -33,6 +40,10 @@ _MEMO_SIZE = 64
 DEFAULT_Q = 100.0 * np.eye(4)
 DEFAULT_R = 0.01 * np.diag([10.0, 10.0, 100.0, 100.0])
 DEFAULT_P0 = np.eye(4)
+#: Relative difference between the model's ``dt`` and the log's frame interval that is converted.
+DT_TOLERANCE = 0.10
+#: ``kalman.noise``: the model's identified Q, R (``model``) or the authors' (``authors``).
+NOISE_CHOICES: tuple[str, ...] = ("model", "authors")
 for _m in (DEFAULT_Q, DEFAULT_R, DEFAULT_P0):
     _m.setflags(write=False)
 
@@ -201,10 +212,102 @@ def twist_in_model_frame(
     return body_twist_to_camera(nu, ext) if model.input_frame == "camera" else nu
 
 
+def filter_noise(
+    model: LinearModel, noise: str = "model", Q: np.ndarray | None = None, R: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """The filter's ``(Q, R)`` and where they come from (``kalman.noise``, DESIGN step 2).
+
+    ``model`` takes the model's identified noise when it carries both, else the authors';
+    ``authors`` always the authors'. An explicit ``Q`` or ``R`` (``kalman.Q``/``kalman.R``)
+    replaces the chosen one.
+    """
+    if noise not in NOISE_CHOICES:
+        raise ConfigError(f"kalman.noise: must be one of {', '.join(NOISE_CHOICES)}, got {noise!r}")
+    use_model = noise == "model" and model.Q is not None and model.R is not None
+    q = model.Q if use_model else DEFAULT_Q
+    r = model.R if use_model else DEFAULT_R
+    source = "model" if use_model else "authors"
+    if Q is not None or R is not None:
+        source += " with kalman." + "/".join(k for k, v in (("Q", Q), ("R", R)) if v is not None)
+    q = _matrix("Q", q if Q is None else Q, (4, 4), None, diag_ok=True)
+    r = _matrix("R", r if R is None else R, (4, 4), None, diag_ok=True)
+    return q, r, source
+
+
+def convert_dt(model: LinearModel, dt: float) -> LinearModel:
+    """The same model sampled every ``dt`` seconds with the twist held (module docstring).
+
+    ``Q`` scales with the interval (a random walk's variance grows linearly), ``R`` does not
+    (it is per measurement).
+
+    Raises:
+        ConfigError: the model has no ``dt``, or its augmented transition has no real matrix
+            logarithm (an eigenvalue of ``A`` at zero or on the negative real axis).
+    """
+    if model.dt is None:
+        raise ConfigError("model key 'dt': unknown, so the model cannot be converted to another interval")
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ConfigError(f"frame interval must be a positive number of seconds, got {dt!r}")
+    from scipy.linalg import expm, logm
+
+    ratio = dt / model.dt
+    m = np.eye(10)
+    m[:4, :4], m[:4, 4:] = model.A, model.B
+    eig = np.linalg.eigvals(model.A)
+    bad = [e for e in eig if abs(e) < 1e-9 or (abs(e.imag) < 1e-12 and e.real < 0.0)]
+    if bad:
+        raise ConfigError(
+            f"model dt {model.dt:.6g} s cannot be converted to the log's frame interval {dt:.6g} s: "
+            f"A has the eigenvalue {complex(bad[0]):.4g}, which no continuous system sampled with a "
+            "hold produces",
+            hint=f"identify a model at this rate (pvreplay identify --dt {dt:.6g})",
+        )
+    with np.errstate(all="ignore"):
+        log_m = logm(m)
+    if not np.isfinite(log_m).all() or np.abs(np.imag(log_m)).max() > 1e-8 * max(1.0, np.abs(log_m).max()):
+        raise ConfigError(
+            f"model dt {model.dt:.6g} s cannot be converted to the log's frame interval {dt:.6g} s: "
+            "the model's transition has no real matrix logarithm",
+            hint=f"identify a model at this rate (pvreplay identify --dt {dt:.6g})",
+        )
+    out = expm(np.real(log_m) * ratio)
+    return LinearModel(
+        A=out[:4, :4],
+        B=out[:4, 4:],
+        input_frame=model.input_frame,
+        dt=float(dt),
+        Q=None if model.Q is None else model.Q * ratio,
+        R=model.R,
+        provenance={**model.provenance, "converted_from_dt": model.dt},
+        rank=model.rank,
+        dynamics=model.dynamics,
+    )
+
+
+def model_for_interval(model: LinearModel, frame_dt: float | None) -> tuple[LinearModel, str | None]:
+    """``model`` checked against the log's frame interval: converted when more than 10 % apart.
+
+    Returns the model to filter with and the warning to print (None when none is due).
+    A model or a log without a known interval is used as it is.
+    """
+    if frame_dt is None or model.dt is None or not math.isfinite(frame_dt) or frame_dt <= 0.0:
+        return model, None
+    if abs(frame_dt - model.dt) <= DT_TOLERANCE * model.dt:
+        return model, None
+    converted = convert_dt(model, frame_dt)
+    return converted, (
+        f"the Kalman model's dt {model.dt * 1e3:.2f} ms differs from the log's frame interval "
+        f"{frame_dt * 1e3:.2f} ms by more than {DT_TOLERANCE:.0%}: A and B were converted to the "
+        "log's interval (matrix logarithm, zero-order hold)"
+    )
+
+
 class LineKalmanFilter:
     """Kalman filter of one edge line around filterpy's ``KalmanFilter`` (dim_x 4, dim_z 4, dim_u 6).
 
     ``Q``/``R`` default to the model's when it carries them, else to the authors' values.
+    ``step(z_k, nu_k)`` predicts frame k from k-1 with ``nu_k-1``, the twist DMDc paired with
+    that transition, and keeps ``nu_k`` for the next frame.
 
     The filter's matrices and state live in the filterpy object; the per-frame step applies
     filterpy's own predict and update equations to them (the same products in the same order,
@@ -251,6 +354,7 @@ class LineKalmanFilter:
         self._steps: dict[tuple[bytes, bool], tuple[np.ndarray | None, np.ndarray]] = {}
         self._initialised = False
         self._coasted = 0
+        self._nu_prev: np.ndarray | None = None
 
     @property
     def initialised(self) -> bool:
@@ -274,6 +378,7 @@ class LineKalmanFilter:
         """Forget the state: the next measurement re-initialises it."""
         self._initialised = False
         self._coasted = 0
+        self._nu_prev = None
 
     def _initialise(self, z: np.ndarray) -> None:
         self._kf.x = z.reshape(4, 1).copy()
@@ -282,29 +387,33 @@ class LineKalmanFilter:
         self._coasted = 0
 
     def step(self, measurement: Line | None, nu: np.ndarray | None) -> Line | None:
-        """Predict with ``B nu`` then update with ``measurement``; returns the filtered line or None.
+        """Predict with the previous frame's ``B nu`` then update with ``measurement``.
 
-        ``nu`` is the twist in the model's input frame (None, e.g. without odometry: no input
-        term). Without a measurement the filter predicts for at most ``max_coast`` frames,
-        then reports None; the next measurement re-initialises the state from it with ``P0``.
+        ``nu`` is this frame's twist in the model's input frame (None, e.g. without odometry:
+        the next prediction has no input term); it drives the prediction of the next frame.
+        Without a measurement the filter predicts for at most ``max_coast`` frames, then
+        reports None; the next measurement re-initialises the state from it with ``P0``.
+        Returns the filtered line or None.
         """
         if measurement is not None:
             z = measurement.state()
             if not math.isfinite(measurement.vx + measurement.vy + measurement.x0 + measurement.y0):
                 measurement = None
+        u_now = None
+        if nu is not None:
+            u_now = np.asarray(nu, dtype=np.float64).reshape(6, 1)
+            if not math.isfinite(float(u_now.sum())):
+                u_now = None
+        u, self._nu_prev = self._nu_prev, u_now
         if not self._initialised:
             if measurement is None:
+                self._nu_prev = None
                 return None
             self._initialise(z)
             return measurement
         if measurement is None and self._coasted >= self.max_coast:
             self.reset()
             return None
-        u = None
-        if nu is not None:
-            u = np.asarray(nu, dtype=np.float64).reshape(6, 1)
-            if not math.isfinite(float(u.sum())):
-                u = None
         kf = self._kf
         if self.filterpy_step:
             kf.predict(u=u)

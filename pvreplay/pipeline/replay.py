@@ -41,7 +41,13 @@ from pvreplay.pipeline.features import (
     height_over_array,
     task_jacobian,
 )
-from pvreplay.pipeline.kalman import LinearModel, TwinLineFilter, twist_in_model_frame
+from pvreplay.pipeline.kalman import (
+    LinearModel,
+    TwinLineFilter,
+    filter_noise,
+    model_for_interval,
+    twist_in_model_frame,
+)
 from pvreplay.pipeline.lines import Line
 from pvreplay.pipeline.servo import servo_law
 from pvreplay.records import CameraIntrinsics, Frame
@@ -207,6 +213,8 @@ class ReplayPipeline:
         camera: intrinsics when a frame carries none (the preset); a frame's own win.
         model: the Kalman model (None: resolved from ``config.kalman.model``).
         solver: an NMPC solver object (None: built from ``config.nmpc``), for tests and benchmarks.
+        frame_dt: the log's frame interval (s); a model more than 10 % off it is converted to
+            it with a warning (``kalman.model_for_interval``); None: not checked.
     """
 
     def __init__(
@@ -216,6 +224,7 @@ class ReplayPipeline:
         *,
         model: LinearModel | None = None,
         solver: Any = None,
+        frame_dt: float | None = None,
     ) -> None:
         from pvreplay.pipeline.nmpc import NMPC_SOLVERS
 
@@ -224,14 +233,17 @@ class ReplayPipeline:
         self.ext = config.camera.extrinsics()
         self.extractor = make_extractor(config.extract.impl, config.extract.params())
         self.model = model if model is not None else resolve_model(config.kalman.model)
+        self.model, dt_warning = model_for_interval(self.model, frame_dt)
+        if dt_warning is not None:
+            log.warning("%s", dt_warning)
         k = config.kalman
-        self.filters = TwinLineFilter(
+        Q, R, self.noise_source = filter_noise(
             self.model,
-            Q=None if k.Q is None else np.diag(k.Q),
-            R=None if k.R is None else np.diag(k.R),
-            P0=np.diag(k.P0),
-            max_coast=k.max_coast,
+            k.noise,
+            None if k.Q is None else np.diag(k.Q),
+            None if k.R is None else np.diag(k.R),
         )
+        self.filters = TwinLineFilter(self.model, Q=Q, R=R, P0=np.diag(k.P0), max_coast=k.max_coast)
         self.servo = config.servo.params()
         self.xi_d_dot = np.array(config.servo.xi_d_dot, dtype=np.float64)
         self.nmpc = solver if solver is not None else NMPC_SOLVERS[config.nmpc.solver](config.nmpc.params())

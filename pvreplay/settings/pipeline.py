@@ -95,10 +95,12 @@ class KalmanConfig:
 
     ``default`` is the model ``pvreplay identify`` fitted on the bundled manual-flight sample
     (``pvreplay/data/default_model.json``) when it is installed, else the authors' preset.
-    ``Q``/``R``/``P0`` are diagonals; unset, the model's own or the authors' values apply.
+    ``Q``/``R``/``P0`` are diagonals; unset, ``noise`` picks the model's identified Q, R
+    (``model``, when the model file has them) or the authors' (``authors``).
     """
 
     model: str = field(default="default", metadata=text())
+    noise: str = field(default="model", metadata=choice("model", "authors"))
     Q: tuple[float, ...] | None = field(default=None, metadata=vec(4, "positive", bound=_GAIN, optional=True))
     R: tuple[float, ...] | None = field(default=None, metadata=vec(4, "positive", bound=_GAIN, optional=True))
     P0: tuple[float, ...] = field(default=(1.0, 1.0, 1.0, 1.0), metadata=vec(4, "positive", bound=_GAIN))

@@ -1,0 +1,43 @@
+"""The ``filter`` block of ``summary.json``: the Kalman filter against the log's true edges.
+
+Only simulated logs carry truth (``/pvreplay/truth/features``); for any other log there is no
+block. The arithmetic is ``report.filter_quality``; this module joins it to ``frames.csv``.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def measured_frames(flags: Any, left_x0: Any, right_x0: Any) -> np.ndarray:
+    """Rows whose two lines were both valid (the filter's measurement): no ``no_lines`` flag, both fits."""
+    tags = [{f.split(":", 1)[0] for f in str(v).split("|")} if isinstance(v, str) else set() for v in flags]
+    no_lines = np.array(["no_lines" in t for t in tags], dtype=bool)
+    both = np.isfinite(np.asarray(left_x0, dtype=float)) & np.isfinite(np.asarray(right_x0, dtype=float))
+    return both & ~no_lines
+
+
+def filter_summary(log_path: Path, frames: Any, cy: float | None) -> dict[str, Any] | None:
+    """``filter.{left,right}.{jitter_ratio, rms_ratio, ...}`` for a log with truth; else None.
+
+    ``frames`` is the ``frames.csv`` table (pandas), ``cy`` the principal point row used.
+    """
+    from pvreplay.io.truth import read_truth_lines
+    from pvreplay.report.filter_quality import frames_quality
+
+    if cy is None:
+        return None
+    truth = read_truth_lines(log_path)
+    if truth is None:
+        return None
+    names = [f"{p}_{k}" for p in ("l", "r", "lf", "rf") for k in ("vx", "vy", "x0", "y0")]
+    columns = {c: frames[c].to_numpy(dtype=float) for c in names}
+    measured = measured_frames(frames["flags"].tolist(), frames["l_x0"], frames["r_x0"])
+    aligned = truth.aligned(frames["t_ns"].to_numpy(dtype=np.int64))
+    return frames_quality(columns, aligned, float(cy), measured)
