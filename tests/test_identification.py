@@ -113,6 +113,30 @@ def test_body_frame_model_and_per_line_models(tmp_path: Path) -> None:
         assert _rel(model.A, a) < 2e-3
 
 
+def test_csv_route_trains_only_on_frames_with_two_valid_lines(tmp_path: Path) -> None:
+    """A one-sided fit, or two fits one of which is outside 45-135 degrees (``no_lines``), never enters.
+
+    Their line columns hold junk here: had they entered, A and B would be far off.
+    """
+    a, b = _truth(seed=5)
+    csv = _frames_csv(tmp_path / "frames.csv", a, b, m=2000)
+    df = pd.read_csv(csv)
+    df["flags"] = ""
+    out_of_range = np.arange(100, 2000, 97)  # both fitted, one outside the angle range: flagged
+    df.loc[out_of_range, list(LINE_COLUMNS["left"])] = 50.0
+    df.loc[out_of_range, "flags"] = "no_lines"
+    one_sided = np.arange(150, 2000, 89)  # only the left line fitted (a CSV without flags says no more)
+    df.loc[one_sided, list(LINE_COLUMNS["left"])] = -50.0
+    df.loc[one_sided, list(LINE_COLUMNS["right"])] = np.nan
+    df.to_csv(csv, index=False)
+    res = identify([csv], tmp_path / "out", IdentifyOptions(plots=False))
+    model = load_model(tmp_path / "out" / "model.json")
+    assert _rel(model.A, a) < 1e-3
+    assert _rel(model.B, b) < 1e-3
+    lost = set(out_of_range) | set(one_sided) | set(range(1000, 1010))  # and the fixture's right-line gap
+    assert res.report["inputs"][0]["frames_with_both_lines"] == 2000 - len(lost)
+
+
 def test_resampling_to_an_explicit_dt_is_reported(tmp_path: Path) -> None:
     a, b = _truth(seed=2)
     csv = _frames_csv(tmp_path / "frames.csv", a, b, m=800)
