@@ -340,3 +340,22 @@ def test_dt_check_warns_converts_or_refuses() -> None:
     assert "0.05 s" in str(info.value) and "0.1 s" in str(info.value)
     with pytest.raises(ConfigError, match="'dt': unknown"):
         convert_dt(LinearModel(m.A, m.B, "camera"), 0.1)
+
+
+def test_pipeline_converts_a_model_of_another_interval_with_a_warning(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    from pvreplay.pipeline.replay import ReplayPipeline
+    from pvreplay.settings.pipeline import load_config
+
+    cfg = load_config(preset="sim")
+    m = _stable_model(dt=0.05)
+    with caplog.at_level("WARNING", logger="pvreplay"):
+        pipe = ReplayPipeline(cfg, model=m, solver=object(), frame_dt=0.1)
+    assert pipe.model.dt == 0.1
+    np.testing.assert_allclose(pipe.filters.left._kf.F, m.A @ m.A, atol=1e-10)
+    assert any("50.00 ms" in r.getMessage() and "100.00 ms" in r.getMessage() for r in caplog.records)
+    assert ReplayPipeline(cfg, model=m, solver=object(), frame_dt=0.052).model is m
+    flip = LinearModel(np.diag([1.0, -0.5, 0.9, 1.0]), m.B, "camera", dt=0.05)
+    with pytest.raises(ConfigError, match="cannot be converted"):
+        ReplayPipeline(cfg, model=flip, solver=object(), frame_dt=0.1)

@@ -53,6 +53,7 @@ def read_truth_lines(path: str | Path, topic: str = TRUTH_FEATURES_TOPIC) -> Tru
     left: list[list[float]] = []
     right: list[list[float]] = []
     with open_log(path) as reader:
+        reader.log_warnings = False  # the replay's own reader already reported the log's damage
         topics = reader.topics()
         if not any(t.name == topic for t in topics):
             return None

@@ -132,7 +132,7 @@ class ClosedLoop:
         self.controller = controller
         self.camera = camera
         self.pipeline_config = config.pipeline.load()
-        self.pipeline = ReplayPipeline(self.pipeline_config, camera)
+        self.pipeline = ReplayPipeline(self.pipeline_config, camera, frame_dt=1.0 / config.flight.fps)
         self.u_max = np.array(self.pipeline_config.nmpc.u_max, dtype=np.float64)
         self.frame_id = config.camera.frame_id
         self.labels = STATE_LABELS
