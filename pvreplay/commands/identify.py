@@ -497,14 +497,22 @@ def fit_line_model(
         "residual_covariance": cov.tolist(),
         "residual_std": np.sqrt(np.diag(cov)).tolist(),
     }
-    Q, R, section["noise"] = kalman_noise(A, B, train, val)
+    noise: tuple[np.ndarray, np.ndarray] | None = None
+    try:
+        Q, R, section["noise"] = kalman_noise(A, B, train, val)
+        noise = (Q, R)
+    except InputError as exc:  # e.g. no run of frames as long as the smoother window
+        log.warning(
+            "%s model: no Kalman noise estimated (%s); the filter will use the authors'", name, exc.message
+        )
+        section["noise"] = {"error": exc.message}
     model = {
         "A": A.tolist(),
         "B": B.tolist(),
         "input_frame": options.input_frame,
         "dt": dt_s,
-        "Q": Q.tolist() if options.estimate_noise else None,
-        "R": R.tolist() if options.estimate_noise else None,
+        "Q": noise[0].tolist() if options.estimate_noise and noise is not None else None,
+        "R": noise[1].tolist() if options.estimate_noise and noise is not None else None,
         "rank": options.rank,
         "dynamics": None,
     }
@@ -937,7 +945,7 @@ def format_result(result: IdentifyResult) -> str:
                 f"{sc['persistence_nrmse_total']:.3f}: {verdict} persistence"
             )
         noise = s.get("noise")
-        if noise:
+        if noise and "error" not in noise:
             q, r, k = noise["Q_std"], noise["R_std"], noise["steady_gain_diag"]
             lines.append(
                 f"  Kalman noise x0: Q std {q['x0']:.3g} px, R std {r['x0']:.3g} px, "
