@@ -79,7 +79,9 @@ def test_recovers_a_known_model_from_a_frames_csv(tmp_path: Path) -> None:
     assert _rel(model.B, b) < 1e-3
     assert model.input_frame == "camera"
     assert model.dt == pytest.approx(DT_NS / 1e9)
-    assert model.Q is not None and np.allclose(np.diag(model.Q), 1e-4**2 * (1 + np.diag(a @ a.T)), rtol=0.2)
+    # the noise is written (its accuracy needs a smooth truth: tests/test_filter_quality.py)
+    for m in (model.Q, model.R):
+        assert m is not None and np.allclose(m, m.T) and np.linalg.eigvalsh(m).min() > 0
     prov = model.provenance
     assert prov["inputs"][0]["sha256"] == hashlib.sha256(csv.read_bytes()).hexdigest()
     assert prov["pvreplay_version"] and prov["created"]
@@ -109,6 +111,30 @@ def test_body_frame_model_and_per_line_models(tmp_path: Path) -> None:
         assert model.input_frame == "body"
         assert _rel(model.B, b_body) < 2e-3
         assert _rel(model.A, a) < 2e-3
+
+
+def test_csv_route_trains_only_on_frames_with_two_valid_lines(tmp_path: Path) -> None:
+    """A one-sided fit, or two fits one of which is outside 45-135 degrees (``no_lines``), never enters.
+
+    Their line columns hold junk here: had they entered, A and B would be far off.
+    """
+    a, b = _truth(seed=5)
+    csv = _frames_csv(tmp_path / "frames.csv", a, b, m=2000)
+    df = pd.read_csv(csv)
+    df["flags"] = ""
+    out_of_range = np.arange(100, 2000, 97)  # both fitted, one outside the angle range: flagged
+    df.loc[out_of_range, list(LINE_COLUMNS["left"])] = 50.0
+    df.loc[out_of_range, "flags"] = "no_lines"
+    one_sided = np.arange(150, 2000, 89)  # only the left line fitted (a CSV without flags says no more)
+    df.loc[one_sided, list(LINE_COLUMNS["left"])] = -50.0
+    df.loc[one_sided, list(LINE_COLUMNS["right"])] = np.nan
+    df.to_csv(csv, index=False)
+    res = identify([csv], tmp_path / "out", IdentifyOptions(plots=False))
+    model = load_model(tmp_path / "out" / "model.json")
+    assert _rel(model.A, a) < 1e-3
+    assert _rel(model.B, b) < 1e-3
+    lost = set(out_of_range) | set(one_sided) | set(range(1000, 1010))  # and the fixture's right-line gap
+    assert res.report["inputs"][0]["frames_with_both_lines"] == 2000 - len(lost)
 
 
 def test_resampling_to_an_explicit_dt_is_reported(tmp_path: Path) -> None:
