@@ -8,15 +8,24 @@ hash of the generated C source, the compiler flags and the CasADi version, so a 
 the model parameters or in pvreplay gives a new file and concurrent processes never load a
 half-written one (the file is written under a temporary name and renamed). When no C
 compiler is available the caller falls back to the interpreted Function.
+
+Loading a shared object runs its code, so the cache is trusted only as far as it is
+private: a ``<name>.so.sha256`` written at compile time must match the object's bytes
+(else it is compiled again), and a cache folder that others can write or that belongs to
+another user is not used: a private temporary cache of this process takes its place, with a
+warning (so no one else can swap the object between the check and the load).
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import ctypes
 import hashlib
 import logging
 import os
 import shutil
+import stat
 import subprocess
 import tempfile
 import threading
@@ -45,6 +54,75 @@ def cache_dir() -> Path:
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "pvreplay"
+
+
+_private: list[Path] = []  # this process's fallback cache, made once
+
+
+def _file_sha256(fd: int) -> str:
+    h = hashlib.sha256()
+    os.lseek(fd, 0, os.SEEK_SET)
+    while chunk := os.read(fd, 1 << 20):
+        h.update(chunk)
+    return h.hexdigest()
+
+
+def _unsafe(folder: Path) -> str | None:
+    """Why ``folder`` must not hold code this process loads (None: it is private to this user)."""
+    st = folder.stat()
+    if not stat.S_ISDIR(st.st_mode):
+        return "it is not a folder"
+    if st.st_uid != os.getuid():
+        return "it belongs to another user"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return "others can write to it"
+    return None
+
+
+def usable_cache_dir() -> Path:
+    """``cache_dir()`` when it is private (created 0700 if missing), else a private temporary one."""
+    folder = cache_dir()
+    reason: str | None
+    try:
+        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+        reason = _unsafe(folder)
+    except OSError as exc:
+        reason = f"it cannot be used ({exc.strerror})"
+    if reason is None:
+        return folder
+    if not _private:
+        tmp = Path(tempfile.mkdtemp(prefix="pvreplay-cache-"))
+        atexit.register(shutil.rmtree, tmp, True)
+        _private.append(tmp)
+        log.warning(
+            "not loading compiled code from %s: %s; compiling into a private temporary cache "
+            "(set PVREPLAY_CACHE_DIR to a folder only you can write)",
+            folder,
+            reason,
+        )
+    return _private[0]
+
+
+def _digest_path(target: Path) -> Path:
+    return target.with_name(target.name + ".sha256")
+
+
+def _verified(target: Path) -> bool:
+    """``target`` exists and its bytes match the sha256 recorded when it was compiled."""
+    try:
+        fd = os.open(target, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return False
+    try:
+        expected = _digest_path(target).read_text(encoding="ascii").strip()
+        if _file_sha256(fd) == expected:
+            return True
+        log.warning("%s does not match its recorded sha256; compiling it again", target)
+    except OSError:
+        log.warning("%s has no recorded sha256; compiling it again", target)
+    finally:
+        os.close(fd)
+    return False
 
 
 def _casadi_paths() -> tuple[Path, Path]:
@@ -138,10 +216,9 @@ def compile_function(f: casadi.Function, libs: tuple[str, ...] = ()) -> NativeFu
             # casadi's bundled stubs omit __version__, which the module has at run time.
             "\n".join([source, compiler, *(_CFLAGS), *link, ca.__version__]).encode()  # type: ignore[attr-defined]
         ).hexdigest()[:24]
-        target = cache_dir() / f"{f.name()}_{key}.so"
-        if not target.exists():
+        target = usable_cache_dir() / f"{f.name()}_{key}.so"
+        if not _verified(target):
             try:
-                target.parent.mkdir(parents=True, exist_ok=True)
                 log.info("compiling %s once (a few seconds), cached as %s", f.name(), target)
                 partial = target.with_suffix(f".{os.getpid()}.tmp")
                 cmd = [
@@ -160,7 +237,7 @@ def compile_function(f: casadi.Function, libs: tuple[str, ...] = ()) -> NativeFu
                     log.warning("compiling %s failed; running interpreted: %s", f.name(), proc.stderr[-500:])
                     partial.unlink(missing_ok=True)
                     return None
-                partial.replace(target)
+                _install(partial, target)
             except (OSError, subprocess.SubprocessError) as exc:
                 log.warning("compiling %s failed; running interpreted: %s", f.name(), exc)
                 return None
@@ -169,3 +246,22 @@ def compile_function(f: casadi.Function, libs: tuple[str, ...] = ()) -> NativeFu
     except (OSError, AttributeError) as exc:
         log.warning("loading %s failed; running interpreted: %s", target, exc)
         return None
+
+
+def _install(partial: Path, target: Path) -> None:
+    """Record the new object's sha256 beside it, then move both in place."""
+    digest = _digest_path(target)
+    digest_partial = digest.with_name(f"{digest.name}.{os.getpid()}.tmp")
+    try:
+        fd = os.open(partial, os.O_RDONLY | os.O_CLOEXEC)
+        try:
+            digest_partial.write_text(_file_sha256(fd) + "\n", encoding="ascii")
+        finally:
+            os.close(fd)
+        partial.replace(target)
+        digest_partial.replace(digest)
+    except BaseException:
+        for p in (partial, digest_partial):
+            with contextlib.suppress(OSError):
+                p.unlink()
+        raise
