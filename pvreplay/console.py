@@ -1,4 +1,9 @@
-"""Rich rendering of command results for a terminal (the CLI's printing, kept out of cli.py)."""
+"""Rich rendering of command results for a terminal (the CLI's printing, kept out of cli.py).
+
+Every value that comes from a log (its path, topic names, types, encodings, reasons that
+quote them, reader warnings) goes in as ``Text`` with control characters escaped: rich
+markup in a name (``run_[test].mcap``, ``[/]``) is shown as typed, never interpreted.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,9 @@ from datetime import UTC, datetime
 
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
+from pvreplay.commands._text import printable
 from pvreplay.commands.info import LogInfo
 from pvreplay.io.select import ROLES
 
@@ -18,18 +25,23 @@ def _stamp(t_ns: int | None) -> str:
     return f"{when:%Y-%m-%d %H:%M:%S}.{t_ns % 1_000_000_000:09d} UTC ({t_ns} ns)"
 
 
+def _lit(value: object) -> Text:
+    """Untrusted text as a literal cell."""
+    return Text(printable(value))
+
+
 def print_log_info(info: LogInfo, console: Console | None = None) -> None:
     """The ``pvreplay info`` tables: the log, its topics, and the topics the pipeline would use."""
     console = console or Console()
     head = Table(show_header=False, box=None, pad_edge=False)
     head.add_column(style="bold")
     head.add_column()
-    head.add_row("path", info.path)
+    head.add_row("path", _lit(info.path))
     fmt = info.format + (
         f" (storage {info.storage})" if info.storage and info.storage not in info.format else ""
     )
-    head.add_row("format", fmt)
-    head.add_row("version", info.version or "-")
+    head.add_row("format", _lit(fmt))
+    head.add_row("version", _lit(info.version or "-"))
     duration = info.duration_s
     head.add_row("duration", "-" if duration is None else f"{duration:.3f} s")
     head.add_row("start", _stamp(info.start_ns))
@@ -49,7 +61,7 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
         topics.add_column(column, justify=justify, overflow="fold")  # type: ignore[arg-type]
     for t in info.topics:
         rate = "-" if t.rate_hz is None else f"{t.rate_hz:.2f}"
-        topics.add_row(t.name, t.type, t.encoding, str(t.count), rate)
+        topics.add_row(_lit(t.name), _lit(t.type), _lit(t.encoding), str(t.count), rate)
     console.print(topics)
 
     chosen = Table(title="selected for the pipeline", title_justify="left")
@@ -58,7 +70,7 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
     chosen.add_column("why", overflow="fold")
     for role in ROLES:
         name = getattr(info.selection, role)
-        chosen.add_row(role, name or "-", info.selection.reasons.get(role, ""))
+        chosen.add_row(role, _lit(name or "-"), _lit(info.selection.reasons.get(role, "")))
     console.print(chosen)
     for text in info.warnings:
-        console.print(f"[yellow]warning:[/yellow] {text}")
+        console.print(Text("warning:", style="yellow"), _lit(text))

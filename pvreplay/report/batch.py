@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from pvreplay.csvsafe import csv_cell
 from pvreplay.errors import InputError
 from pvreplay.report.stats import abs_mean_std, runtime_table
 
@@ -178,6 +179,9 @@ def load_run(
             na_values=[""],
             dtype={"status": str},
         )
+        if len(df) and not _ends_with_newline(csv_path):  # cut mid-row: the last row is a fragment
+            log.warning("%s: the last row is incomplete (the file was cut); it is left out", csv_path)
+            df = df.iloc[:-1]
         t_ns = df["t_ns"].to_numpy(dtype=np.int64)
         values = {s: pd.to_numeric(df[s], errors="coerce").to_numpy(dtype=np.float64) for s in signals}
         timings = {c[2:-3]: pd.to_numeric(df[c], errors="coerce").to_numpy(np.float64) for c in stage_cols}
@@ -193,6 +197,16 @@ def load_run(
             log.warning("%s: summary.json unreadable (%s); using frames.csv only", summary_path, exc)
     else:
         log.warning("%s: no summary.json beside frames.csv; using frames.csv only", folder)
+    expected = summary.get("frames")
+    if isinstance(expected, int) and not isinstance(expected, bool) and expected != len(df):
+        log.warning(
+            "%s: frames.csv has %d complete rows but summary.json counts %d frames "
+            "(cut short or replaced?); the report uses the %d rows",
+            csv_path,
+            len(df),
+            expected,
+            len(df),
+        )
     return Run(
         name=name or folder.name,
         path=folder,
@@ -202,6 +216,15 @@ def load_run(
         timings_ms=timings,
         summary=summary,
     )
+
+
+def _ends_with_newline(path: Path) -> bool:
+    with path.open("rb") as fh:
+        fh.seek(0, 2)
+        if fh.tell() == 0:
+            return True
+        fh.seek(-1, 2)
+        return fh.read(1) in (b"\n", b"\r")
 
 
 def load_runs(paths: Iterable[str | Path], signals: Sequence[str] = DEFAULT_SIGNALS) -> list[Run]:
@@ -452,7 +475,10 @@ def runtime_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
 
 
 def rows_to_csv(rows: Sequence[Mapping[str, Any]], path: Path, columns: Sequence[str] | None = None) -> Path:
-    """Write flat rows as CSV: full float precision (``repr``), NaN as an empty cell, as frames.csv."""
+    """Write flat rows as CSV: full float precision (``repr``), NaN as an empty cell, as frames.csv.
+
+    Text cells go through ``pvreplay.csvsafe`` (a run named ``=cmd|...`` is not a formula).
+    """
     import csv
 
     cols = list(columns) if columns is not None else list(dict.fromkeys(k for r in rows for k in r))
@@ -466,9 +492,5 @@ def rows_to_csv(rows: Sequence[Mapping[str, Any]], path: Path, columns: Sequence
 
 
 def _cell(v: Any) -> Any:
-    if isinstance(v, float | np.floating):
-        f = float(v)
-        return "" if math.isnan(f) else repr(f)
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
+    """One cell: the shared CSV rule (full precision, NaN empty, formula-like text defused)."""
+    return csv_cell(v)
