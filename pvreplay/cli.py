@@ -21,6 +21,7 @@ from typing import Annotated, Any
 import typer
 
 from pvreplay import __version__
+from pvreplay.commands._text import printable
 from pvreplay.errors import InputError, PvreplayError
 
 #: ``--ros2-distro`` of ``run`` (the annotated MCAP) and ``simulate``.
@@ -49,7 +50,7 @@ class _WarningHandler(logging.Handler):
     """Print library warnings as one ``warning:`` line each on stderr."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        print(f"warning: {record.getMessage()}", file=sys.stderr)
+        print(f"warning: {printable(record.getMessage())}", file=sys.stderr)
 
 
 def _setup_logging(debug: bool) -> None:
@@ -172,7 +173,7 @@ def run(
         workers=workers,
         scheduler=scheduler,
         progress=sys.stdout.isatty(),
-        on_done=lambda r: typer.echo(runner.format_result(r)),
+        on_done=lambda r: typer.echo(printable(runner.format_result(r), lines=True)),
         mcap_options={"full": mcap_out_full, "ros2_distro": ros2_distro},
     )
     if len(results) > 1:
@@ -276,7 +277,7 @@ def identify(
     )
     cfg = load_config(config, preset=preset)
     result = run_identify(inputs, out, options, cfg, force=force, model_out=model_out)
-    typer.echo(format_result(result))
+    typer.echo(printable(format_result(result), lines=True))
 
 
 @app.command()
@@ -395,7 +396,7 @@ def report(
         force=force,
     )
     result = write_report(run_dirs, out, options)
-    typer.echo(format_result(result))
+    typer.echo(printable(format_result(result), lines=True))
 
 
 def _is_usage_error(exc: BaseException) -> bool:
@@ -410,20 +411,27 @@ def main(argv: list[str] | None = None) -> Any:
     """Console-script entry point with the one place that maps errors to exit codes."""
     args = sys.argv[1:] if argv is None else argv
     debug = "--debug" in args
+    from pvreplay.commands._signals import interruptible
+
     try:
-        return app(args=args, standalone_mode=False)
+        with interruptible() as caught:  # SIGTERM too runs the cleanups on the way out (exit 143)
+            try:
+                result = app(args=args, standalone_mode=False)
+            except KeyboardInterrupt:
+                caught.signum = caught.signum or 2
+        if caught.signum is not None:  # typer returns 130 for a KeyboardInterrupt: say it, exit 128+N
+            print(f"error: interrupted ({caught.name}); partial outputs were removed", file=sys.stderr)
+            sys.exit(caught.exit_code)
+        return result
     except PvreplayError as exc:
         if debug:
             raise
-        print(f"error: {exc.line()}", file=sys.stderr)
+        print(f"error: {printable(exc.line())}", file=sys.stderr)
         sys.exit(exc.exit_code)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except typer.Abort:
         print("error: aborted", file=sys.stderr)
-        sys.exit(130)
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
         sys.exit(130)
     except Exception as exc:  # usage errors (typer's vendored click) and pvreplay bugs
         if _is_usage_error(exc):
@@ -432,11 +440,12 @@ def main(argv: list[str] | None = None) -> Any:
         if debug:
             raise
         print(
-            f"error: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+            f"error: internal error: {type(exc).__name__}: {printable(str(exc))}"
+            " (run with --debug for the traceback)",
             file=sys.stderr,
         )
         sys.exit(1)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -660,6 +660,29 @@ def _finite_json(value: Any) -> Any:
     return value
 
 
+def _without_camera(paths: Sequence[Path], options: IdentifyOptions) -> dict[int, str]:
+    """Inputs that are logs without any image topic, for ``--dynamics``: a note per input index.
+
+    The dynamics need only odometry and commands (an autopilot log has no camera), so such a
+    log is used for them alone and the line model (DMDc) skips it; a named ``--color-topic``
+    is never skipped (its errors are the user's to see).
+    """
+    if not (options.fit_dynamics and options.fit_lines) or options.color_topic is not None:
+        return {}
+    from pvreplay.io.open import open_log
+    from pvreplay.io.select import base_type
+
+    images = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+    notes = {}
+    for i, p in enumerate(paths):
+        if _is_csv(p):
+            continue
+        with open_log(p) as reader:
+            if not any(base_type(t.msgtype) in images for t in reader.topics()):
+                notes[i] = "no image topic: used for the dynamics only; the line model (DMDc) skips it"
+    return notes
+
+
 def identify(
     inputs: Sequence[str | Path],
     out_dir: str | Path,
@@ -706,14 +729,18 @@ def identify(
         if not p.exists():
             raise InputError("no such file or directory", path=p)
     out = Path(out_dir)
+    camera_less = _without_camera(paths, options)
+    fit_lines = options.fit_lines and len(camera_less) < len(paths)
+    dynamics_file = options.fit_dynamics and not fit_lines  # no line model to carry the dynamics
+    if model_out is not None and not fit_lines:
+        raise InputError("--model-out needs a line model, but no input has a camera topic")
     model_names = (
         []
-        if not options.fit_lines
+        if not fit_lines
         else (["model_left.json", "model_right.json"] if options.per_line else ["model.json"])
     )
-    file_names = [*model_names, "identify_report.json"] + (["dynamics.json"] if options.dynamics_only else [])
+    file_names = [*model_names, "identify_report.json"] + (["dynamics.json"] if dynamics_file else [])
     check_outputs(out, file_names, force, "identify")
-    out.mkdir(parents=True, exist_ok=True)
 
     report: dict[str, Any] = {
         "pvreplay_version": __version__,
@@ -736,7 +763,10 @@ def identify(
     ext = config.camera.extrinsics()
     for i, p in enumerate(paths):
         entry = _digest(p)
-        if options.fit_lines:
+        if i in camera_less:
+            entry["lines"] = camera_less[i]
+            log.warning("%s: %s", p, camera_less[i])
+        elif fit_lines:
             if _is_csv(p):
                 s, info = read_csv_streams(p, i, options, ext)
             else:
@@ -765,7 +795,7 @@ def identify(
 
     models: dict[str, Path] = {}
     model_dicts: dict[str, dict[str, Any]] = {}
-    if options.fit_lines:
+    if fit_lines:
         dt_ref = {
             src: median_interval_ns(next(s.t_ns for s in streams if s.source == src))
             for src in {s.source for s in streams}
@@ -793,9 +823,10 @@ def identify(
             report["lines"][name] = section
             plots_data[name] = plot
             model_dicts[name] = model
-        for (name, model), fname in zip(model_dicts.items(), model_names, strict=True):
-            models[name] = save_model(model_from_dict(_finite_json(model)), out / fname)
-    if options.dynamics_only and dyn_block is not None:
+    out.mkdir(parents=True, exist_ok=True)  # only now: a failed identify leaves no empty folder
+    for (name, model), fname in zip(model_dicts.items(), model_names if model_dicts else [], strict=True):
+        models[name] = save_model(model_from_dict(_finite_json(model)), out / fname)
+    if dynamics_file and dyn_block is not None:
         path = out / "dynamics.json"
         path.write_text(_json(_finite_json({**dyn_block, "provenance": provenance})), encoding="utf-8")
         models["dynamics"] = path

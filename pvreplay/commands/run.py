@@ -25,6 +25,10 @@ from typing import Any
 
 from pvreplay import __version__
 from pvreplay.commands._files import input_digest
+from pvreplay.commands._outputs import OutputClaim, claim_all
+from pvreplay.commands._scheduler import checked_scheduler, connect
+from pvreplay.commands._signals import init_worker, stop_pool, worker_job
+from pvreplay.csvsafe import csv_cell
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
 from pvreplay.progress import ProgressBar
 from pvreplay.records import seconds_from_start
@@ -37,7 +41,6 @@ SAMPLE_RELATIVE = Path("data") / "samples" / "inspection.mcap"
 UNPROCESSED = ("decode_error", "error")
 #: Signals of the paper's statistics, from ``frames.csv``.
 ERROR_SIGNALS = ("err_r", "err_theta", "err_vx")
-_EXISTS_HINT = "use --force to replace it, or another --out"
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,13 +84,6 @@ def output_dir_for(log_path: Path, out_root: Path) -> Path:
     return out_root / (log_path.name if log_path.is_dir() else log_path.stem)
 
 
-def _cell(value: Any) -> Any:
-    """CSV text of one value: full float precision (rows are recomputed from), NaN as empty."""
-    if isinstance(value, float):
-        return "" if math.isnan(value) else repr(value)
-    return value
-
-
 def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
     """Each frame with the time the reader took to produce it (read + decode + sync)."""
     while True:
@@ -97,22 +93,6 @@ def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
         if frame is None:
             return
         yield frame, dt
-
-
-def _prepare_dir(out_dir: Path, force: bool) -> Path:
-    if out_dir.exists() and not force:
-        raise InputError("output folder exists", path=out_dir, hint=_EXISTS_HINT)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
-
-
-def _commit_dir(tmp: Path, out_dir: Path) -> None:
-    if out_dir.exists():
-        if out_dir.is_dir() and not out_dir.is_symlink():
-            shutil.rmtree(out_dir)
-        else:
-            out_dir.unlink()
-    tmp.replace(out_dir)
 
 
 def run_log(
@@ -125,6 +105,7 @@ def run_log(
     force: bool = False,
     progress: bool = False,
     mcap_options: Mapping[str, Any] | None = None,
+    claimed: bool = False,
 ) -> RunResult:
     """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
 
@@ -138,9 +119,12 @@ def run_log(
         progress: show a progress bar (the CLI passes True on a terminal).
         mcap_options: keyword arguments of ``io.annotate.AnnotatedWriter`` (``full``,
             ``ros2_distro``) for ``mcap_out``.
+        claimed: the caller holds the ``OutputClaim`` on ``out_dir`` (``run_logs`` does);
+            otherwise ``run_log`` takes it (see ``commands._outputs``).
 
     Raises:
-        InputError: unreadable log, missing topic, existing outputs without ``force``.
+        InputError: unreadable log, missing topic, existing outputs without ``force``,
+            another process writing ``out_dir``.
         WorkFailedError: the log was read but no frame could be processed (outputs are kept).
     """
     from pvreplay.io.frames import FrameSource
@@ -150,15 +134,18 @@ def run_log(
     if mcap_out is not None and Path(mcap_out).exists() and not force:
         raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
     camera = config.camera.intrinsics()
-    with FrameSource(log_path, config.read_options(topics), camera) as source:
+    with (
+        OutputClaim(out_dir, force=force, lock=not claimed) as claim,
+        FrameSource(log_path, config.read_options(topics), camera) as source,
+    ):
         from pvreplay.pipeline.replay import ReplayPipeline
 
         pipeline = ReplayPipeline(config, camera)
-        tmp = _prepare_dir(out_dir, force)
+        tmp = claim.temp_dir()
         try:
             annot = (mcap_out, dict(mcap_options or {}))
             result = _replay(source, pipeline, log_path, tmp, out_dir, config, annot, force, progress)
-            _commit_dir(tmp, out_dir)
+            claim.commit(tmp)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -232,7 +219,7 @@ def _replay(
                 t0_ns = row.t_ns if t0_ns is None else t0_ns
                 values = {c: getattr(row, c) for c in columns[:-1]}
                 values["t_s"] = seconds_from_start(row.t_ns, t0_ns)
-                writer.writerow([_cell(values[c]) for c in columns])
+                writer.writerow([csv_cell(values[c]) for c in columns])
                 if camera_used is None and detail.camera is not None:
                     camera_used = detail.camera
                 if annot is not None and not annot_failed:
@@ -361,16 +348,18 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
     """Worker entry point (module level so it pickles)."""
     log_path, out_dir, config, topics, mcap_out, force, mcap_options = args
     _quiet_worker_logging()
-    return run_log(
-        log_path,
-        out_dir,
-        config,
-        topics=topics,
-        mcap_out=mcap_out,
-        force=force,
-        progress=False,
-        mcap_options=mcap_options,
-    )
+    with worker_job():
+        return run_log(
+            log_path,
+            out_dir,
+            config,
+            topics=topics,
+            mcap_out=mcap_out,
+            force=force,
+            progress=False,
+            mcap_options=mcap_options,
+            claimed=True,
+        )
 
 
 def _quiet_worker_logging() -> None:
@@ -416,7 +405,8 @@ def run_logs(
     done, the first failure is raised (so the exit code reflects it) unless none failed.
 
     Raises:
-        InputError: two logs would write the same folder, or an output exists without ``force``.
+        InputError: two logs would write the same folder, an output exists without ``force``
+            (or was not written by pvreplay), another process is writing one.
     """
     paths = [Path(p) for p in logs]
     out_root = Path(out_root)
@@ -426,10 +416,42 @@ def run_logs(
         if t in seen:
             raise InputError(f"{seen[t]} and {p} would both write {t}", hint="rename one, or run them apart")
         seen[t] = p
-        if t.exists() and not force:
-            raise InputError(
-                "output folder exists", path=t, hint="use --force to replace it, or another --out"
-            )
+    if scheduler is not None:
+        scheduler = checked_scheduler(scheduler)
+    with claim_all(targets, force) as claims:
+        return _run_claimed(
+            paths,
+            out_root,
+            targets,
+            claims,
+            config,
+            topics,
+            mcap_out,
+            force,
+            workers,
+            progress,
+            on_done,
+            scheduler,
+            mcap_options,
+        )
+
+
+def _run_claimed(
+    paths: list[Path],
+    out_root: Path,
+    targets: list[Path],
+    claims: list[OutputClaim],
+    config: Any,
+    topics: Mapping[str, str | None] | None,
+    mcap_out: str | Path | None,
+    force: bool,
+    workers: int,
+    progress: bool,
+    on_done: Callable[[RunResult], None] | None,
+    scheduler: str | None,
+    mcap_options: Mapping[str, Any] | None,
+) -> list[RunResult]:
+    """``run_logs`` once every ``OUT/<stem>`` is claimed by this process."""
     several = len(paths) > 1
     jobs = [
         (
@@ -450,15 +472,20 @@ def run_logs(
     elif workers <= 1 or len(jobs) == 1:
         outcomes = _run_serially(jobs, config, force=force, progress=progress, several=several)
     else:
-        outcomes = _run_in_processes(jobs, workers)
-    for log_path, outcome in outcomes:
-        if isinstance(outcome, PvreplayError):
-            failures.append((log_path, outcome))
-            log.warning("%s", outcome.line())
-            continue
-        results.append(outcome)
-        if on_done is not None:
-            on_done(outcome)
+        outcomes = _run_in_processes(jobs, workers, claims)
+    try:
+        for log_path, outcome in outcomes:
+            if isinstance(outcome, PvreplayError):
+                failures.append((log_path, outcome))
+                log.warning("%s", outcome.line())
+                continue
+            results.append(outcome)
+            if on_done is not None:
+                on_done(outcome)
+    finally:
+        close = getattr(outcomes, "close", None)
+        if close is not None:
+            close()  # a pool stops here when the loop above was interrupted
     order = {p: i for i, p in enumerate(paths)}
     results.sort(key=lambda r: order[r.log])
     if failures:
@@ -486,6 +513,7 @@ def _run_serially(
                     force=force,
                     progress=progress,
                     mcap_options=job[6],
+                    claimed=True,
                 ),
             )
         except PvreplayError as exc:
@@ -494,19 +522,46 @@ def _run_serially(
             yield job[0], exc
 
 
-def _run_in_processes(jobs: list[tuple[Any, ...]], workers: int) -> Iterator[tuple[Path, Any]]:
-    """Replay the logs in a pool of fresh processes; yield results as they finish."""
+def _run_in_processes(
+    jobs: list[tuple[Any, ...]], workers: int, claims: list[OutputClaim]
+) -> Iterator[tuple[Path, Any]]:
+    """Replay the logs in a pool of fresh processes; yield results as they finish.
+
+    Interrupted (Ctrl-C, SIGTERM, an error in the caller), the pool stops at once: queued
+    logs are dropped, workers clean up and exit (or are killed after a grace time), and
+    what a killed worker left is removed here: its temporary output folder (the claim is
+    ours), its ``.partial`` annotated MCAP and its temp files (all under a private folder).
+    """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-        futures = {pool.submit(_run_one, job): job[0] for job in jobs}
+    scratch = tempfile.mkdtemp(prefix="pvreplay-workers-")
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=init_worker, initargs=(scratch,)
+    )
+    try:
+        futures = {pool.submit(_run_one, job): job for job in jobs}
         for fut in as_completed(futures):
             try:
-                yield futures[fut], fut.result()
+                yield futures[fut][0], fut.result()
             except PvreplayError as exc:
-                yield futures[fut], exc
+                yield futures[fut][0], exc
+            except BrokenProcessPool:
+                yield futures[fut][0], WorkFailedError("its worker process died", path=futures[fut][0])
+    except BaseException:
+        stop_pool(pool)
+        for claim in claims:
+            claim.discard_temps()
+        for job in jobs:
+            if job[4] is not None:  # io.write names an unfinished log .<name>.partial
+                Path(job[4]).with_name(f".{Path(job[4]).name}.partial").unlink(missing_ok=True)
+        raise
+    else:
+        pool.shutdown(wait=True)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 def _run_on_dask(scheduler: str, jobs: list[tuple[Any, ...]]) -> Iterator[tuple[Path, Any]]:
@@ -517,10 +572,7 @@ def _run_on_dask(scheduler: str, jobs: list[tuple[Any, ...]]) -> Iterator[tuple[
         raise InputError(
             "--scheduler needs dask.distributed", hint="pip install 'pvreplay[cluster]'"
         ) from exc
-    try:
-        client = Client(scheduler, timeout=5)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+    client = connect(Client, scheduler)
     try:
         futures = {client.submit(_run_one, job, pure=False): job[0] for job in jobs}
         for fut in as_completed(futures):
