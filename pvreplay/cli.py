@@ -411,7 +411,7 @@ def main(argv: list[str] | None = None) -> Any:
     """Console-script entry point with the one place that maps errors to exit codes."""
     args = sys.argv[1:] if argv is None else argv
     debug = "--debug" in args
-    from pvreplay.commands._signals import interruptible
+    from pvreplay.commands._signals import exit_now, interruptible
 
     try:
         with interruptible() as caught:  # SIGTERM too runs the cleanups on the way out (exit 143)
@@ -421,6 +421,8 @@ def main(argv: list[str] | None = None) -> Any:
                 caught.signum = caught.signum or 2
         if caught.signum is not None:  # typer returns 130 for a KeyboardInterrupt: say it, exit 128+N
             print(f"error: interrupted ({caught.name}); partial outputs were removed", file=sys.stderr)
+            if argv is None:  # the process itself (not a caller of main): gone without teardown
+                exit_now(caught.exit_code)
             sys.exit(caught.exit_code)
         return result
     except PvreplayError as exc:

@@ -103,12 +103,17 @@ def test_signal_stops_everything_cleanly(logs: list[Path], tmp_path: Path, signu
     env = {**os.environ, "TMPDIR": str(tmpdir), "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-m", "pvreplay.cli", "run", *map(str, logs), "--out", str(out)]
     cmd += ["--workers", str(workers), "--mcap-out", str(tmp_path / "annotated.mcap")]
-    proc = subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
     try:
         _wait_mid_run(proc, out, workers)
         family = _descendants(proc.pid)
         t0 = time.monotonic()
-        proc.send_signal(signum)
+        if signum == signal.SIGINT:
+            os.killpg(proc.pid, signum)  # Ctrl-C: the terminal signals the whole process group
+        else:
+            proc.send_signal(signum)  # kill PID: the CLI process alone
         try:
             proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
@@ -119,6 +124,7 @@ def test_signal_stops_everything_cleanly(logs: list[Path], tmp_path: Path, signu
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    print(f"stopped {stopped:.2f} s after the signal")
     assert stopped < STOP_S, (stopped, err)
     assert proc.returncode == 128 + signum, err
     assert err.strip().splitlines()[-1].startswith("error: interrupted"), err
@@ -132,3 +138,27 @@ def test_signal_stops_everything_cleanly(logs: list[Path], tmp_path: Path, signu
     assert leftovers == []
     annotated = {p.name for p in tmp_path.glob("annotated_*.mcap")}
     assert {f"annotated_{s}.mcap" for s in done} <= annotated  # no half one: no .partial above
+
+
+def test_workers_do_not_outlive_a_killed_cli(logs: list[Path], tmp_path: Path) -> None:
+    """SIGKILL cannot be handled: the workers notice their parent is gone and exit by themselves."""
+    out = tmp_path / "out"
+    env = {**os.environ, "TMPDIR": str(tmp_path), "PYTHONPATH": str(REPO)}
+    cmd = [sys.executable, "-m", "pvreplay.cli", "run", *map(str, logs), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        _wait_mid_run(proc, out, 2)
+        family = _descendants(proc.pid)
+        proc.kill()
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    deadline = time.monotonic() + 5.0  # the watchdog looks twice a second; cleanup, then exit
+    while time.monotonic() < deadline and [p for p in family if _alive(p)]:
+        time.sleep(0.1)
+    survivors = [p for p in family if _alive(p)]
+    for p in survivors:
+        os.kill(p, signal.SIGKILL)
+    assert survivors == []

@@ -85,6 +85,23 @@ def interruptible() -> Iterator[Caught]:
             signal.signal(s, h)
 
 
+def exit_now(code: int) -> None:
+    """End the process after the exit handlers but without the interpreter's teardown.
+
+    Why: freeing every module of a process that ran the pipeline (CasADi, OpenCV, numpy)
+    takes a second or more on a loaded machine and does nothing for the user, while the
+    promise is to be gone within 2 s of Ctrl-C. The ``atexit`` handlers (temporary folders,
+    logging) still run; only the CLI's own process calls this, never a library caller.
+    """
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
 # --- worker processes ---------------------------------------------------------------------------
 
 
