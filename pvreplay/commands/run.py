@@ -3,7 +3,10 @@
 ``run_log`` replays one log; ``run_logs`` several, in parallel worker processes when asked.
 Each log gets its own folder ``OUT/<log stem>``, written under a temporary name and renamed
 when complete, so an interrupted run never leaves a half-written folder that looks
-finished, and an existing folder is replaced only with ``force``. ``frames.csv`` is
+finished; the folder is claimed by this process while it is written, and an existing one
+is replaced only with ``force``, which removes only the files pvreplay listed in its
+manifest (``commands._outputs``). SIGINT/SIGTERM stop the worker pool at once
+(``commands._signals``). ``frames.csv`` is
 streamed row by row (memory stays flat on long flights); statistics and plots are computed
 from it afterwards.
 """
