@@ -670,15 +670,14 @@ def _without_camera(paths: Sequence[Path], options: IdentifyOptions) -> dict[int
     if not (options.fit_dynamics and options.fit_lines) or options.color_topic is not None:
         return {}
     from pvreplay.io.open import open_log
-    from pvreplay.io.select import base_type
+    from pvreplay.io.select import IMAGE_TYPES, base_type
 
-    images = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
     notes = {}
     for i, p in enumerate(paths):
         if _is_csv(p):
             continue
         with open_log(p) as reader:
-            if not any(base_type(t.msgtype) in images for t in reader.topics()):
+            if not any(base_type(t.msgtype) in IMAGE_TYPES for t in reader.topics()):
                 notes[i] = "no image topic: used for the dynamics only; the line model (DMDc) skips it"
     return notes
 
