@@ -22,7 +22,7 @@ class ProgressBar:
             transient=True,
         )
         self._bar.start()
-        self._task = self._bar.add_task(label, total=total)
+        self._task = self._bar.add_task(_literal(label), total=total)
 
     def advance(self) -> None:
         if self._bar is not None:
@@ -31,3 +31,10 @@ class ProgressBar:
     def stop(self) -> None:
         if self._bar is not None:
             self._bar.stop()
+
+
+def _literal(label: str) -> str:
+    """A log's name as typed: control characters escaped, rich markup (``[/]``) not interpreted."""
+    from rich.markup import escape
+
+    return escape(label if label.isprintable() else repr(label)[1:-1])

@@ -294,3 +294,16 @@ def test_plain_tcp_off_this_host_is_warned(caplog: pytest.LogCaptureFixture) -> 
     with caplog.at_level("WARNING", logger="pvreplay"):
         checked_scheduler("tcp://10.1.2.3:8786")
     assert len(caplog.records) == 1 and "not encrypted" in caplog.records[0].getMessage()
+
+
+def test_the_progress_bar_shows_a_log_name_literally() -> None:
+    code = (
+        "from pvreplay.progress import ProgressBar\n"
+        "b = ProgressBar(True, 1, 'run_[/]x[test]\\x1b[31m.mcap'); b.advance(); b.stop()\n"
+    )
+    env = {**os.environ, "FORCE_COLOR": "1", "PYTHONPATH": str(REPO), "COLUMNS": "200"}
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "run_[/]x[test]\\x1b[31m.mcap" in proc.stdout + proc.stderr
