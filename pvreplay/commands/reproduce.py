@@ -441,7 +441,7 @@ def _write_frames(folder: Path, flight: Any, spec: FlightSpec) -> None:
     """One flight as a ``pvreplay run`` folder: ``frames.csv`` (same columns) and a short ``summary.json``."""
     import csv
 
-    from pvreplay.commands.run import _cell
+    from pvreplay.csvsafe import csv_cell as _cell
     from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS
     from pvreplay.records import seconds_from_start
 

@@ -98,21 +98,19 @@ def sweep(
         KeyboardInterrupt: after writing the outputs of the pairs completed so far.
     """
     from pvreplay import config as mechanism
-    from pvreplay.commands.run import _commit_dir, _prepare_dir, output_dir_for
+    from pvreplay.commands._outputs import OutputClaim
+    from pvreplay.commands.run import output_dir_for
 
     t_start = time.perf_counter()
     base = mechanism.read_toml(config) if config is not None else {}
     combos = combinations(grid, base, preset=preset, base_where=None if config is None else str(config))
     paths = _check_logs(logs)
     out_dir = Path(out_dir)
-    if out_dir.exists() and not force:
-        raise InputError(
-            "output folder exists", path=out_dir, hint="use --force to replace it, or another --out"
-        )
     keys = swept_keys(combos)
     stems = {p: output_dir_for(p, Path()).name for p in paths}
     units = split_units(paths, [(c.index, c.config) for c in combos], workers, topics or {}, keep_frames)
-    tmp = _prepare_dir(out_dir, force)
+    claim = OutputClaim(out_dir, force=force, command="sweep").acquire()
+    tmp = claim.temp_dir()
     rows: list[dict[str, Any]] = []
     interrupted = False
     try:
@@ -137,10 +135,12 @@ def sweep(
         files = _write_outputs(
             tmp, out_dir, combos, keys, paths, rows, interrupted, wall, len(units), workers, scheduler
         )
-        _commit_dir(tmp, out_dir)
+        claim.commit(tmp)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        claim.release()
     failures = [
         {"combination": r["combination"], "log": r["log"], "error": r["error"]} for r in rows if r["error"]
     ]

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay.commands.run import _cell as cell
+from pvreplay.csvsafe import csv_cell as cell
 from pvreplay.errors import PvreplayError
 from pvreplay.records import seconds_from_start
 
