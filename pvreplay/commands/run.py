@@ -191,6 +191,33 @@ def _finish(result: RunResult, out_dir: Path, wall_s: float) -> RunResult:
     )
 
 
+def frame_columns(source: Any) -> list[str]:
+    """The ``frames.csv`` columns for ``source``: command columns only when it has a command topic."""
+    from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS
+
+    columns = [c for c in COLUMNS if source.selection.cmd is not None or c not in CMD_COLUMNS]
+    columns.append("t_s")  # seconds from the first frame (pvreplay.records.FRAME_COLUMNS)
+    return columns
+
+
+def replay_rows(
+    source: Any, pipeline: Any, columns: Sequence[str]
+) -> Iterator[tuple[Any, Any, Any, dict[str, Any]]]:
+    """Each frame of ``source`` through ``pipeline``: ``(frame, row, detail, values)``.
+
+    The one replay loop behind ``run`` (which writes ``values`` as a CSV row) and the
+    in-memory ``pvreplay.replay`` (which collects them into a DataFrame); ``values`` maps
+    every name of ``columns`` (see ``frame_columns``) to the row's value.
+    """
+    t0_ns: int | None = None
+    for frame, decode_ns in _timed(iter(source)):
+        row, detail = pipeline.step_detailed(frame, decode_ns)
+        t0_ns = row.t_ns if t0_ns is None else t0_ns
+        values = {c: getattr(row, c) for c in columns if c != "t_s"}
+        values["t_s"] = seconds_from_start(row.t_ns, t0_ns)
+        yield frame, row, detail, values
+
+
 def _replay(
     source: Any,
     pipeline: Any,
@@ -202,12 +229,10 @@ def _replay(
     force: bool,
     progress: bool,
 ) -> RunResult:
-    from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS, STAGES, STATUSES, model_source
+    from pvreplay.pipeline.replay import STAGES, STATUSES, model_source
 
     sel = source.selection
-    columns = [c for c in COLUMNS if sel.cmd is not None or c not in CMD_COLUMNS]
-    columns.append("t_s")  # seconds from the first frame (pvreplay.records.FRAME_COLUMNS)
-    t0_ns: int | None = None
+    columns = frame_columns(source)
     color_info = source.reader.topic(sel.color)
     total = color_info.count if color_info is not None else None
     mcap_out, mcap_options = mcap
@@ -227,11 +252,7 @@ def _replay(
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(columns)
-            for frame, decode_ns in _timed(iter(source)):
-                row, detail = pipeline.step_detailed(frame, decode_ns)
-                t0_ns = row.t_ns if t0_ns is None else t0_ns
-                values = {c: getattr(row, c) for c in columns[:-1]}
-                values["t_s"] = seconds_from_start(row.t_ns, t0_ns)
+            for frame, row, detail, values in replay_rows(source, pipeline, columns):
                 writer.writerow([_cell(values[c]) for c in columns])
                 if camera_used is None and detail.camera is not None:
                     camera_used = detail.camera
