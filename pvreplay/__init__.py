@@ -1,3 +1,35 @@
-"""pvreplay: replay UAV flights over PV arrays through the visual-servoing + NMPC pipeline."""
+"""pvreplay: replay UAV flights over PV arrays through the visual-servoing + NMPC pipeline.
 
-__version__ = "0.1.0"
+The Python API (see the README's "Python API" section)::
+
+    import pvreplay
+    df = pvreplay.replay("flight.mcap", start=12.5, end=40)   # one row per frame
+    model = pvreplay.identify(["flight.mcap"])                  # model.A, .B, .Q, .R, .save()
+    tables = pvreplay.report(["out/flight"])                    # tables.across, .per_run, .runtime
+
+Everything heavy is imported when a function is called, so ``import pvreplay`` stays fast.
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from pvreplay.api import Model, ReportTables, identify, load_config, read_frames, replay, report, sample
+from pvreplay.errors import PvreplayError
+
+try:
+    #: The installed distribution's version: ``pyproject.toml`` is its one source.
+    __version__ = version("pvreplay")
+except PackageNotFoundError:  # a source tree on sys.path without an install
+    __version__ = "0+unknown"
+
+__all__ = [
+    "Model",
+    "PvreplayError",
+    "ReportTables",
+    "__version__",
+    "identify",
+    "load_config",
+    "read_frames",
+    "replay",
+    "report",
+    "sample",
+]

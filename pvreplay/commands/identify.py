@@ -311,9 +311,10 @@ def read_csv_streams(
 
 
 def read_log_streams(
-    path: Path, source: int, options: IdentifyOptions, config: Any
+    path: Path, source: int, options: IdentifyOptions, config: Any, time_range: Any = None
 ) -> tuple[list[Stream], dict[str, Any]]:
-    """Run the extractor over a log's frames: line states and odometry twists per frame."""
+    """Run the extractor over a log's frames (those in ``time_range``): line states and twists per frame."""
+    from pvreplay.commands.run import read_options
     from pvreplay.io.frames import FrameSource
     from pvreplay.pipeline.extract import make_extractor
 
@@ -323,8 +324,10 @@ def read_log_streams(
     t_list: list[int] = []
     rows: list[np.ndarray] = []
     nan4 = np.full(4, np.nan)
-    with FrameSource(path, config.read_options(overrides), config.camera.intrinsics()) as source_:
+    read = read_options(config, overrides, time_range)
+    with FrameSource(path, read, config.camera.intrinsics()) as source_:
         selection = source_.selection.as_dict()
+        range_summary = source_.range_summary()
         color = source_.reader.topic(source_.selection.color or "")
         bar = ProgressBar(options.progress, None if color is None else color.count, path.name)
         for frame in source_:
@@ -359,6 +362,7 @@ def read_log_streams(
         "frames_with_left": int(np.isfinite(data[:, 0]).sum()),
         "frames_with_right": int(np.isfinite(data[:, 4]).sum()),
         "frames_with_odometry": int(np.isfinite(data[:, 8]).sum()),
+        "time_range": range_summary,
     }
     return streams, info
 
@@ -668,6 +672,7 @@ def identify(
     *,
     force: bool = False,
     model_out: str | Path | None = None,
+    time_range: Any = None,
 ) -> IdentifyResult:
     """Identify the line model (and optionally the UAV dynamics) from logs or ``frames.csv`` files.
 
@@ -684,6 +689,8 @@ def identify(
         force: overwrite existing outputs.
         model_out: also copy the pooled ``model.json`` here (``--model-out``, e.g. the
             model shipped with pvreplay).
+        time_range: use only the frames of each log inside this range (``--start``/``--end``:
+            a ``io.timerange.TimeRange`` or a ``(start, end)`` pair); CSVs are used whole.
 
     Raises:
         InputError: bad input (too few samples, unexcited inputs, missing topics or columns).
@@ -740,7 +747,7 @@ def identify(
             if _is_csv(p):
                 s, info = read_csv_streams(p, i, options, ext)
             else:
-                s, info = read_log_streams(p, i, options, config)
+                s, info = read_log_streams(p, i, options, config, time_range)
             streams += s
             entry.update(info)
         if options.fit_dynamics:

@@ -31,7 +31,9 @@ from pvreplay.records import seconds_from_start
 
 log = logging.getLogger(__name__)
 
-#: The bundled inspection sample ``pvreplay run`` uses without a LOG.
+#: The bundled inspection sample ``pvreplay run`` uses without a LOG, relative to the package
+#: (package data: ``pvreplay/data/samples/inspection.mcap`` links to the repository's
+#: ``data/samples/inspection.mcap``, and the wheel carries the file itself).
 SAMPLE_RELATIVE = Path("data") / "samples" / "inspection.mcap"
 #: Statuses of frames where nothing could be computed.
 UNPROCESSED = ("decode_error", "error")
@@ -64,15 +66,15 @@ class RunResult:
 
 
 def default_sample() -> Path:
-    """The bundled sample, found relative to the package (a source checkout or an install)."""
+    """The bundled sample: package data in an install, the repository's file in a checkout."""
     here = Path(__file__).resolve().parents[1]  # the pvreplay package
-    for root in (here.parent, here):
+    for root in (here, here.parent):
         candidate = root / SAMPLE_RELATIVE
-        if candidate.exists():
+        if candidate.is_file():
             return candidate
     raise InputError(
-        f"no LOG given and the bundled sample is missing (looked for {here.parent / SAMPLE_RELATIVE})",
-        hint="pass a LOG, or create the sample with `pvreplay simulate`",
+        f"no LOG given and the bundled sample is missing (looked for {here / SAMPLE_RELATIVE})",
+        hint="pass a LOG, or create the sample with `make samples` or `pvreplay simulate`",
     )
 
 
@@ -125,6 +127,7 @@ def run_log(
     force: bool = False,
     progress: bool = False,
     mcap_options: Mapping[str, Any] | None = None,
+    time_range: Any = None,
 ) -> RunResult:
     """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
 
@@ -138,6 +141,8 @@ def run_log(
         progress: show a progress bar (the CLI passes True on a terminal).
         mcap_options: keyword arguments of ``io.annotate.AnnotatedWriter`` (``full``,
             ``ros2_distro``) for ``mcap_out``.
+        time_range: replay only part of the log: a ``io.timerange.TimeRange`` or a
+            ``(start, end)`` pair of bounds (``--start``/``--end``); recorded in ``summary.json``.
 
     Raises:
         InputError: unreadable log, missing topic, existing outputs without ``force``.
@@ -150,7 +155,7 @@ def run_log(
     if mcap_out is not None and Path(mcap_out).exists() and not force:
         raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
     camera = config.camera.intrinsics()
-    with FrameSource(log_path, config.read_options(topics), camera) as source:
+    with FrameSource(log_path, read_options(config, topics, time_range), camera) as source:
         from pvreplay.pipeline.replay import ReplayPipeline
 
         pipeline = ReplayPipeline(config, camera)
@@ -173,6 +178,16 @@ def run_log(
             hint=f"see {result.frames_csv}",
         )
     return result
+
+
+def read_options(config: Any, topics: Mapping[str, str | None] | None, time_range: Any) -> Any:
+    """The reader options of ``config`` with the topic overrides and the time range, if any."""
+    import dataclasses
+
+    from pvreplay.io.timerange import TimeRange
+
+    rng = time_range if isinstance(time_range, TimeRange | None) else TimeRange.of(*time_range)
+    return dataclasses.replace(config.read_options(topics), time_range=rng)
 
 
 def _finish(result: RunResult, out_dir: Path, wall_s: float) -> RunResult:
@@ -322,6 +337,7 @@ def _replay(
         "runtime_ms": timing,
         "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
         "sync": None if sync_stats is None else _plain(sync_stats),
+        "time_range": source.range_summary(),
         "outputs": {
             "frames_csv": str(out_dir / "frames.csv"),
             "plots": [str(out_dir / "plots" / p.name) for p in plots],
@@ -380,7 +396,7 @@ def _plain(value: Any) -> Any:
 
 def _run_one(args: tuple[Any, ...]) -> RunResult:
     """Worker entry point (module level so it pickles)."""
-    log_path, out_dir, config, topics, mcap_out, force, mcap_options = args
+    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range = args
     _quiet_worker_logging()
     return run_log(
         log_path,
@@ -391,6 +407,7 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
         force=force,
         progress=False,
         mcap_options=mcap_options,
+        time_range=time_range,
     )
 
 
@@ -426,12 +443,13 @@ def run_logs(
     on_done: Callable[[RunResult], None] | None = None,
     scheduler: str | None = None,
     mcap_options: Mapping[str, Any] | None = None,
+    time_range: Any = None,
 ) -> list[RunResult]:
     """Replay several logs into ``out_root/<stem>`` each; ``workers > 1`` runs them in processes.
 
     ``scheduler`` (a Dask ``tcp://host:port`` address) sends the logs to a Dask cluster
     instead; its workers must see the same paths (a shared file system). ``mcap_options``
-    go to each log's ``AnnotatedWriter`` (see ``run_log``).
+    go to each log's ``AnnotatedWriter`` and ``time_range`` cuts every log (see ``run_log``).
 
     Every log is attempted; a log that fails is reported as a warning and, once all are
     done, the first failure is raised (so the exit code reflects it) unless none failed.
@@ -461,6 +479,7 @@ def run_logs(
             mcap_out_for(None if mcap_out is None else Path(mcap_out), p, several),
             force,
             dict(mcap_options or {}),
+            time_range,
         )
         for p, t in zip(paths, targets, strict=True)
     ]
@@ -507,6 +526,7 @@ def _run_serially(
                     force=force,
                     progress=progress,
                     mcap_options=job[6],
+                    time_range=job[7],
                 ),
             )
         except PvreplayError as exc:

@@ -52,6 +52,21 @@ class LogReader(ABC):
         messages read before it are still yielded.
         """
 
+    def messages_between(
+        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
+        """``messages(topics)`` with log time in ``[start_ns, end_ns]`` (None: open side).
+
+        This default reads from the beginning and stops after ``end_ns``; formats with an
+        index override it to seek to ``start_ns`` without decoding what lies before.
+        """
+        for msg in self.messages(topics):
+            t = msg.log_time_ns
+            if end_ns is not None and t > end_ns:
+                return
+            if start_ns is None or t >= start_ns:
+                yield msg
+
     def close(self) -> None:  # noqa: B027 - optional hook, most readers hold no handle
         """Release file handles; safe to call twice."""
 

@@ -3,6 +3,12 @@
 This is the one entry point the commands use to read a flight (``run``, ``identify``,
 the read benchmark): it decides what is fatal (no color topic, an undecodable chosen
 topic) before any frame is produced, and streams everything else.
+
+A time range (``ReadOptions.time_range``) keeps the frames whose color message was logged
+inside it. The reader is asked only for the messages from ``PARTNER_MARGIN_NS`` before the
+range to as much after it (``LogReader.messages_between``, which seeks where the format
+has an index), so depth, odometry and commands at the range's edges still find their
+partners; the first camera info is always read (it is often published once, at the start).
 """
 
 from __future__ import annotations
@@ -13,15 +19,20 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING
 
-from pvreplay.errors import TopicError
+from pvreplay.errors import InputError, TopicError
 from pvreplay.io.base import LogReader
 from pvreplay.io.inspect import make_probe
 from pvreplay.io.open import open_log
 from pvreplay.io.select import Selection, select_topics
-from pvreplay.records import CameraIntrinsics, Frame
+from pvreplay.io.timerange import TimeRange, contains
+from pvreplay.records import CameraIntrinsics, Frame, RawMessage
 
 if TYPE_CHECKING:
     from pvreplay.io.sync import Synchronised, SyncStats
+
+#: Messages read on each side of a time range besides the range itself (ns): the partners of
+#: the first and last frames (depth within the slop, odometry to interpolate between).
+PARTNER_MARGIN_NS = 1_000_000_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,6 +44,7 @@ class ReadOptions:
     odom_max_gap_ns: int = 200_000_000
     odom_twist_frame: str = "auto"
     overrides: Mapping[str, str | None] = field(default_factory=dict)
+    time_range: TimeRange | None = None
 
 
 class FrameSource:
@@ -73,10 +85,46 @@ class FrameSource:
                 name = getattr(self.selection, role)
                 if name is not None:
                     self.decoder.check(by_name[name], role)
+            self.bounds = self._resolve_range()
         except BaseException:
             self.reader.close()
             raise
         self._stream: Synchronised | None = None
+
+    def _resolve_range(self) -> tuple[int | None, int | None]:
+        """The range in log time (ns), checked against the log; ``(None, None)`` without one."""
+        rng = self.options.time_range
+        if rng is None:
+            return None, None
+        relative = any(b is not None and b.relative for b in (rng.start, rng.end))
+        self.log_start_ns = self.reader.time_range()[0] if relative else None
+        lo, hi = rng.resolve(self.log_start_ns)
+        if lo is not None and hi is not None and hi < lo:
+            raise InputError(f"the time range ends ({hi} ns) before it starts ({lo} ns)", path=self.path)
+        return lo, hi
+
+    def range_summary(self) -> dict[str, object] | None:
+        """The range as ``summary.json`` records it, None without one."""
+        rng = self.options.time_range
+        if rng is None:
+            return None
+        start = getattr(self, "log_start_ns", None)
+        return {**rng.as_dict(start), "start_ns": self.bounds[0], "end_ns": self.bounds[1]}
+
+    def _messages(self, wanted: list[str]) -> Iterator[RawMessage]:
+        lo, hi = self.bounds
+        if lo is None and hi is None:
+            yield from self.reader.messages(wanted)
+            return
+        margin = PARTNER_MARGIN_NS + self.options.depth_slop_ns + self.options.odom_max_gap_ns
+        info = self.selection.camera_info
+        if info is not None and lo is not None:
+            first = next(iter(self.reader.messages([info])), None)
+            if first is not None and first.log_time_ns < lo - margin:
+                yield first
+        yield from self.reader.messages_between(
+            wanted, None if lo is None else lo - margin, None if hi is None else hi + margin
+        )
 
     @property
     def stats(self) -> SyncStats | None:
@@ -89,7 +137,7 @@ class FrameSource:
         sel = self.selection
         wanted = [name for name in (sel.color, sel.depth, sel.odom, sel.cmd, sel.camera_info) if name]
         self._stream = synchronise(
-            self.reader.messages(wanted),
+            self._messages(wanted),
             self.decoder,
             color=sel.color or "",
             depth=sel.depth,
@@ -101,7 +149,10 @@ class FrameSource:
             odom_mode=self.options.odom_mode,
             odom_max_gap_ns=self.options.odom_max_gap_ns,
         )
-        return iter(self._stream)
+        lo, hi = self.bounds
+        if lo is None and hi is None:
+            return iter(self._stream)
+        return (f for f in self._stream if contains(f.record_ns, lo, hi))
 
     def close(self) -> None:
         self.reader.close()
