@@ -6,8 +6,13 @@ the Python API calls the same functions.
 
 Errors are mapped to exit codes here and only here: a ``PvreplayError`` prints one
 ``error: ...`` line (exit 2 for bad input, 1 when the work failed); anything else is a
-pvreplay bug, reported as one line too unless ``--debug`` asks for the traceback.
+pvreplay bug, reported as one line too unless ``--debug`` asks for the traceback. Under
+``--json`` the error is one JSON object on stdout instead (``error``, ``file``, ``hint``,
+``exit_code``), so stdout is a stream of JSON lines whatever happens.
 Heavy modules are imported inside the commands so ``pvreplay --help`` starts fast.
+
+The global options (``--debug``, ``-v/--verbose``, ``-q/--quiet``, ``--log-file``) may be
+given before or after the command: ``main`` moves them in front of it before parsing.
 """
 
 from __future__ import annotations
@@ -15,13 +20,27 @@ from __future__ import annotations
 import json
 import logging
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
+import typer.core
 
 from pvreplay import __version__
 from pvreplay.errors import InputError, PvreplayError
+
+# The fixed sets of choices, as types so that help and shell completion list them.
+# tests/test_cli_conventions.py checks each against its source (settings, registries).
+Preset = Literal["real", "sim"]  # settings.pipeline.PRESETS
+NmpcSolver = Literal["rti", "ipopt"]  # pipeline.nmpc.NMPC_SOLVERS, settings nmpc.solver
+ExtractorImpl = Literal["fast", "reference"]  # pipeline.extract.EXTRACTORS, settings extract.impl
+TwistFrame = Literal["camera", "body"]  # pipeline.kalman.INPUT_FRAMES
+LogFormat = Literal["ros1", "ros2", "ros2-mcap", "mcap"]  # io.write.FORMATS
+FlightMode = Literal["manual", "scripted", "closed-loop"]  # settings.simulate.MODES
+Controller = Literal["vs-nmpc", "vs"]  # settings.simulate.CONTROLLERS
+CameraPreset = Literal["d435i", "webots"]  # settings camera.preset
+Ros2Distro = Literal["humble", "jazzy"]  # io.write_formats.ROS2_DISTROS
 
 #: ``--ros2-distro`` of ``run`` (the annotated MCAP) and ``simulate``.
 ROS2_DISTRO_OPTION = typer.Option(
@@ -38,11 +57,31 @@ app = typer.Typer(
     name="pvreplay",
     help="Replay UAV flights over PV arrays through the visual-servoing + NMPC pipeline, without ROS.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
 
 _state: dict[str, bool] = {"debug": False}
+
+#: Options of the callback accepted after the command too (``main`` moves them in front).
+GLOBAL_FLAGS = ("--debug", "-v", "--verbose", "-q", "--quiet")
+GLOBAL_VALUED = ("--log-file",)
+
+
+def _flag_type(original: Callable[..., str | None]) -> Callable[..., str | None]:
+    """typer prints a ``<bool>``/``<int>`` type beside flags; a flag takes no value, so show none."""
+
+    def display(self: Any, ctx: Any) -> str | None:
+        if getattr(self, "is_flag", False) or getattr(self, "count", False):
+            return None
+        return original(self, ctx)
+
+    return display
+
+
+typer.core.TyperOption.display_type_rich = _flag_type(  # type: ignore[method-assign]
+    typer.core.TyperOption.display_type_rich
+)
 
 
 class _WarningHandler(logging.Handler):
@@ -52,10 +91,37 @@ class _WarningHandler(logging.Handler):
         print(f"warning: {record.getMessage()}", file=sys.stderr)
 
 
-def _setup_logging(debug: bool) -> None:
+class _LevelHandler(logging.Handler):
+    """``info:``/``debug:`` lines for ``-v``/``-vv`` (warnings keep their own handler)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.levelno < logging.WARNING:
+            print(f"{record.levelname.lower()}: {record.getMessage()}", file=sys.stderr)
+
+
+def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file: Path | None = None) -> None:
+    """Console: warnings (``-q``: errors only; ``-v`` info, ``-vv``/``--debug`` debug); file: everything."""
     root = logging.getLogger("pvreplay")
-    root.handlers[:] = [_WarningHandler()]
-    root.setLevel(logging.DEBUG if debug else logging.WARNING)
+    for h in root.handlers:
+        if isinstance(h, logging.FileHandler):
+            h.close()
+    level = logging.DEBUG if debug or verbose >= 2 else logging.INFO if verbose == 1 else logging.WARNING
+    if quiet:
+        level = logging.ERROR
+    console_warn = _WarningHandler()
+    console_warn.setLevel(max(level, logging.WARNING))
+    handlers: list[logging.Handler] = [console_warn]
+    if level < logging.WARNING:
+        chatty = _LevelHandler()
+        chatty.setLevel(level)
+        handlers.append(chatty)
+    if log_file is not None:
+        file_handler = logging.FileHandler(log_file, encoding="utf-8")
+        file_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        file_handler.setLevel(logging.DEBUG)
+        handlers.append(file_handler)
+    root.handlers[:] = handlers
+    root.setLevel(logging.DEBUG if log_file is not None else level)
     root.propagate = False
 
 
@@ -68,16 +134,73 @@ def _version(value: bool) -> None:
 @app.callback()
 def _main(
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks and debug logging.")] = False,
+    verbose: Annotated[
+        int, typer.Option("--verbose", "-v", count=True, help="More messages: -v info, -vv debug.")
+    ] = 0,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print errors only, no warnings.")] = False,
+    log_file: Annotated[
+        Path | None,
+        typer.Option("--log-file", help="Also write every message (debug included) to this file."),
+    ] = None,
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
     ] = False,
 ) -> None:
-    """pvreplay: offline replay, identification, reports and simulation for PV-array inspection flights."""
+    """pvreplay: offline replay, identification, reports and simulation for PV-array inspection flights.
+
+    --debug, -v/--verbose, -q/--quiet and --log-file may also follow the command.
+    """
     _state["debug"] = debug
-    _setup_logging(debug)
+    _setup_logging(debug, verbose, quiet, log_file)
 
 
 TopicOption = Annotated[str | None, typer.Option(help="Use this topic instead of the automatic choice.")]
+StartOption = Annotated[
+    str | None,
+    typer.Option(
+        "--start",
+        metavar="TIME",
+        help="Begin here: seconds from the log's start (12.5), @unix seconds, or ISO 8601 (UTC if no zone).",
+    ),
+]
+EndOption = Annotated[
+    str | None,
+    typer.Option("--end", metavar="TIME", help="Stop here (inclusive); the same forms as --start."),
+]
+JsonOption = Annotated[
+    bool, typer.Option("--json", help="Print the summary as one JSON line per log (errors as JSON too).")
+]
+
+
+def _note(text: str, as_json: bool) -> None:
+    """A remark for the reader: on stdout normally, on stderr when stdout carries JSON."""
+    typer.echo(text, err=as_json)
+
+
+def _json_line(path: Path) -> str:
+    """The JSON file a command wrote (``summary.json``, ``identify_report.json``) as one line."""
+    return json.dumps(json.loads(path.read_text(encoding="utf-8")), allow_nan=False)
+
+
+def _report_json(result: Any) -> dict[str, Any]:
+    """``pvreplay report --json``: the result's fields, paths as strings, non-finite numbers as null."""
+    import dataclasses
+    import math
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, Path):
+            return str(v)
+        if isinstance(v, dict):
+            return {str(k): plain(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [plain(x) for x in v]
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if hasattr(v, "item") and callable(v.item):  # numpy scalars
+            return plain(v.item())
+        return v
+
+    return {f.name: plain(getattr(result, f.name)) for f in dataclasses.fields(result)}
 
 
 def _topics(
@@ -96,11 +219,14 @@ def info(
     odom_topic: TopicOption = None,
     info_topic: TopicOption = None,
     cmd_topic: TopicOption = None,
+    start: StartOption = None,
+    end: EndOption = None,
 ) -> None:
     """Formats, topics, counts, duration and rates; which topics pvreplay would use, and why."""
     from pvreplay.commands.info import inspect_log
 
-    result = inspect_log(log, _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic))
+    topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
+    result = inspect_log(log, topics, (start, end))
     if as_json:
         typer.echo(json.dumps(result.as_json(), indent=1))
         return
@@ -120,13 +246,13 @@ def run(
     ),
     config: Annotated[Path | None, typer.Option("--config", help="TOML configuration file.")] = None,
     preset: Annotated[
-        str | None, typer.Option("--preset", help="real (D435i footage) or sim (simulator thresholds).")
+        Preset | None, typer.Option("--preset", help="real (D435i footage) or sim (simulator thresholds).")
     ] = None,
     model: Annotated[
         str | None, typer.Option("--model", help="Kalman model.json (or 'authors', 'default').")
     ] = None,
-    nmpc: Annotated[str | None, typer.Option("--nmpc", help="NMPC solver: rti or ipopt.")] = None,
-    extractor: Annotated[str | None, typer.Option("--extractor", help="fast or reference.")] = None,
+    nmpc: Annotated[NmpcSolver | None, typer.Option("--nmpc", help="NMPC solver.")] = None,
+    extractor: Annotated[ExtractorImpl | None, typer.Option("--extractor", help="Line extractor.")] = None,
     mcap_out: Annotated[
         Path | None, typer.Option("--mcap-out", help="Also write an annotated MCAP for Foxglove.")
     ] = None,
@@ -144,7 +270,10 @@ def run(
     info_topic: TopicOption = None,
     cmd_topic: TopicOption = None,
     mcap_out_full: Annotated[bool, MCAP_FULL_OPTION] = False,
-    ros2_distro: Annotated[str, ROS2_DISTRO_OPTION] = "humble",
+    ros2_distro: Annotated[Ros2Distro, ROS2_DISTRO_OPTION] = "humble",
+    start: StartOption = None,
+    end: EndOption = None,
+    as_json: JsonOption = False,
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
     from pvreplay.settings.pipeline import load_config
@@ -156,10 +285,11 @@ def run(
         return
     from pvreplay.commands import run as runner
 
+    time_range = runner.time_range_of((start, end))
     paths = list(logs or [])
     if not paths:
         sample = runner.default_sample()
-        typer.echo(f"no LOG given: replaying the bundled inspection sample {sample}")
+        _note(f"no LOG given: replaying the bundled inspection sample {sample}", as_json)
         paths = [sample]
     topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
     results = runner.run_logs(
@@ -171,11 +301,12 @@ def run(
         force=force,
         workers=workers,
         scheduler=scheduler,
-        progress=sys.stdout.isatty(),
-        on_done=lambda r: typer.echo(runner.format_result(r)),
+        progress=sys.stdout.isatty() and not as_json,
+        on_done=lambda r: typer.echo(_json_line(r.summary_json) if as_json else runner.format_result(r)),
         mcap_options={"full": mcap_out_full, "ros2_distro": ros2_distro},
+        time_range=time_range,
     )
-    if len(results) > 1:
+    if len(results) > 1 and not as_json:
         typer.echo(f"{len(results)} logs replayed into {out}")
 
 
@@ -188,7 +319,7 @@ def identify(
         Path, typer.Option("--out", "-o", help="Folder for model.json, identify_report.json, plots/.")
     ] = Path("identify"),
     input_frame: Annotated[
-        str, typer.Option("--input-frame", help="Frame of the model's twist input: camera or body.")
+        TwistFrame, typer.Option("--input-frame", help="Frame of the model's twist input.")
     ] = "camera",
     twist_inputs: Annotated[
         str | None,
@@ -222,7 +353,7 @@ def identify(
         bool, typer.Option("--dynamics-only", help="Fit only X1..X19 (writes dynamics.json).")
     ] = False,
     csv_twist_frame: Annotated[
-        str | None,
+        TwistFrame | None,
         typer.Option(
             "--csv-twist-frame", help="Frame of a CSV's tw_* (default: from summary.json, else camera)."
         ),
@@ -236,7 +367,7 @@ def identify(
     ] = None,
     config: Annotated[Path | None, typer.Option("--config", help="TOML configuration file.")] = None,
     preset: Annotated[
-        str | None, typer.Option("--preset", help="real (D435i footage) or sim (simulator thresholds).")
+        Preset | None, typer.Option("--preset", help="real (D435i footage) or sim (simulator thresholds).")
     ] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the figures.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
@@ -244,6 +375,9 @@ def identify(
     depth_topic: TopicOption = None,
     odom_topic: TopicOption = None,
     cmd_topic: TopicOption = None,
+    start: StartOption = None,
+    end: EndOption = None,
+    as_json: JsonOption = False,
 ) -> None:
     """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
     from pvreplay.commands.identify import IdentifyOptions, format_result
@@ -272,11 +406,14 @@ def identify(
         savgol_window=savgol_window,
         savgol_order=savgol_order,
         plots=not no_plots,
-        progress=sys.stdout.isatty(),
+        progress=sys.stdout.isatty() and not as_json,
     )
+    from pvreplay.commands.run import time_range_of
+
+    time_range = time_range_of((start, end))
     cfg = load_config(config, preset=preset)
-    result = run_identify(inputs, out, options, cfg, force=force, model_out=model_out)
-    typer.echo(format_result(result))
+    result = run_identify(inputs, out, options, cfg, force=force, model_out=model_out, time_range=time_range)
+    typer.echo(_json_line(result.report_path) if as_json else format_result(result))
 
 
 @app.command()
@@ -288,22 +425,22 @@ def simulate(
         ),
     ] = None,
     fmt: Annotated[
-        str, typer.Option("--format", "-f", help="Log format: ros1, ros2 (sqlite3), ros2-mcap or mcap.")
+        LogFormat, typer.Option("--format", "-f", help="Log format (ros2: the sqlite3 storage).")
     ] = "mcap",
     config: Annotated[Path | None, typer.Option("--config", "-c", help="Simulation TOML file.")] = None,
     mode: Annotated[
-        str | None,
-        typer.Option(help="Flight mode: manual, scripted, or closed-loop (flown by the pipeline)."),
+        FlightMode | None,
+        typer.Option(help="Flight mode (closed-loop: flown by the pipeline)."),
     ] = None,
     trajectory: Annotated[
         Path | None, typer.Option(help="CSV of velocity references (t_s,u,v,w,r) for --mode scripted.")
     ] = None,
     controller: Annotated[
-        str | None,
+        Controller | None,
         typer.Option(help="Closed loop: vs-nmpc (the NMPC's nu_ref) or vs (the servo's nu_c alone)."),
     ] = None,
     preset: Annotated[
-        str | None, typer.Option("--preset", help="Closed loop: pipeline preset, sim (default) or real.")
+        Preset | None, typer.Option("--preset", help="Closed loop: pipeline preset (default sim).")
     ] = None,
     pipeline_config: Annotated[
         Path | None,
@@ -322,12 +459,12 @@ def simulate(
     compress: Annotated[
         bool | None, typer.Option("--compress/--raw", help="jpeg color + compressedDepth png, or raw images.")
     ] = None,
-    camera: Annotated[str | None, typer.Option(help="Intrinsics preset: d435i or webots.")] = None,
+    camera: Annotated[CameraPreset | None, typer.Option(help="Intrinsics preset.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
     print_config: Annotated[
         bool, typer.Option("--print-config", help="Print the effective configuration (TOML) and exit.")
     ] = False,
-    ros2_distro: Annotated[str, ROS2_DISTRO_OPTION] = "humble",
+    ros2_distro: Annotated[Ros2Distro, ROS2_DISTRO_OPTION] = "humble",
 ) -> None:
     """Render an RGB-D flight over a PV array and write it as a log, with ground-truth topics."""
     from pvreplay.settings.simulate import load_sim_config, to_toml
@@ -383,6 +520,7 @@ def report(
         str, typer.Option("--valid", help="Comma-separated statuses that count as valid.")
     ] = "ok",
     force: Annotated[bool, typer.Option("--force", help="Replace the report's files in --out.")] = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Batch statistics over runs: mean/std of |error| over time across runs, per-run and run-time tables."""
     from pvreplay.commands.report import ReportOptions, format_result, write_report
@@ -395,7 +533,7 @@ def report(
         force=force,
     )
     result = write_report(run_dirs, out, options)
-    typer.echo(format_result(result))
+    typer.echo(json.dumps(_report_json(result), allow_nan=False) if as_json else format_result(result))
 
 
 def _is_usage_error(exc: BaseException) -> bool:
@@ -406,16 +544,65 @@ def _is_usage_error(exc: BaseException) -> bool:
     return any(cls.__name__ == "ClickException" for cls in type(exc).__mro__) and hasattr(exc, "show")
 
 
+def hoist_global_options(args: list[str]) -> list[str]:
+    """Move the global options found after the command in front of it (they belong to the app).
+
+    Everything after a ``--`` is left alone; ``--log-file`` takes its value with it.
+    """
+    front: list[str] = []
+    rest: list[str] = []
+    i = 0
+    while i < len(args):
+        arg = args[i]
+        if arg == "--":
+            rest += args[i:]
+            break
+        if arg in GLOBAL_FLAGS or (arg.startswith("-v") and set(arg[1:]) == {"v"}):
+            front.append(arg)
+        elif arg in GLOBAL_VALUED and i + 1 < len(args):
+            front += [arg, args[i + 1]]
+            i += 1
+        elif any(arg.startswith(f"{name}=") for name in GLOBAL_VALUED):
+            front.append(arg)
+        else:
+            rest.append(arg)
+        i += 1
+    return front + rest
+
+
+def _error_json(message: str, exit_code: int, file: Any = None, hint: Any = None) -> None:
+    """The one JSON object an error prints under ``--json`` (on stdout, with the results)."""
+    print(
+        json.dumps(
+            {
+                "error": message,
+                "file": None if file is None else str(file),
+                "hint": hint,
+                "exit_code": exit_code,
+            }
+        ),
+        flush=True,
+    )
+
+
+def _wants_json(args: Sequence[str]) -> bool:
+    return "--json" in (args[: args.index("--")] if "--" in args else args)
+
+
 def main(argv: list[str] | None = None) -> Any:
     """Console-script entry point with the one place that maps errors to exit codes."""
-    args = sys.argv[1:] if argv is None else argv
+    args = hoist_global_options(list(sys.argv[1:] if argv is None else argv))
     debug = "--debug" in args
+    as_json = _wants_json(args)
     try:
         return app(args=args, standalone_mode=False)
     except PvreplayError as exc:
         if debug:
             raise
-        print(f"error: {exc.line()}", file=sys.stderr)
+        if as_json:
+            _error_json(exc.message, exc.exit_code, exc.path, exc.hint)
+        else:
+            print(f"error: {exc.line()}", file=sys.stderr)
         sys.exit(exc.exit_code)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
@@ -427,10 +614,16 @@ def main(argv: list[str] | None = None) -> Any:
         sys.exit(130)
     except Exception as exc:  # usage errors (typer's vendored click) and pvreplay bugs
         if _is_usage_error(exc):
-            exc.show()  # type: ignore[attr-defined]
+            if as_json:
+                _error_json(exc.format_message(), exc.exit_code)  # type: ignore[attr-defined]
+            else:
+                exc.show()  # type: ignore[attr-defined]
             sys.exit(exc.exit_code)  # type: ignore[attr-defined]
         if debug:
             raise
+        if as_json:
+            _error_json(f"internal error: {type(exc).__name__}: {exc}", 1, hint="run with --debug")
+            sys.exit(1)
         print(
             f"error: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
             file=sys.stderr,

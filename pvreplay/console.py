@@ -18,9 +18,22 @@ def _stamp(t_ns: int | None) -> str:
     return f"{when:%Y-%m-%d %H:%M:%S}.{t_ns % 1_000_000_000:09d} UTC ({t_ns} ns)"
 
 
+#: Width of the tables when stdout is not a terminal (a pipe, a file): wide enough that no
+#: cell is wrapped, since nothing there re-flows the text.
+PIPE_WIDTH = 500
+
+
+def _console() -> Console:
+    """A console for stdout: the terminal's width there, ``PIPE_WIDTH`` into a pipe or file."""
+    import sys
+
+    return Console() if sys.stdout.isatty() else Console(width=PIPE_WIDTH)
+
+
 def print_log_info(info: LogInfo, console: Console | None = None) -> None:
     """The ``pvreplay info`` tables: the log, its topics, and the topics the pipeline would use."""
-    console = console or Console()
+    console = console or _console()
+    topic_width = max([len(t.name) for t in info.topics] + [5])
     head = Table(show_header=False, box=None, pad_edge=False)
     head.add_column(style="bold")
     head.add_column()
@@ -46,7 +59,10 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
         ("count", "right"),
         ("rate [Hz]", "right"),
     ):
-        topics.add_column(column, justify=justify, overflow="fold")  # type: ignore[arg-type]
+        if column == "topic":  # a topic name is never broken: it is what users copy
+            topics.add_column(column, no_wrap=True, min_width=topic_width)
+        else:
+            topics.add_column(column, justify=justify, overflow="fold")  # type: ignore[arg-type]
     for t in info.topics:
         rate = "-" if t.rate_hz is None else f"{t.rate_hz:.2f}"
         topics.add_row(t.name, t.type, t.encoding, str(t.count), rate)
@@ -54,7 +70,7 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
 
     chosen = Table(title="selected for the pipeline", title_justify="left")
     chosen.add_column("role")
-    chosen.add_column("topic", overflow="fold")
+    chosen.add_column("topic", no_wrap=True, min_width=topic_width)
     chosen.add_column("why", overflow="fold")
     for role in ROLES:
         name = getattr(info.selection, role)

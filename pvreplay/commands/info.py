@@ -15,6 +15,7 @@ from typing import Any
 from pvreplay.io.inspect import TopicSummary, make_probe, scan_topics, summarise_topics
 from pvreplay.io.open import open_log
 from pvreplay.io.select import Selection, base_type, select_topics
+from pvreplay.io.timerange import TimeRange
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,6 +33,8 @@ class LogInfo:
     topics: tuple[TopicSummary, ...]
     selection: Selection
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    #: ``--start``/``--end`` as resolved (``io.timerange.TimeRange.as_dict``); None: the whole log.
+    time_range: dict[str, Any] | None = None
 
     @property
     def duration_s(self) -> float | None:
@@ -63,14 +66,33 @@ class LogInfo:
             "selected": self.selection.as_dict(),
             "reasons": dict(self.selection.reasons),
             "warnings": list(self.warnings),
+            "time_range": self.time_range,
         }
 
 
-def inspect_log(path: str | Path, overrides: Mapping[str, str | None] | None = None) -> LogInfo:
-    """Open ``path``, read it through once, and choose the pipeline's topics."""
+def _range(value: Any) -> TimeRange | None:
+    return value if isinstance(value, TimeRange | None) else TimeRange.of(*value)
+
+
+def inspect_log(
+    path: str | Path, overrides: Mapping[str, str | None] | None = None, time_range: Any = None
+) -> LogInfo:
+    """Open ``path``, read it through once, and choose the pipeline's topics.
+
+    With ``time_range`` (an ``io.timerange.TimeRange`` or a ``(start, end)`` pair of
+    ``--start``/``--end`` bounds) the counts,
+    first/last times and rates are those of the messages logged inside it.
+    """
     with open_log(path) as reader:
         topics = reader.topics()
-        scanned = scan_topics(reader)
+        lo = hi = None
+        range_info = None
+        time_range = _range(time_range)
+        if time_range is not None:
+            log_start = reader.time_range()[0]
+            lo, hi = time_range.resolve(log_start)
+            range_info = time_range.as_dict(log_start)
+        scanned = scan_topics(reader, lo, hi)
         start_ns: int | None
         end_ns: int | None
         if scanned:
@@ -84,7 +106,7 @@ def inspect_log(path: str | Path, overrides: Mapping[str, str | None] | None = N
             else None
         )
         selection = select_topics(topics, overrides=dict(overrides or {}), probe=probe, path=str(path))
-        summaries = summarise_topics(topics, scanned, reader.truncated)
+        summaries = summarise_topics(topics, scanned, reader.truncated or time_range is not None)
         return LogInfo(
             path=str(path),
             format=reader.format,
@@ -97,4 +119,5 @@ def inspect_log(path: str | Path, overrides: Mapping[str, str | None] | None = N
             topics=summaries,
             selection=selection,
             warnings=tuple(reader.warnings),
+            time_range=range_info,
         )

@@ -180,14 +180,22 @@ def run_log(
     return result
 
 
+def time_range_of(value: Any) -> Any:
+    """A ``io.timerange.TimeRange`` (or None: the whole log) from one or a ``(start, end)`` pair.
+
+    Raises:
+        InputError: a bound that is not a time, or an end before the start.
+    """
+    from pvreplay.io.timerange import TimeRange
+
+    return value if isinstance(value, TimeRange | None) else TimeRange.of(*value)
+
+
 def read_options(config: Any, topics: Mapping[str, str | None] | None, time_range: Any) -> Any:
     """The reader options of ``config`` with the topic overrides and the time range, if any."""
     import dataclasses
 
-    from pvreplay.io.timerange import TimeRange
-
-    rng = time_range if isinstance(time_range, TimeRange | None) else TimeRange.of(*time_range)
-    return dataclasses.replace(config.read_options(topics), time_range=rng)
+    return dataclasses.replace(config.read_options(topics), time_range=time_range_of(time_range))
 
 
 def _finish(result: RunResult, out_dir: Path, wall_s: float) -> RunResult:
@@ -459,6 +467,7 @@ def run_logs(
     """
     paths = [Path(p) for p in logs]
     out_root = Path(out_root)
+    time_range = time_range_of(time_range)
     targets = [output_dir_for(p, out_root) for p in paths]
     seen: dict[Path, Path] = {}
     for p, t in zip(paths, targets, strict=True):

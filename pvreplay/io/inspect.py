@@ -42,14 +42,17 @@ def make_probe(reader: LogReader, decoder: Any = None) -> Any:
     return probe
 
 
-def scan_topics(reader: LogReader) -> dict[str, tuple[int, int, int]]:
-    """One pass over every message: per topic (count, first, last log time).
+def scan_topics(
+    reader: LogReader, start_ns: int | None = None, end_ns: int | None = None
+) -> dict[str, tuple[int, int, int]]:
+    """One pass over every message (in ``[start_ns, end_ns]`` when given): per topic (count, first, last).
 
     Reading through the whole log is what finds damage that an intact index hides (a
     corrupt chunk in the middle), so ``truncated`` is reliable after it.
     """
     seen: dict[str, list[int]] = {}
-    for msg in reader.messages():
+    ranged = start_ns is not None or end_ns is not None
+    for msg in reader.messages_between(None, start_ns, end_ns) if ranged else reader.messages():
         t = msg.log_time_ns
         row = seen.get(msg.topic)
         if row is None:
