@@ -606,10 +606,20 @@ class McapFile:
     # -- indexed (summary chunk index, or the index of a scan) ----------------------------------
 
     def iter_indexed(
-        self, summary: Summary, topics: Collection[str] | None, on_damage: DamageHook | None = None
+        self,
+        summary: Summary,
+        topics: Collection[str] | None,
+        on_damage: DamageHook | None = None,
+        between: tuple[int | None, int | None] = (None, None),
     ) -> Iterator[tuple[int, int, bytes | memoryview | None]]:
-        """Wanted messages in log-time order using the summary's chunk index."""
-        return self.iter_refs(summary.chunks, summary.channels, summary.schemas, topics, on_damage)
+        """Wanted messages in log-time order using the summary's chunk index.
+
+        ``between`` (log times, None: open) leaves out the chunks whose message time range
+        does not meet it, unread; messages outside it in the chunks read are still yielded.
+        """
+        lo, hi = between
+        refs = [r for r in summary.chunks if (lo is None or r.end >= lo) and (hi is None or r.start <= hi)]
+        return self.iter_refs(refs, summary.channels, summary.schemas, topics, on_damage)
 
     def iter_refs(
         self,

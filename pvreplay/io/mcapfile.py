@@ -166,6 +166,21 @@ class McapFileReader(LogReader):
     # -- messages -------------------------------------------------------------------------
 
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        return self._messages(topics, None, None)
+
+    def messages_between(
+        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
+        """With a chunk index, only the chunks whose message times meet the range are read."""
+        for msg in self._messages(topics, start_ns, end_ns):
+            if end_ns is not None and msg.log_time_ns > end_ns:
+                return
+            if start_ns is None or msg.log_time_ns >= start_ns:
+                yield msg
+
+    def _messages(
+        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
         wanted = None if topics is None else frozenset(topics)
         summary = self._complete_summary()
         damaged_before = self._damaged
@@ -173,7 +188,8 @@ class McapFileReader(LogReader):
         try:
             if summary is not None and summary.chunks:
                 meta = {c.id: self._meta(c, summary.schemas) for c in summary.channels.values()}
-                for log_time, cid, data in self._file.iter_indexed(summary, wanted, self._skip):
+                chunks = self._file.iter_indexed(summary, wanted, self._skip, (start_ns, end_ns))
+                for log_time, cid, data in chunks:
                     topic, msgtype, encoding = meta[cid]
                     yield RawMessage(topic, msgtype, encoding, log_time, data)  # type: ignore[arg-type]
             elif self._scan_order() is not None:

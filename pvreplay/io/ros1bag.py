@@ -647,13 +647,34 @@ class Ros1BagReader(LogReader):
 
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
         """Stream messages in log-time order (ties: chunk start, then record order)."""
+        return self._messages(topics, None, None)
+
+    def messages_between(
+        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
+        """Only the chunks whose [start_time, end_time] (chunk info) meets the range are read."""
+        for msg in self._messages(topics, start_ns, end_ns):
+            if end_ns is not None and msg.log_time_ns > end_ns:
+                return
+            if start_ns is None or msg.log_time_ns >= start_ns:
+                yield msg
+
+    def _messages(
+        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
         conns = self._layout.connections
         if topics is None:
             wanted = set(conns)
         else:
             names = set(topics)
             wanted = {cid for cid, conn in conns.items() if conn.topic in names}
-        chunks = [c for c in self._layout.chunks if any(cid in wanted for cid in c.counts)]
+        chunks = [
+            c
+            for c in self._layout.chunks
+            if any(cid in wanted for cid in c.counts)
+            and (start_ns is None or c.end_ns >= start_ns)
+            and (end_ns is None or c.start_ns <= end_ns)
+        ]
         chunks.sort(key=lambda c: (c.start_ns, c.pos))
         if not chunks:
             return

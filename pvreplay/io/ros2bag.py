@@ -188,7 +188,9 @@ class _Storage(Protocol):
 
     def topics(self) -> list[TopicInfo]: ...
 
-    def messages(self, topics: frozenset[str] | None) -> Iterator[RawMessage]: ...
+    def messages(
+        self, topics: frozenset[str] | None, between: tuple[int | None, int | None] = (None, None)
+    ) -> Iterator[RawMessage]: ...
 
     def time_range(self) -> tuple[int | None, int | None]: ...
 
@@ -336,7 +338,10 @@ class _Sqlite3Storage:
                 )
         return self._salvaged
 
-    def messages(self, topics: frozenset[str] | None) -> Iterator[RawMessage]:
+    def messages(
+        self, topics: frozenset[str] | None, between: tuple[int | None, int | None] = (None, None)
+    ) -> Iterator[RawMessage]:
+        """Rows of ``topics`` in time order; ``between`` is a ``timestamp`` range sqlite seeks to."""
         meta = self._meta
         ids = [tid for tid, info in meta.items() if topics is None or info[0] in topics]
         if not ids:
@@ -346,9 +351,19 @@ class _Sqlite3Storage:
             return
         sql = "SELECT topic_id, timestamp, data FROM messages"
         params: list[int] = []
+        where = []
         if topics is not None:
-            sql += f" WHERE topic_id IN ({','.join('?' * len(ids))})"
-            params = ids
+            where.append(f"topic_id IN ({','.join('?' * len(ids))})")
+            params = list(ids)
+        lo, hi = between
+        if lo is not None:
+            where.append("timestamp >= ?")
+            params.append(lo)
+        if hi is not None:
+            where.append("timestamp <= ?")
+            params.append(hi)
+        if where:
+            sql += " WHERE " + " AND ".join(where)
         sql += " ORDER BY timestamp, id"
         sql = sql.replace("SELECT topic_id,", "SELECT id, topic_id,")
         bad = 0
@@ -453,10 +468,16 @@ class _McapStorage:
     def topics(self) -> list[TopicInfo]:
         return self._topics
 
-    def messages(self, topics: frozenset[str] | None) -> Iterator[RawMessage]:
+    def messages(
+        self, topics: frozenset[str] | None, between: tuple[int | None, int | None] = (None, None)
+    ) -> Iterator[RawMessage]:
         fill = self._fill
+        lo, hi = between
+        ranged = lo is not None or hi is not None
         try:
-            for msg in self._reader.messages(topics):
+            for msg in (
+                self._reader.messages_between(topics, lo, hi) if ranged else self._reader.messages(topics)
+            ):
                 if fill and not msg.msgtype and msg.topic in fill:
                     msg = RawMessage(msg.topic, fill[msg.topic], msg.encoding, msg.log_time_ns, msg.data)
                 yield msg
@@ -718,8 +739,24 @@ class Ros2BagReader(LogReader):
         return list(self._topics)
 
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        return self._messages(topics, (None, None))
+
+    def messages_between(
+        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
+        """Each storage seeks (sqlite3: ``WHERE timestamp``; mcap: its chunk index)."""
+        for msg in self._messages(topics, (start_ns, end_ns)):
+            t = msg.log_time_ns
+            if (start_ns is None or t >= start_ns) and (end_ns is None or t <= end_ns):
+                yield msg  # salvaged rows of a damaged database come unfiltered
+
+    def _messages(
+        self, topics: Collection[str] | None, between: tuple[int | None, int | None]
+    ) -> Iterator[RawMessage]:
         wanted = None if topics is None else frozenset(topics)
-        streams = [s.messages(wanted) for s in self._storages]
+        streams = [s.messages(wanted, between) for s in self._storages]
+        if not streams:
+            return
         merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=_log_time)
         try:
             if self._message_zstd:
