@@ -12,8 +12,22 @@ Everything heavy is imported when a function is called, so ``import pvreplay`` s
 
 from importlib.metadata import PackageNotFoundError, version
 
-from pvreplay.api import Model, ReportTables, identify, load_config, read_frames, replay, report, sample
+import pvreplay.report as _report_package
+from pvreplay.api import (
+    Model,
+    ReportPackage,
+    ReportTables,
+    identify,
+    load_config,
+    read_frames,
+    replay,
+    sample,
+)
 from pvreplay.errors import PvreplayError
+
+# ``pvreplay.report`` is the subpackage of that name, which calls ``api.report`` (see ReportPackage).
+_report_package.__class__ = ReportPackage
+report = _report_package
 
 try:
     #: The installed distribution's version: ``pyproject.toml`` is its one source.

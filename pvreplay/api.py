@@ -9,6 +9,7 @@ where an ``out`` argument asks for them (``replay(..., out=...)``, ``Model.save`
 from __future__ import annotations
 
 import tempfile
+import types
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,8 +46,9 @@ def load_config(
 
     dotted = {k.replace("__", "."): v for k, v in (overrides or {}).items()}
     if isinstance(config, ConfigClass):
-        data = config.to_dict()
-        data.pop("source", None)
+        import tomllib
+
+        data = tomllib.loads(config.to_toml())  # the round trip the TOML files make
         return from_mapping(data, preset=preset, overrides=dotted, where=config.source)
     return load(config, preset=preset, overrides=dotted)
 
@@ -126,7 +128,11 @@ def replay(
         columns = runner.frame_columns(source)
         pipeline = ReplayPipeline(cfg, camera)
         rows = [values for _, _, _, values in runner.replay_rows(source, pipeline, columns)]
-    return pd.DataFrame(rows, columns=columns)
+    df = pd.DataFrame(rows, columns=columns)
+    for c in df.columns:  # "no value" is NaN, as when frames.csv is read back
+        if pd.api.types.is_string_dtype(df[c]) or pd.api.types.is_object_dtype(df[c]):
+            df[c] = df[c].mask(df[c] == "")
+    return df
 
 
 @dataclass(frozen=True)
@@ -274,3 +280,29 @@ def sample() -> Path:
     from pvreplay.commands.run import default_sample
 
     return default_sample()
+
+
+class ReportPackage(types.ModuleType):
+    """The class of the ``pvreplay.report`` subpackage, made callable as the API's ``report``.
+
+    The API function and the subpackage share the name; importing the subpackage (which
+    ``replay``, ``run`` and ``report`` do) rebinds ``pvreplay.report`` to it, so the
+    subpackage itself answers the call: ``pvreplay.report(run_dirs)`` is ``api.report``.
+    """
+
+    def __call__(
+        self,
+        run_dirs: str | Path | Sequence[str | Path],
+        *,
+        signals: Sequence[str] | None = None,
+        grid_s: float = 0.05,
+        final_window_s: float = 5.0,
+        valid_statuses: Sequence[str] | None = None,
+    ) -> ReportTables:
+        return report(
+            run_dirs,
+            signals=signals,
+            grid_s=grid_s,
+            final_window_s=final_window_s,
+            valid_statuses=valid_statuses,
+        )
