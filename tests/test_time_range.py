@@ -73,6 +73,7 @@ def test_a_range_yields_exactly_the_frames_inside(log: Path) -> None:
     inside = [f for f in full if lo <= f.record_ns <= hi]
     assert [f.record_ns for f in cut] == [f.record_ns for f in inside]
     assert len(cut) == 23  # frames 30..52: 2.0 s = frame 30 (rounded up), 3.5 s = frame 52.5
+    assert [f.index for f in cut] == list(range(23))  # numbered from the range's first frame
     for a, b in zip(cut, inside, strict=True):
         assert np.array_equal(a.color.image, b.color.image)
         assert a.odom is not None and a.odom == b.odom  # the partners at the edges are found too

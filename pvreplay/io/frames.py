@@ -13,6 +13,7 @@ partners; the first camera info is always read (it is often published once, at t
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -121,7 +122,11 @@ class FrameSource:
         margin = PARTNER_MARGIN_NS + self.options.depth_slop_ns + self.options.odom_max_gap_ns
         info = self.selection.camera_info
         if info is not None and lo is not None:
-            first = next(iter(self.reader.messages([info])), None)
+            stream = self.reader.messages([info])
+            first = next(stream, None)
+            close = getattr(stream, "close", None)  # release the reader's handle now, not at GC
+            if close is not None:
+                close()
             if first is not None and first.log_time_ns < lo - margin:
                 yield first
         yield from self.reader.messages_between(
@@ -154,7 +159,16 @@ class FrameSource:
         lo, hi = self.bounds
         if lo is None and hi is None:
             return iter(self._stream)
-        return (f for f in self._stream if contains(f.record_ns, lo, hi))
+        return self._inside(iter(self._stream), lo, hi)
+
+    @staticmethod
+    def _inside(frames: Iterator[Frame], lo: int | None, hi: int | None) -> Iterator[Frame]:
+        """The frames in the range, numbered from 0 (their index in the log before it is unknown)."""
+        k = 0
+        for f in frames:
+            if contains(f.record_ns, lo, hi):
+                yield dataclasses.replace(f, index=k)
+                k += 1
 
     def close(self) -> None:
         self.reader.close()
