@@ -491,8 +491,10 @@ def fit_line_model(
 # -- dynamics ------------------------------------------------------------------------------
 
 
-def read_dynamics_log(path: Path, source: int, options: IdentifyOptions, config: Any) -> dict[str, Any]:
-    """Odometry velocities and the logged velocity references of a log, as arrays.
+def read_dynamics_log(
+    path: Path, source: int, options: IdentifyOptions, config: Any, time_range: Any = None
+) -> dict[str, Any]:
+    """Odometry velocities and the logged velocity references of a log (logged in ``time_range``).
 
     Raises:
         TopicError: the log has no odometry or no command topic.
@@ -529,7 +531,11 @@ def read_dynamics_log(path: Path, source: int, options: IdentifyOptions, config:
         decoder.check(by_name[sel.odom], "odom")
         decoder.check(by_name[sel.cmd], "cmd")
         odom_t, odom_v, cmd_t, cmd_v = [], [], [], []
-        for raw in reader.messages([sel.odom, sel.cmd]):
+        from pvreplay.commands.run import time_range_of
+
+        rng = time_range_of(time_range)
+        lo, hi = (None, None) if rng is None else rng.resolve(reader.time_range()[0])
+        for raw in reader.messages_between([sel.odom, sel.cmd], lo, hi):
             if raw.topic == sel.odom:
                 o = decoder.odometry(raw)
                 odom_t.append(o.t_ns)
@@ -690,7 +696,8 @@ def identify(
         model_out: also copy the pooled ``model.json`` here (``--model-out``, e.g. the
             model shipped with pvreplay).
         time_range: use only the frames of each log inside this range (``--start``/``--end``:
-            a ``io.timerange.TimeRange`` or a ``(start, end)`` pair); CSVs are used whole.
+            a ``io.timerange.TimeRange`` or a ``(start, end)`` pair), the dynamics data too; CSVs
+            are used whole.
 
     Raises:
         InputError: bad input (too few samples, unexcited inputs, missing topics or columns).
@@ -753,7 +760,7 @@ def identify(
         if options.fit_dynamics:
             if _is_csv(p):
                 raise InputError("--dynamics needs logs with odometry and commands, not a CSV", path=p)
-            d = read_dynamics_log(p, i, options, config)
+            d = read_dynamics_log(p, i, options, config, time_range)
             entry["dynamics"] = {"odometry_samples": int(d["odom_t"].size), "commands": int(d["cmd_t"].size)}
             entry["dynamics_topics"] = d["topics"]
             dyn_data.append(d)
