@@ -585,6 +585,17 @@ def _error_json(message: str, exit_code: int, file: Any = None, hint: Any = None
     )
 
 
+def _bad_value_line(message: str) -> str:
+    """click's "Invalid value for '--x': Value error, 'y' is not one of ..." as one plain sentence."""
+    return message.replace("Value error, ", "").replace("Invalid value", "invalid value").rstrip(".")
+
+
+def _help_hint(args: Sequence[str]) -> str:
+    names = {c.name or getattr(c.callback, "__name__", "") for c in app.registered_commands}
+    command = next((a for a in args if a in names), None)
+    return f"see pvreplay {command} --help" if command else "see pvreplay --help"
+
+
 def _wants_json(args: Sequence[str]) -> bool:
     return "--json" in (args[: args.index("--")] if "--" in args else args)
 
@@ -614,8 +625,13 @@ def main(argv: list[str] | None = None) -> Any:
         sys.exit(130)
     except Exception as exc:  # usage errors (typer's vendored click) and pvreplay bugs
         if _is_usage_error(exc):
+            bad_value = type(exc).__name__ == "BadParameter"
+            message = _bad_value_line(exc.format_message()) if bad_value else exc.format_message()  # type: ignore[attr-defined]
+            hint = _help_hint(args)
             if as_json:
-                _error_json(exc.format_message(), exc.exit_code)  # type: ignore[attr-defined]
+                _error_json(message, exc.exit_code, hint=hint)  # type: ignore[attr-defined]
+            elif bad_value:  # a wrong choice or number: one line, as for bad input
+                print(f"error: {message} ({hint})", file=sys.stderr)
             else:
                 exc.show()  # type: ignore[attr-defined]
             sys.exit(exc.exit_code)  # type: ignore[attr-defined]

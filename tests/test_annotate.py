@@ -413,4 +413,4 @@ def test_cli_options(tmp_path: Path) -> None:
     for channel in out.summary.channels.values():
         assert yaml.safe_load(channel.metadata["offered_qos_profiles"])[0]["durability"] == "volatile"
     bad = run_cli(*args, "--force", "--ros2-distro", "iron")
-    assert bad.code == 2 and "unknown ROS 2 distribution 'iron'" in bad.err
+    assert bad.code == 2 and bad.err.startswith("error: invalid value for '--ros2-distro': 'iron'")

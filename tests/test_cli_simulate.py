@@ -37,7 +37,9 @@ def test_simulate_refuses_to_overwrite_and_rejects_bad_options(tmp_path: Path) -
     assert again.code == 2 and "--force" in again.err
     assert run_cli("simulate", "--out", str(out), "--duration", "0.5", "--force").code == 0
     bad = run_cli("simulate", "--out", str(tmp_path / "x"), "--format", "rosbag9")
-    assert bad.code == 2 and bad.err.startswith("error: unknown format")
+    assert (
+        bad.code == 2 and bad.err.startswith("error: invalid value for '--format'") and "'rosbag9'" in bad.err
+    )
     neg = run_cli("simulate", "--out", str(tmp_path / "y.mcap"), "--duration", "-1")
     assert neg.code == 2 and "duration" in neg.err
 

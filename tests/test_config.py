@@ -166,4 +166,4 @@ def test_cli_print_config_and_bad_config(tmp_path: Path) -> None:
     assert r.code == 2
     assert r.err.strip() == f"error: {bad}: servo.K: expected 2 positive numbers <= 10000.0, got [1, 2, 3]"
     r = run_cli("run", "--nmpc", "acados", "--print-config")
-    assert r.code == 2 and "nmpc.solver" in r.err
+    assert r.code == 2 and r.err.startswith("error: invalid value for '--nmpc': 'acados'")

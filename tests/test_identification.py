@@ -185,7 +185,13 @@ def test_cli_end_to_end_and_error_lines(tmp_path: Path, capsys: pytest.CaptureFi
         check=False,
     )
     assert proc.returncode == 2
-    assert proc.stderr.strip().startswith("error: --input-frame must be camera or body")
+    err = proc.stderr.strip()
+    assert (
+        err.startswith("error: ")
+        and "--input-frame" in err
+        and "'world'" in err
+        and len(err.splitlines()) == 1
+    )
 
 
 @pytest.mark.skipif(not SAMPLE.exists(), reason="bundled manual-flight sample not generated")
