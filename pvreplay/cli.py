@@ -513,7 +513,7 @@ def sweep(
     config: Annotated[
         Path | None, typer.Option("--config", help="Base TOML configuration the grid varies.")
     ] = None,
-    preset: Annotated[str | None, typer.Option("--preset", help="real or sim (base preset).")] = None,
+    preset: Annotated[Preset | None, typer.Option("--preset", help="Base preset.")] = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Local worker processes.")] = 1,
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="Dask scheduler address (tcp://host:8786) to run on.")
