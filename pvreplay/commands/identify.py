@@ -342,9 +342,10 @@ def read_csv_streams(
 
 
 def read_log_streams(
-    path: Path, source: int, options: IdentifyOptions, config: Any
+    path: Path, source: int, options: IdentifyOptions, config: Any, time_range: Any = None
 ) -> tuple[list[Stream], dict[str, Any]]:
-    """Run the extractor over a log's frames: line states and odometry twists per frame."""
+    """Run the extractor over a log's frames (those in ``time_range``): line states and twists per frame."""
+    from pvreplay.commands.run import read_options
     from pvreplay.io.frames import FrameSource
     from pvreplay.pipeline.extract import make_extractor
 
@@ -354,8 +355,10 @@ def read_log_streams(
     t_list: list[int] = []
     rows: list[np.ndarray] = []
     nan4 = np.full(4, np.nan)
-    with FrameSource(path, config.read_options(overrides), config.camera.intrinsics()) as source_:
+    read = read_options(config, overrides, time_range)
+    with FrameSource(path, read, config.camera.intrinsics()) as source_:
         selection = source_.selection.as_dict()
+        range_summary = source_.range_summary()
         color = source_.reader.topic(source_.selection.color or "")
         bar = ProgressBar(options.progress, None if color is None else color.count, path.name)
         for frame in source_:
@@ -395,6 +398,7 @@ def read_log_streams(
         "frames_with_right": int(np.isfinite(data[:, 4]).sum()),
         "frames_with_odometry": int(np.isfinite(data[:, 8]).sum()),
         "truth": truth is not None,
+        "time_range": range_summary,
     }
     return streams, info
 
@@ -587,8 +591,10 @@ def kalman_noise(
 # -- dynamics ------------------------------------------------------------------------------
 
 
-def read_dynamics_log(path: Path, source: int, options: IdentifyOptions, config: Any) -> dict[str, Any]:
-    """Odometry velocities and the logged velocity references of a log, as arrays.
+def read_dynamics_log(
+    path: Path, source: int, options: IdentifyOptions, config: Any, time_range: Any = None
+) -> dict[str, Any]:
+    """Odometry velocities and the logged velocity references of a log (logged in ``time_range``).
 
     Raises:
         TopicError: the log has no odometry or no command topic.
@@ -625,7 +631,11 @@ def read_dynamics_log(path: Path, source: int, options: IdentifyOptions, config:
         decoder.check(by_name[sel.odom], "odom")
         decoder.check(by_name[sel.cmd], "cmd")
         odom_t, odom_v, cmd_t, cmd_v = [], [], [], []
-        for raw in reader.messages([sel.odom, sel.cmd]):
+        from pvreplay.commands.run import time_range_of
+
+        rng = time_range_of(time_range)
+        lo, hi = (None, None) if rng is None else rng.resolve(reader.time_range()[0])
+        for raw in reader.messages_between([sel.odom, sel.cmd], lo, hi):
             if raw.topic == sel.odom:
                 o = decoder.odometry(raw)
                 odom_t.append(o.t_ns)
@@ -790,6 +800,7 @@ def identify(
     *,
     force: bool = False,
     model_out: str | Path | None = None,
+    time_range: Any = None,
 ) -> IdentifyResult:
     """Identify the line model (and optionally the UAV dynamics) from logs or ``frames.csv`` files.
 
@@ -806,6 +817,9 @@ def identify(
         force: overwrite existing outputs.
         model_out: also copy the pooled ``model.json`` here (``--model-out``, e.g. the
             model shipped with pvreplay).
+        time_range: use only the frames of each log inside this range (``--start``/``--end``:
+            a ``io.timerange.TimeRange`` or a ``(start, end)`` pair), the dynamics data too; CSVs
+            are used whole.
 
     Raises:
         InputError: bad input (too few samples, unexcited inputs, missing topics or columns).
@@ -869,13 +883,13 @@ def identify(
             if _is_csv(p):
                 s, info = read_csv_streams(p, i, options, ext)
             else:
-                s, info = read_log_streams(p, i, options, config)
+                s, info = read_log_streams(p, i, options, config, time_range)
             streams += s
             entry.update(info)
         if options.fit_dynamics:
             if _is_csv(p):
                 raise InputError("--dynamics needs logs with odometry and commands, not a CSV", path=p)
-            d = read_dynamics_log(p, i, options, config)
+            d = read_dynamics_log(p, i, options, config, time_range)
             entry["dynamics"] = {"odometry_samples": int(d["odom_t"].size), "commands": int(d["cmd_t"].size)}
             entry["dynamics_topics"] = d["topics"]
             dyn_data.append(d)

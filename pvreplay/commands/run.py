@@ -38,7 +38,9 @@ from pvreplay.records import seconds_from_start
 
 log = logging.getLogger(__name__)
 
-#: The bundled inspection sample ``pvreplay run`` uses without a LOG.
+#: The bundled inspection sample ``pvreplay run`` uses without a LOG, relative to the package
+#: (package data: ``pvreplay/data/samples/inspection.mcap`` links to the repository's
+#: ``data/samples/inspection.mcap``, and the wheel carries the file itself).
 SAMPLE_RELATIVE = Path("data") / "samples" / "inspection.mcap"
 #: Statuses of frames where nothing could be computed.
 UNPROCESSED = ("decode_error", "error")
@@ -70,15 +72,15 @@ class RunResult:
 
 
 def default_sample() -> Path:
-    """The bundled sample, found relative to the package (a source checkout or an install)."""
+    """The bundled sample: package data in an install, the repository's file in a checkout."""
     here = Path(__file__).resolve().parents[1]  # the pvreplay package
-    for root in (here.parent, here):
+    for root in (here, here.parent):
         candidate = root / SAMPLE_RELATIVE
-        if candidate.exists():
+        if candidate.is_file():
             return candidate
     raise InputError(
-        f"no LOG given and the bundled sample is missing (looked for {here.parent / SAMPLE_RELATIVE})",
-        hint="pass a LOG, or create the sample with `pvreplay simulate`",
+        f"no LOG given and the bundled sample is missing (looked for {here / SAMPLE_RELATIVE})",
+        hint="pass a LOG, or create the sample with `make samples` or `pvreplay simulate`",
     )
 
 
@@ -109,6 +111,7 @@ def run_log(
     progress: bool = False,
     mcap_options: Mapping[str, Any] | None = None,
     claimed: bool = False,
+    time_range: Any = None,
 ) -> RunResult:
     """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
 
@@ -124,6 +127,8 @@ def run_log(
             ``ros2_distro``) for ``mcap_out``.
         claimed: the caller holds the ``OutputClaim`` on ``out_dir`` (``run_logs`` does);
             otherwise ``run_log`` takes it (see ``commands._outputs``).
+        time_range: replay only part of the log: a ``io.timerange.TimeRange`` or a
+            ``(start, end)`` pair of bounds (``--start``/``--end``); recorded in ``summary.json``.
 
     Raises:
         InputError: unreadable log, missing topic, existing outputs without ``force``,
@@ -139,7 +144,7 @@ def run_log(
     camera = config.camera.intrinsics()
     with (
         OutputClaim(out_dir, force=force, lock=not claimed) as claim,
-        FrameSource(log_path, config.read_options(topics), camera) as source,
+        FrameSource(log_path, read_options(config, topics, time_range), camera) as source,
     ):
         from pvreplay.io.timing import frame_interval_s
         from pvreplay.pipeline.replay import ReplayPipeline
@@ -168,6 +173,24 @@ def run_log(
     return result
 
 
+def time_range_of(value: Any) -> Any:
+    """A ``io.timerange.TimeRange`` (or None: the whole log) from one or a ``(start, end)`` pair.
+
+    Raises:
+        InputError: a bound that is not a time, or an end before the start.
+    """
+    from pvreplay.io.timerange import TimeRange
+
+    return value if isinstance(value, TimeRange | None) else TimeRange.of(*value)
+
+
+def read_options(config: Any, topics: Mapping[str, str | None] | None, time_range: Any) -> Any:
+    """The reader options of ``config`` with the topic overrides and the time range, if any."""
+    import dataclasses
+
+    return dataclasses.replace(config.read_options(topics), time_range=time_range_of(time_range))
+
+
 def _finish(result: RunResult, out_dir: Path, wall_s: float) -> RunResult:
     """Point the result at the committed folder (it was built in the temporary one)."""
     plots = [out_dir / p.relative_to(p.parents[1]) for p in result.plots]
@@ -184,6 +207,35 @@ def _finish(result: RunResult, out_dir: Path, wall_s: float) -> RunResult:
     )
 
 
+def frame_columns(source: Any) -> list[str]:
+    """The ``frames.csv`` columns for ``source``: command columns only when it has a command topic."""
+    from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS
+
+    columns = [c for c in COLUMNS if source.selection.cmd is not None or c not in CMD_COLUMNS]
+    columns.append("t_s")  # seconds from the first frame (pvreplay.records.FRAME_COLUMNS)
+    return columns
+
+
+def replay_rows(
+    source: Any, pipeline: Any, columns: Sequence[str], *, prefetch: bool = False
+) -> Iterator[tuple[Any, Any, Any, dict[str, Any]]]:
+    """Each frame of ``source`` through ``pipeline``: ``(frame, row, detail, values)``.
+
+    The one replay loop behind ``run`` (which writes ``values`` as a CSV row) and the
+    in-memory ``pvreplay.replay`` (which collects them into a DataFrame); ``values`` maps
+    every name of ``columns`` (see ``frame_columns``) to the row's value. ``prefetch`` decodes
+    the next frames in a reader thread meanwhile (``FrameSource.prefetched``).
+    """
+    t0_ns: int | None = None
+    frames = source.prefetched() if prefetch else _timed(iter(source))
+    for frame, decode_ns in frames:
+        row, detail = pipeline.step_detailed(frame, decode_ns)
+        t0_ns = row.t_ns if t0_ns is None else t0_ns
+        values = {c: getattr(row, c) for c in columns if c != "t_s"}
+        values["t_s"] = seconds_from_start(row.t_ns, t0_ns)
+        yield frame, row, detail, values
+
+
 def _replay(
     source: Any,
     pipeline: Any,
@@ -195,12 +247,10 @@ def _replay(
     force: bool,
     progress: bool,
 ) -> RunResult:
-    from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS, STAGES, STATUSES, model_source
+    from pvreplay.pipeline.replay import STAGES, STATUSES, model_source
 
     sel = source.selection
-    columns = [c for c in COLUMNS if sel.cmd is not None or c not in CMD_COLUMNS]
-    columns.append("t_s")  # seconds from the first frame (pvreplay.records.FRAME_COLUMNS)
-    t0_ns: int | None = None
+    columns = frame_columns(source)
     color_info = source.reader.topic(sel.color)
     total = color_info.count if color_info is not None else None
     mcap_out, mcap_options = mcap
@@ -223,11 +273,7 @@ def _replay(
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(columns)
-            for frame, decode_ns in source.prefetched():  # the next frames decode meanwhile
-                row, detail = pipeline.step_detailed(frame, decode_ns)
-                t0_ns = row.t_ns if t0_ns is None else t0_ns
-                values = {c: getattr(row, c) for c in columns[:-1]}
-                values["t_s"] = seconds_from_start(row.t_ns, t0_ns)
+            for frame, row, detail, values in replay_rows(source, pipeline, columns, prefetch=True):
                 writer.writerow([csv_cell(values[c]) for c in columns])
                 if camera_used is None and detail.camera is not None:
                     camera_used = detail.camera
@@ -304,6 +350,7 @@ def _replay(
         "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
         "divergence": command_divergence(df, config.divergence.threshold),
         "sync": None if sync_stats is None else _plain(sync_stats),
+        "time_range": source.range_summary(),
         "outputs": {
             "frames_csv": str(out_dir / "frames.csv"),
             "plots": [str(out_dir / "plots" / p.name) for p in plots],
@@ -362,7 +409,7 @@ def _plain(value: Any) -> Any:
 
 def _run_one(args: tuple[Any, ...]) -> RunResult:
     """Worker entry point (module level so it pickles)."""
-    log_path, out_dir, config, topics, mcap_out, force, mcap_options = args
+    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range = args
     _quiet_worker_logging()
     with worker_job():
         return run_log(
@@ -375,6 +422,7 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
             progress=False,
             mcap_options=mcap_options,
             claimed=True,
+            time_range=time_range,
         )
 
 
@@ -410,12 +458,13 @@ def run_logs(
     on_done: Callable[[RunResult], None] | None = None,
     scheduler: str | None = None,
     mcap_options: Mapping[str, Any] | None = None,
+    time_range: Any = None,
 ) -> list[RunResult]:
     """Replay several logs into ``out_root/<stem>`` each; ``workers > 1`` runs them in processes.
 
     ``scheduler`` (a Dask ``tcp://host:port`` address) sends the logs to a Dask cluster
     instead; its workers must see the same paths (a shared file system). ``mcap_options``
-    go to each log's ``AnnotatedWriter`` (see ``run_log``).
+    go to each log's ``AnnotatedWriter`` and ``time_range`` cuts every log (see ``run_log``).
 
     Every log is attempted; a log that fails is reported as a warning and, once all are
     done, the first failure is raised (so the exit code reflects it) unless none failed.
@@ -426,6 +475,7 @@ def run_logs(
     """
     paths = [Path(p) for p in logs]
     out_root = Path(out_root)
+    time_range = time_range_of(time_range)
     targets = [output_dir_for(p, out_root) for p in paths]
     seen: dict[Path, Path] = {}
     for p, t in zip(paths, targets, strict=True):
@@ -449,6 +499,7 @@ def run_logs(
             on_done,
             scheduler,
             mcap_options,
+            time_range,
         )
 
 
@@ -466,6 +517,7 @@ def _run_claimed(
     on_done: Callable[[RunResult], None] | None,
     scheduler: str | None,
     mcap_options: Mapping[str, Any] | None,
+    time_range: Any,
 ) -> list[RunResult]:
     """``run_logs`` once every ``OUT/<stem>`` is claimed by this process."""
     several = len(paths) > 1
@@ -478,6 +530,7 @@ def _run_claimed(
             mcap_out_for(None if mcap_out is None else Path(mcap_out), p, several),
             force,
             dict(mcap_options or {}),
+            time_range,
         )
         for p, t in zip(paths, targets, strict=True)
     ]
@@ -530,6 +583,7 @@ def _run_serially(
                     progress=progress,
                     mcap_options=job[6],
                     claimed=True,
+                    time_range=job[7],
                 ),
             )
         except PvreplayError as exc:
