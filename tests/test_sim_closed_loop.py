@@ -149,8 +149,14 @@ def test_vs_nmpc_forward_speed_reaches_the_command(converge: Flight) -> None:
     assert v[0] < 0.05  # from hover
     assert v[t >= 10.0].min() >= 0.95 * vx_max
     assert v.max() < vx_max + 0.02  # no overshoot past the command
+    # It tracks the command: nu_c jitters frame to frame with the extracted lines (through the
+    # null space), which no vehicle follows within one frame, so the speed is held against
+    # nu_c averaged over one second (the closed loop's time scale), to the same 0.02 m/s.
     nu_c = converge.st("nu_c_vx")
-    assert np.abs(v[t >= 10.0] - nu_c[t >= 10.0]).max() < 0.02  # it tracks the command
+    fps = round(1.0 / float(np.median(np.diff(t))))
+    nu_c_avg = np.convolve(nu_c, np.ones(fps) / fps, mode="same")
+    late = (t >= 10.0) & (t <= t[-1] - 1.0)
+    assert np.abs(v[late] - nu_c_avg[late]).max() < 0.02
     assert np.abs(np.diff(v[t >= 10.0])).max() < 0.02  # smooth, no oscillation
 
 
