@@ -102,7 +102,9 @@ def test_identify_returns_the_known_model_and_saves_it(
     model = pvreplay.identify(csv, estimate_noise=True)
     assert _files(tmp_path) == before
     assert _rel(model.A, a) < 1e-3 and _rel(model.B, b) < 1e-3
-    assert model.Q is not None and model.Q.shape == (4, 4) and model.R is None
+    # identify estimates both noises (DESIGN step 2); this system is noise-free, so both are tiny
+    assert model.Q is not None and model.Q.shape == (4, 4)
+    assert model.R is not None and model.R.shape == (4, 4)
     assert model.report["lines"]["pooled"]["stable"]
     saved = model.save(tmp_path / "model.json")
     from pvreplay.pipeline.kalman import load_model
