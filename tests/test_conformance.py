@@ -34,12 +34,16 @@ def _listed_topics(info: dict[str, Any]) -> Counter[tuple[str, str, str]]:
 
 
 def _assert_one_error_line(result: Any, entry: dict[str, Any]) -> None:
+    """Under ``--json`` an error is one JSON object on stdout (issue 12), with no ``error:`` line."""
+    import json
+
     assert result.code == 2, f"{entry['path']}: expected exit 2, got {result.code}: {result.err}"
-    lines = [line for line in result.err.splitlines() if line.strip()]
-    errors = [line for line in lines if line.startswith("error: ")]
-    assert len(errors) == 1, f"{entry['path']}: expected one error line, got {lines}"
+    out_lines = [line for line in result.out.splitlines() if line.strip()]
+    assert len(out_lines) == 1, f"{entry['path']}: expected one JSON error object, got {out_lines}"
+    error = json.loads(out_lines[0])
+    assert error["exit_code"] == 2 and error["error"], error
+    assert not any(line.startswith("error: ") for line in result.err.splitlines())
     assert "Traceback" not in result.err
-    assert result.out == ""
 
 
 @pytest.mark.parametrize("entry", ENTRIES or [None], ids=[e["path"] for e in ENTRIES] or ["absent"])
