@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 from abc import ABC, abstractmethod
-from collections.abc import Collection, Iterator
+from collections.abc import Collection, Iterable, Iterator
 from pathlib import Path
 from types import TracebackType
 
@@ -69,12 +69,7 @@ class LogReader(ABC):
         This default reads from the beginning and stops after ``end_ns``; formats with an
         index override it to seek to ``start_ns`` without decoding what lies before.
         """
-        for msg in self.messages(topics):
-            t = msg.log_time_ns
-            if end_ns is not None and t > end_ns:
-                return
-            if start_ns is None or t >= start_ns:
-                yield msg
+        return in_range(self.messages(topics), start_ns, end_ns)
 
     def close(self) -> None:  # noqa: B027 - optional hook, most readers hold no handle
         """Release file handles; safe to call twice."""
@@ -149,3 +144,14 @@ class LogReader(ABC):
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+def in_range(
+    messages: Iterable[RawMessage], start_ns: int | None, end_ns: int | None
+) -> Iterator[RawMessage]:
+    """The messages of a log-time-ordered stream inside ``[start_ns, end_ns]``; stops after ``end_ns``."""
+    for msg in messages:
+        if end_ns is not None and msg.log_time_ns > end_ns:
+            return
+        if start_ns is None or msg.log_time_ns >= start_ns:
+            yield msg

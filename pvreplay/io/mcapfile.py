@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
 
-from pvreplay.io.base import LogReader
+from pvreplay.io.base import LogReader, in_range
 from pvreplay.io.mcap_adapter import (
     ChannelRec,
     ChunkRef,
@@ -172,11 +172,7 @@ class McapFileReader(LogReader):
         self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
     ) -> Iterator[RawMessage]:
         """With a chunk index, only the chunks whose message times meet the range are read."""
-        for msg in self._messages(topics, start_ns, end_ns):
-            if end_ns is not None and msg.log_time_ns > end_ns:
-                return
-            if start_ns is None or msg.log_time_ns >= start_ns:
-                yield msg
+        return in_range(self._messages(topics, start_ns, end_ns), start_ns, end_ns)
 
     def _messages(
         self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None

@@ -31,7 +31,7 @@ from typing import BinaryIO
 import lz4.frame
 
 from pvreplay.errors import LogFormatError
-from pvreplay.io.base import LogReader
+from pvreplay.io.base import LogReader, in_range
 from pvreplay.records import RawMessage, TopicInfo
 
 MAGIC = b"#ROSBAG V2.0\n"
@@ -653,11 +653,7 @@ class Ros1BagReader(LogReader):
         self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
     ) -> Iterator[RawMessage]:
         """Only the chunks whose [start_time, end_time] (chunk info) meets the range are read."""
-        for msg in self._messages(topics, start_ns, end_ns):
-            if end_ns is not None and msg.log_time_ns > end_ns:
-                return
-            if start_ns is None or msg.log_time_ns >= start_ns:
-                yield msg
+        return in_range(self._messages(topics, start_ns, end_ns), start_ns, end_ns)
 
     def _messages(
         self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
