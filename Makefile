@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/pvreplay run --out out --force $(SAMPLE)
+	$(BIN)/pvreplay run --out out --force --preset sim $(SAMPLE)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
