@@ -316,7 +316,13 @@ def test_no_log_runs_the_bundled_sample(tmp_path: Path, monkeypatch: pytest.Monk
     r = run_cli("run", "--out", str(tmp_path / "o"))
     assert r.code == 0, r.err
     assert "bundled inspection sample" in r.out
-    assert (tmp_path / "o" / "inspection" / "summary.json").is_file()
+    summary = json.loads((tmp_path / "o" / "inspection" / "summary.json").read_text())
+    # the sample is a simulated flight: replayed with the simulator's preset unless told otherwise
+    assert summary["config"]["preset"] == "sim"
+    r = run_cli("run", "--out", str(tmp_path / "o2"), "--preset", "real")
+    assert r.code == 0, r.err
+    summary = json.loads((tmp_path / "o2" / "inspection" / "summary.json").read_text())
+    assert summary["config"]["preset"] == "real"
 
 
 def test_several_logs_on_a_dask_cluster(tmp_path: Path) -> None:
