@@ -292,7 +292,9 @@ def run(
         sample = runner.default_sample()
         if preset is None and config is None:  # the sample was flown by the simulator's pipeline
             cfg = load_config(None, preset="sim", overrides=overrides)
-        _note(f"no LOG given: replaying the bundled inspection sample {sample} (preset {cfg.preset})", as_json)
+        _note(
+            f"no LOG given: replaying the bundled inspection sample {sample} (preset {cfg.preset})", as_json
+        )
         paths = [sample]
     topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
     results = runner.run_logs(
