@@ -169,6 +169,22 @@ class Frame:
 
 # -- the columns of frames.csv -----------------------------------------------------------------
 
+#: The six twist axes of the ``tw_*``, ``nu_c_*`` and ``cmd_*`` columns: name, unit, meaning.
+_TWIST_AXES: tuple[tuple[str, str, str], ...] = (
+    ("vx", "m/s", "linear x"),
+    ("vy", "m/s", "linear y"),
+    ("vz", "m/s", "linear z"),
+    ("wx", "rad/s", "angular x"),
+    ("wy", "rad/s", "angular y"),
+    ("wz", "rad/s", "angular z"),
+)
+
+
+def _twist_columns(prefix: str, description: str) -> dict[str, tuple[str, str]]:
+    """``prefix + axis`` -> (unit, ``description`` with the axis's meaning in its ``{}``)."""
+    return {f"{prefix}{k}": (unit, description.format(part)) for k, unit, part in _TWIST_AXES}
+
+
 #: Unit and meaning of every ``frames.csv`` column, in file order. ``FrameResult``
 #: (``pipeline/replay.py``) defines the pipeline's columns; the runner adds ``t_s``.
 #: ``docs/outputs.md`` is generated from this table, and a test checks that its keys are
@@ -214,28 +230,8 @@ FRAME_COLUMNS: dict[str, tuple[str, str]] = {
     "v": ("m/s", "odometry body velocity, lateral"),
     "w": ("m/s", "odometry body velocity, vertical"),
     "wz": ("rad/s", "odometry yaw rate"),
-    **{
-        f"tw_{k}": (unit, f"twist fed to the Kalman model, {part}, in the model's input frame")
-        for k, unit, part in (
-            ("vx", "m/s", "linear x"),
-            ("vy", "m/s", "linear y"),
-            ("vz", "m/s", "linear z"),
-            ("wx", "rad/s", "angular x"),
-            ("wy", "rad/s", "angular y"),
-            ("wz", "rad/s", "angular z"),
-        )
-    },
-    **{
-        f"nu_c_{k}": (unit, f"servo command nu_c (body frame), {part}")
-        for k, unit, part in (
-            ("vx", "m/s", "linear x"),
-            ("vy", "m/s", "linear y"),
-            ("vz", "m/s", "linear z"),
-            ("wx", "rad/s", "angular x"),
-            ("wy", "rad/s", "angular y"),
-            ("wz", "rad/s", "angular z"),
-        )
-    },
+    **_twist_columns("tw_", "twist fed to the Kalman model, {}, in the model's input frame"),
+    **_twist_columns("nu_c_", "servo command nu_c (body frame), {}"),
     "nu_d_vx": ("m/s", "desired forward speed of the servo law (nu_d, x)"),
     "nu_d_vz": ("m/s", "desired vertical speed of the servo law (nu_d, z: height keeping)"),
     "nu_ref_u": ("m/s", "NMPC first control, forward velocity reference"),
@@ -259,17 +255,7 @@ FRAME_COLUMNS: dict[str, tuple[str, str]] = {
     "nmpc_cost": ("", "NMPC objective at the solution"),
     "nmpc_z_max": ("m", "largest predicted z over the horizon"),
     "nmpc_max_violation": ("", "largest violation of the state bounds by the prediction"),
-    **{
-        f"cmd_{k}": (unit, f"logged command, {part} (only when the log has a command topic)")
-        for k, unit, part in (
-            ("vx", "m/s", "linear x"),
-            ("vy", "m/s", "linear y"),
-            ("vz", "m/s", "linear z"),
-            ("wx", "rad/s", "angular x"),
-            ("wy", "rad/s", "angular y"),
-            ("wz", "rad/s", "angular z"),
-        )
-    },
+    **_twist_columns("cmd_", "logged command, {} (only when the log has a command topic)"),
     "t_s": ("s", "t_ns - t_ns of the first row, in seconds (for plotting)"),
 }
 #: The column the runner derives (not a ``FrameResult`` field).
