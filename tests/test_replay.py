@@ -144,7 +144,18 @@ def truth_nu_c(row: object, cfg: object) -> np.ndarray:
             0,
         ]  # type: ignore[attr-defined]
     )
-    return Jdag @ (np.diag(s.K) @ xi) + (np.eye(6) - Jdag @ J) @ nu_d
+    nu_c = Jdag @ (np.diag(s.K) @ xi) + (np.eye(6) - Jdag @ J) @ nu_d
+    if s.vz_feedback == "none":
+        return nu_c
+    # servo.vz_feedback = measured: min ||nu - nu_d||_W s.t. J nu = K xi and nu_z = the measured w,
+    # solved through its KKT system; the vertical request stays eq. 6's
+    A = np.vstack((J, np.eye(6)[2]))
+    b = np.append(np.diag(s.K) @ xi, row.w)  # type: ignore[attr-defined]
+    W = np.diag(s.W)
+    kkt = np.block([[2 * W, A.T], [A, np.zeros((3, 3))]])
+    nu = np.linalg.solve(kkt, np.concatenate((2 * W @ nu_d, b)))[:6]
+    nu[2] = nu_c[2]
+    return nu
 
 
 def nu_c_of(row: object) -> np.ndarray:
@@ -373,3 +384,15 @@ def test_nmpc_gets_the_frame_interval_and_the_previous_control(cfg) -> None:  # 
     np.testing.assert_array_equal(prev[3], nu_ref(rows[3]))
     assert prev[4] is None  # after no_lines: the NMPC's output was not the control
     np.testing.assert_array_equal(prev[5], nu_ref(rows[5]))
+
+
+def test_vz_feedback_none_is_eq_6_as_printed(cfg) -> None:  # type: ignore[no-untyped-def]
+    """``servo.vz_feedback = none`` is the paper's law; the default corrects it for the measured w."""
+    c = load_config(overrides={"servo.vz_feedback": "none"})
+    frames = [make_frame(i) for i in range(3)]
+    plain, fed = run_frames(c, frames), run_frames(cfg, frames)
+    for a, b in zip(plain, fed, strict=True):
+        np.testing.assert_allclose(nu_c_of(a), truth_nu_c(a, c), rtol=1e-6, atol=1e-7)
+        assert a.nu_c_vz == b.nu_c_vz  # the vertical request is eq. 6's either way
+        # the frames ask for -0.3 m/s while the odometry measures +0.02 m/s: the lateral command differs
+        assert abs(a.nu_c_vy - b.nu_c_vy) > 1e-4

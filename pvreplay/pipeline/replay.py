@@ -50,6 +50,7 @@ from pvreplay.pipeline.kalman import (
 )
 from pvreplay.pipeline.lines import Line
 from pvreplay.pipeline.servo import servo_law
+from pvreplay.pipeline.servo_realised import task_for_realised_vz
 from pvreplay.records import CameraIntrinsics, Frame
 
 log = logging.getLogger(__name__)
@@ -267,6 +268,7 @@ class ReplayPipeline:
         self.filters = TwinLineFilter(self.model, Q=Q, R=R, P0=np.diag(k.P0), max_coast=k.max_coast)
         self.servo = config.servo.params()
         self.xi_d_dot = np.array(config.servo.xi_d_dot, dtype=np.float64)
+        self.vz_feedback = config.servo.vz_feedback == "measured"
         self.nmpc = solver if solver is not None else NMPC_SOLVERS[config.nmpc.solver](config.nmpc.params())
         self._last_depth: float | None = None
         self._last_height: float | None = None
@@ -404,6 +406,8 @@ class ReplayPipeline:
                     flags.append("singular")
                 nu_c = so.nu_c
                 nu_d = so.nu_d
+                if self.vz_feedback and odom is not None and not so.singular:
+                    nu_c = task_for_realised_vz(nu_c, J, so.J_dag, odom.w, self.servo)
             else:  # no lines: the reference commands zero (DESIGN step 1)
                 nu_c = np.zeros(6)
                 nu_d = np.full(6, NAN)
