@@ -24,7 +24,10 @@ from pvreplay.settings.simulate import load_sim_config
 from pvreplay.sim.closed_loop import STATE_LABELS, STATE_TOPIC
 from pvreplay.sim.truth import LABELS
 
-FPS = 15
+#: The paper's camera rate (Sec. III: 640x480 at 30 fps). The servo's height loop (k2 = 10)
+#: under the NMPC's rate cost is lightly damped at 30 fps and limit-cycles at 15 fps
+#: (``test_the_height_loop_cycles_at_15_fps_and_settles_at_30``), so the paper's experiments fly at 30.
+FPS = 30
 CMD = "/m100/velocityControl"
 #: The webots camera (fx 204 px) keeps the whole array and the ground strips of the depth
 #: branch in view from 0.5 m beside it at 2.5 m, which the D435i's 605 px would not.
@@ -65,7 +68,8 @@ class Flight:
         self.frame_t = np.array([t for t, _ in msgs["/pvreplay/truth/features"]])
         self.state = np.array([m.data for _, m in msgs[STATE_TOPIC]])
         self.state_labels = [d.label for d in msgs[STATE_TOPIC][0][1].layout.dim]
-        self.t = np.arange(len(self.truth)) / FPS
+        self.t = (self.frame_t - self.frame_t[0]) / 1e9
+        self.fps = round(1.0 / float(np.median(np.diff(self.t))))
 
     def col(self, label: str) -> np.ndarray:
         return self.truth[:, LABELS.index(label)]
@@ -83,7 +87,7 @@ class Flight:
 
     def forward_speed(self) -> np.ndarray:
         """True speed along the array (world x), from the truth poses."""
-        return np.gradient(self.pose[:, 0]) * FPS
+        return np.gradient(self.pose[:, 0]) * self.fps
 
 
 def _fly(tmp: Path, name: str, **overrides: Any) -> Flight:
@@ -127,14 +131,8 @@ def test_vs_nmpc_converges_onto_the_centre_line_from_an_offset(converge: Flight)
     np.testing.assert_array_equal(f.cmd_t, f.frame_t)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known (issue 10 report): under the rate input cost the servo's height loop "
-    "(vz = k2 tanh(eta_zd - eta_z), k2 = 10) limit-cycles by about +-0.17 m at 15 fps (and 20 fps), "
-    "w_ref switching between its +-2 m/s bounds; k2 = 5, 30 fps or the steady_state cost do not",
-)
 def test_vs_nmpc_holds_the_height(converge: Flight) -> None:
-    """eta_zd = 3 m reached within a few seconds and held to 5 cm."""
+    """eta_zd = 3 m reached within a few seconds and held to 5 cm (at the paper's 30 fps; see below)."""
     h = converge.col("height_over_array_m")
     assert np.abs(h[converge.t >= 4.0] - 3.0).max() < 0.05
 
@@ -210,17 +208,63 @@ def test_nmpc_keeps_the_height_under_the_bound_where_servoing_alone_climbs_past_
     assert nmpc.st("valid")[nmpc.t < 5.0].all()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known (issue 10 report): at the 4.5 m bound the NMPC does not fly the servo's vz, and the "
-    "servo's lateral command (computed for the vz it assumes) drifts the array off-centre; under the "
-    "rate input cost r grows from 2 px to about 54 px in 6 s (under absolute, to 5 px) and the "
-    "last frames lose the lines",
-)
 def test_nmpc_keeps_the_array_centred_against_the_ceiling(ceiling: dict[str, Flight]) -> None:
+    """At the bound the NMPC does not fly the servo's climb; the servo's task is realised for the
+    vertical speed the UAV has (``servo.vz_feedback = measured``), so the array stays centred.
+    The bound is the one servoing alone meets through its climb (15 px)."""
     f = ceiling["vs-nmpc"]
     assert np.abs(f.col("r_px")).max() < 15.0
     assert f.st("valid").all()
+    at_bound = f.t >= 3.0
+    assert f.st("nu_c_vz")[at_bound].min() > 1.0  # still asking to climb: the NMPC holds the height
+
+
+def test_eq_6_as_printed_loses_the_array_against_the_ceiling(tmp_path: Path) -> None:
+    """``servo.vz_feedback = none`` (perfect tracking assumed): the lateral command meant to hold r
+    against a climb that is not flown drives the array out of the image (it grows from 2 px past 30 px
+    within 6 s; the issue-10 report measured 54 px and lost lines)."""
+    overrides = {"flight.duration_s": 6.0, "pipeline.servo.eta_zd": 5.0, "pipeline.servo.vz_feedback": "none"}
+    f = _fly(tmp_path, "eq6", **overrides)
+    r = np.abs(f.col("r_px"))
+    assert r[0] < 5.0 and np.nanmax(r) > 30.0
+
+
+def _height_loop_band(fps: int, window: tuple[float, float]) -> float:
+    """max |z - eta_zd| in ``window`` (s) of the servo's height loop alone on the NMPC's own model.
+
+    No renderer, no sensor noise: ``vz = k2 tanh(eta_zd - z)`` (Table 2, k2 = 10) from the exact
+    height, through the default NMPC (``rate`` cost), flying the model it predicts with, from
+    0.5 m below ``eta_zd`` = 3 m; the command is held for one frame.
+    """
+    from pvreplay.pipeline.nmpc import NmpcParams, RtiNmpc
+    from pvreplay.pipeline.servo import ServoParams
+    from pvreplay.sim.uav import GRID_HZ, Uav
+
+    params, servo = NmpcParams(), ServoParams()
+    nmpc = RtiNmpc(params)
+    uav = Uav(np.array([0.0, 0.0, servo.eta_zd - 0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), params.dynamics)
+    heights = []
+    for k in range(round(window[1] * fps)):
+        vz = servo.k2 * math.tanh(servo.eta_zd - uav.x[2])
+        res = nmpc.solve(uav.x, np.array([0.0, 0.0, vz, 0.0]), dt_since_last=None if k == 0 else 1.0 / fps)
+        uav.advance(res.u0, GRID_HZ // fps)
+        heights.append(uav.x[2])
+    t = (np.arange(len(heights)) + 1) / fps
+    return float(np.abs(np.array(heights)[t >= window[0]] - servo.eta_zd).max())
+
+
+def test_the_height_loop_cycles_at_15_fps_and_settles_at_30() -> None:
+    """Why the closed-loop flights run at the paper's 30 fps: the cycle is the gains' and the rate's.
+
+    With the Table 2 gain k2 = 10 the height loop needs a velocity loop much faster than 0.1 s;
+    the ``rate`` cost's NMPC tracks fast but with little damping, and a frame's hold (67 ms at
+    15 fps) costs the loop its margin: at 15 fps it settles into a limit cycle with w_ref
+    switching between its +-2 m/s bounds (about +-0.17 m; still that between 8 and 12 s),
+    while at 30 fps it decays (under 5 cm after 6 s). No renderer or sensor takes part.
+    """
+    # 0.1 m: half the 0.2 m error at which k2 tanh(.) asks for the 2 m/s input bound
+    assert _height_loop_band(15, (8.0, 12.0)) > 0.1
+    assert _height_loop_band(30, (6.0, 12.0)) < 0.05
 
 
 def test_vs_applies_the_servo_command_clipped_to_the_input_bounds(ceiling: dict[str, Flight]) -> None:
@@ -295,7 +339,7 @@ def test_cli_flies_a_closed_loop(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     assert "closed loop under vs" in result.output
     f = Flight(out)
-    assert len(f.cmd) == len(f.truth) == FPS
+    assert len(f.cmd) == len(f.truth) == 15  # the simulator's default rate, 15 fps, for one second
     assert f.col("height_over_array_m")[0] == pytest.approx(3.5, abs=0.01)
     assert f.col("yaw_error_rad")[0] == pytest.approx(math.radians(-5), abs=1e-9)
     psi = math.radians(-5)  # the truth is the camera's offset: B_t_C = (0.11, 0.0325) m from the body
@@ -321,8 +365,11 @@ def test_pvreplay_run_on_the_log_reproduces_the_loop(tmp_path: Path) -> None:
     # the command matched to each frame is the one the loop applied at that frame
     np.testing.assert_array_equal(rows[["cmd_vx", "cmd_vy", "cmd_vz", "cmd_wz"]].to_numpy(), f.cmd)
     # same images, same features; the replay interpolates odometry to the frame stamp where
-    # the loop used the latest sample (<= 20 ms old), so the NMPC's x0 differs slightly
-    for name in ("err_r", "err_theta", "eta_z", "nu_c_vx", "nu_c_vy", "nu_c_vz", "nu_c_wz"):
+    # the loop used the latest sample (<= 20 ms old), so the NMPC's x0 differs slightly, and so
+    # do the servo's components that realise the task for the measured w (servo.vz_feedback)
+    for name in ("err_r", "err_theta", "eta_z", "nu_c_vz"):
         np.testing.assert_allclose(rows[name].to_numpy(), f.st(name), atol=1e-4, err_msg=name)
+    for name in ("nu_c_vx", "nu_c_vy", "nu_c_wz"):
+        np.testing.assert_allclose(rows[name].to_numpy(), f.st(name), atol=0.05, err_msg=name)
     nu_ref = rows[["nu_ref_u", "nu_ref_v", "nu_ref_w", "nu_ref_r"]].to_numpy()
     assert np.abs(nu_ref - f.cmd).max() < 0.05
