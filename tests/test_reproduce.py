@@ -92,7 +92,7 @@ def test_values_are_in_their_physical_ranges(quick: tuple[Path, dict[str, Any]])
         s = r["w_selection"]["settling_s"][w]
         assert s is None or 0.0 <= s <= duration["w_selection"]
         assert r["w_selection"]["peak_abs_wxy"][w] >= 0.0
-    for key in ("vs", "vs_nmpc"):
+    for key in ("vs", "vs_nmpc", "vs_eq6", "vs_nmpc_eq6"):
         assert 0.0 <= r["workspace"][key]["no_lines_share"] <= 1.0
         assert r["workspace"][key]["max_z"] > 0.0
     for name in ("extract", "servo", "nmpc", "total"):
@@ -108,11 +108,15 @@ def test_values_are_in_their_physical_ranges(quick: tuple[Path, dict[str, Any]])
 
 
 def test_workspace_claim_holds_in_quick_mode(quick: tuple[Path, dict[str, Any]]) -> None:
-    """eta_zd 5 m: the servo alone climbs past the 4.5 m bound, the NMPC keeps the UAV below it."""
+    """eta_zd 5 m: the servo alone climbs past the 4.5 m bound, the NMPC keeps the UAV below it
+    and keeps the lines; eq. 6 as printed (``servo.vz_feedback = none``) loses them under VS alone,
+    whose climb the 2 m/s input bound clips."""
     _, r = quick
     ws = r["workspace"]
     assert ws["vs"]["max_z"] > Z_BOUND_M
     assert ws["vs_nmpc"]["max_z"] <= Z_BOUND_M + Z_MARGIN_M
+    assert ws["vs_nmpc"]["no_lines_share"] == 0.0
+    assert ws["vs_eq6"]["no_lines_share"] > 0.0
 
 
 def test_paper_w_cuts_the_roll_and_pitch_commands(quick: tuple[Path, dict[str, Any]]) -> None:

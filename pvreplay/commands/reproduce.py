@@ -7,7 +7,7 @@ written but the numbers), described here only by ``pvreplay simulate`` keys:
 * ``w_selection`` (paper Fig. 5): ``servo.W = I`` against the paper's ``diag(1,1,1,50,50,1)``,
   ``vx_max`` 1 m/s, ``eta_zd`` 3 m; under the NMPC (the proposal) and under the servo alone;
 * ``workspace`` (Fig. 6): ``eta_zd`` 5 m, above the NMPC's 4.5 m ceiling, servo alone against
-  servo + NMPC;
+  servo + NMPC, each also with eq. 6 as printed (``servo.vz_feedback = none``);
 * ``eight_flights`` (Fig. 9): eight servo + NMPC flights from different offsets, yaws and
   heights, ``vx_max`` 0.5 m/s, ``eta_zd`` 3 m, ``K = diag(300, 0.8)``; their ``frames.csv`` go
   to ``OUT/eight_flights/<n>/`` and through ``pvreplay report`` (per-time mean/std);
@@ -52,9 +52,10 @@ EIGHT_FLIGHTS = "eight_flights"
 #: Everything ``reproduce`` writes into ``--out``; only these are replaced with ``force``.
 OUTPUTS: tuple[str, ...] = (RESULTS_JSON, REPRODUCTION_MD, FIGURES, EIGHT_FLIGHTS)
 
-#: Camera rate of every flight. The paper ran at 30 fps; 15 fps (the simulator's default and
-#: the bundled samples' rate) halves the rendering so the full set fits in 15 minutes.
-FPS = 15
+#: Camera rate of every flight: the paper's (Sec. III, 30 fps). Not the simulator's default 15 fps:
+#: there the servo's height loop (Table 2's k2 = 10) under the NMPC's ``rate`` input cost
+#: limit-cycles by about +-0.17 m, while at 30 fps it decays (``tests/test_sim_closed_loop.py``).
+FPS = 30
 #: Settling bands (DESIGN has none; the paper quotes times only): ``r~`` is normalised by
 #: ``r_max`` = 320 px, so 0.02 is 6.4 px; ``theta~`` 0.02 rad (1.1 deg); ``vx~`` 5 % of 1 m/s.
 BANDS: dict[str, float] = {"r": 0.02, "theta": 0.02, "vx": 0.05}
@@ -63,6 +64,15 @@ FINAL_WINDOW_S = 5.0
 #: Index of X10 (the forward-speed damping) in X1..X19.
 X10 = 9
 PLANT_SCALES: tuple[float, ...] = (0.8, 1.25)
+#: The workspace flights: (controller, name, ``servo.vz_feedback``). Both controllers with the
+#: default servo, and again with eq. 6 as printed (``none``), whose lateral command counts on a
+#: climb the UAV does not fly (clipped to u_max, or held at the NMPC's bound) and loses the array.
+WORKSPACE_FLIGHTS: tuple[tuple[str, str, str], ...] = (
+    ("vs", "vs", "measured"),
+    ("vs-nmpc", "vs-nmpc", "measured"),
+    ("vs", "vs/eq6", "none"),
+    ("vs-nmpc", "vs-nmpc/eq6", "none"),
+)
 INPUT_COSTS: tuple[str, ...] = ("rate", "steady_state", "absolute")
 #: The eight flights' starts: lateral offset (m, left > 0), yaw offset (deg), height (m).
 EIGHT_STARTS: tuple[tuple[float, float, float], ...] = (
@@ -99,8 +109,10 @@ class Durations:
     n_eight: int
 
 
-FULL = Durations(w_selection=40.0, workspace=30.0, eight_flights=30.0, input_cost=30.0, n_eight=8)
-QUICK = Durations(w_selection=10.0, workspace=8.0, eight_flights=6.0, input_cost=4.0, n_eight=3)
+#: The full set is sized for 15 minutes on 2 cores at 30 fps: W = I needs the paper's ~30 s and
+#: more; the other experiments settle within 10 s and keep a 5 s final window after that.
+FULL = Durations(w_selection=40.0, workspace=12.0, eight_flights=20.0, input_cost=15.0, n_eight=8)
+QUICK = Durations(w_selection=4.0, workspace=3.0, eight_flights=3.0, input_cost=1.5, n_eight=3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,10 +165,16 @@ def flight_specs(quick: bool = False, has_input_cost: bool = True) -> list[Fligh
                 {"pipeline.servo.W": list(w), "pipeline.servo.vx_max": 1.0, "pipeline.servo.eta_zd": 3.0}
             )
             specs.append(_spec("w_selection", f"{controller}/{w_name}", values))
-    for controller in ("vs", "vs-nmpc"):
+    for controller, name, feedback in WORKSPACE_FLIGHTS:
         values = _base(d.workspace, controller=controller, lateral_offset_m=0.3, yaw_offset_deg=5.0)
-        values.update({"pipeline.servo.eta_zd": 5.0, "pipeline.servo.vx_max": 1.0})
-        specs.append(_spec("workspace", controller, values))
+        values.update(
+            {
+                "pipeline.servo.eta_zd": 5.0,
+                "pipeline.servo.vx_max": 1.0,
+                "pipeline.servo.vz_feedback": feedback,
+            }
+        )
+        specs.append(_spec("workspace", name, values))
     for n, (lateral, yaw, height) in enumerate(EIGHT_STARTS[: d.n_eight], start=1):
         values = _base(
             d.eight_flights,
@@ -222,10 +240,27 @@ def fly_spec(spec: FlightSpec) -> Any:
     return fly(cfg, _scene(cfg.scene, cfg.seed))
 
 
+class _Once(logging.Filter):
+    """Lets each message through once per process: every flight of a worker warns alike (e.g. the
+    default Kalman model, identified at 15 fps, converted to the flights' 30 fps)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: set[str] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if message in self.seen:
+            return False
+        self.seen.add(message)
+        return True
+
+
 def _quiet_worker() -> None:
     root = logging.getLogger("pvreplay")
     if not root.handlers:
         handler = logging.StreamHandler(sys.stderr)
+        handler.addFilter(_Once())
         handler.setFormatter(logging.Formatter("warning: %(message)s"))
         root.addHandler(handler)
         root.setLevel(logging.WARNING)
@@ -342,8 +377,13 @@ def _w_selection(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
 
 def _workspace(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for controller, key in (("vs", "vs"), ("vs-nmpc", "vs_nmpc")):
-        f = m[controller]
+    for name, key in (
+        ("vs", "vs"),
+        ("vs-nmpc", "vs_nmpc"),
+        ("vs/eq6", "vs_eq6"),
+        ("vs-nmpc/eq6", "vs_nmpc_eq6"),
+    ):
+        f = m[name]
         out[key] = {
             "max_z": f["max_z"],
             "no_lines_share": f["no_lines_share"],
@@ -356,7 +396,10 @@ def _workspace(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
         "vs_nmpc_within_bound": out["vs_nmpc"]["max_z"] <= bound,
         "vs_loses_more_lines": out["vs"]["no_lines_share"] > out["vs_nmpc"]["no_lines_share"],
         "vs_nmpc_keeps_lines": out["vs_nmpc"]["no_lines_share"] == 0.0,
+        "eq6_vs_loses_lines": out["vs_eq6"]["no_lines_share"] > 0.0,
+        "eq6_vs_nmpc_loses_lines": out["vs_nmpc_eq6"]["no_lines_share"] > 0.0,
     }
+    out["eq6"] = "vs_eq6, vs_nmpc_eq6: servo.vz_feedback = none (eq. 6 as printed, perfect tracking assumed)"
     out["paper"] = PAPER["workspace"]
     return out
 

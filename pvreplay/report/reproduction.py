@@ -34,6 +34,15 @@ def _lt(a: Any, b: float) -> bool | None:
     return None if a is None else a < b
 
 
+def _rate_note(fps: int) -> str:
+    if fps == 30:
+        return " (the paper's camera rate)"
+    return (
+        " (the paper ran at 30 fps; at 15 fps the servo's height loop, k2 = 10, limit-cycles by "
+        "about 0.17 m under the NMPC's rate input cost)"
+    )
+
+
 def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
     """``(claim, paper, pvreplay, holds)`` rows of the summary table."""
     w, ws, e, rt = r["w_selection"], r["workspace"], r["eight_flights"], r["runtime_ms"]
@@ -74,8 +83,9 @@ def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
         (
             "VS alone loses features (share of no_lines frames)",
             "loses them",
-            _n(ws["vs"]["no_lines_share"]),
-            _holds(ws["vs"]["no_lines_share"] > 0),
+            f"{_n(ws['vs']['no_lines_share'])}; eq. 6 as printed {_n(ws['vs_eq6']['no_lines_share'])}",
+            f"{_holds(ws['vs']['no_lines_share'] > 0)}; eq. 6 as printed "
+            f"{_holds(ws['claims']['eq6_vs_loses_lines'])}",
         ),
         (
             "VS + NMPC keeps z <= 4.5 m (max height, m)",
@@ -179,7 +189,7 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
         "<!-- Written by `pvreplay reproduce` (`make reproduce`) from results.json; do not edit by hand. -->",
         "",
         f"pvreplay {meta['pvreplay_version']}, {mode} run: {meta['flights']} closed-loop flights of the "
-        f"simulator at {meta['fps']} fps (the paper ran at 30 fps; 15 fps halves the rendering), "
+        f"simulator at {meta['fps']} fps{_rate_note(meta['fps'])}, "
         f"{meta.get('wall_s', '?')} s wall time on {meta['workers']} worker process(es). Every number "
         "below is in `results.json`.",
         "",
@@ -225,8 +235,8 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
                     wname,
                     _n(part["settling_s_per_signal"][wname]["r"]),
                     _n(part["settling_s_per_signal"][wname]["theta"]),
-                    _n(part["settling_s"][wname]),
                     _n(part["settling_s_per_signal"][wname]["vx"]),
+                    _n(part["settling_s"][wname]),
                     _n(part["peak_abs_wx"][wname]),
                     _n(part["peak_abs_wy"][wname]),
                     _n(part["settled_vx"][wname]),
@@ -244,6 +254,16 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
         "",
         "`eta_zd` 5 m, above the NMPC's 4.5 m bound (Table 2), `vx_max` 1 m/s; start 0.3 m aside, 5 deg.",
         "",
+        "At the bound the NMPC does not fly the climb the servo still asks for. Eq. 6, derived for "
+        "perfect tracking, pairs that climb with the lateral command that holds r against it (climbing "
+        "shrinks the image towards the principal point), and without the climb that command drives the "
+        "array out of the image. pvreplay realises the servo's task for the vertical speed the odometry "
+        "measures (`servo.vz_feedback = measured`, the default; `none` is eq. 6 as printed) and keeps "
+        "eq. 6's vertical request for the NMPC to bound. The same happens to VS alone during its climb, "
+        "clipped to the 2 m/s input bound: with eq. 6 as printed it loses the array (the paper's VS "
+        "alone lost its features too), with the measured vertical speed the simulated camera keeps "
+        "the array in view at the height VS alone reaches.",
+        "",
         *_table(
             ("controller", "max height (m)", "no_lines share", "final max abs r~", "final max abs theta~"),
             [
@@ -254,7 +274,12 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
                     _n(ws[key]["final_abs_r_max"]),
                     _n(ws[key]["final_abs_theta_max"]),
                 )
-                for label, key in (("VS alone", "vs"), ("VS + NMPC", "vs_nmpc"))
+                for label, key in (
+                    ("VS alone", "vs"),
+                    ("VS + NMPC", "vs_nmpc"),
+                    ("VS alone, eq. 6 as printed", "vs_eq6"),
+                    ("VS + NMPC, eq. 6 as printed", "vs_nmpc_eq6"),
+                )
             ],
         ),
         "",

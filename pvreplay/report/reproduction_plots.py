@@ -76,18 +76,25 @@ def plot_w_selection(flights: Flights, path: Path) -> Path:
 
 
 def plot_workspace(flights: Flights, path: Path, bound_m: float = 4.5) -> Path:
-    """Height over the array and r~ for VS alone and VS + NMPC with eta_zd = 5 m; lost lines shaded."""
+    """Height over the array and r~ for VS alone and VS + NMPC with eta_zd = 5 m (dotted: eq. 6 as
+    printed, ``servo.vz_feedback = none``); lost lines shaded for the default servo."""
     fig = _figure((9.0, 4.0))
     ax_h, ax_r = fig.subplots(1, 2, sharex=True)
-    for controller, color in (("vs", "tab:red"), ("vs-nmpc", "tab:blue")):
+    for controller, color, ls in (
+        ("vs", "tab:red", "-"),
+        ("vs-nmpc", "tab:blue", "-"),
+        ("vs/eq6", "tab:red", ":"),
+        ("vs-nmpc/eq6", "tab:blue", ":"),
+    ):
         s = flights.get(("workspace", controller))
         if s is None:
             continue
         t = s["t_s"]
-        ax_h.plot(t, s["height_m"], color=color, lw=1.2, label=controller)
-        ax_r.plot(t, _lost(s, "err_r"), color=color, lw=1, label=controller)
+        label = controller.replace("/eq6", " (eq. 6 as printed)")
+        ax_h.plot(t, s["height_m"], color=color, ls=ls, lw=1.2, label=label)
+        ax_r.plot(t, _lost(s, "err_r"), color=color, ls=ls, lw=1, label=label)
         lost = s["no_lines"]
-        if lost.any():
+        if lost.any() and ls == "-":
             ax_h.fill_between(
                 t, 0, 1, where=lost, color=color, alpha=0.12, transform=ax_h.get_xaxis_transform()
             )
