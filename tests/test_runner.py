@@ -184,7 +184,7 @@ def test_rows_recompute_independently(replayed: SimpleNamespace) -> None:
     for row in rows:
         if row["status"] not in ("ok", "time_backwards"):
             continue
-        ns = SimpleNamespace(**{k: num(row, k) for k in ("u1", "v1", "u2", "v2", "depth_m", "eta_z")})
+        ns = SimpleNamespace(**{k: num(row, k) for k in ("u1", "v1", "u2", "v2", "depth_m", "eta_z", "w")})
         nu_c = np.array([num(row, f"nu_c_{k}") for k in ("vx", "vy", "vz", "wx", "wy", "wz")])
         np.testing.assert_allclose(nu_c, truth_nu_c(ns, cfg), rtol=1e-6, atol=1e-7)
         nu_ref = np.array([num(row, k) for k in ("nu_ref_u", "nu_ref_v", "nu_ref_w", "nu_ref_r")])
