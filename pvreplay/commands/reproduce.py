@@ -112,7 +112,7 @@ class Durations:
 #: The full set is sized for 15 minutes on 2 cores at 30 fps: W = I needs the paper's ~30 s and
 #: more; the other experiments settle within 10 s and keep a 5 s final window after that.
 FULL = Durations(w_selection=40.0, workspace=12.0, eight_flights=20.0, input_cost=15.0, n_eight=8)
-QUICK = Durations(w_selection=4.0, workspace=3.0, eight_flights=3.0, input_cost=1.5, n_eight=3)
+QUICK = Durations(w_selection=3.0, workspace=3.0, eight_flights=3.0, input_cost=1.0, n_eight=3)
 
 
 @dataclass(frozen=True, slots=True)

@@ -77,7 +77,7 @@ def plot_w_selection(flights: Flights, path: Path) -> Path:
 
 def plot_workspace(flights: Flights, path: Path, bound_m: float = 4.5) -> Path:
     """Height over the array and r~ for VS alone and VS + NMPC with eta_zd = 5 m (dotted: eq. 6 as
-    printed, ``servo.vz_feedback = none``); lost lines shaded for the default servo."""
+    printed, ``servo.vz_feedback = none``); lost lines shaded in the flight's colour."""
     fig = _figure((9.0, 4.0))
     ax_h, ax_r = fig.subplots(1, 2, sharex=True)
     for controller, color, ls in (
@@ -94,7 +94,7 @@ def plot_workspace(flights: Flights, path: Path, bound_m: float = 4.5) -> Path:
         ax_h.plot(t, s["height_m"], color=color, ls=ls, lw=1.2, label=label)
         ax_r.plot(t, _lost(s, "err_r"), color=color, ls=ls, lw=1, label=label)
         lost = s["no_lines"]
-        if lost.any() and ls == "-":
+        if lost.any():
             ax_h.fill_between(
                 t, 0, 1, where=lost, color=color, alpha=0.12, transform=ax_h.get_xaxis_transform()
             )
