@@ -196,11 +196,11 @@ def test_nmpc_keeps_the_height_under_the_bound_where_servoing_alone_climbs_past_
 ) -> None:
     nmpc, vs = ceiling["vs-nmpc"], ceiling["vs"]
     h_nmpc, h_vs = nmpc.col("height_over_array_m"), vs.col("height_over_array_m")
-    assert h_nmpc.max() <= 4.5 + 0.05  # measured 4.49 m
+    assert h_nmpc.max() <= 4.5 + 0.05  # measured 4.39 m
     # It does go up to the bound: within 0.2 m (the horizon's last predicted height touches
     # 4.5 m; the step applied stops short, by about 0.1 m under the rate input cost).
     assert h_nmpc[nmpc.t >= 3.0].min() > 4.5 - 0.2
-    assert h_vs.max() > 4.5 + 0.5  # measured 5.34 m: eta_zd = 5 m, overshoot included
+    assert h_vs.max() > 4.5 + 0.5  # measured about 5.3 m: eta_zd = 5 m, overshoot included
     assert np.abs(h_vs[vs.t >= 5.0] - 5.0).max() < 0.2
     # servoing alone keeps the array centred and in view through the climb (vs-nmpc: below)
     assert np.abs(vs.col("r_px")).max() < 15.0
