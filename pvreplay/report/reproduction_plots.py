@@ -76,16 +76,23 @@ def plot_w_selection(flights: Flights, path: Path) -> Path:
 
 
 def plot_workspace(flights: Flights, path: Path, bound_m: float = 4.5) -> Path:
-    """Height over the array and r~ for VS alone and VS + NMPC with eta_zd = 5 m; lost lines shaded."""
+    """Height over the array and r~ for VS alone and VS + NMPC with eta_zd = 5 m (dotted: eq. 6 as
+    printed, ``servo.vz_feedback = none``); lost lines shaded in the flight's colour."""
     fig = _figure((9.0, 4.0))
     ax_h, ax_r = fig.subplots(1, 2, sharex=True)
-    for controller, color in (("vs", "tab:red"), ("vs-nmpc", "tab:blue")):
+    for controller, color, ls in (
+        ("vs", "tab:red", "-"),
+        ("vs-nmpc", "tab:blue", "-"),
+        ("vs/eq6", "tab:red", ":"),
+        ("vs-nmpc/eq6", "tab:blue", ":"),
+    ):
         s = flights.get(("workspace", controller))
         if s is None:
             continue
         t = s["t_s"]
-        ax_h.plot(t, s["height_m"], color=color, lw=1.2, label=controller)
-        ax_r.plot(t, _lost(s, "err_r"), color=color, lw=1, label=controller)
+        label = controller.replace("/eq6", " (eq. 6 as printed)")
+        ax_h.plot(t, s["height_m"], color=color, ls=ls, lw=1.2, label=label)
+        ax_r.plot(t, _lost(s, "err_r"), color=color, ls=ls, lw=1, label=label)
         lost = s["no_lines"]
         if lost.any():
             ax_h.fill_between(
