@@ -387,10 +387,12 @@ def test_nmpc_gets_the_frame_interval_and_the_previous_control(cfg) -> None:  # 
 
 
 def test_vz_feedback_none_is_eq_6_as_printed(cfg) -> None:  # type: ignore[no-untyped-def]
-    """``servo.vz_feedback = none`` is the paper's law; the default corrects it for the measured w."""
+    """``servo.vz_feedback = none`` (the default) is the paper's law; ``measured`` corrects it for w."""
     c = load_config(overrides={"servo.vz_feedback": "none"})
+    assert load_config().servo.vz_feedback == "none"  # DESIGN step 6: eq. 6 as printed
+    measured = load_config(overrides={"servo.vz_feedback": "measured"})
     frames = [make_frame(i) for i in range(3)]
-    plain, fed = run_frames(c, frames), run_frames(cfg, frames)
+    plain, fed = run_frames(c, frames), run_frames(measured, frames)
     for a, b in zip(plain, fed, strict=True):
         np.testing.assert_allclose(nu_c_of(a), truth_nu_c(a, c), rtol=1e-6, atol=1e-7)
         assert a.nu_c_vz == b.nu_c_vz  # the vertical request is eq. 6's either way

@@ -107,7 +107,13 @@ def converge(tmp_path_factory: pytest.TempPathFactory) -> Flight:
 def ceiling(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Flight]:
     """The paper's second experiment: eta_zd = 5 m above the NMPC's 4.5 m bound, both controllers."""
     tmp = tmp_path_factory.mktemp("ceiling")
-    common = {"flight.duration_s": 6.0, "pipeline.servo.eta_zd": 5.0}
+    # the servo realised for the measured vz (servo.vz_feedback = measured): eq. 6 as printed,
+    # the default, loses the array at the bound (test_eq_6_as_printed_loses_the_array_...)
+    common = {
+        "flight.duration_s": 6.0,
+        "pipeline.servo.eta_zd": 5.0,
+        "pipeline.servo.vz_feedback": "measured",
+    }
     return {c: _fly(tmp, c, **common, **{"flight.controller": c}) for c in ("vs-nmpc", "vs")}
 
 

@@ -65,8 +65,9 @@ FINAL_WINDOW_S = 5.0
 X10 = 9
 PLANT_SCALES: tuple[float, ...] = (0.8, 1.25)
 #: The workspace flights: (controller, name, ``servo.vz_feedback``). Both controllers with the
-#: default servo, and again with eq. 6 as printed (``none``), whose lateral command counts on a
-#: climb the UAV does not fly (clipped to u_max, or held at the NMPC's bound) and loses the array.
+#: servo realised for the measured vertical speed (``measured``), and again with eq. 6 as
+#: printed (``none``, the pipeline's default), whose lateral command counts on a climb the UAV
+#: does not fly (clipped to u_max, or held at the NMPC's bound) and loses the array.
 WORKSPACE_FLIGHTS: tuple[tuple[str, str, str], ...] = (
     ("vs", "vs", "measured"),
     ("vs-nmpc", "vs-nmpc", "measured"),

@@ -135,10 +135,11 @@ class ServoConfig:
     eta_zd: float = field(default=3.0, metadata=num(0, _DEPTH_M, lo_open=True))
     eta_zd_dot: float = field(default=0.0, metadata=num(-_SPEED, _SPEED))
     xi_d_dot: tuple[float, ...] = field(default=(0.0, 0.0), metadata=vec(2, "finite", bound=_GAIN))
-    #: ``measured``: the task is realised for the vertical speed the odometry measures, not the
-    #: one eq. 6 asks for (``pipeline.servo_realised``; at the NMPC's height bound they differ);
-    #: ``none``: eq. 6 as printed (perfect tracking assumed).
-    vz_feedback: str = field(default="measured", metadata=choice("measured", "none"))
+    #: ``none`` (default): eq. 6 as DESIGN step 6 and the paper print it (perfect tracking
+    #: assumed); ``measured``: the task is realised for the vertical speed the odometry
+    #: measures, not the one eq. 6 asks for (``pipeline.servo_realised``; at the NMPC's height
+    #: bound they differ, and eq. 6's lateral command then drives the array out of the image).
+    vz_feedback: str = field(default="none", metadata=choice("none", "measured"))
 
     def params(self) -> Any:
         """The pipeline's ``ServoParams``."""
