@@ -85,9 +85,9 @@ _Axis = tuple[float, float, float, float]
 """``(dx, dy, mx, my)``: unit direction and a point of a line in the centred frame."""
 
 
-def _axis(m: np.ndarray) -> _Axis | None:
+def _axis(m: Sequence[float]) -> _Axis | None:
     """Principal axis ``(dx, dy)`` and mean ``(mx, my)`` of moments ``[S, Sx, Sy, Sxx, Sxy, Syy]``."""
-    sw, sx, sy, sxx, sxy, syy = m.tolist()
+    sw, sx, sy, sxx, sxy, syy = m
     if not sw > 0.0:
         return None
     mx, my = sx / sw, sy / sw
@@ -109,6 +109,10 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
     ``m + i``, ... of a ``6m x N`` matrix, zero over the other sets' columns), so a round is
     the same few numpy calls for both edges of a frame. A set whose line has converged
     stops changing, so its line does not depend on the others' (up to rounding).
+
+    A round is five numpy calls (residuals, ``|r|``, the two of the weight, the moments)
+    and plain-float arithmetic per set: on ~900 points of a frame the calls' fixed cost,
+    not the points, sets the time, so nothing else is done per round with arrays.
     """
     m = len(point_sets)
     counts = [int(s.shape[0]) for s in point_sets]
@@ -131,52 +135,53 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
     np.multiply(x, x, out=block[3 * m : 4 * m])
     np.multiply(x, y, out=block[4 * m : 5 * m])
     np.multiply(y, y, out=block[5 * m :])
-    start = (block @ ones).reshape(6, m).T
-    lines: list[_Axis | None] = []
-    reach: list[float] = []
-    for i, col in enumerate(start):
-        lines.append(_axis(col) if counts[i] >= 2 else None)
-        # twice the RMS distance from the mean: beyond the ends of an evenly covered segment
-        reach.append(max(2.0 * math.sqrt((col[3] + col[5]) / col[0]) if counts[i] else 0.0, 1.0))
-    active = [line is not None for line in lines]
+    start = (block @ ones).tolist()
+    lines: list[_Axis | None] = [None] * m
+    reach = [1.0] * m
+    for i in range(m):
+        if counts[i] >= 2:
+            lines[i] = _axis(start[i::m])
+        if counts[i]:
+            # twice the RMS distance from the mean: beyond the ends of an evenly covered segment
+            reach[i] = max(2.0 * math.sqrt((start[3 * m + i] + start[5 * m + i]) / start[i]), 1.0)
+    active = [i for i in range(m) if lines[i] is not None]
     rounds = [0] * m
     linear = block[: 3 * m]
-    coef = np.zeros(3 * m)
-    scales = np.zeros(m)
+    coef = [0.0] * (3 * m)
     resid = np.empty(total)
     w = np.empty(total)
-    t = np.empty(total)
-    while any(active) and max(rounds) < MAX_ROUNDS:
-        for i, line in enumerate(lines):
-            if active[i] and line is not None:
-                dx, dy, mx, my = line
-                coef[i], coef[m + i], coef[2 * m + i] = dy * mx - dx * my, -dy, dx
-        np.matmul(coef, linear, out=resid)
-        np.abs(resid, out=resid)
-        if not any(rounds):  # the scale, from the residuals to the L2 start
-            np.copyto(w, resid)
-            for i, sl in enumerate(slices):
-                if active[i]:
-                    part = w[sl]
-                    k = counts[i] // 2  # the upper median for even n: the scale need only be robust
-                    part.partition(k)
-                    scales[i] = HUBER_K * max(MAD_TO_SIGMA * float(part[k]), SCALE_FLOOR_PX)
-            np.matmul(scales, block[:m], out=t)
-        np.maximum(resid, t, out=w)
-        np.divide(t, w, out=w)
-        moments = (block @ w).reshape(6, m).T
-        for i in range(m):
+    t: np.ndarray | None = None
+    matmul, absolute, maximum, divide = np.matmul, np.abs, np.maximum, np.divide
+    while active:
+        for i in active:
+            dx, dy, mx, my = lines[i]  # type: ignore[misc]
+            coef[i], coef[m + i], coef[2 * m + i] = dy * mx - dx * my, -dy, dx
+        matmul(coef, linear, out=resid)
+        absolute(resid, out=resid)
+        if t is None:  # the scale, from the residuals to the L2 start
+            # Sets without a line get any positive scale: their weights are never used, but a
+            # zero would make 0/0 there, and 0 * NaN would spoil the other sets' moments.
+            scales = [1.0] * m
+            for i in active:
+                part = resid[slices[i]].copy()
+                k = counts[i] // 2  # the upper median for even n: the scale need only be robust
+                part.partition(k)
+                scales[i] = HUBER_K * max(MAD_TO_SIGMA * float(part[k]), SCALE_FLOOR_PX)
+            t = matmul(scales, block[:m])
+        maximum(resid, t, out=w)
+        divide(t, w, out=w)
+        moments = matmul(block, w).tolist()
+        still = []
+        for i in active:
             old = lines[i]
-            if not active[i] or old is None:
-                continue
-            new = _axis(moments[i])
+            new = _axis(moments[i::m])
             rounds[i] += 1
             if new is None:
-                active[i] = False
                 continue
             lines[i] = new
-            if _movement(old, new, reach[i]) < TOL_PX:
-                active[i] = False
+            if not _movement(old, new, reach[i]) < TOL_PX:  # type: ignore[arg-type]
+                still.append(i)
+        active = still if max(rounds) < MAX_ROUNDS else []
     out: list[tuple[Line | None, int]] = []
     for line, (cu, cv), n_rounds in zip(lines, centres, rounds, strict=True):
         fit = None if line is None else _finish(line[0], line[1], line[2] + cu, line[3] + cv)
