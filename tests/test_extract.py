@@ -536,3 +536,35 @@ def test_rendered_frames_match_truth_and_agree() -> None:
             assert abs(math.atan2(du, dv) - f["theta_rad"]) <= 0.01
         camera_z = state[2] + B_T_C[2]  # looking straight down: depth of the ground = camera height
         assert abs(got.ground_mm - 1000 * (camera_z - scene.ground_z)) <= 40
+
+
+@pytest.mark.parametrize("v_min, s_max", [(250, 100), (200, 30), (0, 0), (255, 255), (128, 7)])
+def test_white_mask_is_the_hsv_threshold_on_every_colour(v_min: int, s_max: int) -> None:
+    """The fast mask (``min >= M[max]``) against cv2's HSV conversion + ``inRange`` on all 2^24 colours."""
+    codes = np.arange(1 << 24, dtype=np.uint32)
+    bgr = np.stack([codes & 255, (codes >> 8) & 255, codes >> 16], axis=-1).astype(np.uint8)
+    bgr = bgr.reshape(4096, 4096, 3)
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    truth = cv2.inRange(hsv, np.array([0, 0, v_min], np.uint8), np.array([180, s_max, 255], np.uint8))
+    ex = FastExtractor(ExtractParams(v_min=v_min, s_max=s_max))
+    assert ex._white_min is not None  # the exact shortcut applies to this cv2 (else: the HSV path)
+    ex._allocate(*bgr.shape[:2])
+    ex._white_mask(bgr)
+    assert np.array_equal(ex._white, truth)
+    hsv_path = FastExtractor(ExtractParams(v_min=v_min, s_max=s_max))
+    hsv_path._white_min = None
+    hsv_path._allocate(*bgr.shape[:2])
+    hsv_path._white_mask(bgr)
+    assert np.array_equal(hsv_path._white, truth)
+
+
+def test_scan_rows_edge_shapes() -> None:
+    """Empty bands and one-column bands give the literal scan's points (the 0/1 bool view path)."""
+    rng = np.random.default_rng(4)
+    for n, width in ((0, 10), (5, 0), (7, 1), (6, 2), (9, 3)):
+        full = np.zeros((n + 4, width), np.uint8)
+        full[2 : 2 + n] = (rng.random((n, width)) < 0.4) * np.uint8(rng.integers(1, 256))
+        ref_l, ref_r = scan_rows_literal(full, range(2, 2 + n))
+        got_l, got_r = scan_rows(full[2 : 2 + n], 2)
+        np.testing.assert_array_equal(got_l, np.asarray(ref_l, np.int32).reshape(-1, 2))
+        np.testing.assert_array_equal(got_r, np.asarray(ref_r, np.int32).reshape(-1, 2))

@@ -252,10 +252,25 @@ def ground_distance_mm(depth_mm: np.ndarray, params: ExtractParams) -> float | N
     left = left[left > 0]
     right = right[right > 0]
     if params.robust_ground:
-        medians = [float(np.median(s)) for s in (left, right) if s.size]
+        medians = [_median(s) for s in (left, right) if s.size]
         return max(medians) if medians else None
     pooled = np.concatenate((left, right))
-    return float(np.median(pooled)) if pooled.size else None
+    return _median(pooled) if pooled.size else None
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D integer array (the mean of the middle two for an even count).
+
+    One in-place ``partition`` of the (already copied) values, without ``np.median``'s
+    generic machinery, which cost as much again on the ~10 k depths of a strip.
+    """
+    n = values.shape[0]
+    mid = n // 2
+    if n % 2:
+        values.partition(mid)
+        return float(values[mid])
+    values.partition((mid - 1, mid))
+    return (float(values[mid - 1]) + float(values[mid])) / 2.0
 
 
 def panel_upper_mm(ground_mm: float, params: ExtractParams) -> int:

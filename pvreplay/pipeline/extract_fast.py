@@ -7,6 +7,14 @@ Where the time goes and what is saved (640x480, one core):
 
 - The white HSV mask and its contours stay full-frame: a contour's area, which decides
   whether it is kept, depends on all of it, even the part outside the scanned rows.
+- The white mask skips the HSV conversion (``white_min_table``): ``inRange(HSV, (0, 0,
+  v_min), (180, s_max, 255))`` tests only V and S, cv2's uint8 V is ``max(B, G, R)`` and its
+  S a function of V and ``min(B, G, R)`` alone, and for each V the white minima form a
+  range ``[M[V], V]``. So the mask is ``min(B, G, R) >= M[max(B, G, R)]``: one split, four
+  min/max, a LUT and a compare (half the cost of ``cvtColor`` + a 3-channel ``inRange``).
+  ``M`` is tabulated at construction by running this cv2's own ``cvtColor`` + ``inRange`` on
+  every ``(V, min)`` pair, so it is exact for the installed cv2; if the white set of some V
+  were not such a range, the extractor keeps the HSV path.
 - Only the rows that are scanned need the dilated / closed masks. A ``kw x kh`` dilation
   with anchor ``(ax, ay)`` makes row ``r`` from source rows ``[r - ay, r + kh - 1 - ay]``,
   so the dilation runs on that band of the drawn-contour image alone; the 7x7 closing
@@ -19,8 +27,9 @@ Where the time goes and what is saved (640x480, one core):
   the returned ``Extraction`` is freshly allocated, so results never alias the buffers.
 
 Line fits (``params.line_fit``, see ``extract_fit``): the default ``huber`` is a numpy fit
-of a few reweighting rounds. ``l1``, the authors' ``cv2.fitLine(DIST_L1)`` (20 random restarts
-of iteratively reweighted least squares), costs about 3.7 us per point, ~1.7 ms per side for
+of a few reweighting rounds, both edges in one call (``fit_huber_pair``). ``l1``, the
+authors' ``cv2.fitLine(DIST_L1)`` (20 random restarts of iteratively reweighted least
+squares), costs about 3.7 us per point, ~1.7 ms per side for
 the ~465 points of a 640x480 frame, and gives the ``reference`` extractor's lines exactly.
 For the cv2 fits, ``parallel_fit`` runs the left fit on a helper thread while the main
 thread fits the right one (cv2 releases the GIL): nearly halves that cost in a process
@@ -55,6 +64,7 @@ from pvreplay.pipeline.extract_common import (
     panel_upper_mm,
     rgb_rows,
 )
+from pvreplay.pipeline.extract_fit import fit_huber_pair
 from pvreplay.pipeline.lines import Line
 
 
@@ -73,25 +83,53 @@ def scan_rows(band: np.ndarray, first_row: int) -> tuple[np.ndarray, np.ndarray]
     rows = np.arange(first_row, first_row + n, dtype=np.int32)
     index = np.arange(n)
     centre = width // 2
-    left = _first_hits(band[:, :centre], rows, index)
+    if n == 0 or width == 0:
+        return np.zeros((0, 2), dtype=np.int32), np.zeros((0, 2), dtype=np.int32)
+    # 0/1 bytes are a valid bool array: argmax over bool stops at the first True (~3x
+    # faster than over uint8), and one cv2 pass makes them for both halves.
+    ones = cv2.threshold(band, 0, 1, cv2.THRESH_BINARY)[1]
+    left = _first_hits(ones[:, :centre].view(np.bool_), rows, index)
     # Mirrored, so that the right half is scanned over contiguous rows too (a reversed
     # view makes argmax several times slower); columns width-1 down to centre.
-    right = _first_hits(cv2.flip(band, 1)[:, : width - centre], rows, index)
+    right = _first_hits(cv2.flip(ones[:, centre:], 1).view(np.bool_), rows, index)
     right[:, 0] = (width - 1) - right[:, 0]
     return left, right
 
 
-def _first_hits(half: np.ndarray, rows: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """``(column in half, row)`` of the first non-zero of each row that has one."""
-    if half.shape[0] == 0 or half.shape[1] == 0:
+def _first_hits(set_: np.ndarray, rows: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``(column in half, row)`` of the first True of each bool row that has one."""
+    if set_.shape[0] == 0 or set_.shape[1] == 0:
         return np.zeros((0, 2), dtype=np.int32)
-    set_ = half != 0  # argmax over bool stops at the first True: ~3x faster than over uint8
     first = set_.argmax(axis=1)  # 0 for a row without a set pixel
     hit = set_[index, first]
     out = np.empty((int(np.count_nonzero(hit)), 2), dtype=np.int32)
     out[:, 0] = first[hit]
     out[:, 1] = rows[hit]
     return out
+
+
+def white_min_table(v_min: int, s_max: int) -> np.ndarray | None:
+    """``M[V]``: the least ``min(B, G, R)`` of a white pixel whose ``max(B, G, R)`` is ``V`` (uint8, 256).
+
+    A V without white pixels gets ``V + 1`` (no minimum reaches it). Measured with cv2 on
+    all ``(V, min)`` pairs (row V, column min; the middle channel equal to the minimum, which
+    cv2's S does not depend on). None when the white minima of some V are not one range
+    ending at V, or when V = 255 has none (``256`` does not fit): then only the HSV path is exact.
+    """
+    v = np.arange(256, dtype=np.uint8)[:, None]
+    low = np.minimum(v, np.arange(256, dtype=np.uint8)[None, :])  # min <= V; columns past V repeat V
+    pairs = np.dstack((np.broadcast_to(v, low.shape), low, low))
+    hsv = cv2.cvtColor(np.ascontiguousarray(pairs), cv2.COLOR_BGR2HSV)
+    white = cv2.inRange(hsv, np.array([0, 0, v_min], np.uint8), np.array([180, s_max, 255], np.uint8)) != 0
+    table = np.empty(256, dtype=np.uint8)
+    for value in range(256):
+        row = white[value, : value + 1]
+        first = int(row.argmax()) if row.any() else value + 1
+        if first > 255 or row[:first].any() or not row[first:].all():
+            return None
+        table[value] = first
+    table.setflags(write=False)
+    return table
 
 
 def _margins(ksize: int) -> tuple[int, int]:
@@ -111,6 +149,9 @@ class FastExtractor:
         self._pool_pid = 0
         self._lo = np.array([0, 0, p.v_min], dtype=np.uint8)
         self._hi = np.array([180, p.s_max, 255], dtype=np.uint8)
+        self._white_min = white_min_table(p.v_min, p.s_max)
+        # huber fits both edges in one block (the same few numpy calls per round for both)
+        self._sequential_pair = fit_huber_pair if p.line_fit == "huber" else None
         self._dilate_kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (p.dilate_width, p.dilate_height))
         self._close_kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (p.close_size, p.close_size))
         self._shape: tuple[int, int] | None = None
@@ -118,7 +159,8 @@ class FastExtractor:
     def _allocate(self, height: int, width: int) -> None:
         """Work buffers and band limits for one image size; redone only when the size changes."""
         p = self.params
-        self._hsv = np.empty((height, width, 3), dtype=np.uint8)
+        self._planes = [np.empty((height, width), dtype=np.uint8) for _ in range(3)]
+        self._high = np.empty((height, width), dtype=np.uint8)
         self._white = np.empty((height, width), dtype=np.uint8)
         self._drawn = np.empty((height, width), dtype=np.uint8)
         self._rgb_rows = rgb_rows(height, p)
@@ -132,6 +174,21 @@ class FastExtractor:
         self._depth_band = (max(0, d0 - 2 * up), min(height, d1 + 2 * down)) if d1 > d0 else (d0, d0)
         self._closed = np.empty((self._depth_band[1] - self._depth_band[0], width), dtype=np.uint8)
         self._shape = (height, width)
+
+    def _white_mask(self, color_bgr: np.ndarray) -> None:
+        """The HSV white mask into ``self._white``, by ``min >= M[max]`` when exact (module notes)."""
+        if self._white_min is None:
+            hsv = cv2.cvtColor(color_bgr, cv2.COLOR_BGR2HSV)
+            cv2.inRange(hsv, self._lo, self._hi, dst=self._white)
+            return
+        b, g, r = cv2.split(color_bgr, self._planes)
+        high, low = self._high, self._white
+        cv2.max(b, g, dst=high)
+        cv2.max(high, r, dst=high)
+        cv2.min(b, g, dst=low)
+        cv2.min(low, r, dst=low)
+        cv2.LUT(high, self._white_min, dst=b)  # the least white minimum for each pixel's V
+        cv2.compare(low, b, cv2.CMP_GE, dst=self._white)
 
     def _rgb(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Edge points of the white-contour mask and the mask over the scanned rows."""
@@ -215,8 +272,7 @@ class FastExtractor:
         check_inputs(color_bgr, depth_mm)
         if self._shape != color_bgr.shape[:2]:
             self._allocate(*color_bgr.shape[:2])
-        cv2.cvtColor(color_bgr, cv2.COLOR_BGR2HSV, dst=self._hsv)
-        cv2.inRange(self._hsv, self._lo, self._hi, dst=self._white)
+        self._white_mask(color_bgr)
         rgb_left, rgb_right, rgb_seen = self._rgb()
         if depth_mm is None:
             depth_left = depth_right = empty_points()
@@ -233,6 +289,6 @@ class FastExtractor:
             rgb_seen,
             depth_seen,
             panel,
-            fit_pair=self._fit_pair if self._fit_in_parallel() else None,
+            fit_pair=self._fit_pair if self._fit_in_parallel() else self._sequential_pair,
             method=self.params.line_fit,
         )
