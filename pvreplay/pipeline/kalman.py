@@ -341,8 +341,12 @@ class LineKalmanFilter:
     and with ``F``, ``Q``, ``R`` fixed for the filter's life the Riccati recursion settles on a
     few bitwise-repeating covariances within tens of frames; so the covariance step is
     memoised on the exact bytes of ``P`` (a hit returns what the products would give), and a
-    settled frame costs the two state products only. ``filterpy_step=True`` calls
-    ``KalmanFilter.predict``/``update`` instead: the reference the fast path is tested against.
+    settled frame costs the two state products only. Those are 4x4 and 4x6 matrix-vector
+    products, for which a numpy call's fixed cost is several times the arithmetic: the fast
+    path keeps the state as four floats and writes the products out in plain float
+    arithmetic (the same sums, in an order that differs from BLAS's only by rounding).
+    ``filterpy_step=True`` calls ``KalmanFilter.predict``/``update`` instead: the reference the
+    fast path is tested against.
     """
 
     def __init__(
@@ -371,10 +375,13 @@ class LineKalmanFilter:
         self._kf = kf
         self._I = np.eye(4)
         self.filterpy_step = filterpy_step
-        self._steps: dict[tuple[bytes, bool], tuple[np.ndarray | None, np.ndarray]] = {}
+        self._steps: dict[tuple[bytes, bool], _CovStep] = {}
+        self._F_rows: _Rows = tuple(tuple(row) for row in kf.F.tolist())
+        self._B_rows: _Rows = tuple(tuple(row) for row in kf.B.tolist())
+        self._x: _State = (0.0, 0.0, 0.0, 0.0)  # the fast path's state (filterpy's lives in kf.x)
         self._initialised = False
         self._coasted = 0
-        self._nu_prev: np.ndarray | None = None
+        self._nu_prev: tuple[float, ...] | None = None
 
     @property
     def initialised(self) -> bool:
@@ -388,7 +395,9 @@ class LineKalmanFilter:
     @property
     def state(self) -> np.ndarray | None:
         """The state estimate ``(4,)`` (a copy); None before the first measurement and after a loss."""
-        return self._kf.x[:, 0].copy() if self._initialised else None
+        if not self._initialised:
+            return None
+        return self._kf.x[:, 0].copy() if self.filterpy_step else np.array(self._x)
 
     @property
     def covariance(self) -> np.ndarray | None:
@@ -400,8 +409,9 @@ class LineKalmanFilter:
         self._coasted = 0
         self._nu_prev = None
 
-    def _initialise(self, z: np.ndarray) -> None:
-        self._kf.x = z.reshape(4, 1).copy()
+    def _initialise(self, z: _State) -> None:
+        self._kf.x = np.array(z).reshape(4, 1)
+        self._x = z
         self._kf.P = np.array(self.P0)
         self._initialised = True
         self._coasted = 0
@@ -415,15 +425,15 @@ class LineKalmanFilter:
         reports None; the next measurement re-initialises the state from it with ``P0``.
         Returns the filtered line or None.
         """
+        return self._step(measurement, twist_values(nu))
+
+    def _step(self, measurement: Line | None, u_now: tuple[float, ...] | None) -> Line | None:
+        """``step`` with the twist already as six finite floats (or None)."""
+        z: _State = (0.0, 0.0, 0.0, 0.0)
         if measurement is not None:
-            z = measurement.state()
-            if not math.isfinite(measurement.vx + measurement.vy + measurement.x0 + measurement.y0):
+            z = (measurement.vx, measurement.vy, measurement.x0, measurement.y0)
+            if not math.isfinite(z[0] + z[1] + z[2] + z[3]):
                 measurement = None
-        u_now = None
-        if nu is not None:
-            u_now = np.asarray(nu, dtype=np.float64).reshape(6, 1)
-            if not math.isfinite(float(u_now.sum())):
-                u_now = None
         u, self._nu_prev = self._nu_prev, u_now
         if not self._initialised:
             if measurement is None:
@@ -434,24 +444,26 @@ class LineKalmanFilter:
         if measurement is None and self._coasted >= self.max_coast:
             self.reset()
             return None
-        kf = self._kf
         if self.filterpy_step:
-            kf.predict(u=u)
+            kf = self._kf
+            kf.predict(u=None if u is None else np.array(u).reshape(6, 1))
             if measurement is not None:
-                kf.update(z.reshape(4, 1))
+                kf.update(np.array(z).reshape(4, 1))
+            vx, vy, x0, y0 = kf.x[:, 0].tolist()
         else:
-            K, kf.P = self._covariance_step(measurement is not None)
-            kf.x = kf.F @ kf.x + kf.B @ u if u is not None else kf.F @ kf.x  # filterpy's predict
-            if K is not None:
-                kf.x = kf.x + K @ (z.reshape(4, 1) - kf.x)  # filterpy's update, H = I
+            step = self._covariance_step(measurement is not None)
+            self._kf.P = step.P
+            vx, vy, x0, y0 = self._x = _state_step(self._x, self._F_rows, self._B_rows, u, step.gain, z)
         self._coasted = self._coasted + 1 if measurement is None else 0
-        vx, vy, x0, y0 = self._kf.x[:, 0].tolist()
         if not math.isfinite(vx + vy + x0 + y0):
             self.reset()
             return None
-        return Line.from_state((vx, vy, x0, y0))
+        norm = math.hypot(vx, vy)  # Line.from_state on floats
+        if norm > 0.0:
+            vx, vy = vx / norm, vy / norm
+        return Line(-vx, -vy, x0, y0) if vy < 0.0 else Line(vx, vy, x0, y0)
 
-    def _covariance_step(self, measured: bool) -> tuple[np.ndarray | None, np.ndarray]:
+    def _covariance_step(self, measured: bool) -> _CovStep:
         """Gain (None without a measurement) and the new ``P``: filterpy's equations, memoised."""
         kf = self._kf
         key = (kf.P.tobytes(), measured)
@@ -468,8 +480,56 @@ class LineKalmanFilter:
         P.setflags(write=False)
         if len(self._steps) >= _MEMO_SIZE:  # a covariance that never settles: start over
             self._steps.clear()
-        self._steps[key] = (K, P)
-        return K, P
+        step = _CovStep(K, P, None if K is None else tuple(tuple(row) for row in K.tolist()))
+        self._steps[key] = step
+        return step
+
+
+_State = tuple[float, float, float, float]
+_Rows = tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True, slots=True)
+class _CovStep:
+    """One memoised covariance step: the gain (None: no measurement), the new ``P``, the gain's rows."""
+
+    K: np.ndarray | None
+    P: np.ndarray
+    gain: _Rows | None
+
+
+def twist_values(nu: np.ndarray | None) -> tuple[float, ...] | None:
+    """The twist as six floats for the filter's input, None when absent or not finite."""
+    if nu is None:
+        return None
+    u = tuple(np.asarray(nu, dtype=np.float64).reshape(6).tolist())
+    return u if math.isfinite(sum(u)) else None
+
+
+def _state_step(
+    x: _State, F: _Rows, B: _Rows, u: tuple[float, ...] | None, K: _Rows | None, z: _State
+) -> _State:
+    """filterpy's state equations on floats: ``x = F x + B u``, then ``x = x + K (z - x)`` when ``K``."""
+    x0, x1, x2, x3 = x
+    if u is None:
+        p = [a * x0 + b * x1 + c * x2 + d * x3 for a, b, c, d in F]
+    else:
+        u0, u1, u2, u3, u4, u5 = u
+        p = [
+            (a * x0 + b * x1 + c * x2 + d * x3) + (e * u0 + f * u1 + g * u2 + h * u3 + i * u4 + j * u5)
+            for (a, b, c, d), (e, f, g, h, i, j) in zip(F, B, strict=True)
+        ]
+    p0, p1, p2, p3 = p
+    if K is None:
+        return p0, p1, p2, p3
+    r0, r1, r2, r3 = z[0] - p0, z[1] - p1, z[2] - p2, z[3] - p3
+    (a0, b0, c0, d0), (a1, b1, c1, d1), (a2, b2, c2, d2), (a3, b3, c3, d3) = K
+    return (
+        p0 + (a0 * r0 + b0 * r1 + c0 * r2 + d0 * r3),
+        p1 + (a1 * r0 + b1 * r1 + c1 * r2 + d1 * r3),
+        p2 + (a2 * r0 + b2 * r1 + c2 * r2 + d2 * r3),
+        p3 + (a3 * r0 + b3 * r1 + c3 * r2 + d3 * r3),
+    )
 
 
 class TwinLineFilter:
@@ -491,7 +551,8 @@ class TwinLineFilter:
         self, left: Line | None, right: Line | None, nu: np.ndarray | None
     ) -> tuple[Line | None, Line | None]:
         """Filter both lines; each side coasts and re-initialises on its own."""
-        return self.left.step(left, nu), self.right.step(right, nu)
+        u = twist_values(nu)
+        return self.left._step(left, u), self.right._step(right, u)
 
     def reset(self) -> None:
         self.left.reset()
