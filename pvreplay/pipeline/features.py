@@ -283,30 +283,51 @@ def depth_along_centre_line(
     Per frame this is a handful of numpy calls on one value per row: the line's columns
     (rounded half to even, like ``np.rint``), one flat gather each from the depth and the
     mask, and the median of the kept values by a sort (the mean of the two middle values for
-    an even count, as ``np.median`` gives).
+    an even count, as ``np.median`` gives). The rounded columns are monotone in the row (a
+    linear function of it, each float step monotone), so the rows inside the image are one
+    run, found by two ``searchsorted`` instead of masks and boolean gathers.
     """
     h, w = depth_mm.shape[:2]
     rows = _rows(h)
     u = np.rint(centre.u_at(rows))
-    inside = (u >= 0.0) & (u < w)
-    flat = rows[inside] * w + u[inside]
-    index = flat.astype(np.intp)
+    lo_hi = _inside_run(u, w, centre)
+    if lo_hi is None:  # a slope that is not finite: test every row
+        inside = (u >= 0.0) & (u < w)
+        flat = rows[inside] * w + u[inside]
+        index = flat.astype(np.intp)
+    else:
+        lo, hi = lo_hi
+        index = _row_starts(h, w)[lo:hi] + u[lo:hi].astype(np.intp)
     d = np.take(depth_mm.ravel(), index)  # a view for the usual contiguous image
     keep = d > 0
     if d.dtype.kind == "f":
         keep &= np.isfinite(d)
     if panel_mask is not None:
         keep &= np.take(panel_mask.ravel(), index) != 0
-    kept = np.sort(d[keep])
+    kept = d[keep]
     n = kept.shape[0]
     if n == 0:
         return None
+    kept.sort()
     mid = n // 2
     median = float(kept[mid]) if n % 2 else (float(kept[mid - 1]) + float(kept[mid])) / 2.0
     return median / 1000.0
 
 
+def _inside_run(u: np.ndarray, width: int, centre: CentreLine) -> tuple[int, int] | None:
+    """Rows ``[lo, hi)`` whose column ``u`` lies in ``[0, width)``; None when ``u`` need not be monotone."""
+    dx, dy = centre.dx, centre.dy
+    if not (math.isfinite(dx + dy + centre.u_o + centre.v_o) and dy != 0.0):
+        return None
+    if (dx >= 0.0) == (dy > 0.0) or dx == 0.0:  # non-decreasing
+        return int(u.searchsorted(0.0)), int(u.searchsorted(float(width)))
+    flipped = u[::-1]
+    a, b = int(flipped.searchsorted(0.0)), int(flipped.searchsorted(float(width)))
+    return u.shape[0] - b, u.shape[0] - a
+
+
 _ROWS: dict[int, np.ndarray] = {}
+_ROW_STARTS: dict[tuple[int, int], np.ndarray] = {}
 
 
 def _rows(height: int) -> np.ndarray:
@@ -317,6 +338,16 @@ def _rows(height: int) -> np.ndarray:
         rows.setflags(write=False)
         _ROWS[height] = rows
     return rows
+
+
+def _row_starts(height: int, width: int) -> np.ndarray:
+    """Flat index of each row's first pixel (intp), built once per image size (read-only)."""
+    starts = _ROW_STARTS.get((height, width))
+    if starts is None:
+        starts = np.arange(height, dtype=np.intp) * width
+        starts.setflags(write=False)
+        _ROW_STARTS[(height, width)] = starts
+    return starts
 
 
 def jacobian_depth(
