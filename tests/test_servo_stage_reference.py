@@ -164,6 +164,37 @@ def test_depth_along_centre_line_matches_the_previous_code(with_mask: bool) -> N
             assert got == pytest.approx(ref, rel=RTOL)
 
 
+@pytest.mark.parametrize(
+    "dx, dy",
+    [
+        (0.0, 1.0),
+        (-0.0, 1.0),
+        (0.6, -0.8),
+        (-0.6, -0.8),
+        (1.0, 0.0),
+        (0.3, math.inf),
+        (math.nan, 1.0),
+        (2.0, 1e-300),
+    ],
+)
+def test_depth_along_centre_line_any_direction(dx: float, dy: float) -> None:
+    """Vertical, upward (dy < 0), horizontal and non-finite directions give the previous code's depth."""
+    rng = np.random.default_rng(5)
+    h, w = 120, 90
+    depth = rng.integers(0, 4000, (h, w)).astype(np.uint16)
+    mask = ((rng.random((h, w)) < 0.7) * 255).astype(np.uint8)
+    for u_o in (-40.0, 0.0, 13.5, 44.5, 89.4, 89.6, 130.0):
+        for v_o in (0.0, 59.5, 119.0):
+            centre = CentreLine(u_o, v_o, dx, dy, 50.0)
+            for m in (None, mask):
+                with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                    got = depth_along_centre_line(depth, centre, m)
+                    ref = ref_depth_along_centre_line(depth, centre, m)
+                assert (got is None) == (ref is None)
+                if ref is not None:
+                    assert got == pytest.approx(ref, rel=RTOL)
+
+
 def test_servo_law_matches_the_previous_code() -> None:
     rng = np.random.default_rng(3)
     intr = PRESETS["d435i"]
