@@ -163,7 +163,7 @@ class _WarmStart:
         """The stored solution sampled ``s`` steps later (see ``_interp``)."""
         assert self.X is not None and self.U is not None
         if s == 1.0:  # the common case: drop the first node, repeat the last
-            return np.vstack((self.X[1:], self.X[-1:])), np.vstack((self.U[1:], self.U[-1:]))
+            return np.concatenate((self.X[1:], self.X[-1:])), np.concatenate((self.U[1:], self.U[-1:]))
         ix, fx, iu, fu = self._interp(s)
         X = self.X[ix] * (1.0 - fx) + self.X[np.minimum(ix + 1, self.p.N)] * fx
         U = self.U[iu] * (1.0 - fu) + self.U[np.minimum(iu + 1, self.p.N - 1)] * fu
@@ -180,7 +180,8 @@ class _WarmStart:
         if self.X is None or self.U is None:
             return np.tile(x, (N + 1, 1)), np.zeros((N, NU))
         X, U = self.shifted(s)
-        turns = np.round((x[PSI] - X[0, PSI]) / (2.0 * math.pi))
+        gap = float(x[PSI] - X[0, PSI]) / (2.0 * math.pi)
+        turns = round(gap) if math.isfinite(gap) else gap  # half to even, as np.round
         if turns != 0.0:
             X = X.copy()
             X[:, PSI] += 2.0 * math.pi * turns
@@ -234,10 +235,10 @@ def _prepare_inputs(x0: np.ndarray, nu_c: np.ndarray) -> tuple[np.ndarray, np.nd
     if x.shape != (NX,) or nu.shape != (NU,):
         raise ValueError(f"NMPC needs x0 of 8 and nu_c of 4 values, got {x.shape} and {nu.shape}")
     # One scalar test instead of two array passes: any NaN or inf makes the sum non-finite
-    # (and so does an overflow, which is no usable state either).
-    with np.errstate(over="ignore", invalid="ignore"):
-        if not math.isfinite(float(x.sum()) + float(nu.sum())):
-            return None
+    # (and so does an overflow, which is no usable state either). Summed as Python floats,
+    # which overflow without a warning, so no np.errstate (a few microseconds) is needed.
+    if not math.isfinite(sum(x.tolist()) + sum(nu.tolist())):
+        return None
     x[PSI] = (x[PSI] + math.pi) % (2.0 * math.pi) - math.pi
     return x, nu
 
