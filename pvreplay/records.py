@@ -7,6 +7,7 @@ nanoseconds (int64) everywhere; seconds appear only when plotting or printing.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -104,7 +105,8 @@ class Odometry:
     @property
     def finite(self) -> bool:
         """True when every number of the state is finite (else the frame is ``nan_odom``)."""
-        return bool(np.isfinite(self.state8()).all() and np.isfinite([self.p, self.q]).all())
+        values = (self.x, self.y, self.z, self.yaw, self.u, self.v, self.w, self.r, self.p, self.q)
+        return all(map(math.isfinite, values))  # per frame: on floats, not two small arrays
 
     def state8(self) -> np.ndarray:
         """``[x, y, z, psi, u, v, w, r]`` as float64, the NMPC state order."""
