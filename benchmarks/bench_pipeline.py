@@ -10,9 +10,13 @@ are decoded once and held in memory, so no stage is timed with decoding in it:
   over the frames with lines (``servo`` = features, depth along the centre line, ``J`` and the
   law; ``servo_law_ms`` is the law alone on the same inputs);
 * ``nmpc_ms``: the RTI and the IPOPT solver fed the same sequence of (x0, nu_c) the pipeline
-  produced, each with its own warm start;
-* ``baseline_total_ms``: the whole pipeline again with the ``reference`` extractor and IPOPT
-  (the paper's path), and ``total_ratio`` = baseline / ``total_ms``.
+  produced, alternately, each with its own warm start;
+* ``baseline_total_ms``: the whole pipeline with the ``reference`` extractor and IPOPT (the
+  paper's path), stepped on each frame right after the ``fast`` + RTI one, and
+  ``total_ratio`` = baseline / ``total_ms``.
+
+Every baseline is measured interleaved with what it is compared to (frame by frame, call by
+call), so that a shared machine whose load changes during the run still gives fair ratios.
 
 All numbers are medians in milliseconds after ``--warmup`` frames; ``ratio`` is baseline / new.
 
@@ -100,10 +104,15 @@ def bench_extract(frames: list[Any], cfg: Any, warmup: int) -> dict[str, Any]:
 
 
 def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, float], list[Any]]:
-    """Stage medians of the whole pipeline, and the NMPC inputs it produced (for the solver duel)."""
+    """Stage medians of the whole pipeline, and the NMPC inputs it produced (for the solver duel).
+
+    The baseline pipeline (``reference`` + IPOPT) steps on each frame right after it, so a
+    change of the machine's load during the run affects both sides of ``total_ratio`` alike.
+    """
     from pvreplay.pipeline.features import task_jacobian
     from pvreplay.pipeline.replay import ReplayPipeline
     from pvreplay.pipeline.servo import servo_law
+    from pvreplay.settings.pipeline import load_config
 
     class Recorder:
         """Wraps the RTI solver to keep each (x0, nu_c) it is asked to solve."""
@@ -125,12 +134,17 @@ def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, 
 
     rec = Recorder(RtiNmpc(cfg.nmpc.params()))
     pipe = ReplayPipeline(cfg, cfg.camera.intrinsics(), solver=rec)
-    cols: dict[str, list[float]] = {"kalman": [], "servo": [], "total": [], "servo_law": []}
+    base_cfg = load_config(overrides={"extract.impl": "reference", "nmpc.solver": "ipopt"})
+    base = ReplayPipeline(base_cfg, base_cfg.camera.intrinsics())
+    cols: dict[str, list[float]] = {"kalman": [], "servo": [], "total": [], "servo_law": [], "baseline": []}
     statuses: dict[str, int] = {}
     servo_params = cfg.servo.params()
     for k, f in enumerate(frames):
         row, detail = pipe.step_detailed(f)
+        base_row, base_detail = base.step_detailed(f)
         statuses[row.status] = statuses.get(row.status, 0) + 1
+        if k >= warmup and base_detail.features is not None:
+            cols["baseline"].append(base_row.t_total_ms)
         if k < warmup or detail.features is None:
             continue
         cols["kalman"].append(row.t_kalman_ms)
@@ -147,37 +161,25 @@ def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, 
     return out | {"statuses": statuses}, rec.calls  # type: ignore[return-value]
 
 
-def bench_baseline(frames: list[Any], warmup: int) -> float:
-    """Median whole-step time of the paper's path: the ``reference`` extractor and IPOPT."""
-    from pvreplay.pipeline.replay import ReplayPipeline
-    from pvreplay.settings.pipeline import load_config
-
-    cfg = load_config(overrides={"extract.impl": "reference", "nmpc.solver": "ipopt"})
-    pipe = ReplayPipeline(cfg, cfg.camera.intrinsics())
-    totals = []
-    for k, f in enumerate(frames):
-        row, detail = pipe.step_detailed(f)
-        if k >= warmup and detail.features is not None:
-            totals.append(row.t_total_ms)
-    return _median(totals)
-
-
 def bench_nmpc(calls: list[Any], cfg: Any, warmup: int) -> dict[str, float]:
     from pvreplay.pipeline.nmpc import NMPC_SOLVERS
 
     out: dict[str, float] = {}
-    for name in ("rti", "ipopt"):
-        solver = NMPC_SOLVERS[name](cfg.nmpc.params())
-        times, fails = [], 0
-        for k, (x0, nu_c) in enumerate(calls):
+    names = ("rti", "ipopt")
+    solvers = {name: NMPC_SOLVERS[name](cfg.nmpc.params()) for name in names}
+    times: dict[str, list[float]] = {name: [] for name in names}
+    fails = dict.fromkeys(names, 0)
+    for k, (x0, nu_c) in enumerate(calls):  # alternately, each solver with its own warm start
+        for name, solver in solvers.items():
             t0 = time.perf_counter_ns()
             res = solver.solve(x0, nu_c)
             dt = (time.perf_counter_ns() - t0) / 1e6
-            fails += res.status != "ok"
+            fails[name] += res.status != "ok"
             if k >= warmup:
-                times.append(dt)
-        out[name] = _median(times)
-        out[f"{name}_fails"] = float(fails)
+                times[name].append(dt)
+    for name in names:
+        out[name] = _median(times[name])
+        out[f"{name}_fails"] = float(fails[name])
     out["ratio"] = out["ipopt"] / out["rti"]
     return out
 
@@ -209,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     extract = bench_extract(frames, cfg, args.warmup)
     pipe, calls = bench_pipeline(frames, cfg, args.warmup)
     nmpc = bench_nmpc(calls, cfg, args.warmup)
-    baseline = bench_baseline(frames, args.warmup)
+    baseline = pipe["baseline"]
     result = {
         "extract_ms": extract,
         "kalman_ms": pipe["kalman"],
