@@ -115,6 +115,12 @@ class NmpcSolver(Protocol):
     def reset(self) -> None: ...
 
 
+_Weights = tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]
+"""``(ix, ix + 1, fx, 1 - fx, iu, iu + 1, fu, 1 - fu)`` of ``_WarmStart._interp`` (next indices clipped)."""
+
+
 class _WarmStart:
     """The previous solution, shifted by the real interval for reuse (shared by both solvers).
 
@@ -126,7 +132,7 @@ class _WarmStart:
         self.X: np.ndarray | None = None  # (N+1, 8)
         self.U: np.ndarray | None = None  # (N, 4)
         self.u_last: np.ndarray | None = None
-        self._weights: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._weights: dict[float, _Weights] = {}
 
     def store(self, X: np.ndarray, U: np.ndarray) -> None:
         """Keep a solution with its yaw unwrapped (continuous along the horizon)."""
@@ -138,11 +144,13 @@ class _WarmStart:
             return 1.0
         return max(float(dt_since_last), 0.0) / self.p.dt
 
-    def _interp(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _interp(self, s: float) -> _Weights:
         """Node indices and weights that sample the previous solution at ``t = (k + s) dt``.
 
         States are interpolated linearly between nodes; controls between the stage starts
-        (the same nodes). Beyond the horizon the last state and control are held.
+        (the same nodes). Beyond the horizon the last state and control are held. The
+        indices of the next nodes and the complementary weights are kept too, so a frame
+        interval seen before costs the four products and two sums only.
         """
         key = round(s, 9)
         w = self._weights.get(key)
@@ -154,7 +162,7 @@ class _WarmStart:
             iu = np.minimum(np.floor(tu).astype(np.intp), max(N - 2, 0))
             fx = (tx - ix)[:, None]
             fu = (tu - iu)[:, None] if N > 1 else np.zeros((N, 1))
-            w = (ix, fx, iu, fu)
+            w = (ix, np.minimum(ix + 1, N), fx, 1.0 - fx, iu, np.minimum(iu + 1, N - 1), fu, 1.0 - fu)
             if len(self._weights) < 64:  # the frame intervals of a log take few values
                 self._weights[key] = w
         return w
@@ -164,10 +172,8 @@ class _WarmStart:
         assert self.X is not None and self.U is not None
         if s == 1.0:  # the common case: drop the first node, repeat the last
             return np.concatenate((self.X[1:], self.X[-1:])), np.concatenate((self.U[1:], self.U[-1:]))
-        ix, fx, iu, fu = self._interp(s)
-        X = self.X[ix] * (1.0 - fx) + self.X[np.minimum(ix + 1, self.p.N)] * fx
-        U = self.U[iu] * (1.0 - fu) + self.U[np.minimum(iu + 1, self.p.N - 1)] * fu
-        return X, U
+        ix, ix1, fx, gx, iu, iu1, fu, gu = self._interp(s)
+        return self.X[ix] * gx + self.X[ix1] * fx, self.U[iu] * gu + self.U[iu1] * fu
 
     def guess(self, x: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
         """The previous solution ``(X, U)`` shifted by ``s`` steps, cold when none, yaw aligned with ``x``.
