@@ -46,6 +46,7 @@ One ``FastExtractor`` is not thread-safe (shared buffers): use one per thread.
 
 from __future__ import annotations
 
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 
@@ -108,13 +109,16 @@ def _first_hits(set_: np.ndarray, rows: np.ndarray, index: np.ndarray) -> np.nda
     return out
 
 
+@functools.lru_cache(maxsize=32)
 def white_min_table(v_min: int, s_max: int) -> np.ndarray | None:
     """``M[V]``: the least ``min(B, G, R)`` of a white pixel whose ``max(B, G, R)`` is ``V`` (uint8, 256).
 
     A V without white pixels gets ``V + 1`` (no minimum reaches it). Measured with cv2 on
     all ``(V, min)`` pairs (row V, column min; the middle channel equal to the minimum, which
-    cv2's S does not depend on). None when the white minima of some V are not one range
-    ending at V, or when V = 255 has none (``256`` does not fit): then only the HSV path is exact.
+    cv2's S does not depend on); read-only, cached per thresholds (~10 ms to build, and a
+    sweep builds many extractors). None when the white minima of some V are not one range
+    ending at V, or when V = 255 has none (``256`` does not fit): then only the HSV path is
+    exact.
     """
     v = np.arange(256, dtype=np.uint8)[:, None]
     low = np.minimum(v, np.arange(256, dtype=np.uint8)[None, :])  # min <= V; columns past V repeat V
