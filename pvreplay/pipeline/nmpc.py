@@ -115,6 +115,12 @@ class NmpcSolver(Protocol):
     def reset(self) -> None: ...
 
 
+_Weights = tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]
+"""``(ix, ix + 1, fx, 1 - fx, iu, iu + 1, fu, 1 - fu)`` of ``_WarmStart._interp`` (next indices clipped)."""
+
+
 class _WarmStart:
     """The previous solution, shifted by the real interval for reuse (shared by both solvers).
 
@@ -126,7 +132,7 @@ class _WarmStart:
         self.X: np.ndarray | None = None  # (N+1, 8)
         self.U: np.ndarray | None = None  # (N, 4)
         self.u_last: np.ndarray | None = None
-        self._weights: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._weights: dict[float, _Weights] = {}
 
     def store(self, X: np.ndarray, U: np.ndarray) -> None:
         """Keep a solution with its yaw unwrapped (continuous along the horizon)."""
@@ -138,11 +144,13 @@ class _WarmStart:
             return 1.0
         return max(float(dt_since_last), 0.0) / self.p.dt
 
-    def _interp(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _interp(self, s: float) -> _Weights:
         """Node indices and weights that sample the previous solution at ``t = (k + s) dt``.
 
         States are interpolated linearly between nodes; controls between the stage starts
-        (the same nodes). Beyond the horizon the last state and control are held.
+        (the same nodes). Beyond the horizon the last state and control are held. The
+        indices of the next nodes and the complementary weights are kept too, so a frame
+        interval seen before costs the four products and two sums only.
         """
         key = round(s, 9)
         w = self._weights.get(key)
@@ -154,7 +162,7 @@ class _WarmStart:
             iu = np.minimum(np.floor(tu).astype(np.intp), max(N - 2, 0))
             fx = (tx - ix)[:, None]
             fu = (tu - iu)[:, None] if N > 1 else np.zeros((N, 1))
-            w = (ix, fx, iu, fu)
+            w = (ix, np.minimum(ix + 1, N), fx, 1.0 - fx, iu, np.minimum(iu + 1, N - 1), fu, 1.0 - fu)
             if len(self._weights) < 64:  # the frame intervals of a log take few values
                 self._weights[key] = w
         return w
@@ -163,11 +171,9 @@ class _WarmStart:
         """The stored solution sampled ``s`` steps later (see ``_interp``)."""
         assert self.X is not None and self.U is not None
         if s == 1.0:  # the common case: drop the first node, repeat the last
-            return np.vstack((self.X[1:], self.X[-1:])), np.vstack((self.U[1:], self.U[-1:]))
-        ix, fx, iu, fu = self._interp(s)
-        X = self.X[ix] * (1.0 - fx) + self.X[np.minimum(ix + 1, self.p.N)] * fx
-        U = self.U[iu] * (1.0 - fu) + self.U[np.minimum(iu + 1, self.p.N - 1)] * fu
-        return X, U
+            return np.concatenate((self.X[1:], self.X[-1:])), np.concatenate((self.U[1:], self.U[-1:]))
+        ix, ix1, fx, gx, iu, iu1, fu, gu = self._interp(s)
+        return self.X[ix] * gx + self.X[ix1] * fx, self.U[iu] * gu + self.U[iu1] * fu
 
     def guess(self, x: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
         """The previous solution ``(X, U)`` shifted by ``s`` steps, cold when none, yaw aligned with ``x``.
@@ -180,7 +186,8 @@ class _WarmStart:
         if self.X is None or self.U is None:
             return np.tile(x, (N + 1, 1)), np.zeros((N, NU))
         X, U = self.shifted(s)
-        turns = np.round((x[PSI] - X[0, PSI]) / (2.0 * math.pi))
+        gap = float(x[PSI] - X[0, PSI]) / (2.0 * math.pi)
+        turns = round(gap) if math.isfinite(gap) else gap  # half to even, as np.round
         if turns != 0.0:
             X = X.copy()
             X[:, PSI] += 2.0 * math.pi * turns
@@ -234,10 +241,10 @@ def _prepare_inputs(x0: np.ndarray, nu_c: np.ndarray) -> tuple[np.ndarray, np.nd
     if x.shape != (NX,) or nu.shape != (NU,):
         raise ValueError(f"NMPC needs x0 of 8 and nu_c of 4 values, got {x.shape} and {nu.shape}")
     # One scalar test instead of two array passes: any NaN or inf makes the sum non-finite
-    # (and so does an overflow, which is no usable state either).
-    with np.errstate(over="ignore", invalid="ignore"):
-        if not math.isfinite(float(x.sum()) + float(nu.sum())):
-            return None
+    # (and so does an overflow, which is no usable state either). Summed as Python floats,
+    # which overflow without a warning, so no np.errstate (a few microseconds) is needed.
+    if not math.isfinite(sum(x.tolist()) + sum(nu.tolist())):
+        return None
     x[PSI] = (x[PSI] + math.pi) % (2.0 * math.pi) - math.pi
     return x, nu
 
