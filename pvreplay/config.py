@@ -115,20 +115,28 @@ def _check_num(key: str, value: Any, spec: Mapping[str, Any], where: str | None)
         ok = isinstance(value, int) and not isinstance(value, bool)
     else:
         what = "a number"
-        ok = _is_number(value) and math.isfinite(value)
+        ok = _is_number(value) and _fits_float(value)
     lo_txt = "" if lo is None else (f"> {lo}" if spec["lo_open"] else f">= {lo}")
     hi_txt = "" if hi is None else (f"< {hi}" if spec["hi_open"] else f"<= {hi}")
     if lo_txt or hi_txt:
         what += " " + " and ".join(t for t in (lo_txt, hi_txt) if t)
-    if ok:
-        v = float(value)
-        if lo is not None and (v < lo or (spec["lo_open"] and v == lo)):
-            ok = False
-        if hi is not None and (v > hi or (spec["hi_open"] and v == hi)):
-            ok = False
+    # Compared as given: Python orders int against int or float exactly, where float(value)
+    # would round (2**63 - 1 up to 2**63, past its own bound) or overflow (10**400).
+    if ok and lo is not None and (value < lo or (spec["lo_open"] and value == lo)):
+        ok = False
+    if ok and hi is not None and (value > hi or (spec["hi_open"] and value == hi)):
+        ok = False
     if not ok:
         raise ConfigError(f"{key}: expected {what}, got {value!r}", path=where)
     return int(value) if spec["integer"] else float(value)
+
+
+def _fits_float(value: int | float) -> bool:
+    """True when ``value`` is a finite float or an int that converts to one (not 10**400)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _check_vec(key: str, value: Any, spec: Mapping[str, Any], where: str | None) -> tuple[float, ...]:
@@ -142,13 +150,14 @@ def _check_vec(key: str, value: Any, spec: Mapping[str, Any], where: str | None)
         values = [v for row in values for v in row]  # a matrix written as rows, e.g. R_bc
     ok = values is not None and len(values) == n and all(_is_number(v) for v in values)
     if ok and values is not None:
-        floats = [float(v) for v in values]
+        # Checked on the values as given (exact for ints), then each must convert to a float.
         bad = (
-            any(math.isnan(v) for v in floats)
-            or (sign != "any" and not all(math.isfinite(v) for v in floats))
-            or (sign == "positive" and min(floats) <= 0.0)
-            or (sign == "nonneg" and min(floats) < 0.0)
-            or (bound is not None and any(math.isfinite(v) and abs(v) > bound for v in floats))
+            any(isinstance(v, float) and math.isnan(v) for v in values)
+            or (sign != "any" and not all(_fits_float(v) for v in values))
+            or (sign == "positive" and min(values) <= 0)
+            or (sign == "nonneg" and min(values) < 0)
+            or (bound is not None and any(_fits_float(v) and abs(v) > bound for v in values))
+            or any(isinstance(v, int) and not _fits_float(v) for v in values)
         )
         ok = not bad
     if not ok or values is None:

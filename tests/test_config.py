@@ -167,3 +167,35 @@ def test_cli_print_config_and_bad_config(tmp_path: Path) -> None:
     assert r.err.strip() == f"error: {bad}: servo.K: expected 2 positive numbers <= 10000.0, got [1, 2, 3]"
     r = run_cli("run", "--nmpc", "acados", "--print-config")
     assert r.code == 2 and r.err.startswith("error: invalid value for '--nmpc': 'acados'")
+
+
+def test_integer_bounds_are_compared_exactly() -> None:
+    """Issue 8: ``float(value)`` rounded 2**63 - 1 up to 2**63, so the seed's own bound refused it."""
+    from pvreplay.config import check, num
+    from pvreplay.settings.simulate import load_sim_config
+
+    top = 2**63 - 1
+    assert load_sim_config(overrides={"seed": top}).seed == top
+    with pytest.raises(ConfigError, match=rf"seed: expected an integer >= 0 and <= {top}, got {top + 1}"):
+        load_sim_config(overrides={"seed": top + 1})
+    r = run_cli("simulate", "--seed", str(top), "--print-config")
+    assert r.code == 0, r.err
+    assert f"seed = {top}" in r.out
+    # an open integer end just past 2**53, where neighbouring ints share a float
+    rule = num(0, 2**53 + 1, hi_open=True, integer=True)
+    assert check("k", 2**53, rule) == 2**53
+    with pytest.raises(ConfigError):
+        check("k", 2**53 + 1, rule)
+    with pytest.raises(ConfigError, match="k: expected an integer"):  # the rule for 3.0 is unchanged
+        check("k", 3.0, rule)
+
+
+@pytest.mark.parametrize(
+    "text", ["[servo]\neta_zd = 1" + "0" * 400 + "\n", "[servo]\nK = [1" + "0" * 400 + ", 1]\n"]
+)
+def test_integers_too_large_for_a_float_are_refused(tmp_path: Path, text: str) -> None:
+    """An integer of 400 digits for a number key was an internal OverflowError, not a ConfigError."""
+    p = tmp_path / "big.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=r"servo\.(eta_zd|K): expected"):
+        load_config(p)
