@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 from pvreplay import __version__
 from tests.conftest import run_cli
@@ -47,5 +48,28 @@ def test_console_script_exit_code_through_a_real_process(tmp_path) -> None:  # t
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
+        f"error: {empty}: file is empty (the recording holds no data; record again)"
+    ]
+
+
+def test_python_dash_m_pvreplay_is_the_same_command_line(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``python -m pvreplay`` failed with "No module named pvreplay.__main__"."""
+    import pvreplay
+
+    root = str(Path(pvreplay.__file__).parents[1])  # this checkout's package, not another install
+    empty = tmp_path / "empty.bag"
+    empty.write_bytes(b"")
+
+    def module(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "pvreplay", *args], capture_output=True, text=True, check=False, cwd=root
+        )
+
+    version = module("--version")
+    assert version.returncode == 0, version.stderr
+    assert version.stdout.strip() == f"pvreplay {__version__}"
+    failed = module("info", str(empty))
+    assert failed.returncode == 2
+    assert failed.stderr.strip().splitlines() == [
         f"error: {empty}: file is empty (the recording holds no data; record again)"
     ]
