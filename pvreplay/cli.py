@@ -28,6 +28,7 @@ import typer
 import typer.core
 
 from pvreplay import __version__
+from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._text import printable
 from pvreplay.errors import InputError, PvreplayError
 
@@ -121,6 +122,9 @@ def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file:
         file_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         file_handler.setLevel(logging.DEBUG)
         handlers.append(file_handler)
+    once = OncePerMessage()  # the same log opened twice warns twice; print each line once
+    for handler in handlers:
+        handler.addFilter(once)
     root.handlers[:] = handlers
     root.setLevel(logging.DEBUG if log_file is not None else level)
     root.propagate = False

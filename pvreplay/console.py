@@ -1,7 +1,7 @@
 """Rich rendering of command results for a terminal (the CLI's printing, kept out of cli.py).
 
 Every value that comes from a log (its path, topic names, types, encodings, reasons that
-quote them, reader warnings) goes in as ``Text`` with control characters escaped: rich
+quote them) goes in as ``Text`` with control characters escaped: rich
 markup in a name (``run_[test].mcap``, ``[/]``) is shown as typed, never interpreted.
 """
 
@@ -61,6 +61,8 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
     head.add_row("end", _stamp(info.end_ns))
     head.add_row("messages", str(info.message_count))
     head.add_row("truncated", "yes: read up to the damage" if info.truncated else "no")
+    # The warnings themselves are the reader's ``warning:`` lines on stderr (once each, -q hides them).
+    head.add_row("warnings", f"{len(info.warnings)} (on stderr)" if info.warnings else "none")
     console.print(head)
 
     topics = Table(title="topics", title_justify="left")
@@ -88,5 +90,3 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
         name = getattr(info.selection, role)
         chosen.add_row(role, _lit(name or "-"), _lit(info.selection.reasons.get(role, "")))
     console.print(chosen)
-    for text in info.warnings:
-        console.print(Text("warning:", style="yellow"), _lit(text))

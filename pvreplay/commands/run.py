@@ -28,6 +28,7 @@ from typing import Any
 
 from pvreplay import __version__
 from pvreplay.commands._files import input_digest
+from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._outputs import OutputClaim, claim_all
 from pvreplay.commands._scheduler import checked_scheduler, connect
 from pvreplay.commands._signals import init_worker, stop_pool, worker_job
@@ -432,6 +433,7 @@ def _quiet_worker_logging() -> None:
     if not root.handlers:
         handler = logging.StreamHandler(sys.stderr)
         handler.setFormatter(logging.Formatter("warning: %(message)s"))
+        handler.addFilter(OncePerMessage())
         root.addHandler(handler)
         root.setLevel(logging.WARNING)
         root.propagate = False
