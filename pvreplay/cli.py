@@ -172,6 +172,22 @@ EndOption = Annotated[
     str | None,
     typer.Option("--end", metavar="TIME", help="Stop here (inclusive); the same forms as --start."),
 ]
+NoCrcOption = Annotated[
+    bool,
+    typer.Option(
+        "--no-crc",
+        help="skip the checksums a format stores (MCAP chunk and data CRCs); faster, but damage goes"
+        " undetected",
+    ),
+]
+CheckDbOption = Annotated[
+    bool,
+    typer.Option(
+        "--check-db",
+        help="also run sqlite's PRAGMA quick_check on ROS 2 .db3 storage (reads every page: up to"
+        " ~40 % more read time on raw images)",
+    ),
+]
 JsonOption = Annotated[
     bool, typer.Option("--json", help="Print the summary as one JSON line per log (errors as JSON too).")
 ]
@@ -208,6 +224,12 @@ def _report_json(result: Any) -> dict[str, Any]:
     return {f.name: plain(getattr(result, f.name)) for f in dataclasses.fields(result)}
 
 
+def _integrity(no_crc: bool, check_db: bool) -> dict[str, bool]:
+    """``--no-crc`` and ``--check-db`` as the configuration overrides they stand for (none when not given)."""
+    out = {"sync.validate_crcs": False} if no_crc else {}
+    return out | ({"sync.check_db": True} if check_db else {})
+
+
 def _topics(
     color: str | None, depth: str | None, odom: str | None, camera_info: str | None, cmd: str | None
 ) -> dict[str, str | None]:
@@ -226,12 +248,14 @@ def info(
     cmd_topic: TopicOption = None,
     start: StartOption = None,
     end: EndOption = None,
+    no_crc: NoCrcOption = False,
+    check_db: CheckDbOption = False,
 ) -> None:
     """Formats, topics, counts, duration and rates; which topics pvreplay would use, and why."""
     from pvreplay.commands.info import inspect_log
 
     topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
-    result = inspect_log(log, topics, (start, end))
+    result = inspect_log(log, topics, (start, end), validate_crcs=not no_crc, check_db=check_db)
     if as_json:
         typer.echo(json.dumps(result.as_json(), indent=1))
         return
@@ -278,12 +302,19 @@ def run(
     ros2_distro: Annotated[Ros2Distro, ROS2_DISTRO_OPTION] = "humble",
     start: StartOption = None,
     end: EndOption = None,
+    no_crc: NoCrcOption = False,
+    check_db: CheckDbOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
     from pvreplay.settings.pipeline import load_config
 
-    overrides = {"kalman.model": model, "nmpc.solver": nmpc, "extract.impl": extractor}
+    overrides = {
+        "kalman.model": model,
+        "nmpc.solver": nmpc,
+        "extract.impl": extractor,
+        **_integrity(no_crc, check_db),
+    }
     cfg = load_config(config, preset=preset, overrides=overrides)
     if print_config:
         typer.echo(cfg.to_toml(), nl=False)
@@ -388,6 +419,8 @@ def identify(
     cmd_topic: TopicOption = None,
     start: StartOption = None,
     end: EndOption = None,
+    no_crc: NoCrcOption = False,
+    check_db: CheckDbOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
@@ -422,7 +455,7 @@ def identify(
     from pvreplay.commands.run import time_range_of
 
     time_range = time_range_of((start, end))
-    cfg = load_config(config, preset=preset)
+    cfg = load_config(config, preset=preset, overrides=_integrity(no_crc, check_db))
     result = run_identify(inputs, out, options, cfg, force=force, model_out=model_out, time_range=time_range)
     typer.echo(_json_line(result.report_path) if as_json else printable(format_result(result), lines=True))
 
@@ -533,6 +566,8 @@ def sweep(
         bool, typer.Option("--frames/--no-frames", help="Also write runs/<combination>/<log>/frames.csv.")
     ] = True,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out folder.")] = False,
+    no_crc: NoCrcOption = False,
+    check_db: CheckDbOption = False,
 ) -> None:
     """Replay logs under every combination of a grid of settings; one table, plots and page."""
     from pvreplay.commands import sweep as sweeper
@@ -540,6 +575,7 @@ def sweep(
     result = sweeper.sweep(
         logs, grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
         keep_frames=frames, force=force, on_pair=lambda row: typer.echo(sweeper.format_row(row)),
+        overrides=_integrity(no_crc, check_db),
     )  # fmt: skip
     typer.echo(sweeper.format_result(result))
 

@@ -19,6 +19,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from pvreplay.errors import LogFormatError, PvreplayError
 from pvreplay.io.mcap_adapter import VIEW_MIN_BYTES
 from pvreplay.io.mcapfile import McapFileReader
+from tests.conftest import run_cli
 
 CONFORMANCE = Path(__file__).resolve().parents[1].parent / "shared" / "conformance"
 MANIFEST = CONFORMANCE / "manifest.json"
@@ -110,11 +111,13 @@ def _write(
     chunk_size: int = 1024,
     n_channels: int = 3,
     schemaless: bool = False,
+    data_crcs: bool = False,
 ) -> list[tuple[str, int, bytes]]:
     """Write ``(channel index, log_time, data)`` messages; return ``(topic, time, data)`` in file order."""
     with path.open("wb") as f:
         w = Writer(
             f,
+            enable_data_crcs=data_crcs,
             chunk_size=chunk_size,
             compression=compression,
             use_chunking=chunked,
@@ -320,6 +323,80 @@ def test_crc_is_checked_on_uncompressed_chunks_by_default(tmp_path: Path) -> Non
     assert len(list(McapFileReader(tmp_path / "h.mcap", validate_crcs=False).messages())) == 1
     strict = McapFileReader(tmp_path / "h.mcap")
     assert list(strict.messages()) == [] and strict.damaged_chunks == 1 and not strict.truncated
+
+
+def _data_end(data: bytes) -> tuple[int, int]:
+    """(offset, stored data_section_crc) of the DataEnd record, by walking the records."""
+    pos = 8
+    while True:
+        op, length = struct.unpack_from("<BQ", data, pos)
+        if op == 0x0F:
+            return pos, struct.unpack_from("<I", data, pos + 9)[0]
+        pos += 9 + length
+
+
+@pytest.mark.parametrize("chunked", [True, False])
+def test_data_section_crc_is_checked_on_a_sequential_read(tmp_path: Path, chunked: bool) -> None:
+    """The DataEnd CRC (all bytes from the magic to DataEnd) was never checked: a flipped byte
+    outside every chunk (here the Header's library name) went unnoticed. Truth: zlib over the bytes."""
+    import zlib
+
+    path = tmp_path / "s.mcap"
+    written = _write(
+        path, _random_messages(np.random.default_rng(5), 40), chunked=chunked, indexed=False, data_crcs=True
+    )
+    data = bytearray(path.read_bytes())
+    at, stored = _data_end(bytes(data))
+    assert stored == zlib.crc32(data[:at]) != 0  # the writer stored the CRC the spec defines
+    clean = McapFileReader(path)
+    assert _read(path) == written and clean.warnings == []
+    list(clean.messages())
+    assert clean._file.data_crc_checked and clean.warnings == []
+
+    lib = data.index(b"test", 8)  # Header.library, read at open but checked by nothing else
+    data[lib] ^= 0x01
+    path.write_bytes(bytes(data))
+    reader = McapFileReader(path)
+    assert [(m.topic, m.log_time_ns, bytes(m.data)) for m in reader.messages()] == written  # not fatal
+    want = f"0x{stored:08x}", f"0x{zlib.crc32(data[:at]):08x}"
+    [warning] = reader.warnings
+    assert "data section CRC" in warning and all(w in warning for w in want)
+    assert not reader.truncated and reader.damaged_chunks == 0
+    unchecked = McapFileReader(path, validate_crcs=False)
+    assert len(list(unchecked.messages())) == len(written) and unchecked.warnings == []
+    assert not unchecked._file.data_crc_checked
+
+    r = run_cli("info", str(path))
+    lines = [line for line in r.err.splitlines() if "data section CRC" in line]
+    assert r.code == 0 and len(lines) == 1 and lines[0].startswith(f"warning: {path}: ")
+    assert all(w in lines[0] for w in want)
+    assert run_cli("info", str(path), "--no-crc").err == ""
+
+
+def test_data_section_crc_of_zero_means_not_computed(tmp_path: Path) -> None:
+    path = tmp_path / "z.mcap"
+    _write(path, _random_messages(np.random.default_rng(6), 20), indexed=False)
+    data = bytearray(path.read_bytes())
+    assert _data_end(bytes(data))[1] == 0
+    data[data.index(b"test", 8)] ^= 0x01
+    path.write_bytes(bytes(data))
+    reader = McapFileReader(path)
+    assert len(list(reader.messages())) == 20 and reader.warnings == []
+    assert not reader._file.data_crc_checked
+
+
+def test_damaged_chunk_is_reported_once_not_again_as_a_data_crc(tmp_path: Path) -> None:
+    """The chunk's own CRC localises the damage; the data CRC adds no second warning for it."""
+    path = tmp_path / "c.mcap"
+    _write(path, [(0, t, b"abcdefgh" * 8) for t in range(30)], compression=CompressionType.NONE,
+           indexed=False, data_crcs=True, chunk_size=256)  # fmt: skip
+    data = bytearray(path.read_bytes())
+    data[data.rindex(b"abcdefgh")] ^= 1  # the last chunk: the first defines the channel
+    path.write_bytes(bytes(data))
+    reader = McapFileReader(path)
+    got = list(reader.messages())
+    assert 0 < len(got) < 30 and reader.damaged_chunks == 1
+    assert not any("data section CRC" in w for w in reader.warnings), reader.warnings
 
 
 def test_duplicate_chunk_index_offsets_read_each_chunk_once(tmp_path: Path) -> None:

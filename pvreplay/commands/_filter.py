@@ -23,17 +23,20 @@ def measured_frames(flags: Any, left_x0: Any, right_x0: Any) -> np.ndarray:
     return both & ~no_lines
 
 
-def filter_summary(log_path: Path, frames: Any, cy: float | None) -> dict[str, Any] | None:
+def filter_summary(
+    log_path: Path, frames: Any, cy: float | None, *, validate_crcs: bool = True
+) -> dict[str, Any] | None:
     """``filter.{left,right}.{jitter_ratio, rms_ratio, ...}`` for a log with truth; else None.
 
-    ``frames`` is the ``frames.csv`` table (pandas), ``cy`` the principal point row used.
+    ``frames`` is the ``frames.csv`` table (pandas), ``cy`` the principal point row used;
+    ``validate_crcs`` is the run's ``sync.validate_crcs``.
     """
     from pvreplay.io.truth import read_truth_lines
     from pvreplay.report.filter_quality import frames_quality
 
     if cy is None:
         return None
-    truth = read_truth_lines(log_path)
+    truth = read_truth_lines(log_path, validate_crcs=validate_crcs)
     if truth is None:
         return None
     names = [f"{p}_{k}" for p in ("l", "r", "lf", "rf") for k in ("vx", "vy", "x0", "y0")]

@@ -383,7 +383,7 @@ def read_log_streams(
     t_ns = np.asarray(t_list, dtype=np.int64)
     from pvreplay.io.truth import read_truth_lines
 
-    truth = read_truth_lines(path)
+    truth = read_truth_lines(path, validate_crcs=config.sync.validate_crcs)
     aligned = None if truth is None else truth.aligned(t_ns)
     streams = [
         Stream(source, side, t_ns, data[:, cols], data[:, 8:14], None if aligned is None else aligned[side])
@@ -604,7 +604,7 @@ def read_dynamics_log(
     from pvreplay.io.open import open_log
     from pvreplay.io.select import select_topics
 
-    with open_log(path) as reader:
+    with open_log(path, validate_crcs=config.sync.validate_crcs, check_db=config.sync.check_db) as reader:
         topics = reader.topics()
         sel = select_topics(
             topics,

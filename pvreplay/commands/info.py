@@ -75,15 +75,22 @@ def _range(value: Any) -> TimeRange | None:
 
 
 def inspect_log(
-    path: str | Path, overrides: Mapping[str, str | None] | None = None, time_range: Any = None
+    path: str | Path,
+    overrides: Mapping[str, str | None] | None = None,
+    time_range: Any = None,
+    *,
+    validate_crcs: bool = True,
+    check_db: bool = False,
 ) -> LogInfo:
     """Open ``path``, read it through once, and choose the pipeline's topics.
 
     With ``time_range`` (an ``io.timerange.TimeRange`` or a ``(start, end)`` pair of
     ``--start``/``--end`` bounds) the counts,
     first/last times and rates are those of the messages logged inside it.
+    ``validate_crcs=False`` (``--no-crc``) skips the checksums the format stores and
+    ``check_db=True`` (``--check-db``) runs sqlite's quick_check on ROS 2 .db3 storage.
     """
-    with open_log(path) as reader:
+    with open_log(path, validate_crcs=validate_crcs, check_db=check_db) as reader:
         topics = reader.topics()
         lo = hi = None
         range_info = None

@@ -337,7 +337,12 @@ def _replay(
             "dt": pipeline.model.dt,
             "noise": pipeline.noise_source,
         },
-        "filter": filter_summary(log_path, df, None if camera_used is None else camera_used.cy),
+        "filter": filter_summary(
+            log_path,
+            df,
+            None if camera_used is None else camera_used.cy,
+            validate_crcs=config.sync.validate_crcs,
+        ),
         "nmpc": {
             "solver": config.nmpc.solver,
             "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),

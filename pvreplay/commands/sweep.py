@@ -79,6 +79,7 @@ def sweep(
     keep_frames: bool = True,
     force: bool = False,
     on_pair: Callable[[dict[str, Any]], None] | None = None,
+    overrides: Mapping[str, Any] | None = None,
 ) -> SweepResult:
     """Replay every combination of ``grid`` on every log and write the sweep's outputs into ``out_dir``.
 
@@ -90,6 +91,8 @@ def sweep(
         workers: local worker processes; ``scheduler``: a Dask scheduler address instead.
         keep_frames: also write each pair's ``frames.csv`` under ``runs/``.
         on_pair: called with each ``sweep.csv`` row as its pair completes.
+        overrides: dotted keys set on the base configuration, as CLI flags (``--no-crc``:
+            ``{"sync.validate_crcs": False}``); the grid's values win over them.
 
     Raises:
         ConfigError: a bad grid or base configuration (naming the key and the file), before any work.
@@ -103,6 +106,8 @@ def sweep(
 
     t_start = time.perf_counter()
     base = mechanism.read_toml(config) if config is not None else {}
+    for key, value in (overrides or {}).items():
+        mechanism.set_dotted(base, key, value)
     combos = combinations(grid, base, preset=preset, base_where=None if config is None else str(config))
     paths = _check_logs(logs)
     out_dir = Path(out_dir)

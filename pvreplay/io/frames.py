@@ -45,8 +45,10 @@ class ReadOptions:
     odom_max_gap_ns: int = 200_000_000
     odom_twist_frame: str = "auto"
     overrides: Mapping[str, str | None] = field(default_factory=dict)
-    #: Check the checksums the format stores (MCAP chunk CRCs); False is faster on trusted logs.
+    #: Check the checksums the format stores (MCAP chunk and data CRCs); False is faster on trusted logs.
     validate_crcs: bool = True
+    #: Also run ``PRAGMA quick_check`` on ROS 2 sqlite3 storage (reads every page).
+    check_db: bool = False
     time_range: TimeRange | None = None
 
 
@@ -64,7 +66,9 @@ class FrameSource:
         self.path = Path(path)
         self.options = options or ReadOptions()
         self.camera_default = camera_default
-        self.reader: LogReader = open_log(self.path, validate_crcs=self.options.validate_crcs)
+        self.reader: LogReader = open_log(
+            self.path, validate_crcs=self.options.validate_crcs, check_db=self.options.check_db
+        )
         try:
             topics = self.reader.topics()
             self.decoder = MessageDecoder(

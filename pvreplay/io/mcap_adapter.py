@@ -340,6 +340,25 @@ def _add_definition(state: StreamState, op: int, body: memoryview | bytes, offse
         raise McapDamageError(f"bad {kind} record near offset {offset}: {_one_line(exc)}") from None
 
 
+class _DataCrc:
+    """The CRC-32 of the data section so far (MCAP: every byte from the magic up to DataEnd)."""
+
+    def __init__(self) -> None:
+        self.value = 0
+
+    def add(self, data: bytes | memoryview) -> None:
+        self.value = zlib.crc32(data, self.value)
+
+    def skip(self, f: BinaryIO, length: int) -> None:
+        """Read past a record pvreplay does not use, into the CRC (in 1 MiB pieces: bounded memory)."""
+        while length > 0:
+            piece = f.read(min(length, 1 << 20))
+            if not piece:
+                return  # cut short: the next read reports the truncation
+            self.add(piece)
+            length -= len(piece)
+
+
 class McapFile:
     """One MCAP file: magic and header checked at open, summary read on demand."""
 
@@ -375,6 +394,13 @@ class McapFile:
         self._summary_read = False
         #: Why the summary was not used (None when it was, or there is none).
         self.summary_problem: str | None = None
+        #: The data section's CRC against its DataEnd record, once a sequential pass has
+        #: read all of it: None until then (or when there is nothing to check), else a
+        #: sentence when they differ (``data_crc_checked`` says whether a check was made).
+        self.data_crc_problem: str | None = None
+        self.data_crc_checked = False
+        self._data_crc_todo = validate_crcs
+        self._stored_crc: int | None = None  # DataEnd's CRC as the footer locates it; -1: not found
 
     def _check_magic(self, head: bytes) -> None:
         if not head:
@@ -468,6 +494,56 @@ class McapFile:
             summary.chunks = unique
         return summary
 
+    def _stored_data_crc(self) -> int | None:
+        """DataEnd's ``data_section_crc`` where the footer says it is (0: not computed), else None.
+
+        Why: computing the CRC costs about as much as the chunk CRCs; a writer that stored
+        none (the ``mcap`` library's default) should not pay for it. DataEnd is the
+        13-byte record just before the summary (or the footer when there is none); a file
+        laid out otherwise (a padded DataEnd) returns None and the CRC is computed.
+        """
+        if self.size < 8 + 13 + _FOOTER_SIZE + 8:
+            return None
+        footer_at = self.size - 8 - _FOOTER_SIZE
+        with self.path.open("rb") as f:
+            f.seek(footer_at)
+            op, length, start, _offsets, _crc = _FOOTER.unpack(f.read(_FOOTER_SIZE))
+            end = start if op == _OP_FOOTER and length == 20 and 8 + 13 <= start <= footer_at else footer_at
+            f.seek(end - 13)
+            head = f.read(13)
+        op, length = _REC.unpack_from(head)
+        if op != _OP_DATA_END or length != 4:
+            return None
+        (stored,) = _U32.unpack_from(head, 9)
+        return int(stored)
+
+    def _data_crc(self) -> _DataCrc | None:
+        """The running data-section CRC of a sequential pass, or None when none is to be made."""
+        if not self._data_crc_todo:
+            return None
+        if self._stored_crc is None:
+            stored = self._stored_data_crc()
+            self._stored_crc = -1 if stored is None else stored
+        if self._stored_crc == 0:
+            self._data_crc_todo = False
+            return None
+        return _DataCrc()
+
+    def _drop_data_crc(self) -> None:
+        """No data-section check after damage: it has been reported where it was found."""
+        self._data_crc_todo = False
+
+    def _end_data_crc(self, crc: _DataCrc, body: bytes) -> None:
+        """At DataEnd: compare; a mismatch is a sentence for the reader's warning, never fatal."""
+        (stored,) = _U32.unpack_from(body, 0)
+        self._data_crc_todo = False  # one complete pass checks it; later passes read the same bytes
+        self.data_crc_checked = bool(stored)
+        if stored and stored != crc.value:
+            self.data_crc_problem = (
+                f"data section CRC mismatch: DataEnd records 0x{stored:08x}, the bytes give "
+                f"0x{crc.value:08x} (damage outside the chunks, or in chunks written without a CRC)"
+            )
+
     # -- streaming (any file) --------------------------------------------------------------
 
     def iter_stream(
@@ -488,9 +564,17 @@ class McapFile:
         skipped, and a record whose length runs past the end of the file is skipped up to
         the next record that looks like a Chunk (or DataEnd); only when none follows
         (a cut-off file) is ``McapDamageError`` raised.
+
+        The first pass that reaches DataEnd also checks the data section's CRC (when the
+        writer stored one and CRCs are validated): every byte before DataEnd is read here
+        anyway, so it costs one ``zlib.crc32`` over them (``data_crc_problem``). After
+        damage the check is dropped: the damage has been reported where it is.
         """
         last = -1
         with self.path.open("rb", buffering=1 << 16) as f:
+            crc = self._data_crc()
+            if crc is not None:
+                crc.add(f.read(8))
             f.seek(8)
             pos = 8
             size = self.size
@@ -508,15 +592,27 @@ class McapFile:
                     on_damage(
                         pos, nxt - pos, f"its length runs past the end of the file; resumed at byte {nxt}"
                     )
+                    crc = None
+                    self._drop_data_crc()
                     pos = nxt
                     f.seek(pos)
                     continue
                 if op == _OP_FOOTER:
                     return
+                if crc is not None:
+                    if op == _OP_DATA_END and length >= 4:
+                        self._end_data_crc(crc, f.read(4))
+                        crc = None
+                        f.seek(pos + 9 + length)
+                        pos += 9 + length
+                        continue
+                    crc.add(head)
                 if op in (_OP_CHUNK, _OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL):
                     body = f.read(length)
                     if len(body) != length:
                         raise McapDamageError(f"record at offset {pos} is cut short (truncated)")
+                    if crc is not None:
+                        crc.add(body)
                     if op == _OP_CHUNK:
                         try:
                             buf = open_chunk(body, pos, validate_crc=self.validate_crcs)
@@ -525,6 +621,8 @@ class McapFile:
                             if on_damage is None:
                                 raise
                             on_damage(pos, 9 + length, str(exc))
+                            crc = None
+                            self._drop_data_crc()
                             items = []
                         if items:
                             if items[0][0] < last:
@@ -545,6 +643,8 @@ class McapFile:
                             yield item
                     else:
                         _add_definition(state, op, body, pos)
+                elif crc is not None:
+                    crc.skip(f, length)
                 else:
                     f.seek(length, io.SEEK_CUR)
                 pos += 9 + length

@@ -13,6 +13,12 @@ Damage costs only the damaged chunk: a chunk that does not decompress, fails its
 by resynchronising on the next Chunk record. Only a cut-off file (nothing readable after
 the damage) ends the stream, with ``mark_truncated``; topics are then re-counted from
 what is readable.
+
+The data section's CRC (DataEnd) is checked where a pass reads the whole data section in
+order anyway: a file without a usable summary or chunk index. A file read through its chunk
+index skips the records between chunks, so checking it there would cost a second pass;
+its chunk CRCs are checked instead. A mismatch is a warning, not an error: the chunk CRCs
+say which part is damaged.
 """
 
 from __future__ import annotations
@@ -158,6 +164,8 @@ class McapFileReader(LogReader):
         self.mark_truncated(why)
 
     def _report(self, state: StreamState) -> None:
+        if self._file.data_crc_problem:
+            self.warn(self._file.data_crc_problem)
         if state.unknown_channel_messages:
             self.warn(
                 f"{state.unknown_channel_messages} messages name a channel the file does not define; skipped"

@@ -81,12 +81,14 @@ def reader_class(kind: str) -> type[LogReader]:
     return cls
 
 
-def open_log(path: str | Path, *, validate_crcs: bool = True) -> LogReader:
+def open_log(path: str | Path, *, validate_crcs: bool = True, check_db: bool = False) -> LogReader:
     """Open any supported log; raises ``LogFormatError``/``InputError`` when it cannot be read.
 
-    ``validate_crcs=False`` skips the checksums a format stores (MCAP chunk CRCs), for
-    speed on trusted logs; damage then shows only where it breaks the framing.
+    ``validate_crcs=False`` skips the checksums a format stores (MCAP chunk and data CRCs),
+    for speed on trusted logs; damage then shows only where it breaks the framing.
+    ``check_db=True`` also runs sqlite's ``PRAGMA quick_check`` on ROS 2 sqlite3 storage.
     """
     p = Path(path)
     kind = detect_kind(p)
-    return reader_class(kind)(p, validate_crcs=validate_crcs)  # type: ignore[call-arg]
+    extra = {"check_db": check_db} if kind == "ros2" else {}
+    return reader_class(kind)(p, validate_crcs=validate_crcs, **extra)  # type: ignore[call-arg]

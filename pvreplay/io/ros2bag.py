@@ -44,6 +44,8 @@ _STORAGE_SUFFIXES = (".db3", ".mcap", ".db3.zstd", ".mcap.zstd")
 #: rosbag2 message-definition encodings and pvreplay's name for their format.
 DEFINITION_FORMATS = {"ros2msg": "msg", "ros2idl": "idl"}
 _log_time = attrgetter("log_time_ns")
+#: Most problems ``PRAGMA quick_check`` lists (one warning names the first and counts them).
+QUICK_CHECK_ROWS = 20
 #: libyaml's safe loader when built (50 ms -> 2 ms for a metadata.yaml), else the Python one.
 _YAML_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
@@ -205,6 +207,8 @@ class _Sqlite3Storage:
         self._owner = owner
         self._con = self._connect(self._check_size(tmpdir), tmpdir)
         try:
+            if owner.check_db:
+                self._quick_check()
             self._load(owner.metadata)
         except sqlite3.Error as exc:
             self.close()
@@ -267,6 +271,22 @@ class _Sqlite3Storage:
             f.seek(28)
             f.write(struct.pack(">I", size // page))
         return copy
+
+    def _quick_check(self) -> None:
+        """sqlite's ``PRAGMA quick_check`` (``--check-db``): a warning when it finds damage, never fatal.
+
+        Opt-in: it reads every page, which costs ~1 % of the read on a bag of compressed
+        images but ~40 % on raw images (``benchmarks/bench_read.py --checks``), and the pages
+        a read touches are checked by reading them anyway (damaged rows are skipped). It
+        also covers what a read does not touch (indexes, free pages).
+        """
+        try:
+            rows = [str(r[0]) for r in self._con.execute(f"PRAGMA quick_check({QUICK_CHECK_ROWS})")]
+        except sqlite3.DatabaseError as exc:
+            rows = [_one_line(exc)]
+        if rows != ["ok"]:
+            more = f" (and {len(rows) - 1} more)" if len(rows) > 1 else ""
+            self._owner.warn(f"{self.path.name}: sqlite3 quick_check finds damage: {rows[0]}{more}")
 
     def _tables(self) -> set[str]:
         return {row[0] for row in self._con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -575,10 +595,12 @@ class Ros2BagReader(LogReader):
 
     format = "ros2"
 
-    def __init__(self, path: str | Path, *, validate_crcs: bool = True) -> None:
+    def __init__(self, path: str | Path, *, validate_crcs: bool = True, check_db: bool = False) -> None:
         super().__init__(path)
         #: Check the CRCs of MCAP storage chunks (sqlite3 storage has no checksums).
         self.validate_crcs = validate_crcs
+        #: Run ``PRAGMA quick_check`` on each sqlite3 storage file at open (``--check-db``).
+        self.check_db = check_db
         self.metadata = BagMetadata()
         self._storages: list[_Storage] = []
         self._tmp = Path(tempfile.mkdtemp(prefix="pvreplay-ros2-"))

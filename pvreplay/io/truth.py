@@ -44,15 +44,18 @@ class TruthLines:
         return out
 
 
-def read_truth_lines(path: str | Path, topic: str = TRUTH_FEATURES_TOPIC) -> TruthLines | None:
+def read_truth_lines(
+    path: str | Path, topic: str = TRUTH_FEATURES_TOPIC, *, validate_crcs: bool = True
+) -> TruthLines | None:
     """The true edge lines of a simulated log; None when it has no such topic or no edge labels.
 
     A message that does not decode is skipped: truth is for scoring, never fatal.
+    ``validate_crcs`` as for the replay's own reader (``sync.validate_crcs``).
     """
     stamps: list[int] = []
     left: list[list[float]] = []
     right: list[list[float]] = []
-    with open_log(path) as reader:
+    with open_log(path, validate_crcs=validate_crcs) as reader:
         reader.log_warnings = False  # the replay's own reader already reported the log's damage
         topics = reader.topics()
         if not any(t.name == topic for t in topics):

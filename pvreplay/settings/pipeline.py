@@ -208,12 +208,17 @@ class NmpcConfig:
 
 @dataclass(frozen=True, slots=True)
 class SyncConfig:
-    """How depth and odometry are matched to each color frame (milliseconds, for people)."""
+    """How the log is read: depth and odometry matched to each color frame (milliseconds, for
+    people), and which integrity checks run (``--no-crc``, ``--check-db``)."""
 
     depth_slop_ms: float = field(default=20.0, metadata=num(0, 1000))
     odom_mode: str = field(default="interpolate", metadata=choice("interpolate", "nearest"))
     odom_max_gap_ms: float = field(default=200.0, metadata=num(0, 10_000))
     odom_twist_frame: str = field(default="auto", metadata=choice("auto", "world", "body"))
+    #: MCAP chunk and data-section CRCs; false is faster, but damage then goes undetected.
+    validate_crcs: bool = field(default=True, metadata=BOOL)
+    #: sqlite's PRAGMA quick_check on ROS 2 .db3 storage: reads every page (~40 % on raw images).
+    check_db: bool = field(default=False, metadata=BOOL)
 
 
 @dataclass(frozen=True, slots=True)
@@ -299,6 +304,8 @@ class Config:
             odom_mode=s.odom_mode,
             odom_max_gap_ns=round(s.odom_max_gap_ms * 1e6),
             odom_twist_frame=s.odom_twist_frame,
+            validate_crcs=s.validate_crcs,
+            check_db=s.check_db,
             overrides={k: v for k, v in (overrides or {}).items() if v},
         )
 
