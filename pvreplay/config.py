@@ -97,7 +97,8 @@ def check(key: str, value: Any, spec: Mapping[str, Any], where: str | None = Non
             raise ConfigError(f"{key}: expected a non-empty string, got {value!r}", path=where)
         return value
     if kind == "choice":
-        if isinstance(value, bool) or value not in spec["options"]:
+        # ``15.0 in (15, 30)`` is true: a float never matches an integer option (as for ``num``).
+        if isinstance(value, bool | float) or value not in spec["options"]:
             options = ", ".join(str(o) for o in spec["options"])
             raise ConfigError(f"{key}: expected one of {options}, got {value!r}", path=where)
         return value

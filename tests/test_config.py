@@ -188,6 +188,10 @@ def test_integer_bounds_are_compared_exactly() -> None:
         check("k", 2**53 + 1, rule)
     with pytest.raises(ConfigError, match="k: expected an integer"):  # the rule for 3.0 is unchanged
         check("k", 3.0, rule)
+    # the same rule for integer choices: 15.0 == 15, but a camera rate of 15.0 went on as a float
+    with pytest.raises(ConfigError, match=r"flight\.fps: expected one of 15, 30, got 15\.0"):
+        load_sim_config(overrides={"flight.fps": 15.0})
+    assert load_sim_config(overrides={"flight.fps": 15}).flight.fps == 15
 
 
 @pytest.mark.parametrize(
