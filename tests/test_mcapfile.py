@@ -91,6 +91,22 @@ def test_payloads_equal_the_peer(name: str) -> None:
 
 
 @needs_corpus
+def test_conformance_data_section_crcs_are_checked_and_match() -> None:
+    """The corpus files read sequentially (no summary, or one without a chunk index) have their
+    DataEnd CRC checked; written by the reference writers, every one matches."""
+    checked = []
+    for entry in _entries():
+        if entry["expected_outcome"] != "read":
+            continue
+        reader = McapFileReader(CONFORMANCE / entry["path"])
+        reader.topics()
+        list(reader.messages())
+        assert not any("data section CRC" in w for w in reader.warnings), entry["path"]
+        checked += [entry["path"]] if reader._file.data_crc_checked else []
+    assert any("-ch-chx-mx.mcap" in p for p in checked)  # a file without summary: read in order
+
+
+@needs_corpus
 def test_definitions_from_ros2_schemas() -> None:
     reader = McapFileReader(CONFORMANCE / "mcap/evo/nav2_turtlebot.mcap")
     odom = next(t for t in reader.topics() if t.msgtype == "nav_msgs/msg/Odometry")
