@@ -11,7 +11,14 @@ Frames/s are color frames per second of wall time; medians of ``--repeats`` runs
 is measured in fresh subprocesses reading a 300- and a 3000-frame MCAP log, to show that
 reading streams (memory does not grow with the log).
 
+``--checks`` times the integrity checks instead, each against pvreplay without it, interleaved:
+MCAP chunk CRCs (an indexed file, ``--no-crc`` against the default), the MCAP data-section
+CRC (the same file without summary, so it is read sequentially, with DataEnd's CRC stored
+against zero) and sqlite's ``PRAGMA quick_check`` on a ROS 2 bag (``--check-db``). The
+ratio is the time with the check over the time without it.
+
     python benchmarks/bench_read.py --json
+    python benchmarks/bench_read.py --checks --frames 100
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -99,12 +107,12 @@ def peer_read(path: Path, fmt: str) -> int:
     return frames
 
 
-def pvreplay_read(path: Path) -> int:
-    """pvreplay's whole read path to synchronised numpy frames; returns frames."""
+def pvreplay_read(path: Path, options: Any = None) -> int:
+    """pvreplay's whole read path to synchronised numpy frames (``ReadOptions``); returns frames."""
     from pvreplay.io.frames import iter_frames
 
     frames = 0
-    for frame in iter_frames(path):
+    for frame in iter_frames(path, options):
         assert frame.color is not None
         frames += 1
     return frames
@@ -143,6 +151,71 @@ def bench_formats(root: Path, frames: int, repeats: int) -> dict[str, dict[str, 
     return results
 
 
+def sequential_copy(src: Path, dst: Path, *, data_crc: bool) -> Path:
+    """``src`` without its summary (so readers stream it), with DataEnd's CRC computed or zero.
+
+    Why: pvreplay's writer (the ``mcap`` library's default) stores no data-section CRC and a
+    summary, so neither the sequential path nor the data CRC would be exercised.
+    """
+    import struct
+    import zlib
+
+    size = src.stat().st_size
+    with src.open("rb") as f:
+        f.seek(size - 8 - 29)
+        _op, _len, summary_start, _offsets, _crc = struct.unpack("<BQQQI", f.read(29))
+        data_end = summary_start - 13  # the writer puts DataEnd right before the summary
+        f.seek(data_end)
+        assert f.read(1) == b"\x0f", "no DataEnd record before the summary"
+        f.seek(0)
+        crc = 0
+        with dst.open("wb") as out:
+            left = data_end
+            while left:
+                piece = f.read(min(left, 1 << 20))
+                crc = zlib.crc32(piece, crc)
+                out.write(piece)
+                left -= len(piece)
+            out.write(struct.pack("<BQI", 0x0F, 4, crc if data_crc else 0))
+            footer = struct.pack("<BQQQ", 0x02, 20, 0, 0)
+            out.write(footer + struct.pack("<I", zlib.crc32(footer)) + b"\x89MCAP0\r\n")
+    return dst
+
+
+def bench_checks(root: Path, frames: int, repeats: int) -> dict[str, dict[str, float]]:
+    """Median read time with and without each integrity check, interleaved; ratio = with / without."""
+    from pvreplay.io.frames import ReadOptions
+
+    indexed = write_log(root / "checks.mcap", "mcap", frames)
+    cases: dict[str, tuple[Path, Any, Path, Any]] = {
+        "mcap_chunk_crc": (indexed, ReadOptions(validate_crcs=False), indexed, ReadOptions()),
+        "mcap_data_crc": (
+            sequential_copy(indexed, root / "seq0.mcap", data_crc=False),
+            ReadOptions(),
+            sequential_copy(indexed, root / "seq1.mcap", data_crc=True),
+            ReadOptions(),
+        ),
+    }
+    bag = write_log(root / "checks_ros2", "ros2", frames)
+    cases["ros2_quick_check"] = (bag, ReadOptions(), bag, ReadOptions(check_db=True))
+    results: dict[str, dict[str, float]] = {}
+    for name, (plain_path, plain, checked_path, checked) in cases.items():
+        without: list[float] = []
+        with_: list[float] = []
+        for k in range(repeats):
+            pair = [(plain_path, plain, without), (checked_path, checked, with_)]
+            for path, options, times in pair if k % 2 == 0 else pair[::-1]:  # ABBA: no order bias
+                t, n = timed(lambda p=path, o=options: pvreplay_read(p, o))
+                assert n == frames, (name, n)
+                times.append(t)
+        results[name] = {
+            "without_s": round(statistics.median(without), 4),
+            "with_s": round(statistics.median(with_), 4),
+            "ratio": round(statistics.median(with_) / statistics.median(without), 3),
+        }
+    return results
+
+
 def peak_rss_mb(path: Path) -> float:
     """Peak RSS of a fresh interpreter that reads ``path`` through pvreplay.
 
@@ -166,7 +239,18 @@ def main() -> int:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--rss-frames", type=int, nargs=2, default=(300, 3000))
+    parser.add_argument("--checks", action="store_true", help="time the integrity checks instead")
     args = parser.parse_args()
+    if args.checks:
+        with tempfile.TemporaryDirectory(prefix="pvreplay-bench-") as tmp:
+            checks = bench_checks(Path(tmp), args.frames, args.repeats)
+        if args.json:
+            print(json.dumps({"checks": checks}))
+        else:
+            for name, row in checks.items():
+                times = f"without {row['without_s']:.3f} s  with {row['with_s']:.3f} s"
+                print(f"{name:18s} {times}  ratio {row['ratio']:.3f}")
+        return 0
     with tempfile.TemporaryDirectory(prefix="pvreplay-bench-") as tmp:
         root = Path(tmp)
         formats = bench_formats(root, args.frames, args.repeats)

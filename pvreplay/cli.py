@@ -181,11 +181,12 @@ NoCrcOption = Annotated[
     ),
 ]
 CheckDbOption = Annotated[
-    bool,
+    bool | None,
     typer.Option(
-        "--check-db",
-        help="also run sqlite's PRAGMA quick_check on ROS 2 .db3 storage (reads every page: up to"
-        " ~40 % more read time on raw images)",
+        "--check-db/--no-check-db",
+        help="run sqlite's PRAGMA quick_check on ROS 2 .db3 storage as it opens (default on; it reads"
+        " every page, at about 2 GB/s)",
+        show_default=False,
     ),
 ]
 JsonOption = Annotated[
@@ -224,10 +225,10 @@ def _report_json(result: Any) -> dict[str, Any]:
     return {f.name: plain(getattr(result, f.name)) for f in dataclasses.fields(result)}
 
 
-def _integrity(no_crc: bool, check_db: bool) -> dict[str, bool]:
-    """``--no-crc`` and ``--check-db`` as the configuration overrides they stand for (none when not given)."""
+def _integrity(no_crc: bool, check_db: bool | None) -> dict[str, bool]:
+    """``--no-crc`` and ``--[no-]check-db`` as the configuration overrides they stand for (if given)."""
     out = {"sync.validate_crcs": False} if no_crc else {}
-    return out | ({"sync.check_db": True} if check_db else {})
+    return out | ({} if check_db is None else {"sync.check_db": check_db})
 
 
 def _topics(
@@ -249,13 +250,13 @@ def info(
     start: StartOption = None,
     end: EndOption = None,
     no_crc: NoCrcOption = False,
-    check_db: CheckDbOption = False,
+    check_db: CheckDbOption = None,
 ) -> None:
     """Formats, topics, counts, duration and rates; which topics pvreplay would use, and why."""
     from pvreplay.commands.info import inspect_log
 
     topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
-    result = inspect_log(log, topics, (start, end), validate_crcs=not no_crc, check_db=check_db)
+    result = inspect_log(log, topics, (start, end), validate_crcs=not no_crc, check_db=check_db is not False)
     if as_json:
         typer.echo(json.dumps(result.as_json(), indent=1))
         return
@@ -303,7 +304,7 @@ def run(
     start: StartOption = None,
     end: EndOption = None,
     no_crc: NoCrcOption = False,
-    check_db: CheckDbOption = False,
+    check_db: CheckDbOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
@@ -420,7 +421,7 @@ def identify(
     start: StartOption = None,
     end: EndOption = None,
     no_crc: NoCrcOption = False,
-    check_db: CheckDbOption = False,
+    check_db: CheckDbOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
@@ -567,7 +568,7 @@ def sweep(
     ] = True,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out folder.")] = False,
     no_crc: NoCrcOption = False,
-    check_db: CheckDbOption = False,
+    check_db: CheckDbOption = None,
 ) -> None:
     """Replay logs under every combination of a grid of settings; one table, plots and page."""
     from pvreplay.commands import sweep as sweeper

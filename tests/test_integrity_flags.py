@@ -1,4 +1,4 @@
-"""``--no-crc`` and ``--check-db``: the integrity checks a user can turn off or on, per command.
+"""``--no-crc`` and ``--[no-]check-db``: the integrity checks a user can turn off (or on), per command.
 
 Truth: damage written into the fixtures where only that check can see it (bytes flipped
 inside an uncompressed MCAP chunk: only its CRC notices; a damaged page of a table the
@@ -67,9 +67,10 @@ def test_every_reading_command_passes_the_flags_to_the_reader(
         "sweep": ["sweep", str(log), "--grid", str(grid), "--out", str(tmp_path / "s"), "--force"],
     }[command]
     for flags, want in (
-        ([], {"validate_crcs": True, "check_db": False}),
-        (["--no-crc"], {"validate_crcs": False, "check_db": False}),
-        (["--check-db"], {"validate_crcs": True, "check_db": True}),
+        ([], {"validate_crcs": True, "check_db": True}),  # the defaults: every check on
+        (["--no-crc"], {"validate_crcs": False, "check_db": True}),
+        (["--no-check-db"], {"validate_crcs": True, "check_db": False}),
+        (["--no-crc", "--no-check-db", "--check-db"], {"validate_crcs": False, "check_db": True}),
     ):
         seen.clear()
         r = run_cli(*args, *flags)
@@ -92,20 +93,26 @@ def bad_metadata_page(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return bag
 
 
-def test_check_db_finds_damage_a_read_does_not_touch(bad_metadata_page: Path) -> None:
-    plain = run_cli("info", str(bad_metadata_page), "--json")
-    assert plain.code == 0, plain.err
-    assert plain.json()["warnings"] == [] and plain.err == ""  # the replay's reads never see it
-    checked = run_cli("info", str(bad_metadata_page), "--json", "--check-db")
+def test_check_db_finds_damage_a_read_does_not_touch(bad_metadata_page: Path, tmp_path: Path) -> None:
+    """On by default: the damage is a warning (once, naming the bag), and nothing is lost."""
+    unchecked = run_cli("info", str(bad_metadata_page), "--json", "--no-check-db")
+    assert unchecked.code == 0, unchecked.err
+    assert unchecked.json()["warnings"] == [] and unchecked.err == ""  # the replay's reads never see it
+    checked = run_cli("info", str(bad_metadata_page), "--json")
     assert checked.code == 0, checked.err
     [warning] = checked.json()["warnings"]
     assert "quick_check finds damage" in warning
     lines = [line for line in checked.err.splitlines() if "quick_check" in line]
     assert len(lines) == 1 and lines[0].startswith(f"warning: {bad_metadata_page}: ")
-    assert checked.json()["message_count"] == plain.json()["message_count"]  # not fatal
+    assert checked.json()["message_count"] == unchecked.json()["message_count"]  # not fatal
+    r = run_cli("run", str(bad_metadata_page), "--out", str(tmp_path / "out"), "--json")
+    assert r.code == 0, r.err
+    assert sum("quick_check" in line for line in r.err.splitlines()) == 1
+    summary = json.loads(r.out)
+    assert summary["frames"] == FRAMES and any("quick_check" in w for w in summary["input"]["warnings"])
 
 
 def test_check_db_is_quiet_on_a_sound_bag(tmp_path: Path) -> None:
     bag = _write(tmp_path, "ros2")
-    r = run_cli("info", str(bag), "--json", "--check-db")
+    r = run_cli("info", str(bag), "--json")
     assert r.code == 0 and r.json()["warnings"] == [] and r.err == ""

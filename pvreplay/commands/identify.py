@@ -786,7 +786,7 @@ def _without_camera(paths: Sequence[Path], options: IdentifyOptions) -> dict[int
     for i, p in enumerate(paths):
         if _is_csv(p):
             continue
-        with open_log(p) as reader:
+        with open_log(p, check_db=False) as reader:  # topics only: the reads that follow check
             if not any(base_type(t.msgtype) in IMAGE_TYPES for t in reader.topics()):
                 notes[i] = "no image topic: used for the dynamics only; the line model (DMDc) skips it"
     return notes

@@ -80,7 +80,7 @@ def inspect_log(
     time_range: Any = None,
     *,
     validate_crcs: bool = True,
-    check_db: bool = False,
+    check_db: bool = True,
 ) -> LogInfo:
     """Open ``path``, read it through once, and choose the pipeline's topics.
 
@@ -88,7 +88,7 @@ def inspect_log(
     ``--start``/``--end`` bounds) the counts,
     first/last times and rates are those of the messages logged inside it.
     ``validate_crcs=False`` (``--no-crc``) skips the checksums the format stores and
-    ``check_db=True`` (``--check-db``) runs sqlite's quick_check on ROS 2 .db3 storage.
+    ``check_db=False`` (``--no-check-db``) sqlite's quick_check of ROS 2 .db3 storage.
     """
     with open_log(path, validate_crcs=validate_crcs, check_db=check_db) as reader:
         topics = reader.topics()

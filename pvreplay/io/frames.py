@@ -47,8 +47,8 @@ class ReadOptions:
     overrides: Mapping[str, str | None] = field(default_factory=dict)
     #: Check the checksums the format stores (MCAP chunk and data CRCs); False is faster on trusted logs.
     validate_crcs: bool = True
-    #: Also run ``PRAGMA quick_check`` on ROS 2 sqlite3 storage (reads every page).
-    check_db: bool = False
+    #: Run ``PRAGMA quick_check`` on ROS 2 sqlite3 storage as it opens (reads every page).
+    check_db: bool = True
     time_range: TimeRange | None = None
 
 

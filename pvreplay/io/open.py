@@ -81,12 +81,12 @@ def reader_class(kind: str) -> type[LogReader]:
     return cls
 
 
-def open_log(path: str | Path, *, validate_crcs: bool = True, check_db: bool = False) -> LogReader:
+def open_log(path: str | Path, *, validate_crcs: bool = True, check_db: bool = True) -> LogReader:
     """Open any supported log; raises ``LogFormatError``/``InputError`` when it cannot be read.
 
     ``validate_crcs=False`` skips the checksums a format stores (MCAP chunk and data CRCs),
     for speed on trusted logs; damage then shows only where it breaks the framing.
-    ``check_db=True`` also runs sqlite's ``PRAGMA quick_check`` on ROS 2 sqlite3 storage.
+    ``check_db`` runs sqlite's ``PRAGMA quick_check`` on ROS 2 sqlite3 storage as it opens.
     """
     p = Path(path)
     kind = detect_kind(p)

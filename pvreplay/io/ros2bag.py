@@ -246,9 +246,8 @@ class _Sqlite3Storage:
         A file cut short (a copy that did not finish) declares more pages than it holds,
         and sqlite then refuses even its schema; a copy with the count set to what the
         file holds reads every page that is there, the rows of the lost pages being
-        skipped as damaged. Returns the file to open. (``PRAGMA quick_check`` reads every
-        page: on a 220 MB image bag it costs half the read time again, and damage in the
-        pages a read touches is found and skipped while reading anyway.)
+        skipped as damaged. Returns the file to open. (``PRAGMA quick_check``, which reads
+        every page, runs after it: ``_quick_check``.)
         """
         with self.path.open("rb") as f:
             head = f.read(100)
@@ -273,12 +272,14 @@ class _Sqlite3Storage:
         return copy
 
     def _quick_check(self) -> None:
-        """sqlite's ``PRAGMA quick_check`` (``--check-db``): a warning when it finds damage, never fatal.
+        """sqlite's ``PRAGMA quick_check``: a warning when it finds damage, never fatal.
 
-        Opt-in: it reads every page, which costs ~1 % of the read on a bag of compressed
-        images but ~40 % on raw images (``benchmarks/bench_read.py --checks``), and the pages
-        a read touches are checked by reading them anyway (damaged rows are skipped). It
-        also covers what a read does not touch (indexes, free pages).
+        It finds damage where a read does not look (tables and indexes the replay does not
+        use, free pages); the pages a read touches are checked by reading them (damaged rows
+        are skipped). On by default (``--no-check-db`` skips it): through the memory map it
+        reads every page at about 2 GB/s, 0.1 % of the read of the bundled flight as a
+        sqlite3 bag, and a read of raw images after it is no slower in
+        ``benchmarks/bench_read.py --checks`` (its pages are then mapped already).
         """
         try:
             rows = [str(r[0]) for r in self._con.execute(f"PRAGMA quick_check({QUICK_CHECK_ROWS})")]
@@ -595,11 +596,11 @@ class Ros2BagReader(LogReader):
 
     format = "ros2"
 
-    def __init__(self, path: str | Path, *, validate_crcs: bool = True, check_db: bool = False) -> None:
+    def __init__(self, path: str | Path, *, validate_crcs: bool = True, check_db: bool = True) -> None:
         super().__init__(path)
         #: Check the CRCs of MCAP storage chunks (sqlite3 storage has no checksums).
         self.validate_crcs = validate_crcs
-        #: Run ``PRAGMA quick_check`` on each sqlite3 storage file at open (``--check-db``).
+        #: Run ``PRAGMA quick_check`` on each sqlite3 storage file at open (``--no-check-db``: not).
         self.check_db = check_db
         self.metadata = BagMetadata()
         self._storages: list[_Storage] = []

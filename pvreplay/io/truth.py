@@ -55,7 +55,8 @@ def read_truth_lines(
     stamps: list[int] = []
     left: list[list[float]] = []
     right: list[list[float]] = []
-    with open_log(path, validate_crcs=validate_crcs) as reader:
+    # the replay's own reader ran the sqlite quick_check; truth is for scoring, read it as it is
+    with open_log(path, validate_crcs=validate_crcs, check_db=False) as reader:
         reader.log_warnings = False  # the replay's own reader already reported the log's damage
         topics = reader.topics()
         if not any(t.name == topic for t in topics):

@@ -209,7 +209,7 @@ class NmpcConfig:
 @dataclass(frozen=True, slots=True)
 class SyncConfig:
     """How the log is read: depth and odometry matched to each color frame (milliseconds, for
-    people), and which integrity checks run (``--no-crc``, ``--check-db``)."""
+    people), and which integrity checks run (``--no-crc``, ``--no-check-db``)."""
 
     depth_slop_ms: float = field(default=20.0, metadata=num(0, 1000))
     odom_mode: str = field(default="interpolate", metadata=choice("interpolate", "nearest"))
@@ -217,8 +217,9 @@ class SyncConfig:
     odom_twist_frame: str = field(default="auto", metadata=choice("auto", "world", "body"))
     #: MCAP chunk and data-section CRCs; false is faster, but damage then goes undetected.
     validate_crcs: bool = field(default=True, metadata=BOOL)
-    #: sqlite's PRAGMA quick_check on ROS 2 .db3 storage: reads every page (~40 % on raw images).
-    check_db: bool = field(default=False, metadata=BOOL)
+    #: sqlite's PRAGMA quick_check on ROS 2 .db3 storage: reads every page at ~2 GB/s, no measurable
+    #: cost on a read (``benchmarks/bench_read.py --checks``).
+    check_db: bool = field(default=True, metadata=BOOL)
 
 
 @dataclass(frozen=True, slots=True)
