@@ -28,6 +28,7 @@ import typer
 import typer.core
 
 from pvreplay import __version__
+from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._text import printable
 from pvreplay.errors import InputError, PvreplayError
 
@@ -121,6 +122,9 @@ def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file:
         file_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         file_handler.setLevel(logging.DEBUG)
         handlers.append(file_handler)
+    once = OncePerMessage()  # the same log opened twice warns twice; print each line once
+    for handler in handlers:
+        handler.addFilter(once)
     root.handlers[:] = handlers
     root.setLevel(logging.DEBUG if log_file is not None else level)
     root.propagate = False
@@ -168,6 +172,23 @@ EndOption = Annotated[
     str | None,
     typer.Option("--end", metavar="TIME", help="Stop here (inclusive); the same forms as --start."),
 ]
+NoCrcOption = Annotated[
+    bool,
+    typer.Option(
+        "--no-crc",
+        help="skip the checksums a format stores (MCAP chunk and data CRCs); faster, but damage goes"
+        " undetected",
+    ),
+]
+CheckDbOption = Annotated[
+    bool | None,
+    typer.Option(
+        "--check-db/--no-check-db",
+        help="run sqlite's PRAGMA quick_check on ROS 2 .db3 storage as it opens (default on; it reads"
+        " every page, at about 2 GB/s)",
+        show_default=False,
+    ),
+]
 JsonOption = Annotated[
     bool, typer.Option("--json", help="Print the summary as one JSON line per log (errors as JSON too).")
 ]
@@ -204,6 +225,12 @@ def _report_json(result: Any) -> dict[str, Any]:
     return {f.name: plain(getattr(result, f.name)) for f in dataclasses.fields(result)}
 
 
+def _integrity(no_crc: bool, check_db: bool | None) -> dict[str, bool]:
+    """``--no-crc`` and ``--[no-]check-db`` as the configuration overrides they stand for (if given)."""
+    out = {"sync.validate_crcs": False} if no_crc else {}
+    return out | ({} if check_db is None else {"sync.check_db": check_db})
+
+
 def _topics(
     color: str | None, depth: str | None, odom: str | None, camera_info: str | None, cmd: str | None
 ) -> dict[str, str | None]:
@@ -222,12 +249,14 @@ def info(
     cmd_topic: TopicOption = None,
     start: StartOption = None,
     end: EndOption = None,
+    no_crc: NoCrcOption = False,
+    check_db: CheckDbOption = None,
 ) -> None:
     """Formats, topics, counts, duration and rates; which topics pvreplay would use, and why."""
     from pvreplay.commands.info import inspect_log
 
     topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
-    result = inspect_log(log, topics, (start, end))
+    result = inspect_log(log, topics, (start, end), validate_crcs=not no_crc, check_db=check_db is not False)
     if as_json:
         typer.echo(json.dumps(result.as_json(), indent=1))
         return
@@ -274,12 +303,19 @@ def run(
     ros2_distro: Annotated[Ros2Distro, ROS2_DISTRO_OPTION] = "humble",
     start: StartOption = None,
     end: EndOption = None,
+    no_crc: NoCrcOption = False,
+    check_db: CheckDbOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
     from pvreplay.settings.pipeline import load_config
 
-    overrides = {"kalman.model": model, "nmpc.solver": nmpc, "extract.impl": extractor}
+    overrides = {
+        "kalman.model": model,
+        "nmpc.solver": nmpc,
+        "extract.impl": extractor,
+        **_integrity(no_crc, check_db),
+    }
     cfg = load_config(config, preset=preset, overrides=overrides)
     if print_config:
         typer.echo(cfg.to_toml(), nl=False)
@@ -388,6 +424,8 @@ def identify(
     cmd_topic: TopicOption = None,
     start: StartOption = None,
     end: EndOption = None,
+    no_crc: NoCrcOption = False,
+    check_db: CheckDbOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
@@ -422,7 +460,7 @@ def identify(
     from pvreplay.commands.run import time_range_of
 
     time_range = time_range_of((start, end))
-    cfg = load_config(config, preset=preset)
+    cfg = load_config(config, preset=preset, overrides=_integrity(no_crc, check_db))
     result = run_identify(inputs, out, options, cfg, force=force, model_out=model_out, time_range=time_range)
     typer.echo(_json_line(result.report_path) if as_json else printable(format_result(result), lines=True))
 
@@ -533,6 +571,8 @@ def sweep(
         bool, typer.Option("--frames/--no-frames", help="Also write runs/<combination>/<log>/frames.csv.")
     ] = True,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out folder.")] = False,
+    no_crc: NoCrcOption = False,
+    check_db: CheckDbOption = None,
 ) -> None:
     """Replay logs under every combination of a grid of settings; one table, plots and page."""
     from pvreplay.commands import sweep as sweeper
@@ -540,6 +580,7 @@ def sweep(
     result = sweeper.sweep(
         logs, grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
         keep_frames=frames, force=force, on_pair=lambda row: typer.echo(sweeper.format_row(row)),
+        overrides=_integrity(no_crc, check_db),
     )  # fmt: skip
     typer.echo(sweeper.format_result(result))
 

@@ -28,6 +28,7 @@ from typing import Any
 
 from pvreplay import __version__
 from pvreplay.commands._files import input_digest
+from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._outputs import OutputClaim, claim_all
 from pvreplay.commands._scheduler import checked_scheduler, connect
 from pvreplay.commands._signals import init_worker, stop_pool, worker_job
@@ -336,7 +337,12 @@ def _replay(
             "dt": pipeline.model.dt,
             "noise": pipeline.noise_source,
         },
-        "filter": filter_summary(log_path, df, None if camera_used is None else camera_used.cy),
+        "filter": filter_summary(
+            log_path,
+            df,
+            None if camera_used is None else camera_used.cy,
+            validate_crcs=config.sync.validate_crcs,
+        ),
         "nmpc": {
             "solver": config.nmpc.solver,
             "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),
@@ -432,6 +438,7 @@ def _quiet_worker_logging() -> None:
     if not root.handlers:
         handler = logging.StreamHandler(sys.stderr)
         handler.setFormatter(logging.Formatter("warning: %(message)s"))
+        handler.addFilter(OncePerMessage())
         root.addHandler(handler)
         root.setLevel(logging.WARNING)
         root.propagate = False

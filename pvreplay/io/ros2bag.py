@@ -44,6 +44,8 @@ _STORAGE_SUFFIXES = (".db3", ".mcap", ".db3.zstd", ".mcap.zstd")
 #: rosbag2 message-definition encodings and pvreplay's name for their format.
 DEFINITION_FORMATS = {"ros2msg": "msg", "ros2idl": "idl"}
 _log_time = attrgetter("log_time_ns")
+#: Most problems ``PRAGMA quick_check`` lists (one warning names the first and counts them).
+QUICK_CHECK_ROWS = 20
 #: libyaml's safe loader when built (50 ms -> 2 ms for a metadata.yaml), else the Python one.
 _YAML_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
@@ -205,6 +207,8 @@ class _Sqlite3Storage:
         self._owner = owner
         self._con = self._connect(self._check_size(tmpdir), tmpdir)
         try:
+            if owner.check_db:
+                self._quick_check()
             self._load(owner.metadata)
         except sqlite3.Error as exc:
             self.close()
@@ -242,9 +246,8 @@ class _Sqlite3Storage:
         A file cut short (a copy that did not finish) declares more pages than it holds,
         and sqlite then refuses even its schema; a copy with the count set to what the
         file holds reads every page that is there, the rows of the lost pages being
-        skipped as damaged. Returns the file to open. (``PRAGMA quick_check`` reads every
-        page: on a 220 MB image bag it costs half the read time again, and damage in the
-        pages a read touches is found and skipped while reading anyway.)
+        skipped as damaged. Returns the file to open. (``PRAGMA quick_check``, which reads
+        every page, runs after it: ``_quick_check``.)
         """
         with self.path.open("rb") as f:
             head = f.read(100)
@@ -267,6 +270,24 @@ class _Sqlite3Storage:
             f.seek(28)
             f.write(struct.pack(">I", size // page))
         return copy
+
+    def _quick_check(self) -> None:
+        """sqlite's ``PRAGMA quick_check``: a warning when it finds damage, never fatal.
+
+        It finds damage where a read does not look (tables and indexes the replay does not
+        use, free pages); the pages a read touches are checked by reading them (damaged rows
+        are skipped). On by default (``--no-check-db`` skips it): through the memory map it
+        reads every page at about 2 GB/s, 0.1 % of the read of the bundled flight as a
+        sqlite3 bag, and a read of raw images after it is no slower in
+        ``benchmarks/bench_read.py --checks`` (its pages are then mapped already).
+        """
+        try:
+            rows = [str(r[0]) for r in self._con.execute(f"PRAGMA quick_check({QUICK_CHECK_ROWS})")]
+        except sqlite3.DatabaseError as exc:
+            rows = [_one_line(exc)]
+        if rows != ["ok"]:
+            more = f" (and {len(rows) - 1} more)" if len(rows) > 1 else ""
+            self._owner.warn(f"{self.path.name}: sqlite3 quick_check finds damage: {rows[0]}{more}")
 
     def _tables(self) -> set[str]:
         return {row[0] for row in self._con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -575,10 +596,12 @@ class Ros2BagReader(LogReader):
 
     format = "ros2"
 
-    def __init__(self, path: str | Path, *, validate_crcs: bool = True) -> None:
+    def __init__(self, path: str | Path, *, validate_crcs: bool = True, check_db: bool = True) -> None:
         super().__init__(path)
         #: Check the CRCs of MCAP storage chunks (sqlite3 storage has no checksums).
         self.validate_crcs = validate_crcs
+        #: Run ``PRAGMA quick_check`` on each sqlite3 storage file at open (``--no-check-db``: not).
+        self.check_db = check_db
         self.metadata = BagMetadata()
         self._storages: list[_Storage] = []
         self._tmp = Path(tempfile.mkdtemp(prefix="pvreplay-ros2-"))
