@@ -753,6 +753,24 @@ def test_mcap_channels_offer_qos_profiles(tmp_path: Path, fmt: str, distro: str)
         assert qos["reliability"] == (1 if distro == "humble" else "reliable")
 
 
+def test_plain_mcap_stores_the_data_section_crc(tmp_path: Path) -> None:
+    """Our MCAP files carry DataEnd's CRC (zlib over the magic up to DataEnd), so a sequential
+    read can check every byte, not only the chunks (issue 8)."""
+    import zlib
+
+    path = out_path(tmp_path, "mcap")
+    _write_small_bag(path, "mcap", "humble")
+    data = path.read_bytes()
+    pos = 8
+    while True:  # walk the records to DataEnd (opcode 0x0F)
+        op, length = struct.unpack_from("<BQ", data, pos)
+        if op == 0x0F:
+            break
+        pos += 9 + length
+    (stored,) = struct.unpack_from("<I", data, pos + 9)
+    assert stored == zlib.crc32(data[:pos]) != 0
+
+
 def test_unknown_ros2_distro_is_refused(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="unknown ROS 2 distribution 'iron'"):
         open_writer(tmp_path / "bag", "ros2", ros2_distro="iron")

@@ -220,7 +220,8 @@ class McapBackend(Backend):
         self._stream = path.open("xb")
         kind = CompressionType[compression.upper()] if compression else CompressionType.NONE
         size = chunk_size if chunk_size is not None else 1 << 20
-        self._writer = Writer(self._stream, compression=kind, chunk_size=size)
+        # the data-section CRC too, so a sequential read of our own files checks every byte
+        self._writer = Writer(self._stream, compression=kind, chunk_size=size, enable_data_crcs=True)
         self._writer.start(profile="ros2", library=library)
         self._schemas: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
