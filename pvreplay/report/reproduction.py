@@ -90,14 +90,17 @@ def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
         (
             "VS + NMPC keeps z <= 4.5 m (max height, m)",
             "<= 4.5",
-            _n(ws["vs_nmpc"]["max_z"]),
-            _holds(ws["claims"]["vs_nmpc_within_bound"]),
+            f"{_n(ws['vs_nmpc']['max_z'])}; eq. 6 as printed {_n(ws['vs_nmpc_eq6']['max_z'])}",
+            f"{_holds(ws['claims']['vs_nmpc_within_bound'])}; eq. 6 as printed "
+            f"{_holds(ws['vs_nmpc_eq6']['max_z'] <= ws['paper']['z_max_bound_m'])}",
         ),
         (
             "VS + NMPC keeps tracking (share of no_lines frames)",
             "tracks",
-            _n(ws["vs_nmpc"]["no_lines_share"]),
-            _holds(ws["claims"]["vs_nmpc_keeps_lines"]) + " (no frame without lines)",
+            f"{_n(ws['vs_nmpc']['no_lines_share'])}; eq. 6 as printed "
+            f"{_n(ws['vs_nmpc_eq6']['no_lines_share'])}",
+            f"{_holds(ws['claims']['vs_nmpc_keeps_lines'])}; eq. 6 as printed "
+            f"{_holds(not ws['claims']['eq6_vs_nmpc_loses_lines'])}",
         ),
         (
             f"{e['flights']} VS + NMPC flights: final max abs r~",
