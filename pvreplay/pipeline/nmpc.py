@@ -29,6 +29,7 @@ without control (``forget_input``, or ``reset``) the solver uses the steady-stat
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -253,7 +254,7 @@ class _Step:
         self.N = p.N
         self.native = None
         if compiled is not False:
-            self.native = _native_step(p, _cached_step(p, error_on_fail=True, slacked=slacked), slacked)
+            self.native = _native_step(p, slacked)
             if self.native is None and compiled:
                 raise RuntimeError("RtiNmpc(compiled=True): the RTI step could not be compiled")
         self.f = None if self.native is not None else _cached_step(p, error_on_fail=False, slacked=slacked)
@@ -389,15 +390,56 @@ def _cached_step(p: NmpcParams, *, error_on_fail: bool, slacked: bool) -> casadi
     return f
 
 
-def _native_step(p: NmpcParams, f: casadi.Function, slacked: bool) -> NativeFunction | None:
-    """Compiled step with its own buffers; the shared object is found or built once per process."""
-    from pvreplay.pipeline.nmpc_native import NativeFunction, compile_function
+#: The names ``nmpc_rti.build_rti_step`` gives its Functions (hard, slacked): the compiled
+#: objects are found by them before anything is built (``nmpc_native.compile_cached``).
+_STEP_NAMES = {False: "pvreplay_rti", True: "pvreplay_rti_soft"}
+#: The modules whose code determines the generated RTI step (with the parameters).
+_GENERATOR_MODULES = (
+    "pvreplay.pipeline.nmpc_rti",
+    "pvreplay.pipeline.nmpc_ocp",
+    "pvreplay.pipeline.dynamics",
+)
+
+
+@functools.cache
+def _generator_digest() -> str:
+    """sha256 of the sources that build the RTI step, read without importing them (CasADi)."""
+    import hashlib
+    import importlib.util
+    from pathlib import Path
+
+    h = hashlib.sha256()
+    for name in _GENERATOR_MODULES:
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.origin is None:
+            raise ImportError(f"{name} not found")
+        h.update(name.encode() + b"\0" + Path(spec.origin).read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def step_description(p: NmpcParams, slacked: bool) -> str:
+    """What determines the compiled RTI step's code: parameters, variant and generator sources."""
+    return f"build_rti_step({p!r}, error_on_fail=True, slacked={slacked}) {_generator_digest()}"
+
+
+def _native_step(p: NmpcParams, slacked: bool) -> NativeFunction | None:
+    """Compiled step with its own buffers; the shared object is found or built once per process.
+
+    A cached object is found by ``step_description`` alone: the symbolic step is built (and
+    its C generated) only when it must be compiled.
+    """
+    from pvreplay.pipeline.nmpc_native import NativeFunction, compile_cached
 
     key = (p, slacked)
     if key in _NATIVE_CACHE:
         path = _NATIVE_CACHE[key]
-        return None if path is None else NativeFunction(path, f)
-    native = compile_function(f, libs=("daqp",))
+        return None if path is None else NativeFunction(path, _STEP_NAMES[slacked])
+    native = compile_cached(
+        _STEP_NAMES[slacked],
+        step_description(p, slacked),
+        lambda: _cached_step(p, error_on_fail=True, slacked=slacked),
+        libs=("daqp",),
+    )
     _NATIVE_CACHE[key] = None if native is None else native.path
     return native
 

@@ -9,6 +9,14 @@ the model parameters or in pvreplay gives a new file and concurrent processes ne
 half-written one (the file is written under a temporary name and renamed). When no C
 compiler is available the caller falls back to the interpreted Function.
 
+Generating the C source only to hash it cost most of a second per ``pvreplay run`` (two
+RTI Functions), so ``compile_cached`` keys the object by what determines that source
+instead: the caller's description of the Function (its parameters and the source of the
+modules that build it), this module's source (the generator options), the CasADi version,
+the compiler and its flags. On a hit neither the Function is built nor any C generated,
+and the object's buffer sizes are read from the object itself (the ``<name>_n_in`` /
+``_sparsity_in`` functions every generated object exports).
+
 Loading a shared object runs its code, so the cache is trusted only as far as it is
 private: a ``<name>.so.sha256`` written at compile time must match the object's bytes
 (else it is compiled again), and a cache folder that others can write or that belongs to
@@ -21,6 +29,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import ctypes
+import functools
 import hashlib
 import logging
 import os
@@ -29,6 +38,7 @@ import stat
 import subprocess
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -126,10 +136,20 @@ def _verified(target: Path) -> bool:
 
 
 def _casadi_paths() -> tuple[Path, Path]:
-    import casadi as ca
+    """CasADi's package folder and headers, found without importing it (most of a second here)."""
+    import importlib.util
 
-    root = Path(ca.__file__).resolve().parent
+    spec = importlib.util.find_spec("casadi")
+    if spec is None or spec.origin is None:
+        raise ImportError("casadi is not installed")
+    root = Path(spec.origin).resolve().parent
     return root, root / "include"
+
+
+def _casadi_version() -> str:
+    from importlib.metadata import version
+
+    return version("casadi")
 
 
 def _link_args(libs: tuple[str, ...]) -> list[str]:
@@ -149,17 +169,44 @@ def _link_args(libs: tuple[str, ...]) -> list[str]:
     return [*args, "-lm"]
 
 
+def _nnz(sparsity: ctypes._Pointer[ctypes.c_longlong]) -> int:
+    """Non-zeros of a generated sparsity pattern: ``[nrow, ncol, 1]`` when dense, else CCS."""
+    nrow, ncol = int(sparsity[0]), int(sparsity[1])
+    if int(sparsity[2]) == 1:  # CasADi's compact form of a dense pattern (colind[0] is 0 otherwise)
+        return nrow * ncol
+    return int(sparsity[2 + ncol])
+
+
+def _sizes(lib: ctypes.CDLL, name: str) -> tuple[list[int], list[int]]:
+    """Non-zeros of each input and output, as the generated object itself describes them."""
+    out: list[list[int]] = []
+    for io in ("in", "out"):
+        count = getattr(lib, f"{name}_n_{io}")
+        count.restype, count.argtypes = ctypes.c_longlong, []
+        pattern = getattr(lib, f"{name}_sparsity_{io}")
+        pattern.restype, pattern.argtypes = ctypes.POINTER(ctypes.c_longlong), [ctypes.c_longlong]
+        out.append([_nnz(pattern(i)) for i in range(int(count()))])
+    return out[0], out[1]
+
+
 class NativeFunction:
     """A compiled CasADi Function called on fixed numpy buffers.
 
     Inputs and outputs are dense float64 buffers in CasADi's column-major order; the
     caller writes inputs into ``inputs[i]`` and reads ``outputs[i]`` after ``__call__``.
+    ``f`` is the Function (its sizes are checked against the object's) or only its name.
     """
 
-    def __init__(self, lib_path: Path, f: casadi.Function) -> None:
+    def __init__(self, lib_path: Path, f: casadi.Function | str) -> None:
         self.path = lib_path
         self._lib = ctypes.CDLL(str(lib_path))
-        name = f.name()
+        name = f if isinstance(f, str) else f.name()
+        nnz_in, nnz_out = _sizes(self._lib, name)
+        if not isinstance(f, str) and (
+            nnz_in != [f.nnz_in(i) for i in range(f.n_in())]
+            or nnz_out != [f.nnz_out(i) for i in range(f.n_out())]
+        ):
+            raise OSError(f"{lib_path} does not have the inputs and outputs of {name}")
         self._fn = getattr(self._lib, name)
         self._fn.restype = ctypes.c_int
         self._fn.argtypes = [
@@ -173,8 +220,8 @@ class NativeFunction:
         getattr(self._lib, f"{name}_work")(*(ctypes.byref(s) for s in sizes))
         n_arg, n_res, n_iw, n_w = (int(s.value) for s in sizes)
         getattr(self._lib, f"{name}_incref")()
-        self.inputs = [np.zeros(f.nnz_in(i), dtype=np.float64) for i in range(f.n_in())]
-        self.outputs = [np.zeros(f.nnz_out(i), dtype=np.float64) for i in range(f.n_out())]
+        self.inputs = [np.zeros(n, dtype=np.float64) for n in nnz_in]
+        self.outputs = [np.zeros(n, dtype=np.float64) for n in nnz_out]
         self._arg = (ctypes.c_void_p * max(n_arg, 1))()
         self._res = (ctypes.c_void_p * max(n_res, 1))()
         for i, buf in enumerate(self.inputs):
@@ -192,60 +239,116 @@ class NativeFunction:
             return int(self._fn(self._arg, self._res, self._iw_p, self._w_p, 0))
 
 
-def compile_function(f: casadi.Function, libs: tuple[str, ...] = ()) -> NativeFunction | None:
-    """Generate C for ``f``, compile it (or reuse the cached object) and load it.
-
-    Returns ``None`` when no compiler is found or compilation fails; the reason is logged
-    and the caller keeps the interpreted Function.
-    """
-    import casadi as ca
-
+def _compiler() -> str | None:
     compiler = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
     if compiler is None:
         log.info("no C compiler found; the NMPC runs interpreted (slower)")
-        return None
+    return compiler
+
+
+def _generate(f: casadi.Function, folder: str) -> Path:
+    """Write the C source of ``f`` into ``folder``; returns its path."""
+    import casadi as ca
+
+    src_name = f"{f.name()}.c"
+    cg = ca.CodeGenerator(src_name, {"with_header": False, "casadi_int": "long long int"})
+    cg.add(f)
+    cg.generate(folder + os.sep)
+    return Path(folder) / src_name
+
+
+def _build(name: str, source: Path, target: Path, compiler: str, link: list[str]) -> bool:
+    """Compile ``source`` into ``target`` (with its recorded sha256); False (logged) on failure."""
     _, include = _casadi_paths()
-    with tempfile.TemporaryDirectory(prefix="pvreplay_cg_") as tmp:
-        src_name = f"{f.name()}.c"
-        cg = ca.CodeGenerator(src_name, {"with_header": False, "casadi_int": "long long int"})
-        cg.add(f)
-        cg.generate(tmp + os.sep)
-        source = (Path(tmp) / src_name).read_text()
-        link = _link_args(libs)
-        key = hashlib.sha256(
-            # casadi's bundled stubs omit __version__, which the module has at run time.
-            "\n".join([source, compiler, *(_CFLAGS), *link, ca.__version__]).encode()  # type: ignore[attr-defined]
-        ).hexdigest()[:24]
-        target = usable_cache_dir() / f"{f.name()}_{key}.so"
-        if not _verified(target):
-            try:
-                log.info("compiling %s once (a few seconds), cached as %s", f.name(), target)
-                partial = target.with_suffix(f".{os.getpid()}.tmp")
-                cmd = [
-                    compiler,
-                    *_CFLAGS,
-                    f"-I{include}",
-                    str(Path(tmp) / src_name),
-                    "-o",
-                    str(partial),
-                    *link,
-                ]
-                proc = subprocess.run(
-                    cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S, check=False
-                )
-                if proc.returncode != 0:
-                    log.warning("compiling %s failed; running interpreted: %s", f.name(), proc.stderr[-500:])
-                    partial.unlink(missing_ok=True)
-                    return None
-                _install(partial, target)
-            except (OSError, subprocess.SubprocessError) as exc:
-                log.warning("compiling %s failed; running interpreted: %s", f.name(), exc)
-                return None
+    try:
+        log.info("compiling %s once (a few seconds), cached as %s", name, target)
+        partial = target.with_suffix(f".{os.getpid()}.tmp")
+        cmd = [compiler, *_CFLAGS, f"-I{include}", str(source), "-o", str(partial), *link]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S, check=False)
+        if proc.returncode != 0:
+            log.warning("compiling %s failed; running interpreted: %s", name, proc.stderr[-500:])
+            partial.unlink(missing_ok=True)
+            return False
+        _install(partial, target)
+    except (OSError, subprocess.SubprocessError) as exc:
+        log.warning("compiling %s failed; running interpreted: %s", name, exc)
+        return False
+    return True
+
+
+def _load(target: Path, f: casadi.Function | str) -> NativeFunction | None:
     try:
         return NativeFunction(target, f)
     except (OSError, AttributeError) as exc:
         log.warning("loading %s failed; running interpreted: %s", target, exc)
         return None
+
+
+def compile_function(f: casadi.Function, libs: tuple[str, ...] = ()) -> NativeFunction | None:
+    """Generate C for ``f``, compile it (or reuse the object cached for that source) and load it.
+
+    Returns ``None`` when no compiler is found or compilation fails; the reason is logged
+    and the caller keeps the interpreted Function.
+    """
+    compiler = _compiler()
+    if compiler is None:
+        return None
+    with tempfile.TemporaryDirectory(prefix="pvreplay_cg_") as tmp:
+        source = _generate(f, tmp)
+        link = _link_args(libs)
+        key = hashlib.sha256(
+            "\n".join([source.read_text(), compiler, *(_CFLAGS), *link, _casadi_version()]).encode()
+        ).hexdigest()[:24]
+        target = usable_cache_dir() / f"{f.name()}_{key}.so"
+        if not _verified(target) and not _build(f.name(), source, target, compiler, link):
+            return None
+    return _load(target, f)
+
+
+@functools.cache
+def _own_source_digest() -> str:
+    """sha256 of this module: the code generator's options are part of what it generates."""
+    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+
+
+def generation_key(name: str, description: str, libs: tuple[str, ...] = ()) -> str | None:
+    """The cache key ``compile_cached`` files ``name`` under (None: no compiler)."""
+    compiler = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+    if compiler is None:
+        return None
+    parts = [name, description, _own_source_digest(), _casadi_version(), compiler, *_CFLAGS]
+    return hashlib.sha256("\n".join([*parts, *_link_args(libs)]).encode()).hexdigest()[:24]
+
+
+def compile_cached(
+    name: str, description: str, build: Callable[[], casadi.Function], libs: tuple[str, ...] = ()
+) -> NativeFunction | None:
+    """The compiled Function ``name``, from the cache when ``description`` was compiled before.
+
+    ``description`` must determine the generated code: the caller puts in the Function's
+    parameters and the source of the code that builds it (``build``, called only on a
+    miss; its Function must be called ``name``). The object is loaded only from a private
+    cache folder and after its bytes matched the sha256 recorded when it was compiled
+    (``usable_cache_dir``, ``_verified``). None when no compiler is found or compiling fails.
+    """
+    compiler = _compiler()
+    key = generation_key(name, description, libs)
+    if compiler is None or key is None:
+        return None
+    target = usable_cache_dir() / f"{name}_g{key}.so"
+    if _verified(target):
+        native = _load(target, name)
+        if native is None:  # this process has it loaded (once per path): the next one rebuilds
+            for stale in (target, _digest_path(target)):
+                stale.unlink(missing_ok=True)
+        return native
+    f = build()
+    if f.name() != name:
+        raise ValueError(f"compile_cached({name!r}): the built Function is called {f.name()!r}")
+    with tempfile.TemporaryDirectory(prefix="pvreplay_cg_") as tmp:
+        if not _build(name, _generate(f, tmp), target, compiler, _link_args(libs)):
+            return None
+    return _load(target, f)
 
 
 def _install(partial: Path, target: Path) -> None:
