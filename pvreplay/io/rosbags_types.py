@@ -6,6 +6,14 @@ recorded; a default store (ROS1_NOETIC for ``ros1``, ROS2_HUMBLE for ``cdr``) fi
 the log does not define. A definition that fails to parse is recorded per type and skipped
 so one odd schema (a service event with ``---``) cannot stop the rest of the log.
 An upstream API change in rosbags should only ever touch this file.
+
+The default stores are large (building ROS2_HUMBLE's classes was a third of a second of
+every ``pvreplay run``), and a log that defines its own types never needs them: they are
+merged in only when a type, or a type it refers to, is not defined by the log. Whether the
+fast image and header parsers may be used compares the log's layout with the standard
+one; for the few types those parsers read the standard layouts are kept here
+(``STANDARD_LAYOUTS``, checked against rosbags' stores by the tests), so that comparison
+does not build a default store either.
 """
 
 from __future__ import annotations
@@ -34,6 +42,36 @@ _IDL_SEPARATOR = "=" * 80 + "\n"
 
 #: A rosbags field list: ``[(name, (nodetype, payload)), ...]``.
 Fields = list[tuple[str, Any]]
+
+_BASE, _NAME, _SEQUENCE = 1, 2, 4  # rosbags' Nodetype values
+_TIME = [("sec", (_BASE, ("int32", 0))), ("nanosec", (_BASE, ("uint32", 0)))]
+_BYTES = (_SEQUENCE, ((_BASE, ("uint8", 0)), 0))
+_IMAGES: dict[str, Fields] = {
+    "sensor_msgs/msg/Image": [
+        ("header", (_NAME, "std_msgs/msg/Header")),
+        ("height", (_BASE, ("uint32", 0))),
+        ("width", (_BASE, ("uint32", 0))),
+        ("encoding", (_BASE, ("string", 0))),
+        ("is_bigendian", (_BASE, ("uint8", 0))),
+        ("step", (_BASE, ("uint32", 0))),
+        ("data", _BYTES),
+    ],
+    "sensor_msgs/msg/CompressedImage": [
+        ("header", (_NAME, "std_msgs/msg/Header")),
+        ("format", (_BASE, ("string", 0))),
+        ("data", _BYTES),
+    ],
+    "builtin_interfaces/msg/Time": _TIME,
+}
+_STAMP_AND_FRAME: Fields = [
+    ("stamp", (_NAME, "builtin_interfaces/msg/Time")),
+    ("frame_id", (_BASE, ("string", 0))),
+]
+#: The default stores' layouts of the types the fast parsers read (``matches_default``).
+STANDARD_LAYOUTS: dict[str, dict[str, Fields]] = {
+    "ros1": {**_IMAGES, "std_msgs/msg/Header": [("seq", (_BASE, ("uint32", 0))), *_STAMP_AND_FRAME]},
+    "cdr": {**_IMAGES, "std_msgs/msg/Header": _STAMP_AND_FRAME},
+}
 
 
 @functools.cache
@@ -97,21 +135,70 @@ class TypeStore:
     defaults: dict[str, str] = field(default_factory=dict)
     problems: dict[str, str] = field(default_factory=dict)
     from_log: set[tuple[str, str]] = field(default_factory=set)
-    _default_stores: dict[str, Typestore] = field(default_factory=dict, repr=False)
+    #: Encodings whose default types are not merged into ``stores`` yet (``_with_defaults``).
+    _pending: set[str] = field(default_factory=set, repr=False)
+    #: (encoding, type) whose nested types are all in the store.
+    _closed: set[tuple[str, str]] = field(default_factory=set, repr=False)
+
+    # -- the default store, merged in when needed --------------------------------------------
+
+    def _with_defaults(self, encoding: str) -> Typestore | None:
+        """The store of ``encoding`` with every default type the log does not define merged in."""
+        store = self.stores.get(encoding)
+        if store is not None and encoding in self._pending:
+            self._pending.discard(encoding)
+            default = default_store(encoding)
+            missing = default.fielddefs.keys() - store.fielddefs.keys()
+            store.fielddefs.update({name: default.fielddefs[name] for name in missing})
+            store.types.update({name: default.types[name] for name in missing})
+        return store
+
+    def _entry(self, name: str, encoding: str) -> Any:
+        """The store's definition of ``name`` (a normalised name), from the defaults if the log has none."""
+        store = self.stores.get(encoding)
+        if store is None:
+            return None
+        entry = store.fielddefs.get(name)
+        if entry is None and encoding in self._pending:
+            store = self._with_defaults(encoding)
+            entry = None if store is None else store.fielddefs.get(name)
+        return entry
+
+    def _close(self, name: str, encoding: str) -> None:
+        """Make sure ``name`` and every type it refers to are in the store (defaults if need be)."""
+        if (encoding, name) in self._closed or encoding not in self._pending:
+            return
+        store = self.stores[encoding]
+        seen: set[str] = set()
+        todo = [name]
+        while todo:
+            current = todo.pop()
+            if current in seen:
+                continue
+            seen.add(current)
+            entry = store.fielddefs.get(current)
+            if entry is None:
+                self._with_defaults(encoding)
+                return
+            todo.extend(_nested_names(list(entry[1])))
+        self._closed.add((encoding, name))
+
+    def _standard(self, name: str, encoding: str) -> Fields | None:
+        layout = STANDARD_LAYOUTS.get(encoding, {}).get(name)
+        if layout is not None:
+            return layout
+        entry = default_store(encoding).fielddefs.get(name) if encoding in DEFAULT_STORES else None
+        return None if entry is None else list(entry[1])
 
     # -- queries --------------------------------------------------------------------------
 
     def has_type(self, msgtype: str, encoding: str) -> bool:
         """True when ``msgtype`` can be decoded in ``encoding`` (log or default definition)."""
-        store = self.stores.get(encoding)
-        return store is not None and normalize_msgtype(msgtype) in store.fielddefs
+        return self._entry(normalize_msgtype(msgtype), encoding) is not None
 
     def fields(self, msgtype: str, encoding: str) -> Fields | None:
         """The field list the store will decode ``msgtype`` with, or None when unknown."""
-        store = self.stores.get(encoding)
-        if store is None:
-            return None
-        entry = store.fielddefs.get(normalize_msgtype(msgtype))
+        entry = self._entry(normalize_msgtype(msgtype), encoding)
         return None if entry is None else list(entry[1])
 
     def matches_default(self, msgtype: str, encoding: str) -> bool:
@@ -120,9 +207,7 @@ class TypeStore:
         Used to decide whether a hand-written fast parser may be trusted for a topic: a log
         that redefines ``sensor_msgs/Image`` must go through the generic path.
         """
-        store = self.stores.get(encoding)
-        default = self._default_stores.get(encoding)
-        if store is None or default is None:
+        if encoding not in self.stores or encoding not in DEFAULT_STORES:
             return False
         seen: set[str] = set()
         todo = [normalize_msgtype(msgtype)]
@@ -131,10 +216,10 @@ class TypeStore:
             if name in seen:
                 continue
             seen.add(name)
-            mine, ref = store.fielddefs.get(name), default.fielddefs.get(name)
-            if mine is None or ref is None or _field_key(list(mine[1])) != _field_key(list(ref[1])):
+            mine, ref = self.fields(name, encoding), self._standard(name, encoding)
+            if mine is None or ref is None or _field_key(mine) != _field_key(ref):
                 return False
-            todo.extend(_nested_names(list(mine[1])))
+            todo.extend(_nested_names(mine))
         return True
 
     def require(self, topic: TopicInfo, *, path: str | None = None) -> None:
@@ -175,13 +260,14 @@ class TypeStore:
                 "(expected ros1 or cdr)"
             )
         typename = normalize_msgtype(raw.msgtype)
-        if typename not in store.fielddefs:
+        if self._entry(typename, raw.encoding) is None:
             why = self.problems.get(typename)
             detail = f" (its definition could not be parsed: {why})" if why else ""
             raise MessageDefinitionError(
                 f"topic {raw.topic}: type {raw.msgtype} is unknown: "
                 f"the log stores no definition for it{detail}"
             )
+        self._close(typename, raw.encoding)
         try:
             if raw.encoding == "ros1":
                 return store.deserialize_ros1(raw.data, typename)
@@ -213,23 +299,23 @@ def build_typestore(topics: list[TopicInfo]) -> TypeStore:
     """
     result = TypeStore()
     for encoding in sorted({t.encoding for t in topics if t.encoding in DEFAULT_STORES}):
-        default = default_store(encoding)
-        result._default_stores[encoding] = default
         result.defaults[encoding] = DEFAULT_STORES[encoding].value
         store = get_typestore(Stores.EMPTY)
         for topic in topics:
             if topic.encoding != encoding or topic.definition is None or not topic.msgtype:
                 continue
-            if not topic.definition.strip() and normalize_msgtype(topic.msgtype) in default.fielddefs:
+            if not topic.definition.strip() and _default_has(encoding, topic.msgtype):
                 # An empty text is how some writers say "no definition"; for a type the
                 # default store knows, trusting it would register an empty message.
                 continue
             _register_topic(result, store, topic, encoding)
-        missing = default.fielddefs.keys() - store.fielddefs.keys()
-        store.fielddefs.update({name: default.fielddefs[name] for name in missing})
-        store.types.update({name: default.types[name] for name in missing})
         result.stores[encoding] = store
+        result._pending.add(encoding)  # the defaults join when a type is missing
     return result
+
+
+def _default_has(encoding: str, msgtype: str) -> bool:
+    return normalize_msgtype(msgtype) in default_store(encoding).fielddefs
 
 
 def _register_topic(result: TypeStore, store: Typestore, topic: TopicInfo, encoding: str) -> None:
