@@ -6,8 +6,10 @@ import csv
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from pvreplay.report.plot_worker import PlotWorkers
+from pvreplay.report.frame_table import read_frame_table
+from pvreplay.report.plot_worker import SHARES, PlotWorkers
 from pvreplay.report.run_plots import PLOTS
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -28,37 +30,43 @@ def _frames_csv(path: Path, n: int = 40) -> Path:
     return path
 
 
-def test_helpers_draw_all_plots(tmp_path: Path) -> None:
-    csv_path = _frames_csv(tmp_path / "frames.csv")
-    with PlotWorkers() as workers:
-        assert workers.started == 1  # a test process is no pool worker: the helper starts
-        workers.submit(csv_path, tmp_path / "plots", "t")
+def _with_commands(table: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    n = table["t_ns"].size
+    return {**table, **{f"cmd_{a}": np.linspace(0.0, 1.0, n) for a in ("vx", "vy", "vz", "wz")}}
+
+
+@pytest.mark.parametrize("helpers", [1, 2])
+def test_helpers_draw_all_plots(tmp_path: Path, helpers: int) -> None:
+    table = _with_commands(read_frame_table(_frames_csv(tmp_path / "frames.csv")))
+    with PlotWorkers(helpers) as workers:
+        assert workers.started == helpers  # a test process is no pool worker: the helpers start
+        workers.submit(table, tmp_path / "plots", "t")
         paths = workers.result()
-    assert [p.name for p in paths] == [f"{name}.png" for name in PLOTS]
+    assert [p.name for p in paths] == [f"{name}.png" for name in (*PLOTS, "divergence")]
     for p in paths:
         assert p.read_bytes()[:8] == PNG
+    assert sorted(n for share in SHARES for n in share) == sorted((*PLOTS, "divergence"))
 
 
 def test_without_helpers_draws_in_process(tmp_path: Path) -> None:
-    csv_path = _frames_csv(tmp_path / "frames.csv")
+    table = read_frame_table(_frames_csv(tmp_path / "frames.csv"))
     workers = PlotWorkers(helpers=0)
     assert workers.started == 0
-    workers.submit(csv_path, tmp_path / "plots", "t")
+    workers.submit(table, tmp_path / "plots", "t")
     paths = workers.result()
     assert [p.name for p in paths] == [f"{name}.png" for name in PLOTS]
     assert all(p.read_bytes()[:8] == PNG for p in paths)
 
 
 def test_failed_helper_falls_back(tmp_path: Path) -> None:
-    """A helper that cannot draw (a frames.csv without the columns) leaves the figures to us."""
-    bad = tmp_path / "bad.csv"
-    bad.write_text("a,b\n1,2\n")
+    """A helper that cannot draw leaves its figures to us (here: a table without ``t_ns``, then fixed)."""
+    table = read_frame_table(_frames_csv(tmp_path / "frames.csv"))
+    broken = {k: v for k, v in table.items() if k != "t_ns"}
     workers = PlotWorkers()
-    workers.submit(bad, tmp_path / "plots", "t")
-    bad.unlink()
-    good = _frames_csv(bad)  # the fallback reads the file again: now it can draw
+    workers.submit(broken, tmp_path / "plots", "t")
+    assert workers._request is not None
+    workers._request[0]["t_ns"] = table["t_ns"]  # the fallback draws from the parent's copy
     paths = workers.result()
-    assert good.exists()
     assert [p.name for p in paths] == [f"{name}.png" for name in PLOTS]
 
 

@@ -23,21 +23,25 @@ def measured_frames(flags: Any, left_x0: Any, right_x0: Any) -> np.ndarray:
     return both & ~no_lines
 
 
-def filter_summary(log_path: Path, frames: Any, cy: float | None) -> dict[str, Any] | None:
+def filter_summary(
+    log_path: Path, frames: Any, cy: float | None, *, decoder: Any = None
+) -> dict[str, Any] | None:
     """``filter.{left,right}.{jitter_ratio, rms_ratio, ...}`` for a log with truth; else None.
 
-    ``frames`` is the ``frames.csv`` table (pandas), ``cy`` the principal point row used.
+    ``frames`` maps ``frames.csv`` column names to arrays (a DataFrame works too), ``cy`` is
+    the principal point row used; ``decoder`` the replay's ``MessageDecoder`` of the log, if
+    at hand (its type store is not built again).
     """
     from pvreplay.io.truth import read_truth_lines
     from pvreplay.report.filter_quality import frames_quality
 
     if cy is None:
         return None
-    truth = read_truth_lines(log_path)
+    truth = read_truth_lines(log_path, decoder=decoder)
     if truth is None:
         return None
     names = [f"{p}_{k}" for p in ("l", "r", "lf", "rf") for k in ("vx", "vy", "x0", "y0")]
-    columns = {c: frames[c].to_numpy(dtype=float) for c in names}
-    measured = measured_frames(frames["flags"].tolist(), frames["l_x0"], frames["r_x0"])
-    aligned = truth.aligned(frames["t_ns"].to_numpy(dtype=np.int64))
+    columns = {c: np.asarray(frames[c], dtype=float) for c in names}
+    measured = measured_frames(list(frames["flags"]), frames["l_x0"], frames["r_x0"])
+    aligned = truth.aligned(np.asarray(frames["t_ns"], dtype=np.int64))
     return frames_quality(columns, aligned, float(cy), measured)

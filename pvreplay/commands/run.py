@@ -29,7 +29,6 @@ from typing import Any
 from pvreplay import __version__
 from pvreplay.commands._files import input_digest
 from pvreplay.commands._outputs import OutputClaim, claim_all
-from pvreplay.commands._scheduler import checked_scheduler, connect
 from pvreplay.commands._signals import init_worker, stop_pool, worker_job
 from pvreplay.csvsafe import csv_cell
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
@@ -265,9 +264,11 @@ def _replay(
     n = 0
     camera_used = None
     annot_failed = False
+    from pvreplay.report.frame_table import FrameTable
     from pvreplay.report.plot_worker import PlotWorkers
 
-    plotter = PlotWorkers()  # matplotlib is imported in helper processes while the frames replay
+    table = FrameTable(columns)  # what the summary and the plots read, without reading the CSV back
+    plotter = PlotWorkers()  # matplotlib is imported in a helper process while the frames replay
     t_loop = time.perf_counter()
     try:
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
@@ -275,6 +276,7 @@ def _replay(
             writer.writerow(columns)
             for frame, row, detail, values in replay_rows(source, pipeline, columns, prefetch=True):
                 writer.writerow([csv_cell(values[c]) for c in columns])
+                table.add(values)
                 if camera_used is None and detail.camera is not None:
                     camera_used = detail.camera
                 if annot is not None and not annot_failed:
@@ -298,66 +300,68 @@ def _replay(
 
     from pvreplay.commands._filter import filter_summary
     from pvreplay.report.divergence import divergence as command_divergence
-    from pvreplay.report.run_plots import read_frames_csv
     from pvreplay.report.stats import error_statistics, runtime_table, status_counts
 
-    # drawn while the summary is built
-    plotter.submit(tmp / "frames.csv", tmp / "plots", log_path.name, config.divergence.threshold)
-    df = read_frames_csv(tmp / "frames.csv")
-    counts = status_counts(df["status"].astype(str), STATUSES[:-1])
-    stats = error_statistics({s: df[s].to_numpy(dtype=float) for s in ERROR_SIGNALS})
-    timing = runtime_table({s: df[f"t_{s}_ms"].to_numpy(dtype=float) for s in STAGES})
-    size, sha = input_digest(log_path)
-    plots = plotter.result()
-    reader = source.reader
-    sync_stats = source.stats
-    if sync_stats is not None:
-        for sentence in sync_stats.explain():  # e.g. depth recorded on another clock
-            log.warning("%s: %s", log_path, sentence)
-    summary = {
-        "pvreplay_version": __version__,
-        "input": {
-            "path": str(log_path.resolve()),
-            "size_bytes": size,
-            "sha256": sha,
-            "format": reader.format,
-            "truncated": bool(reader.truncated),
-            "damaged_chunks": int(reader.damaged_chunks),
-            "warnings": list(reader.warnings),
-        },
-        "topics": {
-            role: {"topic": getattr(sel, role), "reason": sel.reasons.get(role, "")}
-            for role in ("color", "depth", "odom", "camera_info", "cmd")
-        },
-        "camera": None if camera_used is None else _camera_dict(camera_used),
-        "model": {
-            "source": model_source(config.kalman.model),
-            "input_frame": pipeline.model.input_frame,
-            "dt": pipeline.model.dt,
-            "noise": pipeline.noise_source,
-        },
-        "filter": filter_summary(log_path, df, None if camera_used is None else camera_used.cy),
-        "nmpc": {
-            "solver": config.nmpc.solver,
-            "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),
-        },
-        "config": config.to_dict(),
-        "frames": n,
-        "counts": counts,
-        "statistics": stats,
-        "statistics_note": "mean and std of |x| over frames where x was computed (paper Sec. III-C)",
-        "runtime_ms": timing,
-        "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
-        "divergence": command_divergence(df, config.divergence.threshold),
-        "sync": None if sync_stats is None else _plain(sync_stats),
-        "time_range": source.range_summary(),
-        "outputs": {
-            "frames_csv": str(out_dir / "frames.csv"),
-            "plots": [str(out_dir / "plots" / p.name) for p in plots],
-            "mcap_out": None if mcap_out is None else str(Path(mcap_out)),
-        },
-        "replay_s": replay_s,
-    }
+    with plotter:  # stopped if anything below fails
+        df = table.arrays()
+        plotter.submit(df, tmp / "plots", log_path.name, config.divergence.threshold)  # drawn meanwhile
+        counts = status_counts(df["status"].tolist(), STATUSES[:-1])
+        stats = error_statistics({s: df[s] for s in ERROR_SIGNALS})
+        timing = runtime_table({s: df[f"t_{s}_ms"] for s in STAGES})
+        size, sha = input_digest(log_path)
+        reader = source.reader
+        sync_stats = source.stats
+        if sync_stats is not None:
+            for sentence in sync_stats.explain():  # e.g. depth recorded on another clock
+                log.warning("%s: %s", log_path, sentence)
+        summary = {
+            "pvreplay_version": __version__,
+            "input": {
+                "path": str(log_path.resolve()),
+                "size_bytes": size,
+                "sha256": sha,
+                "format": reader.format,
+                "truncated": bool(reader.truncated),
+                "damaged_chunks": int(reader.damaged_chunks),
+                "warnings": list(reader.warnings),
+            },
+            "topics": {
+                role: {"topic": getattr(sel, role), "reason": sel.reasons.get(role, "")}
+                for role in ("color", "depth", "odom", "camera_info", "cmd")
+            },
+            "camera": None if camera_used is None else _camera_dict(camera_used),
+            "model": {
+                "source": model_source(config.kalman.model),
+                "input_frame": pipeline.model.input_frame,
+                "dt": pipeline.model.dt,
+                "noise": pipeline.noise_source,
+            },
+            "filter": filter_summary(
+                log_path, df, None if camera_used is None else camera_used.cy, decoder=source.decoder
+            ),
+            "nmpc": {
+                "solver": config.nmpc.solver,
+                "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),
+            },
+            "config": config.to_dict(),
+            "frames": n,
+            "counts": counts,
+            "statistics": stats,
+            "statistics_note": "mean and std of |x| over frames where x was computed (paper Sec. III-C)",
+            "runtime_ms": timing,
+            "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
+            "divergence": command_divergence(df, config.divergence.threshold),
+            "sync": None if sync_stats is None else _plain(sync_stats),
+            "time_range": source.range_summary(),
+            "outputs": {
+                "frames_csv": str(out_dir / "frames.csv"),
+                "plots": [],  # below, once drawn
+                "mcap_out": None if mcap_out is None else str(Path(mcap_out)),
+            },
+            "replay_s": replay_s,
+        }
+        plots = plotter.result()
+        summary["outputs"]["plots"] = [str(out_dir / "plots" / p.name) for p in plots]
     (tmp / "summary.json").write_text(json.dumps(_plain(summary), indent=1, allow_nan=False) + "\n")
     return RunResult(
         log=log_path,
@@ -483,6 +487,8 @@ def run_logs(
             raise InputError(f"{seen[t]} and {p} would both write {t}", hint="rename one, or run them apart")
         seen[t] = p
     if scheduler is not None:
+        from pvreplay.commands._scheduler import checked_scheduler  # asyncio: only for a cluster
+
         scheduler = checked_scheduler(scheduler)
     with claim_all(targets, force) as claims:
         return _run_claimed(
@@ -636,6 +642,8 @@ def _run_in_processes(
 
 def _run_on_dask(scheduler: str, jobs: list[tuple[Any, ...]]) -> Iterator[tuple[Path, Any]]:
     """Submit one task per log to the Dask scheduler at ``scheduler``; yield results as they finish."""
+    from pvreplay.commands._scheduler import connect
+
     try:
         from dask.distributed import Client, as_completed
     except ImportError as exc:

@@ -44,10 +44,14 @@ class TruthLines:
         return out
 
 
-def read_truth_lines(path: str | Path, topic: str = TRUTH_FEATURES_TOPIC) -> TruthLines | None:
+def read_truth_lines(
+    path: str | Path, topic: str = TRUTH_FEATURES_TOPIC, *, decoder: MessageDecoder | None = None
+) -> TruthLines | None:
     """The true edge lines of a simulated log; None when it has no such topic or no edge labels.
 
     A message that does not decode is skipped: truth is for scoring, never fatal.
+    ``decoder``: a ``MessageDecoder`` built for this log already (building one registers
+    every type of the log again).
     """
     stamps: list[int] = []
     left: list[list[float]] = []
@@ -57,7 +61,8 @@ def read_truth_lines(path: str | Path, topic: str = TRUTH_FEATURES_TOPIC) -> Tru
         topics = reader.topics()
         if not any(t.name == topic for t in topics):
             return None
-        decoder = MessageDecoder(topics, path=path)
+        if decoder is None:
+            decoder = MessageDecoder(topics, path=path)
         for raw in reader.messages([topic]):
             try:
                 msg = decoder.deserialize(raw)

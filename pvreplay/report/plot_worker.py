@@ -1,65 +1,85 @@
-"""The run plots drawn in helper processes started before the replay, so they cost little wall time.
+"""The run plots drawn in a helper process started before the replay, so they cost little wall time.
 
-Importing pandas and matplotlib (~1 s) and drawing the four figures (~1 s) were most of a
-short ``pvreplay run``, and all of it single-threaded after the last frame. A
-``PlotWorkers`` started when the replay starts imports both in a ``spawn`` process (a fresh
-interpreter: nothing of the parent's threads or state is inherited) while the replay runs on
-the other core, then draws the figures from ``frames.csv`` once
-it is written. Where no process can be started (a daemonic pool worker may not have
-children, or ``spawn`` fails) the figures are drawn in this process, as before.
+Importing matplotlib (most of a second on a slow machine) and drawing the figures were a
+large part of a short ``pvreplay run``, all of it single-threaded after the last frame. A
+``PlotWorkers`` started when the replay starts imports matplotlib in a ``spawn`` process (a
+fresh interpreter: nothing of the parent's threads or state is inherited) while the parent
+is still starting up, then waits; once the replay is done the parent sends the columns the
+figures read (``report.frame_table``, a few arrays: no CSV is parsed again) and the helper
+draws while the parent writes the summary. The helper runs at a lower priority
+(``os.nice``) so that on a machine with few cores it takes only what the replay (the main
+thread and the decoding thread) leaves. Where no process can be started (a daemonic pool
+worker may not have children, or ``spawn`` fails) the figures are drawn in this process.
 """
 
 from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pvreplay.report.run_plots import read_frames_csv, write_run_plots
+#: How much lower the helper's priority is than the replay's (``os.nice`` increment).
+HELPER_NICENESS = 10
+
+#: How the figures are shared out when there are two helpers (about equal drawing times).
+SHARES: tuple[tuple[str, ...], ...] = (("errors", "commands", "runtime"), ("trajectory", "divergence"))
+
+_Request = tuple[dict[str, Any], Path, str, "float | None"]
 
 
 def _serve(conn: Any) -> None:
     """Helper process: import, then draw one request, reply ``(ok, paths or message)``."""
-    import matplotlib.backends.backend_agg  # noqa: F401  (the imports are the point: before the request)
-    import pandas  # noqa: F401
+    with contextlib.suppress(OSError, AttributeError):  # no nice() on this platform: same priority
+        os.nice(HELPER_NICENESS)
+    from pvreplay.report.run_plots import preload, write_run_plots
 
+    preload()  # the imports are the point: before the request
     try:
         request = conn.recv()
     except EOFError:
         return
     if request is None:
         return
-    csv_path, plots_dir, title, threshold = request
+    table, plots_dir, title, threshold, only = request
     try:
-        paths = write_run_plots(read_frames_csv(Path(csv_path)), Path(plots_dir), title, threshold)
+        paths = write_run_plots(table, Path(plots_dir), title, threshold, only)
         conn.send((True, [str(p) for p in paths]))
     except Exception as exc:  # reported to the parent, which draws the figures itself
         conn.send((False, f"{type(exc).__name__}: {exc}"))
 
 
 class PlotWorkers:
-    """A helper process for ``write_run_plots``: ``submit`` then ``result`` once, or ``close``.
+    """Helper processes for ``write_run_plots``: ``submit`` then ``result`` once, or ``close``.
 
-    ``helpers=0`` (and a pool worker, whose other cores replay other logs and which, as a
-    daemon, may not start processes) draws in this process in ``result``.
+    ``helpers=2`` (the default) share the figures (``SHARES``): drawing is single-threaded
+    Python, and once the replay is done both cores are free. ``helpers=0`` (and a pool
+    worker, whose other cores replay other logs and which, as a daemon, may not start
+    processes) draws in this process in ``result``.
     """
 
-    def __init__(self, helpers: int = 1) -> None:
+    def __init__(self, helpers: int = 2) -> None:
         self._workers: list[tuple[Any, Any]] = []
-        self._request: tuple[Path, Path, str, float | None] | None = None
-        self._sent = False
+        self._request: _Request | None = None
+        self._sent: list[bool] = []
         if helpers < 1 or mp.parent_process() is not None or mp.current_process().daemon:
             return
         ctx = mp.get_context("spawn")
         try:
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(child,), daemon=True, name="pvreplay-plots")
-            proc.start()
-            child.close()
-            self._workers.append((proc, parent))
+            for _ in range(min(helpers, len(SHARES))):
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_serve, args=(child,), daemon=True, name="pvreplay-plots")
+                proc.start()
+                child.close()
+                self._workers.append((proc, parent))
         except (OSError, RuntimeError, ValueError):
             self.close()
+
+    def _shares(self) -> list[tuple[str, ...] | None]:
+        """What each helper draws (None: everything)."""
+        return [None] if len(self._workers) == 1 else list(SHARES[: len(self._workers)])
 
     @property
     def started(self) -> int:
@@ -67,34 +87,46 @@ class PlotWorkers:
         return len(self._workers)
 
     def submit(
-        self, csv_path: Path, plots_dir: Path, title: str = "", threshold: float | None = None
+        self,
+        table: Mapping[str, Any],
+        plots_dir: Path,
+        title: str = "",
+        threshold: float | None = None,
     ) -> None:
-        """Ask the helper for the figures of ``csv_path`` (a complete ``frames.csv``)."""
-        self._request = (Path(csv_path), Path(plots_dir), title, threshold)
-        for _, conn in self._workers:
+        """Ask the helper for the figures of ``table`` (``frames.csv`` columns as arrays, complete)."""
+        request: _Request = (dict(table), Path(plots_dir), title, threshold)
+        self._request = request
+        self._sent = []
+        for (_, conn), share in zip(self._workers, self._shares(), strict=True):
             try:
-                conn.send((str(csv_path), str(plots_dir), title, threshold))
-                self._sent = True
+                conn.send((*request, share))
+                self._sent.append(True)
             except (OSError, ValueError):
-                self._sent = False
+                self._sent.append(False)
 
     def result(self) -> list[Path]:
         """The paths of the run's figures (``write_run_plots`` order) once drawn; after ``submit``."""
         if self._request is None:
             raise RuntimeError("PlotWorkers.result before submit")
-        csv_path, plots_dir, title, threshold = self._request
-        paths: list[Path] | None = None
-        for _, conn in self._workers if self._sent else []:
-            try:
-                ok, value = conn.recv()
-            except (EOFError, OSError):
-                ok, value = False, None
+        table, plots_dir, title, threshold = self._request
+        drawn: list[Path] = []
+        missing: list[str] = []
+        for (_, conn), share, sent in zip(self._workers, self._shares(), self._sent, strict=False):
+            ok, value = False, []
+            if sent:
+                with contextlib.suppress(EOFError, OSError):
+                    ok, value = conn.recv()
             if ok:
-                paths = [Path(p) for p in value]
+                drawn += [Path(p) for p in value]
+            else:
+                missing += list(share) if share is not None else ["*"]
         self.close()
-        if paths is None:  # no helper, or it failed: draw the figures here
-            paths = write_run_plots(read_frames_csv(csv_path), plots_dir, title, threshold)
-        return paths
+        if missing or len(self._sent) == 0:  # no helper, or one failed: draw its figures here
+            from pvreplay.report.run_plots import write_run_plots
+
+            only = None if "*" in missing or len(self._sent) == 0 else missing
+            drawn += write_run_plots(table, plots_dir, title, threshold, only)
+        return _in_order(drawn)
 
     def close(self) -> None:
         """Stop the helper (idempotent); a helper still importing is told to quit and joined."""
@@ -113,3 +145,11 @@ class PlotWorkers:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _in_order(paths: list[Path]) -> list[Path]:
+    """``write_run_plots`` order, whichever helper drew what."""
+    from pvreplay.report.run_plots import PLOTS
+
+    rank = {name: i for i, name in enumerate((*PLOTS, "divergence"))}
+    return sorted(paths, key=lambda p: rank.get(p.stem, len(rank)))

@@ -2,13 +2,16 @@
 
 Matplotlib's object API on the Agg canvas only: no ``pyplot``, no global state, no backend
 switch at import, so plotting works headless and in worker processes. Every function takes
-the ``frames.csv`` table (a pandas DataFrame) and writes one PNG; time is in seconds from
-the first frame, the only place seconds appear.
+the ``frames.csv`` columns (a mapping of column names to arrays: ``report.frame_table``,
+or a pandas DataFrame) and writes one PNG; time is in seconds from the first frame, the
+only place seconds appear.
 
-Kept cheap (the four figures were 3 s of a 5 s ``pvreplay run``): fixed margins instead of
-the constrained layout (which draws each figure several times to measure it), plain-text
-labels instead of mathtext, and one figure object cleared and reused for all four
-(``write_run_plots``), PNGs written with light zlib compression.
+Kept cheap (the figures were 3 s of a 5 s ``pvreplay run``): fixed margins instead of the
+constrained layout (which draws each figure several times to measure it), plain-text
+labels instead of mathtext, few ticks (every tick is five artists), one figure object
+cleared and reused (``write_run_plots``), the lost-feature bands as one collection per
+axes, long series decimated to at most ``MAX_POINTS`` points (the minimum and maximum of
+each bucket, so no peak disappears), PNGs written with light zlib compression.
 """
 
 from __future__ import annotations
@@ -20,6 +23,20 @@ import numpy as np
 
 #: Shaded in the error and command plots: frames where the controller had no valid features.
 _LOST = ("no_lines", "decode_error", "no_odom", "nan_odom", "time_backwards", "error")
+#: Points per drawn series at most (an image 900 px wide shows no more).
+MAX_POINTS = 2000
+#: Points of the time-coloured trajectory scatter at most.
+MAX_MARKERS = 600
+
+
+def preload() -> None:
+    """Import matplotlib and draw one throw-away figure (fonts, caches) before any real figure."""
+    fig = _new_figure()
+    ax = fig.subplots()
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
+    ax.set_title("warm-up 0123456789")
+    ax.legend()
+    fig.canvas.draw()
 
 
 def _new_figure() -> Any:
@@ -58,23 +75,65 @@ def _few_ticks(ax: Any, x: int = 8, y: int = 4) -> None:
 
 
 def _time_s(df: Any) -> np.ndarray:
-    t = df["t_ns"].to_numpy(dtype=np.int64)
+    t = np.asarray(df["t_ns"], dtype=np.int64)
     return (t - t[0]) / 1e9 if t.size else np.zeros(0)
 
 
 def _col(df: Any, name: str) -> np.ndarray:
-    return df[name].to_numpy(dtype=np.float64) if name in df else np.full(len(df), np.nan)
+    if name in df:
+        return np.asarray(df[name], dtype=np.float64)
+    return np.full(len(np.asarray(df["t_ns"])), np.nan)
+
+
+def _status(df: Any) -> np.ndarray:
+    return np.asarray(df["status"]).astype(str)
+
+
+def decimate(t: np.ndarray, y: np.ndarray, limit: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """At most ``limit`` points of ``(t, y)``: per bucket its smallest and largest value, in time order.
+
+    A line through them covers the same band as the full series at any width below
+    ``limit / 2`` pixels; NaN (not computed) stays a gap where a whole bucket is NaN.
+    """
+    n = t.size
+    if n <= limit:
+        return t, y
+    buckets = limit // 2
+    k = -(-n // buckets)
+    buckets = -(-n // k)
+    yy = np.concatenate([y, np.full(buckets * k - n, np.nan)]).reshape(buckets, k)
+    nan = np.isnan(yy)
+    lo = np.where(nan, np.inf, yy).argmin(axis=1)
+    hi = np.where(nan, -np.inf, yy).argmax(axis=1)
+    idx = np.sort(np.stack([lo, hi], axis=1), axis=1) + (np.arange(buckets) * k)[:, None]
+    idx = np.unique(idx.ravel())  # one point where the extremes coincide (or all is NaN)
+    idx = idx[idx < n]
+    return t[idx], y[idx]
+
+
+def _line(ax: Any, t: np.ndarray, y: np.ndarray, **kw: Any) -> Any:
+    return ax.plot(*decimate(t, y), **kw)
 
 
 def _shade_lost(ax: Any, t: np.ndarray, status: np.ndarray) -> None:
-    """Grey bands over runs of frames without valid features (the paper's coloured backgrounds)."""
+    """Grey bands over runs of frames without valid features (the paper's coloured backgrounds).
+
+    One collection for all bands (a long flight can have thousands), spanning the axes' height.
+    """
+    from matplotlib.collections import PolyCollection
+
     lost = np.isin(status, _LOST)
     if not lost.any() or t.size < 2:
         return
     edges = np.flatnonzero(np.diff(np.r_[0, lost.astype(np.int8), 0]))
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    for start, stop in zip(edges[::2], edges[1::2], strict=True):
-        ax.axvspan(t[start], t[stop - 1] + dt, color="0.85", lw=0, zorder=0)
+    dt = float(np.median(np.diff(t)))
+    x0, x1 = t[edges[::2]], t[edges[1::2] - 1] + dt
+    verts = np.stack([np.c_[x0, np.zeros_like(x0)], np.c_[x0, np.ones_like(x0)],
+                      np.c_[x1, np.ones_like(x1)], np.c_[x1, np.zeros_like(x1)]], axis=1)  # fmt: skip
+    bands = PolyCollection(
+        list(verts), facecolors="0.85", edgecolors="none", zorder=0, transform=ax.get_xaxis_transform()
+    )
+    ax.add_collection(bands, autolim=False)
 
 
 def _title(prefix: str, what: str) -> str:
@@ -90,7 +149,7 @@ def _save(fig: Any, path: Path) -> Path:
 def plot_errors(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
     """The paper's error figure: ``r~`` (r / r_max units), ``theta~`` (rad), ``vx~ = nu_c_vx - u`` (m/s)."""
     fig, axes = _figure(3, fig=fig)
-    t, status = _time_s(df), df["status"].to_numpy(dtype=str)
+    t, status = _time_s(df), _status(df)
     for ax, col, label in zip(
         axes,
         ("err_r", "err_theta", "err_vx"),
@@ -98,7 +157,7 @@ def plot_errors(df: Any, path: Path, title: str = "", fig: Any | None = None) ->
         strict=True,
     ):
         _shade_lost(ax, t, status)
-        ax.plot(t, _col(df, col), lw=1.0)
+        _line(ax, t, _col(df, col), lw=1.0)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
@@ -110,7 +169,7 @@ def plot_errors(df: Any, path: Path, title: str = "", fig: Any | None = None) ->
 def plot_commands(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
     """Computed commands (servo ``nu_c``, NMPC ``nu_ref``) beside the logged ones where the log has them."""
     fig, axes = _figure(4, fig=fig)
-    t, status = _time_s(df), df["status"].to_numpy(dtype=str)
+    t, status = _time_s(df), _status(df)
     series = (
         ("vx [m/s]", "nu_c_vx", "nu_ref_u", "cmd_vx"),
         ("vy [m/s]", "nu_c_vy", "nu_ref_v", "cmd_vy"),
@@ -119,10 +178,10 @@ def plot_commands(df: Any, path: Path, title: str = "", fig: Any | None = None) 
     )
     for ax, (label, servo, nmpc, logged) in zip(axes, series, strict=True):
         _shade_lost(ax, t, status)
-        ax.plot(t, _col(df, servo), lw=1.0, label="servo nu_c")
-        ax.plot(t, _col(df, nmpc), lw=1.0, label="NMPC nu_ref")
+        _line(ax, t, _col(df, servo), lw=1.0, label="servo nu_c")
+        _line(ax, t, _col(df, nmpc), lw=1.0, label="NMPC nu_ref")
         if logged in df and np.isfinite(_col(df, logged)).any():
-            ax.plot(t, _col(df, logged), lw=1.0, ls="--", color="k", label="logged")
+            _line(ax, t, _col(df, logged), lw=1.0, ls="--", color="k", label="logged")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize="small", ncols=3)
@@ -141,8 +200,11 @@ def plot_trajectory(df: Any, path: Path, title: str = "", fig: Any | None = None
     x, y = _col(df, "x"), _col(df, "y")
     ok = np.isfinite(x) & np.isfinite(y)
     if ok.any():
-        ax_xy.plot(x[ok], y[ok], color="0.6", lw=0.8)
-        sc = ax_xy.scatter(x[ok], y[ok], c=t[ok], s=6, cmap="viridis")
+        track = np.flatnonzero(ok)
+        along = track[np.linspace(0, track.size - 1, min(track.size, MAX_POINTS)).astype(int)]
+        ax_xy.plot(x[along], y[along], color="0.6", lw=0.8)
+        dots = track[np.linspace(0, track.size - 1, min(track.size, MAX_MARKERS)).astype(int)]
+        sc = ax_xy.scatter(x[dots], y[dots], c=t[dots], s=6, cmap="viridis")
         fig.colorbar(sc, ax=ax_xy, label="time [s]")
         ax_xy.set_aspect("equal", adjustable="datalim")
     else:
@@ -151,8 +213,8 @@ def plot_trajectory(df: Any, path: Path, title: str = "", fig: Any | None = None
     ax_xy.set_ylabel("y [m]")
     ax_xy.grid(True, alpha=0.3)
     ax_xy.set_title(_title(title, "trajectory (odometry)"))
-    ax_z.plot(t, _col(df, "eta_z"), lw=1.0, label="height over array eta_z")
-    ax_z.plot(t, _col(df, "z"), lw=1.0, label="odometry z")
+    _line(ax_z, t, _col(df, "eta_z"), lw=1.0, label="height over array eta_z")
+    _line(ax_z, t, _col(df, "z"), lw=1.0, label="odometry z")
     ax_z.set_xlabel("time [s]")
     ax_z.set_ylabel("[m]")
     ax_z.grid(True, alpha=0.3)
@@ -203,7 +265,7 @@ def plot_divergence(
     total = 0.6 + 1.8 * 4
     fig = _reset(fig, 11.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12, wspace=0.22)
     axes = fig.subplots(4, 2, sharex=True, squeeze=False)
-    t, status = _time_s(df), df["status"].to_numpy(dtype=str)
+    t, status = _time_s(df), _status(df)
     series = (
         ("u [m/s]", "nu_ref_u", "nu_c_vx", "cmd_vx"),
         ("v [m/s]", "nu_ref_v", "nu_c_vy", "cmd_vy"),
@@ -216,11 +278,11 @@ def plot_divergence(
             _shade_lost(a, t, status)
             a.grid(True, alpha=0.3)
         cmd = _col(df, flown)
-        ax.plot(t, _col(df, nmpc), lw=1.0, label="computed nu_ref")
-        ax.plot(t, cmd, lw=1.0, ls="--", color="k", label="flown cmd")
+        _line(ax, t, _col(df, nmpc), lw=1.0, label="computed nu_ref")
+        _line(ax, t, cmd, lw=1.0, ls="--", color="k", label="flown cmd")
         ax.set_ylabel(label)
-        ax_d.plot(t, _col(df, nmpc) - cmd, lw=1.0, label="nu_ref - cmd")
-        ax_d.plot(t, _col(df, servo) - cmd, lw=1.0, alpha=0.8, label="nu_c - cmd")
+        _line(ax_d, t, _col(df, nmpc) - cmd, lw=1.0, label="nu_ref - cmd")
+        _line(ax_d, t, _col(df, servo) - cmd, lw=1.0, alpha=0.8, label="nu_c - cmd")
         ax_d.axhline(0.0, color="k", lw=0.5)
         if threshold is not None:
             for y in (threshold, -threshold):
@@ -239,28 +301,41 @@ PLOTS: tuple[str, ...] = ("errors", "commands", "trajectory", "runtime")
 _CMD_COLUMNS = ("cmd_vx", "cmd_vy", "cmd_vz", "cmd_wz")
 
 
-def read_frames_csv(path: Path) -> Any:
-    """``frames.csv`` as the DataFrame the plots take (empty cells are NaN, ``status`` stays text)."""
-    import pandas as pd
+def has_commands(df: Any) -> bool:
+    """Whether the log carries flown commands (then the divergence figure is drawn)."""
+    return any(c in df and np.isfinite(_col(df, c)).any() for c in _CMD_COLUMNS)
 
-    return pd.read_csv(path, keep_default_na=False, na_values=[""])
+
+_DRAW = {
+    "errors": plot_errors,
+    "commands": plot_commands,
+    "trajectory": plot_trajectory,
+    "runtime": plot_runtime,
+}
 
 
 def write_run_plots(
-    df: Any, plots_dir: Path, title: str = "", divergence_threshold: float | None = None
+    df: Any,
+    plots_dir: Path,
+    title: str = "",
+    divergence_threshold: float | None = None,
+    only: Any = None,
 ) -> list[Path]:
-    """All figures of one run into ``plots_dir``, on one reused figure; returns their paths.
+    """The figures of one run into ``plots_dir``, on one reused figure; returns their paths.
 
-    The divergence figure is drawn only when the log carries flown commands.
+    ``PLOTS`` in order, then ``divergence`` when the log carries flown commands; ``only``
+    (names of those) draws a part of them, in the same order (helpers share the work).
     """
     plots_dir = Path(plots_dir)
+    names = [*PLOTS, *(["divergence"] if has_commands(df) else [])]
     fig = _new_figure()
-    paths = [
-        plot_errors(df, plots_dir / "errors.png", title, fig),
-        plot_commands(df, plots_dir / "commands.png", title, fig),
-        plot_trajectory(df, plots_dir / "trajectory.png", title, fig),
-        plot_runtime(df, plots_dir / "runtime.png", title, fig),
-    ]
-    if any(c in df and np.isfinite(_col(df, c)).any() for c in _CMD_COLUMNS):
-        paths.append(plot_divergence(df, plots_dir / "divergence.png", title, fig, divergence_threshold))
+    paths = []
+    for name in names:
+        if only is not None and name not in only:
+            continue
+        path = plots_dir / f"{name}.png"
+        if name == "divergence":
+            paths.append(plot_divergence(df, path, title, fig, divergence_threshold))
+        else:
+            paths.append(_DRAW[name](df, path, title, fig))
     return paths
