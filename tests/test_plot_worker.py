@@ -75,3 +75,19 @@ def test_close_before_submit_stops_helpers() -> None:
     procs = [proc for proc, _ in workers._workers]
     workers.close()
     assert all(not proc.is_alive() for proc in procs)
+
+
+def test_prepared_figures_draw_the_same_pixels(tmp_path: Path) -> None:
+    """Laying the figures out beforehand (what a helper does while the replay runs) changes no pixel."""
+    from PIL import Image
+
+    from pvreplay.report.run_plots import Prepared, write_run_plots
+
+    table = _with_commands(read_frame_table(_frames_csv(tmp_path / "frames.csv", n=300)))
+    fresh = write_run_plots(table, tmp_path / "fresh", "t", 0.2)
+    prepared = write_run_plots(table, tmp_path / "prepared", "t", 0.2, None, Prepared())
+    assert (
+        [p.name for p in fresh] == [p.name for p in prepared] == [f"{n}.png" for n in (*PLOTS, "divergence")]
+    )
+    for a, b in zip(fresh, prepared, strict=True):
+        np.testing.assert_array_equal(np.asarray(Image.open(a)), np.asarray(Image.open(b)))

@@ -30,25 +30,31 @@ SHARES: tuple[tuple[str, ...], ...] = (("errors", "commands", "runtime"), ("traj
 _Request = tuple[dict[str, Any], Path, str, "float | None"]
 
 
-def _serve(conn: Any) -> None:
-    """Helper process: import, then draw one request, reply ``(ok, paths or message)``."""
+def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
+    """Helper process: import and lay out the figures of ``share``, then draw one request.
+
+    Replies ``(ok, paths or message)`` and exits at once (nothing to tear down that matters).
+    """
     with contextlib.suppress(OSError, AttributeError):  # no nice() on this platform: same priority
         os.nice(HELPER_NICENESS)
-    from pvreplay.report.run_plots import preload, write_run_plots
+    from pvreplay.report.run_plots import Prepared, write_run_plots
 
-    preload()  # the imports are the point: before the request
+    prepared = Prepared(share)  # imports, fonts, axes and ticks: before the request
     try:
         request = conn.recv()
     except EOFError:
         return
     if request is None:
         return
-    table, plots_dir, title, threshold, only = request
+    table, plots_dir, title, threshold = request
     try:
-        paths = write_run_plots(table, Path(plots_dir), title, threshold, only)
-        conn.send((True, [str(p) for p in paths]))
+        paths = write_run_plots(table, Path(plots_dir), title, threshold, share, prepared)
+        reply: tuple[bool, Any] = (True, [str(p) for p in paths])
     except Exception as exc:  # reported to the parent, which draws the figures itself
-        conn.send((False, f"{type(exc).__name__}: {exc}"))
+        reply = (False, f"{type(exc).__name__}: {exc}")
+    conn.send(reply)
+    conn.close()
+    os._exit(0)  # a full interpreter shutdown (matplotlib's objects) would keep the parent waiting
 
 
 class PlotWorkers:
@@ -67,10 +73,11 @@ class PlotWorkers:
         if helpers < 1 or mp.parent_process() is not None or mp.current_process().daemon:
             return
         ctx = mp.get_context("spawn")
+        shares: list[tuple[str, ...] | None] = [None] if helpers == 1 else list(SHARES[:helpers])
         try:
-            for _ in range(min(helpers, len(SHARES))):
+            for share in shares:
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_serve, args=(child,), daemon=True, name="pvreplay-plots")
+                proc = ctx.Process(target=_serve, args=(child, share), daemon=True, name="pvreplay-plots")
                 proc.start()
                 child.close()
                 self._workers.append((proc, parent))
@@ -97,9 +104,9 @@ class PlotWorkers:
         request: _Request = (dict(table), Path(plots_dir), title, threshold)
         self._request = request
         self._sent = []
-        for (_, conn), share in zip(self._workers, self._shares(), strict=True):
+        for _, conn in self._workers:
             try:
-                conn.send((*request, share))
+                conn.send(request)
                 self._sent.append(True)
             except (OSError, ValueError):
                 self._sent.append(False)

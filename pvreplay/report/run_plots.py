@@ -8,10 +8,12 @@ only place seconds appear.
 
 Kept cheap (the figures were 3 s of a 5 s ``pvreplay run``): fixed margins instead of the
 constrained layout (which draws each figure several times to measure it), plain-text
-labels instead of mathtext, few ticks (every tick is five artists), one figure object
-cleared and reused (``write_run_plots``), the lost-feature bands as one collection per
-axes, long series decimated to at most ``MAX_POINTS`` points (the minimum and maximum of
-each bucket, so no peak disappears), PNGs written with light zlib compression.
+labels instead of mathtext, few ticks (every tick is five artists), titles and axis labels
+at fixed positions (otherwise every tick label is measured to place them), the empty
+figures laid out and drawn once beforehand where a helper has the time (``Prepared``),
+the lost-feature bands as one collection per axes, long series decimated to at most
+``MAX_POINTS`` points (the minimum and maximum of each bucket, so no peak disappears),
+PNGs written with light zlib compression.
 """
 
 from __future__ import annotations
@@ -29,14 +31,37 @@ MAX_POINTS = 2000
 MAX_MARKERS = 600
 
 
-def preload() -> None:
-    """Import matplotlib and draw one throw-away figure (fonts, caches) before any real figure."""
-    fig = _new_figure()
-    ax = fig.subplots()
-    ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
-    ax.set_title("warm-up 0123456789")
-    ax.legend()
-    fig.canvas.draw()
+#: Ticks made per axis beforehand: ``MaxNLocator(n)`` gives up to ``n + 1`` in view, and one
+#: beyond each end.
+_TICKS_MADE = 9
+
+
+class Prepared:
+    """Empty figures of the named plots, laid out and drawn once before the data is there.
+
+    Most of the cost of a figure is its axes and their ticks (five artists each, made when
+    the axes are first drawn), not the data. A plot helper builds them while the replay
+    runs (``prepare``); the plot then only adds its lines and reuses the ticks.
+    """
+
+    def __init__(self, names: Any = None) -> None:
+        self._ready: dict[str, tuple[Any, Any]] = {}
+        for name in (*PLOTS, "divergence") if names is None else names:
+            fig = _new_figure()
+            axes = _LAYOUTS[name](fig)
+            fig.canvas.draw()  # fonts loaded, axes made
+            for ax in fig.axes:  # as many ticks as the locators give on any data (few_ticks)
+                ax.xaxis.get_major_ticks(_TICKS_MADE)
+                ax.yaxis.get_major_ticks(_TICKS_MADE)
+            self._ready[name] = (fig, axes)
+
+    def take(self, name: str) -> tuple[Any, Any]:
+        """The prepared figure and axes of ``name`` (once), or a fresh one."""
+        got = self._ready.pop(name, None)
+        if got is None:
+            fig = _new_figure()
+            got = (fig, _LAYOUTS[name](fig))
+        return got
 
 
 def _new_figure() -> Any:
@@ -48,25 +73,84 @@ def _new_figure() -> Any:
     return fig
 
 
-def _reset(fig: Any | None, width: float, height: float, **margins: float) -> Any:
-    """``fig`` cleared (or a new one) at ``width x height`` inches with fixed margins."""
-    fig = _new_figure() if fig is None else fig
-    fig.clear()
+def _reset(fig: Any, width: float, height: float, **margins: float) -> Any:
+    """``fig`` at ``width x height`` inches with fixed margins."""
     fig.set_size_inches(width, height)
     fig.subplots_adjust(**{"left": 0.09, "right": 0.98, "top": 0.94, "bottom": 0.1, **margins})
     return fig
 
 
-def _figure(rows: int, height: float = 2.2, fig: Any | None = None) -> tuple[Any, Any]:
+def _fixed_labels(fig: Any, axes: Any, below_in: float = 0.27, left_in: float = 0.62) -> None:
+    """Axis labels at fixed distances (inches) from their axes.
+
+    Otherwise matplotlib measures every tick label of the axes (and of those sharing them)
+    to place the labels, at every draw.
+    """
+    width_in, height_in = fig.get_size_inches()
+    for ax in np.ravel(axes):
+        box = ax.get_position()
+        ax.xaxis.set_label_coords(0.5, -below_in / (box.height * height_in))
+        ax.yaxis.set_label_coords(-left_in / (box.width * width_in), 0.5)
+
+
+def _rows(fig: Any, rows: int, height: float = 2.2) -> Any:
+    """``rows`` axes over each other, one time axis: the error and command figures."""
     total = 0.6 + height * rows
-    fig = _reset(fig, 9.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12)
+    _reset(fig, 9.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
     for ax in axes:
         _few_ticks(ax)
-    return fig, axes
+        ax.grid(True, alpha=0.3)
+    _fixed_labels(fig, axes)
+    return axes
 
 
-def _few_ticks(ax: Any, x: int = 8, y: int = 4) -> None:
+def _trajectory_layout(fig: Any) -> Any:
+    _reset(fig, 10.0, 4.5, left=0.07, bottom=0.12, top=0.92, wspace=0.3)
+    ax_xy, ax_z = fig.subplots(1, 2, width_ratios=(1.2, 1.0))
+    _few_ticks(ax_xy, 6, 5)
+    _few_ticks(ax_z, 6, 5)
+    for ax in (ax_xy, ax_z):
+        ax.grid(True, alpha=0.3)
+    _fixed_labels(fig, (ax_xy, ax_z), left_in=0.5)
+    return ax_xy, ax_z
+
+
+def _runtime_layout(fig: Any) -> Any:
+    _reset(fig, 8.0, 4.0, left=0.11, bottom=0.24, top=0.92)
+    ax = fig.subplots()
+    ax.grid(True, alpha=0.3, axis="x")
+    return ax
+
+
+def _divergence_layout(fig: Any) -> Any:
+    total = 0.6 + 1.8 * 4
+    _reset(fig, 11.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12, wspace=0.22)
+    axes = fig.subplots(4, 2, sharex=True, squeeze=False)
+    for ax in axes.ravel():
+        _few_ticks(ax)
+        ax.grid(True, alpha=0.3)
+    _fixed_labels(fig, axes)
+    return axes
+
+
+_LAYOUTS = {
+    "errors": lambda fig: _rows(fig, 3),
+    "commands": lambda fig: _rows(fig, 4),
+    "trajectory": _trajectory_layout,
+    "runtime": _runtime_layout,
+    "divergence": _divergence_layout,
+}
+
+
+def _layout(name: str, layout: tuple[Any, Any] | None) -> tuple[Any, Any]:
+    if layout is not None:
+        return layout
+    fig = _new_figure()
+    return fig, _LAYOUTS[name](fig)
+
+
+def _few_ticks(ax: Any, x: int = 6, y: int = 4) -> None:
     """At most ``x`` / ``y`` major ticks: every tick is four artists (marks and labels) to draw."""
     from matplotlib.ticker import MaxNLocator
 
@@ -146,9 +230,9 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def plot_errors(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
+def plot_errors(df: Any, path: Path, title: str = "", layout: tuple[Any, Any] | None = None) -> Path:
     """The paper's error figure: ``r~`` (r / r_max units), ``theta~`` (rad), ``vx~ = nu_c_vx - u`` (m/s)."""
-    fig, axes = _figure(3, fig=fig)
+    fig, axes = _layout("errors", layout)
     t, status = _time_s(df), _status(df)
     for ax, col, label in zip(
         axes,
@@ -160,15 +244,14 @@ def plot_errors(df: Any, path: Path, title: str = "", fig: Any | None = None) ->
         _line(ax, t, _col(df, col), lw=1.0)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title(_title(title, "feature and velocity errors (grey: no valid features)"))
+    axes[0].set_title(_title(title, "feature and velocity errors (grey: no valid features)"), y=1.0)
     return _save(fig, path)
 
 
-def plot_commands(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
+def plot_commands(df: Any, path: Path, title: str = "", layout: tuple[Any, Any] | None = None) -> Path:
     """Computed commands (servo ``nu_c``, NMPC ``nu_ref``) beside the logged ones where the log has them."""
-    fig, axes = _figure(4, fig=fig)
+    fig, axes = _layout("commands", layout)
     t, status = _time_s(df), _status(df)
     series = (
         ("vx [m/s]", "nu_c_vx", "nu_ref_u", "cmd_vx"),
@@ -183,19 +266,15 @@ def plot_commands(df: Any, path: Path, title: str = "", fig: Any | None = None) 
         if logged in df and np.isfinite(_col(df, logged)).any():
             _line(ax, t, _col(df, logged), lw=1.0, ls="--", color="k", label="logged")
         ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize="small", ncols=3)
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title(_title(title, "commands: computed vs logged"))
+    axes[0].set_title(_title(title, "commands: computed vs logged"), y=1.0)
     return _save(fig, path)
 
 
-def plot_trajectory(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
+def plot_trajectory(df: Any, path: Path, title: str = "", layout: tuple[Any, Any] | None = None) -> Path:
     """Odometry track in the world x-y plane, coloured by time, and the height over the array."""
-    fig = _reset(fig, 10.0, 4.5, left=0.07, bottom=0.12, top=0.92, wspace=0.3)
-    ax_xy, ax_z = fig.subplots(1, 2, width_ratios=(1.2, 1.0))
-    _few_ticks(ax_xy, 6, 5)
-    _few_ticks(ax_z, 6, 5)
+    fig, (ax_xy, ax_z) = _layout("trajectory", layout)
     t = _time_s(df)
     x, y = _col(df, "x"), _col(df, "y")
     ok = np.isfinite(x) & np.isfinite(y)
@@ -211,21 +290,18 @@ def plot_trajectory(df: Any, path: Path, title: str = "", fig: Any | None = None
         ax_xy.text(0.5, 0.5, "no odometry", ha="center", va="center", transform=ax_xy.transAxes)
     ax_xy.set_xlabel("x [m]")
     ax_xy.set_ylabel("y [m]")
-    ax_xy.grid(True, alpha=0.3)
-    ax_xy.set_title(_title(title, "trajectory (odometry)"))
+    ax_xy.set_title(_title(title, "trajectory (odometry)"), y=1.0)
     _line(ax_z, t, _col(df, "eta_z"), lw=1.0, label="height over array eta_z")
     _line(ax_z, t, _col(df, "z"), lw=1.0, label="odometry z")
     ax_z.set_xlabel("time [s]")
     ax_z.set_ylabel("[m]")
-    ax_z.grid(True, alpha=0.3)
     ax_z.legend(fontsize="small")
     return _save(fig, path)
 
 
-def plot_runtime(df: Any, path: Path, title: str = "", fig: Any | None = None) -> Path:
+def plot_runtime(df: Any, path: Path, title: str = "", layout: tuple[Any, Any] | None = None) -> Path:
     """Per-stage run time per frame: median (bar), mean (dot) and 95th percentile (tick)."""
-    fig = _reset(fig, 8.0, 4.0, left=0.11, bottom=0.24, top=0.92)
-    ax = fig.subplots()
+    fig, ax = _layout("runtime", layout)
     stages = ("decode", "extract", "kalman", "servo", "nmpc", "total")
     rows = []
     for stage in stages:
@@ -249,22 +325,23 @@ def plot_runtime(df: Any, path: Path, title: str = "", fig: Any | None = None) -
         ax.set_xlim(0.0, 1.25 * max(max(r[1], r[3]) for r in rows))
         ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=3)
     ax.set_xlabel("time per frame [ms]")
-    ax.grid(True, alpha=0.3, axis="x")
-    ax.set_title(_title(title, "run time per stage"))
+    ax.set_title(_title(title, "run time per stage"), y=1.0)
     return _save(fig, path)
 
 
 def plot_divergence(
-    df: Any, path: Path, title: str = "", fig: Any | None = None, threshold: float | None = None
+    df: Any,
+    path: Path,
+    title: str = "",
+    layout: tuple[Any, Any] | None = None,
+    threshold: float | None = None,
 ) -> Path:
     """Computed (NMPC ``nu_ref``) vs flown commands per axis (left) and the differences (right).
 
     The right column holds ``nu_ref - cmd`` and ``nu_c - cmd`` with the divergence threshold
     dotted, so what ``summary.json``'s divergence numbers summarise can be seen in time.
     """
-    total = 0.6 + 1.8 * 4
-    fig = _reset(fig, 11.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12, wspace=0.22)
-    axes = fig.subplots(4, 2, sharex=True, squeeze=False)
+    fig, axes = _layout("divergence", layout)
     t, status = _time_s(df), _status(df)
     series = (
         ("u [m/s]", "nu_ref_u", "nu_c_vx", "cmd_vx"),
@@ -274,9 +351,7 @@ def plot_divergence(
     )
     for (ax, ax_d), (label, nmpc, servo, flown) in zip(axes, series, strict=True):
         for a in (ax, ax_d):
-            _few_ticks(a)
             _shade_lost(a, t, status)
-            a.grid(True, alpha=0.3)
         cmd = _col(df, flown)
         _line(ax, t, _col(df, nmpc), lw=1.0, label="computed nu_ref")
         _line(ax, t, cmd, lw=1.0, ls="--", color="k", label="flown cmd")
@@ -291,8 +366,8 @@ def plot_divergence(
     axes[0, 1].legend(loc="upper right", fontsize="small", ncols=2)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
-    axes[0, 0].set_title(_title(title, "computed vs flown commands"))
-    axes[0, 1].set_title("difference (dotted: threshold)")
+    axes[0, 0].set_title(_title(title, "computed vs flown commands"), y=1.0)
+    axes[0, 1].set_title("difference (dotted: threshold)", y=1.0)
     return _save(fig, path)
 
 
@@ -320,22 +395,24 @@ def write_run_plots(
     title: str = "",
     divergence_threshold: float | None = None,
     only: Any = None,
+    prepared: Prepared | None = None,
 ) -> list[Path]:
-    """The figures of one run into ``plots_dir``, on one reused figure; returns their paths.
+    """The figures of one run into ``plots_dir``; returns their paths.
 
     ``PLOTS`` in order, then ``divergence`` when the log carries flown commands; ``only``
-    (names of those) draws a part of them, in the same order (helpers share the work).
+    (names of those) draws a part of them, in the same order (helpers share the work);
+    ``prepared`` holds their empty figures, made beforehand.
     """
     plots_dir = Path(plots_dir)
     names = [*PLOTS, *(["divergence"] if has_commands(df) else [])]
-    fig = _new_figure()
     paths = []
     for name in names:
         if only is not None and name not in only:
             continue
         path = plots_dir / f"{name}.png"
+        layout = None if prepared is None else prepared.take(name)
         if name == "divergence":
-            paths.append(plot_divergence(df, path, title, fig, divergence_threshold))
+            paths.append(plot_divergence(df, path, title, layout, divergence_threshold))
         else:
-            paths.append(_DRAW[name](df, path, title, fig))
+            paths.append(_DRAW[name](df, path, title, layout))
     return paths
