@@ -19,6 +19,23 @@ import numpy as np
 P_TAIL = 95.0
 
 
+def percentile(values: np.ndarray, q: float) -> float:
+    """``np.percentile(values, q)`` (its default, linear method), to the bit, for a non-empty 1-D array.
+
+    Why not call it: ``np.percentile`` imports ``numpy.ma`` (a tenth of a second of every
+    ``pvreplay run`` on a slow machine) for this one number per stage.
+    """
+    s = np.sort(np.asarray(values, dtype=np.float64))
+    n, f = s.size, q / 100.0
+    index = (n - 1) * f  # numpy's virtual index of the linear method
+    lo = min(max(math.floor(index), 0), n - 1)
+    hi = min(lo + 1, n - 1)
+    t = index - math.floor(index)
+    a, b = float(s[lo]), float(s[hi])
+    diff = b - a
+    return b - diff * (1.0 - t) if t >= 0.5 else a + diff * t  # numpy's _lerp
+
+
 def _finite(values: Iterable[float] | np.ndarray) -> np.ndarray:
     a = np.asarray(values, dtype=np.float64).ravel()
     return a[np.isfinite(a)]
@@ -51,7 +68,7 @@ def timing_row(values_ms: Iterable[float] | np.ndarray) -> dict[str, float]:
     return {
         "mean": float(a.mean()),
         "median": float(np.median(a)),
-        "p95": float(np.percentile(a, P_TAIL)),
+        "p95": percentile(a, P_TAIL),
         "max": float(a.max()),
         "n": int(a.size),
     }
