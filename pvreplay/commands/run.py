@@ -7,8 +7,9 @@ finished; the folder is claimed by this process while it is written, and an exis
 is replaced only with ``force``, which removes only the files pvreplay listed in its
 manifest (``commands._outputs``). SIGINT/SIGTERM stop the worker pool at once
 (``commands._signals``). ``frames.csv`` is
-streamed row by row (memory stays flat on long flights); statistics and plots are computed
-from it afterwards.
+streamed row by row (memory stays flat on long flights); the columns that the statistics
+and the plots read are kept beside it as compact arrays (``report.frame_table``), so the
+file is not parsed again.
 """
 
 from __future__ import annotations

@@ -81,8 +81,10 @@ class FrameTable(Mapping[str, np.ndarray]):
         self._n += 1
 
     def __getitem__(self, name: str) -> np.ndarray:
-        if name in self._text:
-            return np.array(self._text[name], dtype=str) if self._n else np.zeros(0, dtype=str)
+        if name in self._text:  # object arrays: a long flags text costs no width on every row
+            texts = np.empty(self._n, dtype=object)
+            texts[:] = self._text[name]
+            return texts
         numbers = self._numbers[name]  # KeyError for a column the table does not keep
         return np.frombuffer(numbers, dtype=np.int64 if numbers.typecode == "q" else np.float64).copy()
 
