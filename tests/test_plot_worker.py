@@ -91,3 +91,15 @@ def test_prepared_figures_draw_the_same_pixels(tmp_path: Path) -> None:
     )
     for a, b in zip(fresh, prepared, strict=True):
         np.testing.assert_array_equal(np.asarray(Image.open(a)), np.asarray(Image.open(b)))
+
+
+def test_preparing_stops_when_asked(tmp_path: Path) -> None:
+    """A helper whose request arrived stops laying out figures; the rest are made when drawn."""
+    from pvreplay.report.run_plots import Prepared, write_run_plots
+
+    asked: list[int] = []
+    prepared = Prepared(stop=lambda: asked.append(1) or len(asked) > 2)  # two figures, then the data
+    assert len(prepared._ready) == 2
+    table = read_frame_table(_frames_csv(tmp_path / "frames.csv"))
+    paths = write_run_plots(table, tmp_path / "plots", "t", None, None, prepared)
+    assert [p.name for p in paths] == [f"{name}.png" for name in PLOTS]

@@ -39,7 +39,9 @@ def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
         os.nice(HELPER_NICENESS)
     from pvreplay.report.run_plots import Prepared, write_run_plots
 
-    prepared = Prepared(share)  # imports, fonts, axes and ticks: before the request
+    # imports, fonts, axes and ticks before the request; on a short replay the request comes
+    # first and the remaining figures are laid out as they are drawn (no work is wasted)
+    prepared = Prepared(share, stop=conn.poll)
     try:
         request = conn.recv()
     except EOFError:

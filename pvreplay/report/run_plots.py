@@ -18,6 +18,7 @@ PNGs written with light zlib compression.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,12 +42,15 @@ class Prepared:
 
     Most of the cost of a figure is its axes and their ticks (five artists each, made when
     the axes are first drawn), not the data. A plot helper builds them while the replay
-    runs (``prepare``); the plot then only adds its lines and reuses the ticks.
+    runs; the plot then only adds its lines and reuses the ticks. ``stop`` is asked before
+    each figure (True: leave the rest to be laid out when drawn).
     """
 
-    def __init__(self, names: Any = None) -> None:
+    def __init__(self, names: Any = None, stop: Callable[[], bool] | None = None) -> None:
         self._ready: dict[str, tuple[Any, Any]] = {}
         for name in (*PLOTS, "divergence") if names is None else names:
+            if stop is not None and stop():  # the data is there: draw now, lay out the rest then
+                break
             fig = _new_figure()
             axes = _LAYOUTS[name](fig)
             fig.canvas.draw()  # fonts loaded, axes made
