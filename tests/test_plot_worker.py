@@ -74,7 +74,7 @@ def test_close_before_submit_stops_helpers() -> None:
     workers = PlotWorkers()
     procs = [proc for proc, _ in workers._workers]
     workers.close()
-    assert all(not proc.is_alive() for proc in procs)
+    assert all(proc.poll() is not None for proc in procs)  # ended (and reaped)
 
 
 def test_prepared_figures_draw_the_same_pixels(tmp_path: Path) -> None:

@@ -254,24 +254,25 @@ def _replay(
     color_info = source.reader.topic(sel.color)
     total = color_info.count if color_info is not None else None
     mcap_out, mcap_options = mcap
-    annot = None
-    if mcap_out is not None:
-        from pvreplay.io.annotate import AnnotatedWriter
-
-        annot = AnnotatedWriter(
-            mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
-        )
-    bar = ProgressBar(progress, total, log_path.name)
-    n = 0
-    camera_used = None
-    annot_failed = False
     from pvreplay.report.frame_table import FrameTable
     from pvreplay.report.plot_worker import PlotWorkers
 
     table = FrameTable(columns)  # what the summary and the plots read, without reading the CSV back
-    plotter = PlotWorkers()  # matplotlib is imported in a helper process while the frames replay
+    # the helpers start first: a signal while they start must find no annotated MCAP to leave
+    plotter = PlotWorkers()  # matplotlib is imported in helper processes while the frames replay
+    annot = None
+    bar = ProgressBar(progress, total, log_path.name)
+    n = 0
+    camera_used = None
+    annot_failed = False
     t_loop = time.perf_counter()
     try:
+        if mcap_out is not None:
+            from pvreplay.io.annotate import AnnotatedWriter
+
+            annot = AnnotatedWriter(
+                mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
+            )
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(columns)

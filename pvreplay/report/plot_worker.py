@@ -14,15 +14,21 @@ worker may not have children, or ``spawn`` fails) the figures are drawn in this 
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import multiprocessing as mp
 import os
+import pickle
+import subprocess
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 #: How much lower the helper's priority is than the replay's (``os.nice`` increment).
 HELPER_NICENESS = 10
+#: How long ``close`` waits for a helper to quit before it ends it (s).
+_QUIT_S = 0.2
 
 #: How the figures are shared out when there are two helpers (about equal drawing times).
 SHARES: tuple[tuple[str, ...], ...] = (("errors", "commands", "runtime"), ("trajectory", "divergence"))
@@ -59,6 +65,43 @@ def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
     os._exit(0)  # a full interpreter shutdown (matplotlib's objects) would keep the parent waiting
 
 
+class _Channel:
+    """Pickled messages over a pair of pipes: the helper's stdin/stdout, or the parent's ends."""
+
+    def __init__(self, rx: Any, tx: Any) -> None:
+        self._rx, self._tx = rx, tx
+
+    def poll(self) -> bool:
+        """A message (or the end of the stream) is waiting."""
+        import select
+
+        return bool(select.select([self._rx], [], [], 0)[0])
+
+    def recv(self) -> Any:
+        return pickle.load(self._rx)  # raises EOFError once the other side closed
+
+    def send(self, obj: Any) -> None:
+        pickle.dump(obj, self._tx, protocol=pickle.HIGHEST_PROTOCOL)
+        self._tx.flush()
+
+    def close(self) -> None:
+        for f in (self._rx, self._tx):
+            with contextlib.suppress(OSError):
+                f.close()
+
+
+def main(argv: list[str]) -> None:
+    """Helper entry point (``python -m pvreplay.report.plot_worker [FIGURE ...]``).
+
+    The requests come pickled on stdin from the parent (trusted: it started this process);
+    the replies go on the original stdout, and anything printed goes to stderr instead.
+    """
+    reply_fd = os.dup(1)
+    os.dup2(2, 1)
+    channel = _Channel(sys.stdin.buffer, os.fdopen(reply_fd, "wb"))
+    _serve(channel, tuple(argv) or None)
+
+
 class PlotWorkers:
     """Helper processes for ``write_run_plots``: ``submit`` then ``result`` once, or ``close``.
 
@@ -74,17 +117,29 @@ class PlotWorkers:
         self._sent: list[bool] = []
         if helpers < 1 or mp.parent_process() is not None or mp.current_process().daemon:
             return
-        ctx = mp.get_context("spawn")
         shares: list[tuple[str, ...] | None] = [None] if helpers == 1 else list(SHARES[:helpers])
+        root = str(Path(__file__).resolve().parents[2])  # the folder this pvreplay is imported from
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])),
+        }
         try:
             for share in shares:
-                parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_serve, args=(child, share), daemon=True, name="pvreplay-plots")
-                proc.start()
-                child.close()
-                self._workers.append((proc, parent))
-        except (OSError, RuntimeError, ValueError):
+                # A session of its own: a Ctrl-C to the terminal's process group, or a SIGTERM
+                # to this process, is for the parent, which ends its helpers (``close``).
+                proc = subprocess.Popen(
+                    [sys.executable, "-m", "pvreplay.report.plot_worker", *(share or ())],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    env=env,
+                    start_new_session=True,
+                )
+                assert proc.stdin is not None and proc.stdout is not None
+                self._workers.append((proc, _Channel(proc.stdout, proc.stdin)))
+        except (OSError, ValueError):
             self.close()
+        else:
+            atexit.register(self.close)  # however this process ends, its helpers end with it
 
     def _shares(self) -> list[tuple[str, ...] | None]:
         """What each helper draws (None: everything)."""
@@ -138,15 +193,22 @@ class PlotWorkers:
         return _in_order(drawn)
 
     def close(self) -> None:
-        """Stop the helper (idempotent); a helper still importing is told to quit and joined."""
+        """Stop the helpers (idempotent): told to quit, and ended if still busy a moment later.
+
+        A helper that replied has exited; one still importing or laying out figures holds
+        nothing worth waiting for (an interrupted run must stop at once).
+        """
         for proc, conn in self._workers:
             with contextlib.suppress(OSError, ValueError):  # a helper that already finished
                 conn.send(None)
             conn.close()
-            proc.join(timeout=5.0)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join()
+            try:
+                proc.wait(timeout=_QUIT_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if self._workers:
+            atexit.unregister(self.close)
         self._workers = []
 
     def __enter__(self) -> PlotWorkers:
@@ -162,3 +224,7 @@ def _in_order(paths: list[Path]) -> list[Path]:
 
     rank = {name: i for i, name in enumerate((*PLOTS, "divergence"))}
     return sorted(paths, key=lambda p: rank.get(p.stem, len(rank)))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
