@@ -7,8 +7,9 @@ finished; the folder is claimed by this process while it is written, and an exis
 is replaced only with ``force``, which removes only the files pvreplay listed in its
 manifest (``commands._outputs``). SIGINT/SIGTERM stop the worker pool at once
 (``commands._signals``). ``frames.csv`` is
-streamed row by row (memory stays flat on long flights); statistics and plots are computed
-from it afterwards.
+streamed row by row (memory stays flat on long flights); the columns that the statistics
+and the plots read are kept beside it as compact arrays (``report.frame_table``), so the
+file is not parsed again.
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ from pvreplay import __version__
 from pvreplay.commands._files import input_digest
 from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._outputs import OutputClaim, claim_all
-from pvreplay.commands._scheduler import checked_scheduler, connect
 from pvreplay.commands._signals import init_worker, stop_pool, worker_job
 from pvreplay.csvsafe import csv_cell
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
@@ -255,27 +255,31 @@ def _replay(
     color_info = source.reader.topic(sel.color)
     total = color_info.count if color_info is not None else None
     mcap_out, mcap_options = mcap
-    annot = None
-    if mcap_out is not None:
-        from pvreplay.io.annotate import AnnotatedWriter
+    from pvreplay.report.frame_table import FrameTable
+    from pvreplay.report.plot_worker import PlotWorkers
 
-        annot = AnnotatedWriter(
-            mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
-        )
+    table = FrameTable(columns)  # what the summary and the plots read, without reading the CSV back
+    # the helpers start first: a signal while they start must find no annotated MCAP to leave
+    plotter = PlotWorkers()  # matplotlib is imported in helper processes while the frames replay
+    annot = None
     bar = ProgressBar(progress, total, log_path.name)
     n = 0
     camera_used = None
     annot_failed = False
-    from pvreplay.report.plot_worker import PlotWorkers
-
-    plotter = PlotWorkers()  # matplotlib is imported in helper processes while the frames replay
     t_loop = time.perf_counter()
     try:
+        if mcap_out is not None:
+            from pvreplay.io.annotate import AnnotatedWriter
+
+            annot = AnnotatedWriter(
+                mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
+            )
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(columns)
             for frame, row, detail, values in replay_rows(source, pipeline, columns, prefetch=True):
                 writer.writerow([csv_cell(values[c]) for c in columns])
+                table.add(values)
                 if camera_used is None and detail.camera is not None:
                     camera_used = detail.camera
                 if annot is not None and not annot_failed:
@@ -299,71 +303,72 @@ def _replay(
 
     from pvreplay.commands._filter import filter_summary
     from pvreplay.report.divergence import divergence as command_divergence
-    from pvreplay.report.run_plots import read_frames_csv
     from pvreplay.report.stats import error_statistics, runtime_table, status_counts
 
-    # drawn while the summary is built
-    plotter.submit(tmp / "frames.csv", tmp / "plots", log_path.name, config.divergence.threshold)
-    df = read_frames_csv(tmp / "frames.csv")
-    counts = status_counts(df["status"].astype(str), STATUSES[:-1])
-    stats = error_statistics({s: df[s].to_numpy(dtype=float) for s in ERROR_SIGNALS})
-    timing = runtime_table({s: df[f"t_{s}_ms"].to_numpy(dtype=float) for s in STAGES})
-    size, sha = input_digest(log_path)
-    plots = plotter.result()
-    reader = source.reader
-    sync_stats = source.stats
-    if sync_stats is not None:
-        for sentence in sync_stats.explain():  # e.g. depth recorded on another clock
-            log.warning("%s: %s", log_path, sentence)
-    summary = {
-        "pvreplay_version": __version__,
-        "input": {
-            "path": str(log_path.resolve()),
-            "size_bytes": size,
-            "sha256": sha,
-            "format": reader.format,
-            "truncated": bool(reader.truncated),
-            "damaged_chunks": int(reader.damaged_chunks),
-            "warnings": list(reader.warnings),
-        },
-        "topics": {
-            role: {"topic": getattr(sel, role), "reason": sel.reasons.get(role, "")}
-            for role in ("color", "depth", "odom", "camera_info", "cmd")
-        },
-        "camera": None if camera_used is None else _camera_dict(camera_used),
-        "model": {
-            "source": model_source(config.kalman.model),
-            "input_frame": pipeline.model.input_frame,
-            "dt": pipeline.model.dt,
-            "noise": pipeline.noise_source,
-        },
-        "filter": filter_summary(
-            log_path,
-            df,
-            None if camera_used is None else camera_used.cy,
-            validate_crcs=config.sync.validate_crcs,
-        ),
-        "nmpc": {
-            "solver": config.nmpc.solver,
-            "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),
-        },
-        "config": config.to_dict(),
-        "frames": n,
-        "counts": counts,
-        "statistics": stats,
-        "statistics_note": "mean and std of |x| over frames where x was computed (paper Sec. III-C)",
-        "runtime_ms": timing,
-        "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
-        "divergence": command_divergence(df, config.divergence.threshold),
-        "sync": None if sync_stats is None else _plain(sync_stats),
-        "time_range": source.range_summary(),
-        "outputs": {
-            "frames_csv": str(out_dir / "frames.csv"),
-            "plots": [str(out_dir / "plots" / p.name) for p in plots],
-            "mcap_out": None if mcap_out is None else str(Path(mcap_out)),
-        },
-        "replay_s": replay_s,
-    }
+    with plotter:  # stopped if anything below fails
+        df = table.arrays()
+        plotter.submit(df, tmp / "plots", log_path.name, config.divergence.threshold)  # drawn meanwhile
+        counts = status_counts(df["status"].tolist(), STATUSES[:-1])
+        stats = error_statistics({s: df[s] for s in ERROR_SIGNALS})
+        timing = runtime_table({s: df[f"t_{s}_ms"] for s in STAGES})
+        size, sha = input_digest(log_path)
+        reader = source.reader
+        sync_stats = source.stats
+        if sync_stats is not None:
+            for sentence in sync_stats.explain():  # e.g. depth recorded on another clock
+                log.warning("%s: %s", log_path, sentence)
+        summary = {
+            "pvreplay_version": __version__,
+            "input": {
+                "path": str(log_path.resolve()),
+                "size_bytes": size,
+                "sha256": sha,
+                "format": reader.format,
+                "truncated": bool(reader.truncated),
+                "damaged_chunks": int(reader.damaged_chunks),
+                "warnings": list(reader.warnings),
+            },
+            "topics": {
+                role: {"topic": getattr(sel, role), "reason": sel.reasons.get(role, "")}
+                for role in ("color", "depth", "odom", "camera_info", "cmd")
+            },
+            "camera": None if camera_used is None else _camera_dict(camera_used),
+            "model": {
+                "source": model_source(config.kalman.model),
+                "input_frame": pipeline.model.input_frame,
+                "dt": pipeline.model.dt,
+                "noise": pipeline.noise_source,
+            },
+            "filter": filter_summary(
+                log_path,
+                df,
+                None if camera_used is None else camera_used.cy,
+                validate_crcs=config.sync.validate_crcs,
+                decoder=source.decoder,
+            ),
+            "nmpc": {
+                "solver": config.nmpc.solver,
+                "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),
+            },
+            "config": config.to_dict(),
+            "frames": n,
+            "counts": counts,
+            "statistics": stats,
+            "statistics_note": "mean and std of |x| over frames where x was computed (paper Sec. III-C)",
+            "runtime_ms": timing,
+            "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
+            "divergence": command_divergence(df, config.divergence.threshold),
+            "sync": None if sync_stats is None else _plain(sync_stats),
+            "time_range": source.range_summary(),
+            "outputs": {
+                "frames_csv": str(out_dir / "frames.csv"),
+                "plots": [],  # below, once drawn
+                "mcap_out": None if mcap_out is None else str(Path(mcap_out)),
+            },
+            "replay_s": replay_s,
+        }
+        plots = plotter.result()
+        summary["outputs"]["plots"] = [str(out_dir / "plots" / p.name) for p in plots]
     (tmp / "summary.json").write_text(json.dumps(_plain(summary), indent=1, allow_nan=False) + "\n")
     return RunResult(
         log=log_path,
@@ -490,6 +495,8 @@ def run_logs(
             raise InputError(f"{seen[t]} and {p} would both write {t}", hint="rename one, or run them apart")
         seen[t] = p
     if scheduler is not None:
+        from pvreplay.commands._scheduler import checked_scheduler  # asyncio: only for a cluster
+
         scheduler = checked_scheduler(scheduler)
     with claim_all(targets, force) as claims:
         return _run_claimed(
@@ -643,6 +650,8 @@ def _run_in_processes(
 
 def _run_on_dask(scheduler: str, jobs: list[tuple[Any, ...]]) -> Iterator[tuple[Path, Any]]:
     """Submit one task per log to the Dask scheduler at ``scheduler``; yield results as they finish."""
+    from pvreplay.commands._scheduler import connect
+
     try:
         from dask.distributed import Client, as_completed
     except ImportError as exc:

@@ -45,12 +45,18 @@ class TruthLines:
 
 
 def read_truth_lines(
-    path: str | Path, topic: str = TRUTH_FEATURES_TOPIC, *, validate_crcs: bool = True
+    path: str | Path,
+    topic: str = TRUTH_FEATURES_TOPIC,
+    *,
+    validate_crcs: bool = True,
+    decoder: MessageDecoder | None = None,
 ) -> TruthLines | None:
     """The true edge lines of a simulated log; None when it has no such topic or no edge labels.
 
     A message that does not decode is skipped: truth is for scoring, never fatal.
-    ``validate_crcs`` as for the replay's own reader (``sync.validate_crcs``).
+    ``validate_crcs`` as for the replay's own reader (``sync.validate_crcs``); ``decoder``: a
+    ``MessageDecoder`` built for this log already (building one registers every type of the
+    log again).
     """
     stamps: list[int] = []
     left: list[list[float]] = []
@@ -61,7 +67,8 @@ def read_truth_lines(
         topics = reader.topics()
         if not any(t.name == topic for t in topics):
             return None
-        decoder = MessageDecoder(topics, path=path)
+        if decoder is None:
+            decoder = MessageDecoder(topics, path=path)
         for raw in reader.messages([topic]):
             try:
                 msg = decoder.deserialize(raw)

@@ -1,65 +1,149 @@
-"""The run plots drawn in helper processes started before the replay, so they cost little wall time.
+"""The run plots drawn in a helper process started before the replay, so they cost little wall time.
 
-Importing pandas and matplotlib (~1 s) and drawing the four figures (~1 s) were most of a
-short ``pvreplay run``, and all of it single-threaded after the last frame. A
-``PlotWorkers`` started when the replay starts imports both in a ``spawn`` process (a fresh
-interpreter: nothing of the parent's threads or state is inherited) while the replay runs on
-the other core, then draws the figures from ``frames.csv`` once
-it is written. Where no process can be started (a daemonic pool worker may not have
-children, or ``spawn`` fails) the figures are drawn in this process, as before.
+Importing matplotlib (most of a second on a slow machine) and drawing the figures were a
+large part of a short ``pvreplay run``, all of it single-threaded after the last frame. A
+``PlotWorkers`` started when the replay starts imports matplotlib in a ``spawn`` process (a
+fresh interpreter: nothing of the parent's threads or state is inherited) while the parent
+is still starting up, then waits; once the replay is done the parent sends the columns the
+figures read (``report.frame_table``, a few arrays: no CSV is parsed again) and the helper
+draws while the parent writes the summary. The helper runs at a lower priority
+(``os.nice``) so that on a machine with few cores it takes only what the replay (the main
+thread and the decoding thread) leaves. Where no process can be started (a daemonic pool
+worker may not have children, or ``spawn`` fails) the figures are drawn in this process.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import multiprocessing as mp
+import os
+import pickle
+import subprocess
+import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pvreplay.report.run_plots import read_frames_csv, write_run_plots
+#: How much lower the helper's priority is than the replay's (``os.nice`` increment).
+HELPER_NICENESS = 10
+#: How long ``close`` waits for a helper to quit before it ends it (s).
+_QUIT_S = 0.2
+
+#: How the figures are shared out when there are two helpers (about equal drawing times).
+SHARES: tuple[tuple[str, ...], ...] = (("errors", "commands", "runtime"), ("trajectory", "divergence"))
+
+_Request = tuple[dict[str, Any], Path, str, "float | None"]
 
 
-def _serve(conn: Any) -> None:
-    """Helper process: import, then draw one request, reply ``(ok, paths or message)``."""
-    import matplotlib.backends.backend_agg  # noqa: F401  (the imports are the point: before the request)
-    import pandas  # noqa: F401
+def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
+    """Helper process: import and lay out the figures of ``share``, then draw one request.
 
+    Replies ``(ok, paths or message)`` and exits at once (nothing to tear down that matters).
+    """
+    with contextlib.suppress(OSError, AttributeError):  # no nice() on this platform: same priority
+        os.nice(HELPER_NICENESS)
+    from pvreplay.report.run_plots import Prepared, write_run_plots
+
+    # imports, fonts, axes and ticks before the request; on a short replay the request comes
+    # first and the remaining figures are laid out as they are drawn (no work is wasted)
+    prepared = Prepared(share, stop=conn.poll)
     try:
         request = conn.recv()
     except EOFError:
         return
     if request is None:
         return
-    csv_path, plots_dir, title, threshold = request
+    table, plots_dir, title, threshold = request
     try:
-        paths = write_run_plots(read_frames_csv(Path(csv_path)), Path(plots_dir), title, threshold)
-        conn.send((True, [str(p) for p in paths]))
+        paths = write_run_plots(table, Path(plots_dir), title, threshold, share, prepared)
+        reply: tuple[bool, Any] = (True, [str(p) for p in paths])
     except Exception as exc:  # reported to the parent, which draws the figures itself
-        conn.send((False, f"{type(exc).__name__}: {exc}"))
+        reply = (False, f"{type(exc).__name__}: {exc}")
+    conn.send(reply)
+    conn.close()
+    os._exit(0)  # a full interpreter shutdown (matplotlib's objects) would keep the parent waiting
+
+
+class _Channel:
+    """Pickled messages over a pair of pipes: the helper's stdin/stdout, or the parent's ends."""
+
+    def __init__(self, rx: Any, tx: Any) -> None:
+        self._rx, self._tx = rx, tx
+
+    def poll(self) -> bool:
+        """A message (or the end of the stream) is waiting."""
+        import select
+
+        return bool(select.select([self._rx], [], [], 0)[0])
+
+    def recv(self) -> Any:
+        return pickle.load(self._rx)  # raises EOFError once the other side closed
+
+    def send(self, obj: Any) -> None:
+        pickle.dump(obj, self._tx, protocol=pickle.HIGHEST_PROTOCOL)
+        self._tx.flush()
+
+    def close(self) -> None:
+        for f in (self._rx, self._tx):
+            with contextlib.suppress(OSError):
+                f.close()
+
+
+def main(argv: list[str]) -> None:
+    """Helper entry point (``python -m pvreplay.report.plot_worker [FIGURE ...]``).
+
+    The requests come pickled on stdin from the parent (trusted: it started this process);
+    the replies go on the original stdout, and anything printed goes to stderr instead.
+    """
+    reply_fd = os.dup(1)
+    os.dup2(2, 1)
+    channel = _Channel(sys.stdin.buffer, os.fdopen(reply_fd, "wb"))
+    _serve(channel, tuple(argv) or None)
 
 
 class PlotWorkers:
-    """A helper process for ``write_run_plots``: ``submit`` then ``result`` once, or ``close``.
+    """Helper processes for ``write_run_plots``: ``submit`` then ``result`` once, or ``close``.
 
-    ``helpers=0`` (and a pool worker, whose other cores replay other logs and which, as a
-    daemon, may not start processes) draws in this process in ``result``.
+    ``helpers=2`` (the default) share the figures (``SHARES``): drawing is single-threaded
+    Python, and once the replay is done both cores are free. ``helpers=0`` (and a pool
+    worker, whose other cores replay other logs and which, as a daemon, may not start
+    processes) draws in this process in ``result``.
     """
 
-    def __init__(self, helpers: int = 1) -> None:
+    def __init__(self, helpers: int = 2) -> None:
         self._workers: list[tuple[Any, Any]] = []
-        self._request: tuple[Path, Path, str, float | None] | None = None
-        self._sent = False
+        self._request: _Request | None = None
+        self._sent: list[bool] = []
         if helpers < 1 or mp.parent_process() is not None or mp.current_process().daemon:
             return
-        ctx = mp.get_context("spawn")
+        shares: list[tuple[str, ...] | None] = [None] if helpers == 1 else list(SHARES[:helpers])
+        root = str(Path(__file__).resolve().parents[2])  # the folder this pvreplay is imported from
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])),
+        }
         try:
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(child,), daemon=True, name="pvreplay-plots")
-            proc.start()
-            child.close()
-            self._workers.append((proc, parent))
-        except (OSError, RuntimeError, ValueError):
+            for share in shares:
+                # A session of its own: a Ctrl-C to the terminal's process group, or a SIGTERM
+                # to this process, is for the parent, which ends its helpers (``close``).
+                proc = subprocess.Popen(
+                    [sys.executable, "-m", "pvreplay.report.plot_worker", *(share or ())],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    env=env,
+                    start_new_session=True,
+                )
+                assert proc.stdin is not None and proc.stdout is not None
+                self._workers.append((proc, _Channel(proc.stdout, proc.stdin)))
+        except (OSError, ValueError):
             self.close()
+        else:
+            atexit.register(self.close)  # however this process ends, its helpers end with it
+
+    def _shares(self) -> list[tuple[str, ...] | None]:
+        """What each helper draws (None: everything)."""
+        return [None] if len(self._workers) == 1 else list(SHARES[: len(self._workers)])
 
     @property
     def started(self) -> int:
@@ -67,45 +151,64 @@ class PlotWorkers:
         return len(self._workers)
 
     def submit(
-        self, csv_path: Path, plots_dir: Path, title: str = "", threshold: float | None = None
+        self,
+        table: Mapping[str, Any],
+        plots_dir: Path,
+        title: str = "",
+        threshold: float | None = None,
     ) -> None:
-        """Ask the helper for the figures of ``csv_path`` (a complete ``frames.csv``)."""
-        self._request = (Path(csv_path), Path(plots_dir), title, threshold)
+        """Ask the helper for the figures of ``table`` (``frames.csv`` columns as arrays, complete)."""
+        request: _Request = (dict(table), Path(plots_dir), title, threshold)
+        self._request = request
+        self._sent = []
         for _, conn in self._workers:
             try:
-                conn.send((str(csv_path), str(plots_dir), title, threshold))
-                self._sent = True
+                conn.send(request)
+                self._sent.append(True)
             except (OSError, ValueError):
-                self._sent = False
+                self._sent.append(False)
 
     def result(self) -> list[Path]:
         """The paths of the run's figures (``write_run_plots`` order) once drawn; after ``submit``."""
         if self._request is None:
             raise RuntimeError("PlotWorkers.result before submit")
-        csv_path, plots_dir, title, threshold = self._request
-        paths: list[Path] | None = None
-        for _, conn in self._workers if self._sent else []:
-            try:
-                ok, value = conn.recv()
-            except (EOFError, OSError):
-                ok, value = False, None
+        table, plots_dir, title, threshold = self._request
+        drawn: list[Path] = []
+        missing: list[str] = []
+        for (_, conn), share, sent in zip(self._workers, self._shares(), self._sent, strict=False):
+            ok, value = False, []
+            if sent:
+                with contextlib.suppress(EOFError, OSError):
+                    ok, value = conn.recv()
             if ok:
-                paths = [Path(p) for p in value]
+                drawn += [Path(p) for p in value]
+            else:
+                missing += list(share) if share is not None else ["*"]
         self.close()
-        if paths is None:  # no helper, or it failed: draw the figures here
-            paths = write_run_plots(read_frames_csv(csv_path), plots_dir, title, threshold)
-        return paths
+        if missing or len(self._sent) == 0:  # no helper, or one failed: draw its figures here
+            from pvreplay.report.run_plots import write_run_plots
+
+            only = None if "*" in missing or len(self._sent) == 0 else missing
+            drawn += write_run_plots(table, plots_dir, title, threshold, only)
+        return _in_order(drawn)
 
     def close(self) -> None:
-        """Stop the helper (idempotent); a helper still importing is told to quit and joined."""
+        """Stop the helpers (idempotent): told to quit, and ended if still busy a moment later.
+
+        A helper that replied has exited; one still importing or laying out figures holds
+        nothing worth waiting for (an interrupted run must stop at once).
+        """
         for proc, conn in self._workers:
             with contextlib.suppress(OSError, ValueError):  # a helper that already finished
                 conn.send(None)
             conn.close()
-            proc.join(timeout=5.0)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join()
+            try:
+                proc.wait(timeout=_QUIT_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if self._workers:
+            atexit.unregister(self.close)
         self._workers = []
 
     def __enter__(self) -> PlotWorkers:
@@ -113,3 +216,15 @@ class PlotWorkers:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _in_order(paths: list[Path]) -> list[Path]:
+    """``write_run_plots`` order, whichever helper drew what."""
+    from pvreplay.report.run_plots import PLOTS
+
+    rank = {name: i for i, name in enumerate((*PLOTS, "divergence"))}
+    return sorted(paths, key=lambda p: rank.get(p.stem, len(rank)))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
