@@ -24,6 +24,37 @@ def input_digest(path: Path) -> tuple[int, str]:
     return size, h.hexdigest()
 
 
+class DigestInBackground:
+    """``input_digest`` of a log computed on a helper thread while the log is replayed.
+
+    Why: sha256 runs at ~100-500 MB/s, so a 1.8 GB bag costs seconds of a run's wall time if
+    hashed after the replay; hashlib releases the GIL, so the hash overlaps the frames.
+    """
+
+    def __init__(self, path: Path) -> None:
+        import threading
+
+        self._path = path
+        self._value: tuple[int, str] | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="pvreplay-digest", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        try:
+            self._value = input_digest(self._path)
+        except BaseException as exc:  # handed to the caller of result()
+            self._error = exc
+
+    def result(self) -> tuple[int, str]:
+        """Size and sha256, as ``input_digest`` returns them (its error, if it failed)."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        assert self._value is not None
+        return self._value
+
+
 def check_outputs(out_dir: Path, names: Sequence[str], force: bool, command: str) -> None:
     """``--out`` is a folder, and none of the command's own ``names`` in it is replaced without ``force``.
 

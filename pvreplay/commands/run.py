@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from pvreplay import __version__
-from pvreplay.commands._files import input_digest
+from pvreplay.commands._files import DigestInBackground
 from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._outputs import OutputClaim, claim_all
 from pvreplay.commands._signals import init_worker, stop_pool, worker_job
@@ -250,6 +250,7 @@ def _replay(
 ) -> RunResult:
     from pvreplay.pipeline.replay import STAGES, STATUSES, model_source
 
+    digest = DigestInBackground(log_path)  # overlaps the replay
     sel = source.selection
     columns = frame_columns(source)
     color_info = source.reader.topic(sel.color)
@@ -278,7 +279,13 @@ def _replay(
             writer = csv.writer(fh)
             writer.writerow(columns)
             for frame, row, detail, values in replay_rows(source, pipeline, columns, prefetch=True):
-                writer.writerow([csv_cell(values[c]) for c in columns])
+                # a finite plain float (most cells) is written as csv_cell would, without the call
+                writer.writerow(
+                    [
+                        repr(v) if type(v) is float and v - v == 0.0 else csv_cell(v)
+                        for v in map(values.__getitem__, columns)
+                    ]
+                )
                 table.add(values)
                 if camera_used is None and detail.camera is not None:
                     camera_used = detail.camera
@@ -311,7 +318,7 @@ def _replay(
         counts = status_counts(df["status"].tolist(), STATUSES[:-1])
         stats = error_statistics({s: df[s] for s in ERROR_SIGNALS})
         timing = runtime_table({s: df[f"t_{s}_ms"] for s in STAGES})
-        size, sha = input_digest(log_path)
+        size, sha = digest.result()
         reader = source.reader
         sync_stats = source.stats
         if sync_stats is not None:
