@@ -398,3 +398,12 @@ def test_vz_feedback_none_is_eq_6_as_printed(cfg) -> None:  # type: ignore[no-un
         assert a.nu_c_vz == b.nu_c_vz  # the vertical request is eq. 6's either way
         # the frames ask for -0.3 m/s while the odometry measures +0.02 m/s: the lateral command differs
         assert abs(a.nu_c_vy - b.nu_c_vy) > 1e-4
+
+
+def test_the_model_interval_warning_names_the_log(cfg, caplog) -> None:  # type: ignore[no-untyped-def]
+    """With ``--workers`` every log warns on its own: the warning says which log it is about."""
+    dt = ReplayPipeline(cfg).model.dt
+    with caplog.at_level("WARNING", logger="pvreplay"):
+        ReplayPipeline(cfg, frame_dt=dt / 2, log_name="/logs/flight 7.mcap")
+    [message] = [r.getMessage() for r in caplog.records if "frame interval" in r.getMessage()]
+    assert message.startswith("/logs/flight 7.mcap: the Kalman model's dt")

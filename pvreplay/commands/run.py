@@ -151,7 +151,10 @@ def run_log(
         from pvreplay.pipeline.replay import ReplayPipeline
 
         pipeline = ReplayPipeline(
-            config, camera, frame_dt=frame_interval_s(source.reader, source.selection.color)
+            config,
+            camera,
+            frame_dt=frame_interval_s(source.reader, source.selection.color),
+            log_name=str(log_path),
         )
         tmp = claim.temp_dir()
         try:

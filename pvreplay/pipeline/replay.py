@@ -237,6 +237,7 @@ class ReplayPipeline:
         solver: an NMPC solver object (None: built from ``config.nmpc``), for tests and benchmarks.
         frame_dt: the log's frame interval (s); a model more than 10 % off it is converted to
             it with a warning (``kalman.model_for_interval``); None: not checked.
+        log_name: the log replayed, named in that warning (with ``--workers`` each log warns).
     """
 
     def __init__(
@@ -247,6 +248,7 @@ class ReplayPipeline:
         model: LinearModel | None = None,
         solver: Any = None,
         frame_dt: float | None = None,
+        log_name: str | None = None,
     ) -> None:
         from pvreplay.pipeline.nmpc import NMPC_SOLVERS
 
@@ -256,8 +258,8 @@ class ReplayPipeline:
         self.extractor = make_extractor(config.extract.impl, config.extract.params())
         self.model = model if model is not None else resolve_model(config.kalman.model)
         self.model, dt_warning = model_for_interval(self.model, frame_dt)
-        if dt_warning is not None:
-            log.warning("%s", dt_warning)
+        if dt_warning is not None:  # named by its log (``log_name``) when one is replayed
+            log.warning("%s", dt_warning if log_name is None else f"{log_name}: {dt_warning}")
         k = config.kalman
         Q, R, self.noise_source = filter_noise(
             self.model,
