@@ -308,6 +308,10 @@ def run(
     as_json: JsonOption = False,
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
+    if workers == 1 and scheduler is None and not print_config:
+        from pvreplay.report.plot_worker import start_early
+
+        start_early()  # the first log's plot helper imports matplotlib while this process starts
     from pvreplay.settings.pipeline import load_config
 
     overrides = {

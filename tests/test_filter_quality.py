@@ -171,6 +171,8 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> dict:
     )
     log = root / "flight.mcap"
     simulate(cfg, log, "mcap")
+    bag = root / "flight.bag"  # ROS 1: the truth topic interleaved with raw images in lz4 chunks
+    simulate(cfg, bag, "ros1")
     result = run_cli("run", str(log), "--out", str(root / "run"), "--preset", "sim")
     assert result.code == 0, result.err
     summary = json.loads((root / "run" / "flight" / "summary.json").read_text())
@@ -180,7 +182,54 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> dict:
         IdentifyOptions(inputs=("vx", "vy", "vz", "wz"), horizon=5, plots=False),
         _sim_config(),
     )
-    return {"summary": summary, "identify": ident.report}
+    return {"summary": summary, "identify": ident.report, "log": log, "bag": bag, "root": root}
+
+
+@pytest.mark.parametrize("which", ["log", "bag"])
+def test_truth_from_the_replay_pass_equals_a_read_of_its_own(simulated: dict, which: str) -> None:
+    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.truth import read_truth_lines
+
+    path = simulated[which]
+    cfg = _sim_config()
+    with FrameSource(path, cfg.read_options(), cfg.camera.intrinsics()) as src:
+        assert src.truth is not None
+        stamps = [f.color.t_ns for f in src]
+        collected = src.truth.result()
+    alone = read_truth_lines(path)
+    assert collected is not None and alone is not None and collected.t_ns.size >= len(stamps) > 0
+    for name in ("t_ns", "left", "right"):
+        np.testing.assert_array_equal(getattr(collected, name), getattr(alone, name))
+    np.testing.assert_array_equal(collected.aligned(stamps)["left"], alone.aligned(stamps)["left"])
+
+
+def test_the_runs_filter_block_is_the_one_a_separate_read_gives(simulated: dict) -> None:
+    from pvreplay.commands._filter import filter_summary
+
+    frames = pd.read_csv(simulated["root"] / "run" / "flight" / "frames.csv", keep_default_na=False)
+    frames = frames.replace("", np.nan)
+    again = filter_summary(simulated["log"], frames, simulated["summary"]["camera"]["cy"])
+    assert again is not None
+    for side in ("left", "right"):
+        for key, value in simulated["summary"]["filter"][side].items():
+            assert again[side][key] == pytest.approx(value, rel=1e-12, nan_ok=True), (side, key)
+
+
+def test_a_log_without_truth_has_no_collector_and_no_filter_block(tmp_path: Path) -> None:
+    from pvreplay.commands.simulate import simulate
+    from pvreplay.io.frames import FrameSource
+    from pvreplay.settings.simulate import load_sim_config
+
+    log = tmp_path / "other.mcap"  # truth under another topic name: not the simulator's truth
+    cfg = load_sim_config(None, {"flight.duration_s": 1.0, "output.truth_features_topic": "/x/features"})
+    simulate(cfg, log, "mcap")
+    run_cfg = _sim_config()
+    with FrameSource(log, run_cfg.read_options(), run_cfg.camera.intrinsics()) as src:
+        assert src.truth is None
+        assert sum(1 for _ in src) > 0
+    result = run_cli("run", str(log), "--out", str(tmp_path / "run"), "--preset", "sim")
+    assert result.code == 0, result.err
+    assert json.loads((tmp_path / "run" / "other" / "summary.json").read_text())["filter"] is None
 
 
 def _sim_config():

@@ -103,3 +103,22 @@ def test_preparing_stops_when_asked(tmp_path: Path) -> None:
     table = read_frame_table(_frames_csv(tmp_path / "frames.csv"))
     paths = write_run_plots(table, tmp_path / "plots", "t", None, None, prepared)
     assert [p.name for p in paths] == [f"{name}.png" for name in PLOTS]
+
+
+def test_the_early_helper_is_taken_once_and_draws(tmp_path: Path) -> None:
+    from pvreplay.report import plot_worker
+
+    plot_worker.start_early()
+    plot_worker.start_early()  # one at a time: a second call keeps the first
+    assert len(plot_worker._early) == 1
+    early = plot_worker.take_plot_workers()
+    assert early.started == 1 and not plot_worker._early
+    table = read_frame_table(_frames_csv(tmp_path / "frames.csv"))
+    with early:
+        early.submit(table, tmp_path / "plots", "t")
+        paths = early.result()
+    assert [p.stem for p in paths] == list(PLOTS)
+    assert all(p.read_bytes().startswith(PNG) for p in paths)
+    later = plot_worker.take_plot_workers()  # none left: a new one
+    assert later is not early and later.started == 1
+    later.close()

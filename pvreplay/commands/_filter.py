@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pvreplay.io.truth import TruthLines
 
 log = logging.getLogger(__name__)
 
@@ -24,21 +27,30 @@ def measured_frames(flags: Any, left_x0: Any, right_x0: Any) -> np.ndarray:
 
 
 def filter_summary(
-    log_path: Path, frames: Any, cy: float | None, *, validate_crcs: bool = True, decoder: Any = None
+    log_path: Path,
+    frames: Any,
+    cy: float | None,
+    *,
+    validate_crcs: bool = True,
+    decoder: Any = None,
+    truth: TruthLines | Literal[True] | None = True,
 ) -> dict[str, Any] | None:
     """``filter.{left,right}.{jitter_ratio, rms_ratio, ...}`` for a log with truth; else None.
 
     ``frames`` maps ``frames.csv`` column names to arrays (a DataFrame works too), ``cy`` is
     the principal point row used; ``validate_crcs`` is the run's ``sync.validate_crcs``;
     ``decoder`` the replay's ``MessageDecoder`` of the log, if at hand (its type store is not
-    built again).
+    built again); ``truth``: the true lines the replay collected (``FrameSource.truth``: None
+    when the log has none), or True to read them from ``log_path``.
     """
-    from pvreplay.io.truth import read_truth_lines
     from pvreplay.report.filter_quality import frames_quality
 
     if cy is None:
         return None
-    truth = read_truth_lines(log_path, validate_crcs=validate_crcs, decoder=decoder)
+    if truth is True:
+        from pvreplay.io.truth import read_truth_lines
+
+        truth = read_truth_lines(log_path, validate_crcs=validate_crcs, decoder=decoder)
     if truth is None:
         return None
     names = [f"{p}_{k}" for p in ("l", "r", "lf", "rf") for k in ("vx", "vy", "x0", "y0")]

@@ -260,11 +260,11 @@ def _replay(
     total = color_info.count if color_info is not None else None
     mcap_out, mcap_options = mcap
     from pvreplay.report.frame_table import FrameTable
-    from pvreplay.report.plot_worker import PlotWorkers
+    from pvreplay.report.plot_worker import take_plot_workers
 
     table = FrameTable(columns)  # what the summary and the plots read, without reading the CSV back
     # the helpers start first: a signal while they start must find no annotated MCAP to leave
-    plotter = PlotWorkers()  # matplotlib is imported in helper processes while the frames replay
+    plotter = take_plot_workers()  # matplotlib is imported in a helper process while the frames replay
     annot = None
     bar = ProgressBar(progress, total, log_path.name)
     n = 0
@@ -355,6 +355,7 @@ def _replay(
                 None if camera_used is None else camera_used.cy,
                 validate_crcs=config.sync.validate_crcs,
                 decoder=source.decoder,
+                truth=None if source.truth is None else source.truth.result(),
             ),
             "nmpc": {
                 "solver": config.nmpc.solver,

@@ -26,6 +26,7 @@ from pvreplay.io.inspect import make_probe
 from pvreplay.io.open import open_log
 from pvreplay.io.select import Selection, select_topics
 from pvreplay.io.timerange import TimeRange, contains
+from pvreplay.io.truth import TRUTH_FEATURES_TOPIC, TruthCollector
 from pvreplay.records import CameraIntrinsics, Frame, RawMessage
 
 if TYPE_CHECKING:
@@ -50,10 +51,16 @@ class ReadOptions:
     #: Run ``PRAGMA quick_check`` on ROS 2 sqlite3 storage as it opens (reads every page).
     check_db: bool = True
     time_range: TimeRange | None = None
+    #: Decode the simulator's truth topic in the same pass (``FrameSource.truth``), when the log has it.
+    collect_truth: bool = True
 
 
 class FrameSource:
-    """An open log ready to stream frames; use as a context manager and iterate once."""
+    """An open log ready to stream frames; use as a context manager and iterate once.
+
+    ``truth``: where the log carries the simulator's true edge lines, they are decoded from
+    the same pass as the frames (``TruthCollector.result()`` once iterated), else None.
+    """
 
     def __init__(
         self,
@@ -96,6 +103,9 @@ class FrameSource:
         except BaseException:
             self.reader.close()
             raise
+        self.truth: TruthCollector | None = None
+        if self.options.collect_truth and any(t.name == TRUTH_FEATURES_TOPIC for t in topics):
+            self.truth = TruthCollector(self.decoder)
         self._stream: Synchronised | None = None
         self._prefetch: Generator[tuple[Frame, int], None, None] | None = None
 
@@ -148,8 +158,12 @@ class FrameSource:
 
         sel = self.selection
         wanted = [name for name in (sel.color, sel.depth, sel.odom, sel.cmd, sel.camera_info) if name]
+        if self.truth is not None and self.truth.topic not in wanted:
+            messages = self._diverted(self._messages([*wanted, self.truth.topic]), self.truth)
+        else:
+            messages = self._messages(wanted)
         self._stream = synchronise(
-            self._messages(wanted),
+            messages,
             self.decoder,
             color=sel.color or "",
             depth=sel.depth,
@@ -165,6 +179,16 @@ class FrameSource:
         if lo is None and hi is None:
             return iter(self._stream)
         return self._inside(iter(self._stream), lo, hi)
+
+    @staticmethod
+    def _diverted(messages: Iterator[RawMessage], truth: TruthCollector) -> Iterator[RawMessage]:
+        """The messages for the synchroniser; the truth topic's go to ``truth`` instead."""
+        topic, add = truth.topic, truth.add
+        for raw in messages:
+            if raw.topic == topic:
+                add(raw)
+            else:
+                yield raw
 
     @staticmethod
     def _inside(frames: Iterator[Frame], lo: int | None, hi: int | None) -> Iterator[Frame]:

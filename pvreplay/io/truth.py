@@ -16,6 +16,7 @@ import numpy as np
 from pvreplay.errors import DecodeError
 from pvreplay.io.messages import MessageDecoder
 from pvreplay.io.open import open_log
+from pvreplay.records import RawMessage
 
 TRUTH_FEATURES_TOPIC = "/pvreplay/truth/features"
 _STATE = ("vx", "vy", "x0", "y0")
@@ -44,6 +45,50 @@ class TruthLines:
         return out
 
 
+class TruthCollector:
+    """Decodes the truth messages of a log as they stream past, into ``TruthLines``.
+
+    ``FrameSource`` feeds it the truth topic's messages from the same pass that makes the
+    frames, so scoring a simulated flight costs no second read of the log (which on a
+    1.8 GB ROS 1 bag of raw images was a third of the run: every chunk decompressed again).
+    A message that does not decode is skipped: truth is for scoring, never fatal.
+    """
+
+    def __init__(self, decoder: MessageDecoder, topic: str = TRUTH_FEATURES_TOPIC) -> None:
+        self.topic = topic
+        self._decoder = decoder
+        self._stamps: list[int] = []
+        self._left: list[list[float]] = []
+        self._right: list[list[float]] = []
+
+    def add(self, raw: RawMessage) -> None:
+        """Decode one truth message (copied out of the reader's buffers, which are reused)."""
+        try:
+            msg = self._decoder.deserialize(raw)
+            labels = [d.label for d in msg.layout.dim]
+            values = dict(zip(labels, np.asarray(msg.data, dtype=np.float64).tolist(), strict=False))
+            row_l = [values[f"left_{k}"] for k in _STATE]
+            row_r = [values[f"right_{k}"] for k in _STATE]
+            stamp = self._decoder.stamp_ns(raw)
+        except (DecodeError, KeyError, AttributeError, TypeError, ValueError):
+            return
+        self._stamps.append(stamp)
+        self._left.append(row_l)
+        self._right.append(row_r)
+
+    def result(self) -> TruthLines | None:
+        """The lines collected so far in stamp order; None when none decoded."""
+        if not self._stamps:
+            return None
+        t = np.asarray(self._stamps, dtype=np.int64)
+        order = np.argsort(t, kind="stable")
+        return TruthLines(
+            t[order],
+            np.asarray(self._left, dtype=np.float64)[order],
+            np.asarray(self._right, dtype=np.float64)[order],
+        )
+
+
 def read_truth_lines(
     path: str | Path,
     topic: str = TRUTH_FEATURES_TOPIC,
@@ -53,39 +98,18 @@ def read_truth_lines(
 ) -> TruthLines | None:
     """The true edge lines of a simulated log; None when it has no such topic or no edge labels.
 
-    A message that does not decode is skipped: truth is for scoring, never fatal.
-    ``validate_crcs`` as for the replay's own reader (``sync.validate_crcs``); ``decoder``: a
-    ``MessageDecoder`` built for this log already (building one registers every type of the
-    log again).
+    Reads the log for this topic alone (``identify``); a replay gets them from its own pass
+    (``FrameSource.truth``). ``validate_crcs`` as for the replay's own reader
+    (``sync.validate_crcs``); ``decoder``: a ``MessageDecoder`` built for this log already
+    (building one registers every type of the log again).
     """
-    stamps: list[int] = []
-    left: list[list[float]] = []
-    right: list[list[float]] = []
     # the replay's own reader ran the sqlite quick_check; truth is for scoring, read it as it is
     with open_log(path, validate_crcs=validate_crcs, check_db=False) as reader:
         reader.log_warnings = False  # the replay's own reader already reported the log's damage
         topics = reader.topics()
         if not any(t.name == topic for t in topics):
             return None
-        if decoder is None:
-            decoder = MessageDecoder(topics, path=path)
+        collector = TruthCollector(MessageDecoder(topics, path=path) if decoder is None else decoder, topic)
         for raw in reader.messages([topic]):
-            try:
-                msg = decoder.deserialize(raw)
-                labels = [d.label for d in msg.layout.dim]
-                values = dict(zip(labels, np.asarray(msg.data, dtype=np.float64).tolist(), strict=False))
-                row_l = [values[f"left_{k}"] for k in _STATE]
-                row_r = [values[f"right_{k}"] for k in _STATE]
-                stamp = decoder.stamp_ns(raw)
-            except (DecodeError, KeyError, AttributeError, TypeError, ValueError):
-                continue
-            stamps.append(stamp)
-            left.append(row_l)
-            right.append(row_r)
-    if not stamps:
-        return None
-    t = np.asarray(stamps, dtype=np.int64)
-    order = np.argsort(t, kind="stable")
-    return TruthLines(
-        t[order], np.asarray(left, dtype=np.float64)[order], np.asarray(right, dtype=np.float64)[order]
-    )
+            collector.add(raw)
+    return collector.result()

@@ -8,8 +8,18 @@ is still starting up, then waits; once the replay is done the parent sends the c
 figures read (``report.frame_table``, a few arrays: no CSV is parsed again) and the helper
 draws while the parent writes the summary. The helper runs at a lower priority
 (``os.nice``) so that on a machine with few cores it takes only what the replay (the main
-thread and the decoding thread) leaves. Where no process can be started (a daemonic pool
-worker may not have children, or ``spawn`` fails) the figures are drawn in this process.
+thread and the decoding thread) leaves.
+
+One helper, started as early as possible: ``pvreplay run`` calls ``start_early`` before it
+loads its configuration and the pipeline's modules, so matplotlib is imported on the second
+core while the first is still busy with the replay's own imports (the one stretch of a short
+run where a core is idle), and the replay's first log takes that helper
+(``take_plot_workers``). Measured on the 150-frame sample (2 cores): 2.0 s with one early
+helper, 2.3 s with two helpers started with the replay (two matplotlib imports compete with
+the replay for the same two cores, and what they save afterwards is less).
+
+Where no process can be started (a daemonic pool worker may not have children, or ``spawn``
+fails) the figures are drawn in this process.
 """
 
 from __future__ import annotations
@@ -105,13 +115,13 @@ def main(argv: list[str]) -> None:
 class PlotWorkers:
     """Helper processes for ``write_run_plots``: ``submit`` then ``result`` once, or ``close``.
 
-    ``helpers=2`` (the default) share the figures (``SHARES``): drawing is single-threaded
-    Python, and once the replay is done both cores are free. ``helpers=0`` (and a pool
-    worker, whose other cores replay other logs and which, as a daemon, may not start
+    ``helpers=1`` (the default) draws every figure; ``helpers=2`` share them (``SHARES``),
+    which pays only where more cores than the replay's two are free. ``helpers=0`` (and a
+    pool worker, whose other cores replay other logs and which, as a daemon, may not start
     processes) draws in this process in ``result``.
     """
 
-    def __init__(self, helpers: int = 2) -> None:
+    def __init__(self, helpers: int = 1) -> None:
         self._workers: list[tuple[Any, Any]] = []
         self._request: _Request | None = None
         self._sent: list[bool] = []
@@ -216,6 +226,20 @@ class PlotWorkers:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+_early: list[PlotWorkers] = []
+
+
+def start_early() -> None:
+    """Start the next run's plot helper now, so its imports overlap the caller's (module notes)."""
+    if not _early:
+        _early.append(PlotWorkers())
+
+
+def take_plot_workers() -> PlotWorkers:
+    """The helper ``start_early`` started (once), else a new one."""
+    return _early.pop() if _early else PlotWorkers()
 
 
 def _in_order(paths: list[Path]) -> list[Path]:
