@@ -309,9 +309,9 @@ def run(
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
     if workers == 1 and scheduler is None and not print_config:
-        from pvreplay.report.plot_worker import start_early
+        from pvreplay.commands.run import start_plot_helper
 
-        start_early()  # the first log's plot helper imports matplotlib while this process starts
+        start_plot_helper()  # the first log's plot helper imports matplotlib while this process starts
     from pvreplay.settings.pipeline import load_config
 
     overrides = {

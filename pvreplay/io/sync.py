@@ -37,6 +37,7 @@ import numpy as np
 
 from pvreplay.errors import DecodeError, UnsupportedEncodingError
 from pvreplay.io.messages import MessageDecoder
+from pvreplay.numeric import median
 from pvreplay.records import (
     CameraIntrinsics,
     ColorImage,
@@ -336,9 +337,7 @@ class Synchronised:
             self._warn_problems()
         for stream, offsets in self._offsets.items():
             if offsets:
-                setattr(
-                    self.stats, f"{stream}_offset_ns", int(np.median(np.fromiter(offsets, dtype=np.int64)))
-                )
+                setattr(self.stats, f"{stream}_offset_ns", int(median(np.fromiter(offsets, dtype=np.int64))))
 
     def _problem(self, stream: str, exc: DecodeError | UnsupportedEncodingError) -> None:
         """Count a message that did not decode, grouped by kind (its text without numbers)."""

@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 
 from pvreplay.io.base import LogReader
+from pvreplay.numeric import median
 
 #: Intervals the median is taken over: enough to ignore one dropped frame.
 INTERVALS = 16
@@ -28,4 +29,4 @@ def frame_interval_s(reader: LogReader, topic: str | None, intervals: int = INTE
             close()  # release the reader's position before the replay reads the log again
     d = np.diff(np.sort(np.asarray(times, dtype=np.int64)))
     d = d[d > 0]
-    return float(np.median(d)) / 1e9 if d.size else None
+    return median(d) / 1e9 if d.size else None

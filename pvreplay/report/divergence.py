@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from pvreplay.numeric import median
+
 #: The pairs compared: axis name, NMPC column, servo column, logged-command column.
 AXES: tuple[tuple[str, str, str, str], ...] = (
     ("u", "nu_ref_u", "nu_c_vx", "cmd_vx"),
@@ -98,7 +100,7 @@ def best_lag_ms(
     steps = np.diff(t)
     if steps.size == 0:
         return NAN
-    period = float(np.median(steps))
+    period = median(steps)
     if period <= 0.0:
         return NAN
     grid = np.arange(0.0, t[-1] + 0.5 * period, period)

@@ -128,14 +128,7 @@ def _runtime_layout(fig: Any) -> Any:
 
 
 def _divergence_layout(fig: Any) -> Any:
-    total = 0.6 + 1.8 * 4
-    _reset(fig, 11.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12, wspace=0.22)
-    axes = fig.subplots(4, 2, sharex=True, squeeze=False)
-    for ax in axes.ravel():
-        _few_ticks(ax)
-        ax.grid(True, alpha=0.3)
-    _fixed_labels(fig, axes)
-    return axes
+    return _rows(fig, 4, height=1.8)
 
 
 _LAYOUTS = {
@@ -340,10 +333,10 @@ def plot_divergence(
     layout: tuple[Any, Any] | None = None,
     threshold: float | None = None,
 ) -> Path:
-    """Computed (NMPC ``nu_ref``) vs flown commands per axis (left) and the differences (right).
+    """Computed minus flown commands per axis: ``nu_ref - cmd`` (NMPC) and ``nu_c - cmd`` (servo).
 
-    The right column holds ``nu_ref - cmd`` and ``nu_c - cmd`` with the divergence threshold
-    dotted, so what ``summary.json``'s divergence numbers summarise can be seen in time.
+    The divergence threshold is dotted, so what ``summary.json``'s divergence numbers
+    summarise can be seen in time; the commands themselves are in ``commands.png``.
     """
     fig, axes = _layout("divergence", layout)
     t, status = _time_s(df), _status(df)
@@ -353,25 +346,19 @@ def plot_divergence(
         ("w [m/s]", "nu_ref_w", "nu_c_vz", "cmd_vz"),
         ("r [rad/s]", "nu_ref_r", "nu_c_wz", "cmd_wz"),
     )
-    for (ax, ax_d), (label, nmpc, servo, flown) in zip(axes, series, strict=True):
-        for a in (ax, ax_d):
-            _shade_lost(a, t, status)
+    for ax, (label, nmpc, servo, flown) in zip(axes, series, strict=True):
+        _shade_lost(ax, t, status)
         cmd = _col(df, flown)
-        _line(ax, t, _col(df, nmpc), lw=1.0, label="computed nu_ref")
-        _line(ax, t, cmd, lw=1.0, ls="--", color="k", label="flown cmd")
-        ax.set_ylabel(label)
-        _line(ax_d, t, _col(df, nmpc) - cmd, lw=1.0, label="nu_ref - cmd")
-        _line(ax_d, t, _col(df, servo) - cmd, lw=1.0, alpha=0.8, label="nu_c - cmd")
-        ax_d.axhline(0.0, color="k", lw=0.5)
+        _line(ax, t, _col(df, nmpc) - cmd, lw=1.0, label="nu_ref - cmd")
+        _line(ax, t, _col(df, servo) - cmd, lw=1.0, alpha=0.8, label="nu_c - cmd")
+        ax.axhline(0.0, color="k", lw=0.5)
         if threshold is not None:
             for y in (threshold, -threshold):
-                ax_d.axhline(y, color="tab:red", lw=0.8, ls=":")
-    axes[0, 0].legend(loc="upper right", fontsize="small", ncols=2)
-    axes[0, 1].legend(loc="upper right", fontsize="small", ncols=2)
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
-    axes[0, 0].set_title(_title(title, "computed vs flown commands"), y=1.0)
-    axes[0, 1].set_title("difference (dotted: threshold)", y=1.0)
+                ax.axhline(y, color="tab:red", lw=0.8, ls=":")
+        ax.set_ylabel(label)
+    axes[0].legend(loc="upper right", fontsize="small", ncols=2)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(_title(title, "computed minus flown commands (dotted: divergence threshold)"), y=1.0)
     return _save(fig, path)
 
 

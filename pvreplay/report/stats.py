@@ -15,6 +15,8 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
+from pvreplay.numeric import median
+
 #: The percentile the run-time table reports beside the mean and median.
 P_TAIL = 95.0
 
@@ -67,7 +69,7 @@ def timing_row(values_ms: Iterable[float] | np.ndarray) -> dict[str, float]:
         return {"mean": math.nan, "median": math.nan, "p95": math.nan, "max": math.nan, "n": 0}
     return {
         "mean": float(a.mean()),
-        "median": float(np.median(a)),
+        "median": median(a),
         "p95": percentile(a, P_TAIL),
         "max": float(a.max()),
         "n": int(a.size),
