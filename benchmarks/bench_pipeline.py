@@ -15,8 +15,14 @@ are decoded once and held in memory, so no stage is timed with decoding in it:
   paper's path), stepped on each frame right after the ``fast`` + RTI one, and
   ``total_ratio`` = baseline / ``total_ms``.
 
-Every baseline is measured interleaved with what it is compared to (frame by frame, call by
-call), so that a shared machine whose load changes during the run still gives fair ratios.
+Every baseline is measured interleaved with what it is compared to, in blocks of ``--block``
+consecutive frames (calls): a block through the new path, then the same block through its
+baseline, each side with its own state (filter, warm start) over every frame in order. A
+block is short (10 frames: ~25 ms new, ~250 ms baseline), so a shared machine whose load
+changes during the run still gives fair ratios; and each side runs its frames back to back
+as a replay does, instead of finding its buffers evicted from the caches by the other's
+working set before every frame (stepping the two frame by frame added ~0.5 ms to the fast
+extractor's 1.3 ms on the 2-core machine).
 
 All numbers are medians in milliseconds after ``--warmup`` frames; ``ratio`` is baseline / new.
 
@@ -68,7 +74,13 @@ def _median(values: list[float]) -> float:
     return float(statistics.median(values)) if values else float("nan")
 
 
-def bench_extract(frames: list[Any], cfg: Any, warmup: int) -> dict[str, Any]:
+def _blocks(n: int, size: int) -> list[range]:
+    """``range(n)`` cut into consecutive blocks of ``size`` (the last may be shorter)."""
+    size = max(1, size)
+    return [range(a, min(a + size, n)) for a in range(0, n, size)]
+
+
+def bench_extract(frames: list[Any], cfg: Any, warmup: int, block: int = 10) -> dict[str, Any]:
     from pvreplay.pipeline.extract import make_extractor
     from pvreplay.pipeline.extract_fit import FITS, fit_huber_pair
 
@@ -78,21 +90,25 @@ def bench_extract(frames: list[Any], cfg: Any, warmup: int) -> dict[str, Any]:
     fits: dict[str, list[float]] = {name: [] for name in FITS}
     pair = {name: (lambda a, b, f=fit: (f(a, 0.01, 0.01), f(b, 0.01, 0.01))) for name, fit in FITS.items()}
     pair["huber"] = fit_huber_pair  # as the fast extractor calls it
-    for k, f in enumerate(frames):
-        depth = f.depth.depth_mm if f.depth is not None else None
+    points: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for ks in _blocks(len(frames), block):
         for name, ex in impls.items():
-            t0 = time.perf_counter_ns()
-            got = ex(f.color.image, depth)
-            dt = (time.perf_counter_ns() - t0) / 1e6
-            if k >= warmup:
-                times[name].append(dt)
-            if name == "fast":
-                left, right = got.left_points, got.right_points
+            for k in ks:
+                f = frames[k]
+                depth = f.depth.depth_mm if f.depth is not None else None
+                t0 = time.perf_counter_ns()
+                got = ex(f.color.image, depth)
+                dt = (time.perf_counter_ns() - t0) / 1e6
+                if k >= warmup:
+                    times[name].append(dt)
+                if name == "fast":
+                    points[k] = (got.left_points, got.right_points)
         for name, fit_pair in pair.items():
-            t0 = time.perf_counter_ns()
-            fit_pair(left, right)
-            if k >= warmup:
-                fits[name].append((time.perf_counter_ns() - t0) / 1e6)
+            for k in ks:
+                t0 = time.perf_counter_ns()
+                fit_pair(*points[k])
+                if k >= warmup:
+                    fits[name].append((time.perf_counter_ns() - t0) / 1e6)
     fast, ref = _median(times["fast"]), _median(times["reference"])
     return {
         "fast": fast,
@@ -103,11 +119,14 @@ def bench_extract(frames: list[Any], cfg: Any, warmup: int) -> dict[str, Any]:
     }
 
 
-def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, float], list[Any]]:
+def bench_pipeline(
+    frames: list[Any], cfg: Any, warmup: int, block: int = 10
+) -> tuple[dict[str, float], list[Any]]:
     """Stage medians of the whole pipeline, and the NMPC inputs it produced (for the solver duel).
 
-    The baseline pipeline (``reference`` + IPOPT) steps on each frame right after it, so a
-    change of the machine's load during the run affects both sides of ``total_ratio`` alike.
+    The baseline pipeline (``reference`` + IPOPT) steps on each block of frames right after
+    it, so a change of the machine's load during the run affects both sides of
+    ``total_ratio`` alike.
     """
     from pvreplay.pipeline.features import task_jacobian
     from pvreplay.pipeline.replay import ReplayPipeline
@@ -139,12 +158,15 @@ def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, 
     cols: dict[str, list[float]] = {"kalman": [], "servo": [], "total": [], "servo_law": [], "baseline": []}
     statuses: dict[str, int] = {}
     servo_params = cfg.servo.params()
-    for k, f in enumerate(frames):
-        row, detail = pipe.step_detailed(f)
-        base_row, base_detail = base.step_detailed(f)
+    stepped: list[tuple[int, Any, Any]] = []
+    for ks in _blocks(len(frames), block):
+        stepped += [(k, *pipe.step_detailed(frames[k])) for k in ks]
+        for k in ks:
+            base_row, base_detail = base.step_detailed(frames[k])
+            if k >= warmup and base_detail.features is not None:
+                cols["baseline"].append(base_row.t_total_ms)
+    for k, row, detail in stepped:
         statuses[row.status] = statuses.get(row.status, 0) + 1
-        if k >= warmup and base_detail.features is not None:
-            cols["baseline"].append(base_row.t_total_ms)
         if k < warmup or detail.features is None:
             continue
         cols["kalman"].append(row.t_kalman_ms)
@@ -161,7 +183,7 @@ def bench_pipeline(frames: list[Any], cfg: Any, warmup: int) -> tuple[dict[str, 
     return out | {"statuses": statuses}, rec.calls  # type: ignore[return-value]
 
 
-def bench_nmpc(calls: list[Any], cfg: Any, warmup: int) -> dict[str, float]:
+def bench_nmpc(calls: list[Any], cfg: Any, warmup: int, block: int = 10) -> dict[str, float]:
     from pvreplay.pipeline.nmpc import NMPC_SOLVERS
 
     out: dict[str, float] = {}
@@ -169,14 +191,16 @@ def bench_nmpc(calls: list[Any], cfg: Any, warmup: int) -> dict[str, float]:
     solvers = {name: NMPC_SOLVERS[name](cfg.nmpc.params()) for name in names}
     times: dict[str, list[float]] = {name: [] for name in names}
     fails = dict.fromkeys(names, 0)
-    for k, (x0, nu_c) in enumerate(calls):  # alternately, each solver with its own warm start
+    for ks in _blocks(len(calls), block):  # alternately, each solver with its own warm start
         for name, solver in solvers.items():
-            t0 = time.perf_counter_ns()
-            res = solver.solve(x0, nu_c)
-            dt = (time.perf_counter_ns() - t0) / 1e6
-            fails[name] += res.status != "ok"
-            if k >= warmup:
-                times[name].append(dt)
+            for k in ks:
+                x0, nu_c = calls[k]
+                t0 = time.perf_counter_ns()
+                res = solver.solve(x0, nu_c)
+                dt = (time.perf_counter_ns() - t0) / 1e6
+                fails[name] += res.status != "ok"
+                if k >= warmup:
+                    times[name].append(dt)
     for name in names:
         out[name] = _median(times[name])
         out[f"{name}_fails"] = float(fails[name])
@@ -190,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", type=Path, default=None, help="a log to use instead of the sample")
     ap.add_argument("--frames", type=int, default=150, help="frames to use at most")
     ap.add_argument("--warmup", type=int, default=5, help="first frames not timed")
+    ap.add_argument("--block", type=int, default=10, help="frames per block of each side (1: frame by frame)")
     ap.add_argument("--sim-seconds", type=float, default=6.0, help="simulated flight when there is no sample")
     args = ap.parse_args(argv)
 
@@ -208,9 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     if len(frames) <= args.warmup:
         print(f"error: only {len(frames)} decodable frames in {source}", file=sys.stderr)
         return 1
-    extract = bench_extract(frames, cfg, args.warmup)
-    pipe, calls = bench_pipeline(frames, cfg, args.warmup)
-    nmpc = bench_nmpc(calls, cfg, args.warmup)
+    extract = bench_extract(frames, cfg, args.warmup, args.block)
+    pipe, calls = bench_pipeline(frames, cfg, args.warmup, args.block)
+    nmpc = bench_nmpc(calls, cfg, args.warmup, args.block)
     baseline = pipe["baseline"]
     result = {
         "extract_ms": extract,
@@ -226,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         "statuses": pipe["statuses"],
         "nmpc_fails": {"rti": int(nmpc["rti_fails"]), "ipopt": int(nmpc["ipopt_fails"])},
         "source": source,
+        "block": args.block,
         "paper_ms": {"extraction": 13.9, "servo": 1.2, "nmpc": 3.0, "total": 18.1},
     }
     if args.json:

@@ -29,7 +29,7 @@ from pvreplay.pipeline.extract import (
     ground_distance_mm,
     make_extractor,
 )
-from pvreplay.pipeline.extract_fast import scan_rows
+from pvreplay.pipeline.extract_fast import dilated_scan, scan_rows, window_min
 from pvreplay.pipeline.extract_reference import scan_rows_literal
 
 H, W = 480, 640
@@ -301,6 +301,42 @@ def test_scan_rows_matches_literal_scan() -> None:
         np.testing.assert_array_equal(ref_r.reshape(-1, 2), got_r)
 
 
+def test_dilated_scan_is_dilating_then_scanning() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        n, w = int(rng.integers(1, 90)), int(rng.integers(1, 200))
+        kw, kh = int(rng.integers(1, 9)), int(rng.integers(1, 70))
+        drawn = (rng.random((n, w)) < rng.uniform(0.0, 0.05)).astype(np.uint8)
+        if rng.random() < 0.2:
+            drawn[:] = 0
+        lo = int(rng.integers(0, n))
+        hi = int(rng.integers(lo, n + 1))
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (kw, kh))
+        want_l, want_r = scan_rows(cv2.dilate(drawn * 255, kernel)[lo:hi], 7)
+        got_l, got_r = dilated_scan(drawn, lo, hi, (kw, kh), 7)
+        np.testing.assert_array_equal(
+            got_l, want_l.reshape(-1, 2), err_msg=f"{n}x{w} k={kw}x{kh} [{lo},{hi})"
+        )
+        np.testing.assert_array_equal(
+            got_r, want_r.reshape(-1, 2), err_msg=f"{n}x{w} k={kw}x{kh} [{lo},{hi})"
+        )
+
+
+def test_window_min_is_the_minimum_over_each_window() -> None:
+    rng = np.random.default_rng(6)
+    for _ in range(200):
+        n, length = int(rng.integers(1, 60)), int(rng.integers(1, 30))
+        before = int(rng.integers(0, length))
+        values = rng.integers(0, 1000, size=(2, n)).astype(np.int32)
+        want = np.array(
+            [
+                [row[max(0, i - before) : max(0, i - before + length)].min() for i in range(n)]
+                for row in values
+            ]
+        )
+        np.testing.assert_array_equal(window_min(values, length, before), want)
+
+
 def test_results_do_not_alias_reused_buffers() -> None:
     rng = np.random.default_rng(4)
     fx = FastExtractor()
@@ -310,8 +346,11 @@ def test_results_do_not_alias_reused_buffers() -> None:
         k: getattr(first, k).copy()
         for k in ("rgb_left", "depth_right", "rgb_mask", "depth_mask", "panel_mask")
     }
+    lazy = fx(c1, d1)  # its rgb_mask not read yet: made from the frame, not the buffers
     c2, d2 = draw(Scene(tilt_deg=20.0, offset=50.0, width=150.0), rng)
     fx(c2, d2)
+    np.testing.assert_array_equal(lazy.rgb_mask, kept["rgb_mask"])
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(fx(c1, d1))).rgb_mask, kept["rgb_mask"])
     for k, v in kept.items():
         np.testing.assert_array_equal(getattr(first, k), v)
         assert not getattr(first, k).flags.writeable

@@ -143,7 +143,9 @@ class Extraction:
     Point arrays are ``(n, 2)`` int32 ``(u, v)``, in increasing row order. Masks are uint8
     0/255 of the full image size. ``rgb_mask`` / ``depth_mask`` hold the dilated / closed
     masks over the rows that were scanned and zeros elsewhere (what the scan saw, for the
-    annotated output). ``panel_mask`` is the thresholded depth (``0 < d <= ground - offset``)
+    annotated output); an extractor may give ``rgb_mask`` as a function that makes it, from
+    what it kept of the frame (not its reused buffers), run on first access only: the
+    replay itself never reads it. ``panel_mask`` is the thresholded depth (``0 < d <= ground - offset``)
     over the whole image before closing, so it marks only pixels with a real panel depth:
     index the depth image with ``panel_mask > 0`` to take the median along the centre line.
 
@@ -161,10 +163,19 @@ class Extraction:
     depth_left: np.ndarray
     depth_right: np.ndarray
     ground_mm: float | None
-    rgb_mask: np.ndarray
+    _rgb_mask: np.ndarray | Callable[[], np.ndarray]
     depth_mask: np.ndarray | None
     panel_mask: np.ndarray | None
     reason: str
+
+    @property
+    def rgb_mask(self) -> np.ndarray:
+        """The dilated white-contour mask over the scanned rows (read-only, made once)."""
+        mask = self._rgb_mask
+        if not isinstance(mask, np.ndarray):
+            mask = _freeze(mask())
+            object.__setattr__(self, "_rgb_mask", mask)
+        return mask
 
     @property
     def ok(self) -> bool:
@@ -313,17 +324,19 @@ def finish(
     depth_left: np.ndarray,
     depth_right: np.ndarray,
     ground_mm: float | None,
-    rgb_mask: np.ndarray,
+    rgb_mask: np.ndarray | Callable[[], np.ndarray],
     depth_mask: np.ndarray | None,
     panel_mask: np.ndarray | None,
     *,
     fit_pair: FitPair | None = None,
     method: str = "l1",
+    image_height: int | None = None,
 ) -> Extraction:
     """Fit both sides on the union of their points and apply the two-valid-lines rule.
 
     ``fit_pair`` replaces the two sequential ``fit_line(..., method)`` calls (e.g. by a
     concurrent pair); it must return what ``fit_line`` returns for each side.
+    ``image_height`` is needed when ``rgb_mask`` is given as a function (``Extraction``).
     """
     left_points = union_points(rgb_left, depth_left)
     right_points = union_points(rgb_right, depth_right)
@@ -332,7 +345,10 @@ def finish(
         right_fit = fit_line(right_points, params, method)
     else:
         left_fit, right_fit = fit_pair(left_points, right_points)
-    anchor_row = (rgb_mask.shape[0] - 1) / 2.0  # a fixed point on each line: see Line.anchored
+    height = rgb_mask.shape[0] if isinstance(rgb_mask, np.ndarray) else image_height
+    if height is None:
+        raise TypeError("finish: image_height is required with an rgb_mask function")
+    anchor_row = (height - 1) / 2.0  # a fixed point on each line: see Line.anchored
     left_fit = None if left_fit is None else left_fit.anchored(anchor_row)
     right_fit = None if right_fit is None else right_fit.anchored(anchor_row)
     problems = []
@@ -357,7 +373,7 @@ def finish(
         depth_left=depth_left,
         depth_right=depth_right,
         ground_mm=ground_mm,
-        rgb_mask=_freeze(rgb_mask),
+        _rgb_mask=_freeze(rgb_mask) if isinstance(rgb_mask, np.ndarray) else rgb_mask,
         depth_mask=_freeze_optional(depth_mask),
         panel_mask=_freeze_optional(panel_mask),
         reason="; ".join(problems),

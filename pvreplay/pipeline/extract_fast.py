@@ -21,6 +21,17 @@ Where the time goes and what is saved (640x480, one core):
   (dilate then erode) needs twice the margins. Inside the image the band's artificial
   border never reaches a scanned row, and at the real image border the band's border is
   the image's, so the result is bit-identical to the whole-image operation.
+- The RGB side needs no dilation at all. A ``kw x kh`` rectangle with anchor ``(ax, ay)``
+  sets pixel ``(r, c)`` of the dilated mask when a drawn pixel lies in rows
+  ``[r - ay, r + kh - 1 - ay]`` and columns ``[c - ax, c + kw - 1 - ax]``, so the first set
+  column of dilated row ``r`` is ``max(0, F - (kw - 1 - ax))`` with ``F`` the least first set
+  column of the drawn rows in that window (and the last, ``min(W - 1, L + ax)`` with ``L``
+  the greatest last one). The scan takes each drawn row's first and last set column (two
+  ``argmax``), their window minimum over rows (``window_min``, out-of-image rows ignored as
+  the dilation ignores them), and applies the half bounds of the scan:
+  the same points as dilating and scanning, bit for bit (``dilated_scan``). The dilated
+  mask itself (``Extraction.rgb_mask``, for the annotated output) is made from the kept
+  contours only when it is read.
 - Row scans are ``argmax`` over each half of the band rows (as bool, which stops at the
   first set pixel) with a hit check, instead of a Python loop per pixel.
 - Work buffers are allocated once per image size and written with ``dst=``; what goes into
@@ -109,6 +120,91 @@ def _first_hits(set_: np.ndarray, rows: np.ndarray, index: np.ndarray) -> np.nda
     return out
 
 
+#: Column of a row without a set pixel in ``dilated_scan`` (greater than any real column).
+_NO_COLUMN = np.iinfo(np.int32).max
+
+
+def window_min(values: np.ndarray, length: int, before: int) -> np.ndarray:
+    """``out[..., i] = min(values[..., i - before : i - before + length])`` along the last axis.
+
+    Out-of-range positions are ignored (as cv2's morphology ignores its border). The van
+    Herk / Gil-Werman scheme: running minima forwards and backwards within blocks of
+    ``length``, then one minimum of the two per position: a few numpy calls, whatever the
+    window (a ``1 x length`` ``cv2.erode`` of a column costs several times more).
+    """
+    n = values.shape[-1]
+    lead = values.shape[:-1]
+    big = np.iinfo(values.dtype).max if values.dtype.kind in "iu" else np.inf
+    blocks = -(-(n + length - 1) // length)
+    padded = np.full((*lead, blocks * length), big, dtype=values.dtype)
+    padded[..., before : before + n] = values
+    grid = padded.reshape(*lead, blocks, length)
+    forward = np.minimum.accumulate(grid, axis=-1).reshape(*lead, -1)
+    backward = np.minimum.accumulate(grid[..., ::-1], axis=-1)[..., ::-1].reshape(*lead, -1)
+    return np.minimum(backward[..., :n], forward[..., length - 1 : length - 1 + n])
+
+
+def dilated_scan(
+    drawn: np.ndarray, lo: int, hi: int, ksize: tuple[int, int], first_row: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``scan_rows`` of ``cv2.dilate(drawn, ones(kh, kw))[lo:hi]``, without dilating (module notes).
+
+    Args:
+        drawn: 0/1 uint8 rows (the drawn contours over the band), full image width.
+        lo, hi: the band rows whose dilated scan is wanted.
+        ksize: ``(kw, kh)`` of the rectangle, anchored at its centre as ``cv2.dilate`` does.
+        first_row: image row of ``drawn[lo]``.
+    """
+    n, width = drawn.shape
+    kw, kh = ksize
+    ax, ay = kw // 2, kh // 2
+    centre = width // 2
+    if hi <= lo or width == 0:
+        return np.zeros((0, 2), dtype=np.int32), np.zeros((0, 2), dtype=np.int32)
+    index = np.arange(n)
+    ends = np.empty((2, n), dtype=np.int32)  # first set column; last, counted from the right edge
+    for side, rows in enumerate((drawn.view(np.bool_), cv2.flip(drawn, 1).view(np.bool_))):
+        first = rows.argmax(axis=1)
+        ends[side] = np.where(rows[index, first], first, _NO_COLUMN)
+    first, last = window_min(ends, kh, ay)[:, lo:hi]  # over rows [r - ay, r + kh - 1 - ay]
+    rows_v = np.arange(first_row, first_row + (hi - lo), dtype=np.int32)
+    left_col = np.maximum(first - (kw - 1 - ax), 0)
+    keep = (first != _NO_COLUMN) & (left_col < centre)
+    left = np.empty((int(np.count_nonzero(keep)), 2), dtype=np.int32)
+    left[:, 0], left[:, 1] = left_col[keep], rows_v[keep]
+    from_right = np.maximum(last - ax, 0)  # columns counted from W - 1
+    keep = (last != _NO_COLUMN) & (from_right < width - centre)
+    right = np.empty((int(np.count_nonzero(keep)), 2), dtype=np.int32)
+    right[:, 0], right[:, 1] = (width - 1) - from_right[keep], rows_v[keep]
+    return left, right
+
+
+class _RgbMaskMaker:
+    """``Extraction.rgb_mask`` on demand: the kept contours drawn, dilated, over the scanned rows."""
+
+    __slots__ = ("band", "contours", "params", "rows", "shape")
+
+    def __init__(
+        self,
+        contours: list[np.ndarray],
+        shape: tuple[int, int],
+        rows: tuple[int, int],
+        band: tuple[int, int],
+        params: ExtractParams,
+    ) -> None:
+        self.contours, self.shape, self.rows, self.band, self.params = contours, shape, rows, band, params
+
+    def __call__(self) -> np.ndarray:
+        p = self.params
+        (r0, r1), (b0, b1) = self.rows, self.band
+        drawn = np.zeros(self.shape, dtype=np.uint8)
+        cv2.drawContours(drawn, self.contours, -1, 255, p.contour_thickness)
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (p.dilate_width, p.dilate_height))
+        mask = np.zeros(self.shape, dtype=np.uint8)
+        mask[r0:r1] = cv2.dilate(drawn[b0:b1], kernel)[r0 - b0 : r1 - b0]
+        return mask
+
+
 @functools.lru_cache(maxsize=32)
 def white_min_table(v_min: int, s_max: int) -> np.ndarray | None:
     """``M[V]``: the least ``min(B, G, R)`` of a white pixel whose ``max(B, G, R)`` is ``V`` (uint8, 256).
@@ -156,7 +252,6 @@ class FastExtractor:
         self._white_min = white_min_table(p.v_min, p.s_max)
         # huber fits both edges in one block (the same few numpy calls per round for both)
         self._sequential_pair = fit_huber_pair if p.line_fit == "huber" else None
-        self._dilate_kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (p.dilate_width, p.dilate_height))
         self._close_kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (p.close_size, p.close_size))
         self._shape: tuple[int, int] | None = None
 
@@ -171,7 +266,6 @@ class FastExtractor:
         up, down = _margins(p.dilate_height)
         r0, r1 = self._rgb_rows
         self._rgb_band = (max(0, r0 - up), min(height, r1 + down)) if r1 > r0 else (r0, r0)
-        self._dilated = np.empty((self._rgb_band[1] - self._rgb_band[0], width), dtype=np.uint8)
         self._depth_rows = depth_rows(height, p)
         up, down = _margins(p.close_size)
         d0, d1 = self._depth_rows
@@ -194,31 +288,28 @@ class FastExtractor:
         cv2.LUT(high, self._white_min, dst=b)  # the least white minimum for each pixel's V
         cv2.compare(low, b, cv2.CMP_GE, dst=self._white)
 
-    def _rgb(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Edge points of the white-contour mask and the mask over the scanned rows."""
+    def _rgb(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | _RgbMaskMaker]:
+        """Edge points of the dilated white-contour mask, and that mask (or its maker)."""
         p = self.params
         height, width = self._white.shape
-        seen = np.zeros((height, width), dtype=np.uint8)
         r0, r1 = self._rgb_rows
         b0, b1 = self._rgb_band
         if r1 <= r0:
-            return empty_points(), empty_points(), seen
+            return empty_points(), empty_points(), np.zeros((height, width), dtype=np.uint8)
         contours, _ = cv2.findContours(self._white, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         kept = [
             c for c, area in zip(contours, map(cv2.contourArea, contours), strict=True) if area > p.area_min
         ]
         if not kept:
-            return empty_points(), empty_points(), seen
+            return empty_points(), empty_points(), np.zeros((height, width), dtype=np.uint8)
+        maker = _RgbMaskMaker(kept, (height, width), (r0, r1), (b0, b1), p)
         band = self._drawn[b0:b1]
         band.fill(0)
         # Drawing touches only contour pixels; rows outside the band may hold stale
         # values from earlier frames, but nothing reads them.
-        cv2.drawContours(self._drawn, kept, -1, 255, p.contour_thickness)
-        cv2.dilate(band, self._dilate_kernel, dst=self._dilated)
-        scanned = self._dilated[r0 - b0 : r1 - b0]
-        seen[r0:r1] = scanned
-        left, right = scan_rows(scanned, r0)
-        return left, right, seen
+        cv2.drawContours(self._drawn, kept, -1, 1, p.contour_thickness)
+        left, right = dilated_scan(band, r0 - b0, r1 - b0, (p.dilate_width, p.dilate_height), r0)
+        return left, right, maker
 
     def _depth(
         self, depth_mm: np.ndarray
@@ -295,4 +386,5 @@ class FastExtractor:
             panel,
             fit_pair=self._fit_pair if self._fit_in_parallel() else self._sequential_pair,
             method=self.params.line_fit,
+            image_height=color_bgr.shape[0],
         )
