@@ -158,22 +158,26 @@ def bench_pipeline(
     cols: dict[str, list[float]] = {"kalman": [], "servo": [], "total": [], "servo_law": [], "baseline": []}
     statuses: dict[str, int] = {}
     servo_params = cfg.servo.params()
-    stepped: list[tuple[int, Any, Any]] = []
+    stepped: list[tuple[int, Any, Any, Any]] = []
     for ks in _blocks(len(frames), block):
-        stepped += [(k, *pipe.step_detailed(frames[k])) for k in ks]
+        for k in ks:
+            # keep the features, not the step's detail: holding every frame's masks would
+            # make each step allocate fresh pages (page faults a replay does not have)
+            row, detail = pipe.step_detailed(frames[k])
+            stepped.append((k, row, detail.features, detail.camera))
+            del detail
         for k in ks:
             base_row, base_detail = base.step_detailed(frames[k])
             if k >= warmup and base_detail.features is not None:
                 cols["baseline"].append(base_row.t_total_ms)
-    for k, row, detail in stepped:
+    for k, row, feats, camera in stepped:
         statuses[row.status] = statuses.get(row.status, 0) + 1
-        if k < warmup or detail.features is None:
+        if k < warmup or feats is None:
             continue
         cols["kalman"].append(row.t_kalman_ms)
         cols["servo"].append(row.t_servo_ms)
         cols["total"].append(row.t_total_ms)
-        feats = detail.features
-        J = task_jacobian(np.array(feats.zeta1), np.array(feats.zeta2), row.depth_m, detail.camera, pipe.ext)
+        J = task_jacobian(np.array(feats.zeta1), np.array(feats.zeta2), row.depth_m, camera, pipe.ext)
         xi = np.array(feats.xi_tilde)
         t0 = time.perf_counter_ns()
         servo_law(J, xi, row.eta_z, servo_params)

@@ -256,6 +256,35 @@ def test_fast_equals_reference_on_random_frames() -> None:
     assert (False, False, True) in {o[1:] for o in outcomes}
 
 
+def test_panel_threshold_is_the_panel_mask_along_any_centre_line() -> None:
+    """``panel_upper_mm`` (what the replay tests per pixel) selects exactly ``panel_mask``'s pixels."""
+    from pvreplay.pipeline.features import CentreLine, depth_along_centre_line
+
+    rng = np.random.default_rng(21)
+    for _ in range(40):
+        color, depth, params = random_case(rng)
+        if depth is None:
+            continue
+        depth = depth.copy()
+        depth[rng.random(depth.shape) < 0.05] = 0  # holes
+        for impl in (ReferenceExtractor(params), FastExtractor(params)):
+            e = impl(color, depth)
+            assert e.panel_upper_mm is not None and e.panel_mask is not None
+            h, w = depth.shape
+            for _ in range(5):
+                angle = rng.uniform(-0.6, 0.6)
+                centre = CentreLine(
+                    u_o=float(rng.uniform(0, w)),
+                    v_o=h / 2,
+                    dx=math.sin(angle),
+                    dy=math.cos(angle),
+                    d_l1l2_px=50.0,
+                )
+                by_mask = depth_along_centre_line(depth, centre, e.panel_mask)
+                by_threshold = depth_along_centre_line(depth, centre, panel_upper_mm=e.panel_upper_mm)
+                assert by_mask == by_threshold
+
+
 def test_parallel_fit_gives_the_same_lines() -> None:
     rng = np.random.default_rng(13)
     seq = FastExtractor(l1(ExtractParams.sim()), parallel_fit=False)
@@ -607,3 +636,16 @@ def test_scan_rows_edge_shapes() -> None:
         got_l, got_r = scan_rows(full[2 : 2 + n], 2)
         np.testing.assert_array_equal(got_l, np.asarray(ref_l, np.int32).reshape(-1, 2))
         np.testing.assert_array_equal(got_r, np.asarray(ref_r, np.int32).reshape(-1, 2))
+
+
+def test_nonzero_median_is_numpys_median_of_the_nonzero_depths() -> None:
+    from pvreplay.pipeline.extract_common import _nonzero_median
+
+    rng = np.random.default_rng(22)
+    for _ in range(300):
+        n = int(rng.integers(1, 400))
+        values = rng.integers(1, 9000, size=n).astype(np.uint16)
+        values[rng.random(n) < rng.uniform(0.0, 1.0)] = 0
+        nonzero = values[values > 0]
+        want = None if nonzero.size == 0 else float(np.median(nonzero))
+        assert _nonzero_median(values.copy()) == want

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -143,9 +143,10 @@ class Extraction:
     Point arrays are ``(n, 2)`` int32 ``(u, v)``, in increasing row order. Masks are uint8
     0/255 of the full image size. ``rgb_mask`` / ``depth_mask`` hold the dilated / closed
     masks over the rows that were scanned and zeros elsewhere (what the scan saw, for the
-    annotated output); an extractor may give ``rgb_mask`` as a function that makes it, from
-    what it kept of the frame (not its reused buffers), run on first access only: the
-    replay itself never reads it. ``panel_mask`` is the thresholded depth (``0 < d <= ground - offset``)
+    annotated output); an extractor may give any mask as a function that makes it, from what
+    it kept of the frame (the input images, not its reused buffers), run on first access
+    only: the replay itself never reads them (``panel_upper_mm`` is ``panel_mask`` as a
+    threshold). ``panel_mask`` is the thresholded depth (``0 < d <= ground - offset``)
     over the whole image before closing, so it marks only pixels with a real panel depth:
     index the depth image with ``panel_mask > 0`` to take the median along the centre line.
 
@@ -164,18 +165,36 @@ class Extraction:
     depth_right: np.ndarray
     ground_mm: float | None
     _rgb_mask: np.ndarray | Callable[[], np.ndarray]
-    depth_mask: np.ndarray | None
-    panel_mask: np.ndarray | None
+    _depth_mask: np.ndarray | Callable[[], np.ndarray] | None
+    _panel_mask: np.ndarray | Callable[[], np.ndarray] | None
     reason: str
+    #: ``panel_mask`` as a threshold: a pixel is panel when ``1 <= depth <= panel_upper_mm``
+    #: (0: none is; None: no depth image), so a caller can test the few pixels it needs.
+    panel_upper_mm: int | None = None
+
+    def _mask(self, name: str) -> np.ndarray | None:
+        mask = getattr(self, name)
+        if mask is not None and not isinstance(mask, np.ndarray):
+            mask = _freeze(mask())
+            object.__setattr__(self, name, mask)
+        return mask
 
     @property
     def rgb_mask(self) -> np.ndarray:
         """The dilated white-contour mask over the scanned rows (read-only, made once)."""
-        mask = self._rgb_mask
-        if not isinstance(mask, np.ndarray):
-            mask = _freeze(mask())
-            object.__setattr__(self, "_rgb_mask", mask)
+        mask = self._mask("_rgb_mask")
+        assert mask is not None
         return mask
+
+    @property
+    def depth_mask(self) -> np.ndarray | None:
+        """The closed panel mask over the scanned depth rows; None without depth."""
+        return self._mask("_depth_mask")
+
+    @property
+    def panel_mask(self) -> np.ndarray | None:
+        """The thresholded depth over the whole image (before closing); None without depth."""
+        return self._mask("_panel_mask")
 
     @property
     def ok(self) -> bool:
@@ -258,26 +277,27 @@ def ground_distance_mm(depth_mm: np.ndarray, params: ExtractParams) -> float | N
     """
     r0, r1 = depth_rows(depth_mm.shape[0], params)
     (la, lb), (ra, rb) = strip_cols(depth_mm.shape[1], params)
-    left = depth_mm[r0:r1, la:lb]
-    right = depth_mm[r0:r1, ra:rb]
-    left = left[left > 0]
-    right = right[right > 0]
+    left = depth_mm[r0:r1, la:lb].flatten()  # copies: the medians partition in place
+    right = depth_mm[r0:r1, ra:rb].flatten()
     if params.robust_ground:
-        medians = [_median(s) for s in (left, right) if s.size]
+        medians = [m for m in (_nonzero_median(left), _nonzero_median(right)) if m is not None]
         return max(medians) if medians else None
-    pooled = np.concatenate((left, right))
-    return _median(pooled) if pooled.size else None
+    return _nonzero_median(np.concatenate((left, right)))
 
 
-def _median(values: np.ndarray) -> float:
-    """``np.median`` of a non-empty 1-D integer array (the mean of the middle two for an even count).
+def _nonzero_median(values: np.ndarray) -> float | None:
+    """``np.median(values[values > 0])`` of a 1-D unsigned integer array, which it reorders; None if all zero.
 
-    One in-place ``partition`` of the (already copied) values, without ``np.median``'s
-    generic machinery, which cost as much again on the ~10 k depths of a strip.
+    The zeros are the smallest values, so the median of the rest is the order statistic
+    ``zeros + nonzero // 2`` of the whole array: one in-place ``partition``, without building
+    the non-zero subset or ``np.median``'s generic machinery (they cost as much again on the
+    ~10 k depths of a strip). The mean of the middle two for an even count.
     """
-    n = values.shape[0]
-    mid = n // 2
-    if n % 2:
+    nonzero = int(np.count_nonzero(values))
+    if nonzero == 0:
+        return None
+    mid = values.shape[0] - nonzero + nonzero // 2
+    if nonzero % 2:
         values.partition(mid)
         return float(values[mid])
     values.partition((mid - 1, mid))
@@ -313,8 +333,8 @@ def _freeze(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _freeze_optional(a: np.ndarray | None) -> np.ndarray | None:
-    return None if a is None else _freeze(a)
+def _frozen_or_maker(a: np.ndarray | Callable[[], np.ndarray] | None) -> Any:
+    return _freeze(a) if isinstance(a, np.ndarray) else a
 
 
 def finish(
@@ -325,18 +345,20 @@ def finish(
     depth_right: np.ndarray,
     ground_mm: float | None,
     rgb_mask: np.ndarray | Callable[[], np.ndarray],
-    depth_mask: np.ndarray | None,
-    panel_mask: np.ndarray | None,
+    depth_mask: np.ndarray | Callable[[], np.ndarray] | None,
+    panel_mask: np.ndarray | Callable[[], np.ndarray] | None,
     *,
     fit_pair: FitPair | None = None,
     method: str = "l1",
     image_height: int | None = None,
+    panel_upper: int | None = None,
 ) -> Extraction:
     """Fit both sides on the union of their points and apply the two-valid-lines rule.
 
     ``fit_pair`` replaces the two sequential ``fit_line(..., method)`` calls (e.g. by a
     concurrent pair); it must return what ``fit_line`` returns for each side.
-    ``image_height`` is needed when ``rgb_mask`` is given as a function (``Extraction``).
+    ``image_height`` is needed when ``rgb_mask`` is given as a function (``Extraction``);
+    ``panel_upper`` is ``Extraction.panel_upper_mm`` (with depth: 0 when there is no ground).
     """
     left_points = union_points(rgb_left, depth_left)
     right_points = union_points(rgb_right, depth_right)
@@ -373,10 +395,11 @@ def finish(
         depth_left=depth_left,
         depth_right=depth_right,
         ground_mm=ground_mm,
-        _rgb_mask=_freeze(rgb_mask) if isinstance(rgb_mask, np.ndarray) else rgb_mask,
-        depth_mask=_freeze_optional(depth_mask),
-        panel_mask=_freeze_optional(panel_mask),
+        _rgb_mask=_frozen_or_maker(rgb_mask),
+        _depth_mask=_frozen_or_maker(depth_mask),
+        _panel_mask=_frozen_or_maker(panel_mask),
         reason="; ".join(problems),
+        panel_upper_mm=panel_upper,
     )
 
 

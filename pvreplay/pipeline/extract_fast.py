@@ -60,6 +60,7 @@ from __future__ import annotations
 import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import cv2
 import numpy as np
@@ -205,6 +206,42 @@ class _RgbMaskMaker:
         return mask
 
 
+class _DepthMaskMaker:
+    """``Extraction.panel_mask`` / ``depth_mask`` on demand, from the frame's depth image.
+
+    The image is the caller's (not copied): the masks describe it as it was when extracted,
+    so a caller that reuses its depth buffer must read them before it does.
+    """
+
+    __slots__ = ("band", "depth", "params", "rows", "upper")
+
+    def __init__(
+        self,
+        depth: np.ndarray,
+        upper: int,
+        rows: tuple[int, int],
+        band: tuple[int, int],
+        params: ExtractParams,
+    ) -> None:
+        self.depth, self.upper, self.rows, self.band, self.params = depth, upper, rows, band, params
+
+    def panel(self) -> np.ndarray:
+        if self.upper < 1:
+            return np.zeros(self.depth.shape, dtype=np.uint8)
+        return cv2.inRange(self.depth, 1, self.upper)
+
+    def closed(self) -> np.ndarray:
+        p = self.params
+        (d0, d1), (b0, b1) = self.rows, self.band
+        mask = np.zeros(self.depth.shape, dtype=np.uint8)
+        if self.upper < 1 or d1 <= d0:
+            return mask
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (p.close_size, p.close_size))
+        band = cv2.inRange(self.depth[b0:b1], 1, self.upper)
+        mask[d0:d1] = cv2.morphologyEx(band, cv2.MORPH_CLOSE, kernel)[d0 - b0 : d1 - b0]
+        return mask
+
+
 @functools.lru_cache(maxsize=32)
 def white_min_table(v_min: int, s_max: int) -> np.ndarray | None:
     """``M[V]``: the least ``min(B, G, R)`` of a white pixel whose ``max(B, G, R)`` is ``V`` (uint8, 256).
@@ -271,6 +308,7 @@ class FastExtractor:
         d0, d1 = self._depth_rows
         self._depth_band = (max(0, d0 - 2 * up), min(height, d1 + 2 * down)) if d1 > d0 else (d0, d0)
         self._closed = np.empty((self._depth_band[1] - self._depth_band[0], width), dtype=np.uint8)
+        self._panel_band = np.empty_like(self._closed)
         self._shape = (height, width)
 
     def _white_mask(self, color_bgr: np.ndarray) -> None:
@@ -311,27 +349,22 @@ class FastExtractor:
         left, right = dilated_scan(band, r0 - b0, r1 - b0, (p.dilate_width, p.dilate_height), r0)
         return left, right, maker
 
-    def _depth(
-        self, depth_mm: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, float | None, np.ndarray, np.ndarray]:
-        """Edge points of the closed panel mask, the ground distance, the scanned and panel masks."""
+    def _depth(self, depth_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, float | None, Any, Any, int]:
+        """Edge points of the closed panel mask, the ground distance, the scanned and panel masks
+        (as their makers), and the panel threshold."""
         p = self.params
-        height, width = depth_mm.shape
-        seen = np.zeros((height, width), dtype=np.uint8)
         ground = ground_distance_mm(depth_mm, p)
-        upper = None if ground is None else panel_upper_mm(ground, p)
-        if upper is None or upper < 1:
-            return empty_points(), empty_points(), ground, seen, np.zeros((height, width), dtype=np.uint8)
-        panel = cv2.inRange(depth_mm, 1, upper)
+        upper = 0 if ground is None else max(panel_upper_mm(ground, p), 0)
         d0, d1 = self._depth_rows
         b0, b1 = self._depth_band
-        if d1 <= d0:
-            return empty_points(), empty_points(), ground, seen, panel
-        cv2.morphologyEx(panel[b0:b1], cv2.MORPH_CLOSE, self._close_kernel, dst=self._closed)
-        scanned = self._closed[d0 - b0 : d1 - b0]
-        seen[d0:d1] = scanned
-        left, right = scan_rows(scanned, d0)
-        return left, right, ground, seen, panel
+        masks = _DepthMaskMaker(depth_mm, upper, (d0, d1), (b0, b1), p)
+        if upper < 1 or d1 <= d0:
+            return empty_points(), empty_points(), ground, masks.closed, masks.panel, upper
+        # the panel threshold over the band the closing reads, not the whole image
+        cv2.inRange(depth_mm[b0:b1], 1, upper, dst=self._panel_band)
+        cv2.morphologyEx(self._panel_band, cv2.MORPH_CLOSE, self._close_kernel, dst=self._closed)
+        left, right = scan_rows(self._closed[d0 - b0 : d1 - b0], d0)
+        return left, right, ground, masks.closed, masks.panel, upper
 
     def _fit_pair(self, left: np.ndarray, right: np.ndarray) -> tuple[Line | None, Line | None]:
         """Both ``fit_line`` calls at once: the left on the helper thread, the right here."""
@@ -369,11 +402,12 @@ class FastExtractor:
             self._allocate(*color_bgr.shape[:2])
         self._white_mask(color_bgr)
         rgb_left, rgb_right, rgb_seen = self._rgb()
+        upper: int | None = None
         if depth_mm is None:
             depth_left = depth_right = empty_points()
             ground = depth_seen = panel = None
         else:
-            depth_left, depth_right, ground, depth_seen, panel = self._depth(depth_mm)
+            depth_left, depth_right, ground, depth_seen, panel, upper = self._depth(depth_mm)
         return finish(
             self.params,
             rgb_left,
@@ -387,4 +421,5 @@ class FastExtractor:
             fit_pair=self._fit_pair if self._fit_in_parallel() else self._sequential_pair,
             method=self.params.line_fit,
             image_height=color_bgr.shape[0],
+            panel_upper=upper,
         )

@@ -17,6 +17,7 @@ from pvreplay.pipeline.extract_common import (
     depth_rows,
     finish,
     ground_distance_mm,
+    panel_upper_mm,
     rgb_rows,
 )
 
@@ -80,9 +81,11 @@ class ReferenceExtractor:
 
         ground: float | None = None
         depth_seen = panel = None
+        upper: int | None = None
         depth_left = depth_right = np.zeros((0, 2), dtype=np.int32)
         if depth_mm is not None:
             ground, panel, closed = self.depth_masks(depth_mm)
+            upper = 0 if ground is None else max(panel_upper_mm(ground, self.params), 0)
             d0, d1 = depth_rows(height, self.params)
             depth_left, depth_right = scan_rows_literal(closed, range(d0, d1))
             depth_seen = np.zeros_like(closed)
@@ -97,4 +100,5 @@ class ReferenceExtractor:
             rgb_seen,
             depth_seen,
             panel,
+            panel_upper=upper,
         )

@@ -272,12 +272,18 @@ def task_jacobian(
 
 
 def depth_along_centre_line(
-    depth_mm: np.ndarray, centre: CentreLine, panel_mask: np.ndarray | None = None
+    depth_mm: np.ndarray,
+    centre: CentreLine,
+    panel_mask: np.ndarray | None = None,
+    *,
+    panel_upper_mm: int | None = None,
 ) -> float | None:
     """Median depth (m) of the panel pixels the centre line crosses, one pixel per image row.
 
     Zeros (no measurement) are ignored; with ``panel_mask`` only its non-zero pixels count,
-    so ground seen between or beside the panels does not bias the depth. ``None`` when no
+    so ground seen between or beside the panels does not bias the depth. ``panel_upper_mm``
+    is that mask as the extractor's threshold (``Extraction.panel_upper_mm``: panel where
+    ``1 <= d <= panel_upper_mm``), tested on the crossed pixels alone. ``None`` when no
     pixel qualifies (the caller falls back to the last value).
 
     Per frame this is a handful of numpy calls on one value per row: the line's columns
@@ -304,6 +310,10 @@ def depth_along_centre_line(
         keep &= np.isfinite(d)
     if panel_mask is not None:
         keep &= np.take(panel_mask.ravel(), index) != 0
+    if panel_upper_mm is not None:
+        keep &= d <= panel_upper_mm
+        if d.dtype.kind == "f":  # integer depths kept above are >= 1 already
+            keep &= d >= 1
     kept = d[keep]
     n = kept.shape[0]
     if n == 0:

@@ -395,7 +395,9 @@ class ReplayPipeline:
             )  # fmt: skip
         measured = None
         if feats is not None and depth_img is not None and extraction is not None:
-            measured = depth_along_centre_line(depth_img, feats.centre, extraction.panel_mask)
+            measured = depth_along_centre_line(
+                depth_img, feats.centre, panel_upper_mm=extraction.panel_upper_mm
+            )
         eta_z, height_src = self._height(measured, odom.z if odom_ok and odom is not None else None)
         depth_m, depth_src = self._depth(measured, eta_z)
         out.update(eta_z=eta_z, depth_m=depth_m, depth_src=depth_src, height_src=height_src)
