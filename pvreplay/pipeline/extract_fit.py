@@ -147,16 +147,18 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
     active = [i for i in range(m) if lines[i] is not None]
     rounds = [0] * m
     linear = block[: 3 * m]
-    coef = [0.0] * (3 * m)
+    coef = np.zeros(3 * m)
     resid = np.empty(total)
     w = np.empty(total)
     t: np.ndarray | None = None
-    matmul, absolute, maximum, divide = np.matmul, np.abs, np.maximum, np.divide
+    # np.dot, not np.matmul: the same BLAS product without the gufunc's per-call cost
+    dot, absolute, maximum, divide = np.dot, np.abs, np.maximum, np.divide
+    atan2, cos, sin = math.atan2, math.cos, math.sin
     while active:
         for i in active:
             dx, dy, mx, my = lines[i]  # type: ignore[misc]
             coef[i], coef[m + i], coef[2 * m + i] = dy * mx - dx * my, -dy, dx
-        matmul(coef, linear, out=resid)
+        dot(coef, linear, out=resid)
         absolute(resid, out=resid)
         if t is None:  # the scale, from the residuals to the L2 start
             # Sets without a line get any positive scale: their weights are never used, but a
@@ -167,19 +169,30 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
                 k = counts[i] // 2  # the upper median for even n: the scale need only be robust
                 part.partition(k)
                 scales[i] = HUBER_K * max(MAD_TO_SIGMA * float(part[k]), SCALE_FLOOR_PX)
-            t = matmul(scales, block[:m])
+            t = dot(scales, block[:m])
         maximum(resid, t, out=w)
         divide(t, w, out=w)
-        moments = matmul(block, w).tolist()
+        moments = dot(block, w).tolist()
         still = []
         for i in active:
-            old = lines[i]
-            new = _axis(moments[i::m])
             rounds[i] += 1
-            if new is None:
+            # _axis and _movement written out (the same arithmetic): a round's Python is
+            # most of its time on a frame's few hundred points
+            sw, sx, sy, sxx, sxy, syy = moments[i::m]
+            if not sw > 0.0:
                 continue
-            lines[i] = new
-            if not _movement(old, new, reach[i]) < TOL_PX:  # type: ignore[arg-type]
+            mx, my = sx / sw, sy / sw
+            cxx = sxx / sw - mx * mx
+            cxy = sxy / sw - mx * my
+            cyy = syy / sw - my * my
+            phi = 0.5 * atan2(2.0 * cxy, cxx - cyy)
+            dx, dy = cos(phi), sin(phi)
+            if dy < 0.0 or (dy == 0.0 and dx < 0.0):
+                dx, dy = -dx, -dy
+            odx, ody, omx, omy = lines[i]  # type: ignore[misc]
+            moved = abs(-dy * (omx - mx) + dx * (omy - my)) + abs(reach[i] * (-dy * odx + dx * ody))
+            lines[i] = (dx, dy, mx, my)
+            if not moved < TOL_PX:
                 still.append(i)
         active = still if max(rounds) < MAX_ROUNDS else []
     out: list[tuple[Line | None, int]] = []
