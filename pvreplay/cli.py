@@ -309,9 +309,9 @@ def run(
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
     if workers == 1 and scheduler is None and not print_config:
-        from pvreplay.commands.run import start_plot_helper
+        from pvreplay.commands._early import start_plot_helper
 
-        start_plot_helper()  # the first log's plot helper imports matplotlib while this process starts
+        start_plot_helper()  # the first log's helper imports matplotlib while this process starts
     from pvreplay.settings.pipeline import load_config
 
     overrides = {
@@ -720,6 +720,10 @@ def _wants_json(args: Sequence[str]) -> bool:
 def main(argv: list[str] | None = None) -> Any:
     """Console-script entry point with the one place that maps errors to exit codes."""
     args = hoist_global_options(list(sys.argv[1:] if argv is None else argv))
+    from pvreplay.commands import _early
+
+    if _early.replays_in_this_process(args, GLOBAL_VALUED):
+        _early.start_plot_helper()  # matplotlib's import overlaps the parsing and ours
     debug = "--debug" in args
     as_json = _wants_json(args)
     from pvreplay.commands._signals import exit_now, interruptible

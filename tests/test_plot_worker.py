@@ -122,3 +122,26 @@ def test_the_early_helper_is_taken_once_and_draws(tmp_path: Path) -> None:
     later = plot_worker.take_plot_workers()  # none left: a new one
     assert later is not early and later.started == 1
     later.close()
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["run"], True),
+        (["run", "a.bag", "--workers", "1"], True),
+        (["-v", "--log-file", "x.log", "run", "a.bag"], True),
+        (["run", "a.bag", "--workers", "2"], False),
+        (["run", "a.bag", "--workers=3"], False),
+        (["run", "--scheduler", "tcp://h:8786", "a.bag"], False),
+        (["run", "--print-config"], False),
+        (["run", "--help"], False),
+        (["run", "--", "--help"], True),  # a log named --help
+        (["info", "a.bag"], False),
+        (["--log-file", "run", "info"], False),  # "run" is the log file's name here
+        ([], False),
+    ],
+)
+def test_which_command_lines_start_the_helper_before_parsing(args: list[str], expected: bool) -> None:
+    from pvreplay.commands._early import replays_in_this_process
+
+    assert replays_in_this_process(args, ("--log-file",)) is expected

@@ -101,13 +101,6 @@ def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
         yield frame, dt
 
 
-def start_plot_helper() -> None:
-    """Start the next replay's plot helper now (``report.plot_worker``: its imports overlap ours)."""
-    from pvreplay.report.plot_worker import start_early
-
-    start_early()
-
-
 def run_log(
     log_path: str | Path,
     out_dir: str | Path,

@@ -11,10 +11,10 @@ draws while the parent writes the summary. The helper runs at a lower priority
 thread and the decoding thread) leaves.
 
 One helper, started as early as possible: ``pvreplay run`` calls ``start_early`` before it
-loads its configuration and the pipeline's modules, so matplotlib is imported on the second
-core while the first is still busy with the replay's own imports (the one stretch of a short
-run where a core is idle), and the replay's first log takes that helper
-(``take_plot_workers``). Measured on the 150-frame sample (2 cores): 2.0 s with one early
+parses its command line (``commands._early``), so matplotlib is imported on the second core
+while the first is still busy with the parsing, the configuration and the replay's own
+imports (the one stretch of a short run where a core is idle), and the replay's first log
+takes that helper (``take_plot_workers``). Measured on the 150-frame sample (2 cores): 2.0 s with one early
 helper, 2.3 s with two helpers started with the replay (two matplotlib imports compete with
 the replay for the same two cores, and what they save afterwards is less).
 
