@@ -18,6 +18,7 @@ import csv
 import json
 import logging
 import math
+import os
 import shutil
 import sys
 import tempfile
@@ -99,6 +100,22 @@ def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
         if frame is None:
             return
         yield frame, dt
+
+
+#: Whether a replay decodes ahead on a reader thread (``replay_rows``): yes, except in a pool
+#: worker with no spare core for that thread (``_init_pool_worker``).
+_prefetch = [True]
+
+
+def _init_pool_worker(scratch: str, prefetch: bool) -> None:
+    """Pool initializer: ``init_worker``, and the worker's choice of decoding ahead.
+
+    With as many workers as cores, each worker's reader thread competes with the other
+    workers for a core it does not have: 4 logs of 60 s with 2 workers on 2 cores took
+    26.3 s decoding in line and 28.0 s with the threads (33-34 s serially, threads on).
+    """
+    init_worker(scratch)
+    _prefetch[0] = prefetch
 
 
 def run_log(
@@ -281,7 +298,7 @@ def _replay(
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(columns)
-            for frame, row, detail, values in replay_rows(source, pipeline, columns, prefetch=True):
+            for frame, row, detail, values in replay_rows(source, pipeline, columns, prefetch=_prefetch[0]):
                 # a finite plain float (most cells) is written as csv_cell would, without the call
                 writer.writerow(
                     [
@@ -633,8 +650,13 @@ def _run_in_processes(
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
     scratch = tempfile.mkdtemp(prefix="pvreplay-workers-")
+    size = min(workers, len(jobs))
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=init_worker, initargs=(scratch,)
+        max_workers=size,
+        mp_context=ctx,
+        initializer=_init_pool_worker,
+        initargs=(scratch, cpus >= 2 * size),  # a core for each worker's reader thread
     )
     try:
         futures = {pool.submit(_run_one, job): job for job in jobs}

@@ -150,6 +150,9 @@ class LogWriter:
         self.png_level = int(png_level)
         self.ros2_distro = check_ros2_distro(ros2_distro)
         compression = resolve_compression(fmt, compress_chunks, chunk_compression)
+        # the type store (tens of ms) before the file: a signal meanwhile leaves nothing behind
+        self.ros_version = 1 if fmt == "ros1" else 2
+        self._store = get_typestore(Stores.ROS1_NOETIC if self.ros_version == 1 else Stores.ROS2_HUMBLE)
         self._final: Path | None = None
         target = _prepare_output(self.path, fmt, overwrite)
         if target != self.path:
@@ -158,8 +161,6 @@ class LogWriter:
             self._backend: Backend | None = make_backend(
                 target, fmt, compression, chunk_size, f"pvreplay {__version__}", self.ros2_distro
             )
-        self.ros_version = self._backend.ros_version
-        self._store = get_typestore(Stores.ROS1_NOETIC if self.ros_version == 1 else Stores.ROS2_HUMBLE)
         self._serialize = self._store.serialize_ros1 if self.ros_version == 1 else self._store.serialize_cdr
         self._types: dict[str, Any] = self._store.types
         self._topics: dict[str, _Topic] = {}
