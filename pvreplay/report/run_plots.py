@@ -24,6 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from pvreplay.numeric import median
+from pvreplay.report.stats import percentile
+
 #: Shaded in the error and command plots: frames where the controller had no valid features.
 _LOST = ("no_lines", "decode_error", "no_odom", "nan_odom", "time_backwards", "error")
 #: Points per drawn series at most (an image 900 px wide shows no more).
@@ -47,6 +50,8 @@ class Prepared:
     """
 
     def __init__(self, names: Any = None, stop: Callable[[], bool] | None = None) -> None:
+        from matplotlib.ticker import NullLocator
+
         self._ready: dict[str, tuple[Any, Any]] = {}
         for name in (*PLOTS, "divergence") if names is None else names:
             if stop is not None and stop():  # the data is there: draw now, lay out the rest then
@@ -55,8 +60,9 @@ class Prepared:
             axes = _LAYOUTS[name](fig)
             fig.canvas.draw()  # fonts loaded, axes made
             for ax in fig.axes:  # as many ticks as the locators give on any data (few_ticks)
-                ax.xaxis.get_major_ticks(_TICKS_MADE)
-                ax.yaxis.get_major_ticks(_TICKS_MADE)
+                for axis in (ax.xaxis, ax.yaxis):
+                    if not isinstance(axis.get_major_locator(), NullLocator):  # the rows above the time axis
+                        axis.get_major_ticks(_TICKS_MADE)
             self._ready[name] = (fig, axes)
 
     def take(self, name: str) -> tuple[Any, Any]:
@@ -97,16 +103,58 @@ def _fixed_labels(fig: Any, axes: Any, below_in: float = 0.27, left_in: float = 
         ax.yaxis.set_label_coords(-left_in / (box.width * width_in), 0.5)
 
 
-def _rows(fig: Any, rows: int, height: float = 2.2) -> Any:
-    """``rows`` axes over each other, one time axis: the error and command figures."""
+def _rows(fig: Any, rows: int, height: float = 2.2, cols: int = 1, width: float = 9.0) -> Any:
+    """``rows`` axes over each other on one time axis (per column): the time-series figures.
+
+    The axes are not ``sharex``: only the bottom row has time ticks, the rows above get the
+    same limits and its tick positions as plain grid lines (``_align_time``). A shared axis
+    would give every row its own tick objects (five artists each, most of a figure's cost)
+    only to hide their labels.
+    """
     total = 0.6 + height * rows
-    _reset(fig, 9.0, total, top=1.0 - 0.35 / total, bottom=0.5 / total, hspace=0.12)
-    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
-    for ax in axes:
+    margins = {"top": 1.0 - 0.35 / total, "bottom": 0.5 / total, "hspace": 0.12}
+    if cols > 1:
+        margins["wspace"] = 0.22
+    _reset(fig, width, total, **margins)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    from matplotlib.ticker import NullLocator
+
+    for k, ax in enumerate(axes.ravel()):
         _few_ticks(ax)
         ax.grid(True, alpha=0.3)
+        if k < (rows - 1) * cols:  # not the bottom row
+            ax.xaxis.set_major_locator(NullLocator())
+            ax.xaxis.set_minor_locator(NullLocator())
     _fixed_labels(fig, axes)
-    return axes
+    return axes[:, 0] if cols == 1 else axes
+
+
+def _align_time(axes: Any, t: np.ndarray) -> None:
+    """One time range on every axes of a ``_rows`` grid, with the bottom row's ticks as grid lines above."""
+    grid = np.atleast_2d(np.asarray(axes, dtype=object).T).T  # (rows, cols)
+    finite = t[np.isfinite(t)]
+    if finite.size == 0:
+        return
+    lo, hi = float(finite.min()), float(finite.max())
+    pad = 0.05 * (hi - lo) if hi > lo else 0.5  # matplotlib's default margins
+    limits = (lo - pad, hi + pad)
+    for ax in grid.ravel():
+        ax.set_xlim(*limits)
+    for col in grid.T:
+        locs = [
+            x for x in col[-1].xaxis.get_major_locator().tick_values(*limits) if limits[0] <= x <= limits[1]
+        ]
+        for ax in col[:-1]:
+            ax.vlines(
+                locs,
+                0.0,
+                1.0,
+                transform=ax.get_xaxis_transform(),
+                colors="#b0b0b0",
+                linewidths=0.8,
+                alpha=0.3,
+                zorder=0.5,
+            )
 
 
 def _trajectory_layout(fig: Any) -> Any:
@@ -128,7 +176,7 @@ def _runtime_layout(fig: Any) -> Any:
 
 
 def _divergence_layout(fig: Any) -> Any:
-    return _rows(fig, 4, height=1.8)
+    return _rows(fig, 4, height=1.8, cols=2, width=11.0)
 
 
 _LAYOUTS = {
@@ -207,7 +255,7 @@ def _shade_lost(ax: Any, t: np.ndarray, status: np.ndarray) -> None:
     if not lost.any() or t.size < 2:
         return
     edges = np.flatnonzero(np.diff(np.r_[0, lost.astype(np.int8), 0]))
-    dt = float(np.median(np.diff(t)))
+    dt = median(np.diff(t))
     x0, x1 = t[edges[::2]], t[edges[1::2] - 1] + dt
     verts = np.stack([np.c_[x0, np.zeros_like(x0)], np.c_[x0, np.ones_like(x0)],
                       np.c_[x1, np.ones_like(x1)], np.c_[x1, np.zeros_like(x1)]], axis=1)  # fmt: skip
@@ -241,6 +289,7 @@ def plot_errors(df: Any, path: Path, title: str = "", layout: tuple[Any, Any] | 
         _line(ax, t, _col(df, col), lw=1.0)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(label)
+    _align_time(axes, t)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(_title(title, "feature and velocity errors (grey: no valid features)"), y=1.0)
     return _save(fig, path)
@@ -263,6 +312,7 @@ def plot_commands(df: Any, path: Path, title: str = "", layout: tuple[Any, Any] 
         if logged in df and np.isfinite(_col(df, logged)).any():
             _line(ax, t, _col(df, logged), lw=1.0, ls="--", color="k", label="logged")
         ax.set_ylabel(label)
+    _align_time(axes, t)
     axes[0].legend(loc="upper right", fontsize="small", ncols=3)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(_title(title, "commands: computed vs logged"), y=1.0)
@@ -305,7 +355,7 @@ def plot_runtime(df: Any, path: Path, title: str = "", layout: tuple[Any, Any] |
         v = _col(df, f"t_{stage}_ms")
         v = v[np.isfinite(v)]
         if v.size:
-            rows.append((stage, float(np.median(v)), float(v.mean()), float(np.percentile(v, 95))))
+            rows.append((stage, median(v), float(v.mean()), percentile(v, 95.0)))
     if rows:
         y = np.arange(len(rows))
         med = np.array([r[1] for r in rows])
@@ -333,10 +383,10 @@ def plot_divergence(
     layout: tuple[Any, Any] | None = None,
     threshold: float | None = None,
 ) -> Path:
-    """Computed minus flown commands per axis: ``nu_ref - cmd`` (NMPC) and ``nu_c - cmd`` (servo).
+    """Computed (NMPC ``nu_ref``) vs flown commands per axis (left) and the differences (right).
 
-    The divergence threshold is dotted, so what ``summary.json``'s divergence numbers
-    summarise can be seen in time; the commands themselves are in ``commands.png``.
+    The right column holds ``nu_ref - cmd`` and ``nu_c - cmd`` with the divergence threshold
+    dotted, so what ``summary.json``'s divergence numbers summarise can be seen in time.
     """
     fig, axes = _layout("divergence", layout)
     t, status = _time_s(df), _status(df)
@@ -346,19 +396,26 @@ def plot_divergence(
         ("w [m/s]", "nu_ref_w", "nu_c_vz", "cmd_vz"),
         ("r [rad/s]", "nu_ref_r", "nu_c_wz", "cmd_wz"),
     )
-    for ax, (label, nmpc, servo, flown) in zip(axes, series, strict=True):
-        _shade_lost(ax, t, status)
+    for (ax, ax_d), (label, nmpc, servo, flown) in zip(axes, series, strict=True):
+        for a in (ax, ax_d):
+            _shade_lost(a, t, status)
         cmd = _col(df, flown)
-        _line(ax, t, _col(df, nmpc) - cmd, lw=1.0, label="nu_ref - cmd")
-        _line(ax, t, _col(df, servo) - cmd, lw=1.0, alpha=0.8, label="nu_c - cmd")
-        ax.axhline(0.0, color="k", lw=0.5)
+        _line(ax, t, _col(df, nmpc), lw=1.0, label="computed nu_ref")
+        _line(ax, t, cmd, lw=1.0, ls="--", color="k", label="flown cmd")
+        ax.set_ylabel(label)
+        _line(ax_d, t, _col(df, nmpc) - cmd, lw=1.0, label="nu_ref - cmd")
+        _line(ax_d, t, _col(df, servo) - cmd, lw=1.0, alpha=0.8, label="nu_c - cmd")
+        ax_d.axhline(0.0, color="k", lw=0.5)
         if threshold is not None:
             for y in (threshold, -threshold):
-                ax.axhline(y, color="tab:red", lw=0.8, ls=":")
-        ax.set_ylabel(label)
-    axes[0].legend(loc="upper right", fontsize="small", ncols=2)
-    axes[-1].set_xlabel("time [s]")
-    axes[0].set_title(_title(title, "computed minus flown commands (dotted: divergence threshold)"), y=1.0)
+                ax_d.axhline(y, color="tab:red", lw=0.8, ls=":")
+    _align_time(axes, t)
+    axes[0, 0].legend(loc="upper right", fontsize="small", ncols=2)
+    axes[0, 1].legend(loc="upper right", fontsize="small", ncols=2)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    axes[0, 0].set_title(_title(title, "computed vs flown commands"), y=1.0)
+    axes[0, 1].set_title("difference (dotted: threshold)", y=1.0)
     return _save(fig, path)
 
 
