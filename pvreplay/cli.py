@@ -776,6 +776,8 @@ def main(argv: list[str] | None = None) -> Any:
             file=sys.stderr,
         )
         sys.exit(1)
+    finally:
+        _early.stop_plot_helper()  # one no replay took (the command failed before its first log)
 
 
 if __name__ == "__main__":

@@ -145,3 +145,12 @@ def test_which_command_lines_start_the_helper_before_parsing(args: list[str], ex
     from pvreplay.commands._early import replays_in_this_process
 
     assert replays_in_this_process(args, ("--log-file",)) is expected
+
+
+def test_a_command_that_fails_first_leaves_no_helper_behind(tmp_path: Path) -> None:
+    from pvreplay.report import plot_worker
+    from tests.conftest import run_cli
+
+    result = run_cli("run", str(tmp_path / "missing.bag"), "--out", str(tmp_path / "o"))
+    assert result.code == 2, result.err
+    assert plot_worker._early == []  # started before parsing, stopped when the command failed

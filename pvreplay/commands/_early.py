@@ -8,6 +8,7 @@ standard library is imported on the way.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 
 
@@ -40,3 +41,10 @@ def start_plot_helper() -> None:
     from pvreplay.report.plot_worker import start_early
 
     start_early()
+
+
+def stop_plot_helper() -> None:
+    """Stop a helper started here that no replay took (``report.plot_worker.discard_early``)."""
+    module = sys.modules.get("pvreplay.report.plot_worker")  # none started if never imported
+    if module is not None:
+        module.discard_early()

@@ -237,6 +237,16 @@ def start_early() -> None:
         _early.append(PlotWorkers())
 
 
+def discard_early() -> None:
+    """Stop a helper ``start_early`` started that no replay took (the command ended first).
+
+    It would otherwise serve a later replay of this process with the start's state (the
+    umask its folders are made with, the environment), or idle until the process exits.
+    """
+    while _early:
+        _early.pop().close()
+
+
 def take_plot_workers() -> PlotWorkers:
     """The helper ``start_early`` started (once), else a new one."""
     return _early.pop() if _early else PlotWorkers()
