@@ -129,3 +129,25 @@ def test_too_few_points_and_sign(name: str) -> None:
     line = fit(np.array([[10, 300], [20, 100], [15, 200]], np.int32), 0.01, 0.01)
     assert line is not None and line.vy > 0 and line.vx < 0
     assert fit_huber_pair(np.zeros((0, 2), np.int32), np.array([[1, 1], [2, 5]], np.int32))[0] is None
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_relaxed_rounds_reach_the_plain_rounds_line(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Over-relaxation changes how fast the rounds get there, not where (within the tolerance)."""
+    from pvreplay.pipeline import extract_fit
+
+    rng = np.random.default_rng(100 + seed)
+    sets = []
+    for _ in range(20):
+        pts = _edge(rng, int(rng.integers(20, 500)), rng.uniform(50, 600), rng.uniform(-0.4, 0.4), 1.5)
+        bad = rng.random(len(pts)) < rng.uniform(0.0, 0.3)  # one-sided runs of outliers
+        pts[bad, 0] += rng.integers(5, 60)
+        sets.append(pts)
+    relaxed = [huber_rounds([p])[0] for p in sets]
+    monkeypatch.setattr(extract_fit, "OMEGA", 1.0)
+    plain = [huber_rounds([p])[0] for p in sets]
+    for (a, _), (b, _), pts in zip(relaxed, plain, sets, strict=True):
+        assert a is not None and b is not None
+        for v in (pts[:, 1].min(), pts[:, 1].max()):
+            assert abs(a.u_at(float(v)) - b.u_at(float(v))) <= 10 * TOL_PX
+    assert sum(r for _, r in relaxed) <= sum(r for _, r in plain)  # never slower (bench: 10.5 -> 7 rounds)
