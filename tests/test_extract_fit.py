@@ -145,9 +145,10 @@ def test_relaxed_rounds_reach_the_plain_rounds_line(seed: int, monkeypatch: pyte
         sets.append(pts)
     relaxed = [huber_rounds([p])[0] for p in sets]
     monkeypatch.setattr(extract_fit, "OMEGA", 1.0)
+    monkeypatch.setattr(extract_fit, "OMEGA_MAX", 1.0)
     plain = [huber_rounds([p])[0] for p in sets]
     for (a, _), (b, _), pts in zip(relaxed, plain, sets, strict=True):
         assert a is not None and b is not None
         for v in (pts[:, 1].min(), pts[:, 1].max()):
             assert abs(a.u_at(float(v)) - b.u_at(float(v))) <= 10 * TOL_PX
-    assert sum(r for _, r in relaxed) <= sum(r for _, r in plain)  # never slower (bench: 10.5 -> 7 rounds)
+    assert sum(r for _, r in relaxed) <= sum(r for _, r in plain)  # never slower (sample: 10 -> 5)

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
+from pvreplay.pipeline import extract_fit
 from pvreplay.pipeline.extract_fit import (
     HUBER_K,
     MAD_TO_SIGMA,
@@ -180,13 +181,17 @@ def _same(a: Line | None, b: Line | None) -> None:
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_huber_rounds_matches_the_previous_code(seed: int) -> None:
-    """Each set as the previous code fitted it alone; the whole block bit for bit when it was sound.
+def test_huber_rounds_matches_the_previous_code(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With plain rounds, each set as the previous code fitted it, alone and in the block.
 
-    The previous block fit gave a set without a line (one point) a zero scale, so its 0/0
-    weight made the other sets' moments NaN; the extractor never hit that because it fitted
-    each edge alone, and the block is now what it calls.
+    The over-relaxed rounds (tested against these plain ones in ``test_extract_fit``) are
+    switched off here. The previous block fit gave a set without a line (one point) a zero
+    scale, so its 0/0 weight made the other sets' moments NaN; the extractor never hit that
+    because it fitted each edge alone, and the block is now what it calls. The sets are now
+    centred on a middle point rather than the mean, so the block agrees to rounding.
     """
+    monkeypatch.setattr(extract_fit, "OMEGA", 1.0)
+    monkeypatch.setattr(extract_fit, "OMEGA_MAX", 1.0)
     rng = np.random.default_rng(seed)
     for _ in range(60):
         sets = _sets(rng)
@@ -197,11 +202,15 @@ def test_huber_rounds_matches_the_previous_code(seed: int) -> None:
             _same(line, ref_line)
             assert rounds == ref_rounds
         if all(len(pts) != 1 for pts in sets):
-            assert got == ref_huber_rounds(sets)
+            for (line, rounds), (ref_line, ref_rounds) in zip(got, ref_huber_rounds(sets), strict=True):
+                _same(line, ref_line)
+                assert rounds == ref_rounds
 
 
-def test_pair_matches_the_previous_single_fits() -> None:
+def test_pair_matches_the_previous_single_fits(monkeypatch: pytest.MonkeyPatch) -> None:
     """What the fast extractor calls now (one block for both edges) against what it called (one fit each)."""
+    monkeypatch.setattr(extract_fit, "OMEGA", 1.0)
+    monkeypatch.setattr(extract_fit, "OMEGA_MAX", 1.0)
     rng = np.random.default_rng(7)
     for _ in range(40):
         left, right = _edge(rng, 465, 150.0, 0.05, 1.5), _edge(rng, 300, 550.0, -0.05, 1.5)

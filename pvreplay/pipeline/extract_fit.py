@@ -14,11 +14,15 @@ same accuracy against truth in about ten cheap reweighting rounds from one deter
   line and the weighted principal axis as the next line. Weighted TLS minimises the
   reweighted objective exactly and the weights are the Huber loss's quadratic majoriser, so
   a round never increases the loss (majorise-minimise): the rounds converge;
-- over-relaxed: the next round starts from ``old + OMEGA (new - old)`` (angle and point)
+- over-relaxed: the next round starts from ``old + omega (new - old)`` (angle and point)
   instead of ``new``. The rounds converge linearly, the line's error shrinking by a factor
-  of about 0.5 per round; stepping 1.5 times as far cuts the rounds from 10.5 to 7.0 on the
-  sample's frames. A set whose step grows instead of shrinking goes on with plain rounds,
-  whose monotone descent is the guarantee;
+  ``rho`` (about 0.5) per plain round, by ``1 - omega + omega rho`` per relaxed one. The
+  first relaxed round uses ``OMEGA = 1.5``; from then on ``rho`` is estimated from the
+  ratio of successive moves and ``omega = 1 / (1 - rho)`` (at most ``OMEGA_MAX``), the
+  step that would land on the fixed point of a one-dimensional linear iteration. On the
+  sample's frames the median frame takes 5 rounds (6 with a fixed 1.5, 10 plain). A set
+  whose move grows instead of shrinking goes on with plain rounds, whose monotone descent
+  is the guarantee;
 - stop when a round moves the line less than ``TOL_PX`` anywhere over the points (the shift
   of its point at the points' mean plus its turn times twice the points' RMS distance from
   that mean) and return that round's line, or after ``MAX_ROUNDS`` rounds. Relaxed or not,
@@ -34,8 +38,8 @@ was 2.4x ``l1``'s. As ``k -> 0`` the Huber loss tends to L1; 0.2 keeps a quadrat
 
 The weighted moments of a round are one product ``w @ M`` with the per-point monomials
 ``M = [1, x, y, x^2, xy, y^2]`` built once, and the 2x2 principal axis is closed form, so a
-round is a handful of numpy calls on ~500 points. Coordinates are centred on the points'
-mean before squaring, so the moments keep their precision at any image size.
+round is a handful of numpy calls on ~500 points. Coordinates are centred on each set's
+middle point before squaring, so the moments keep their precision at any image size.
 """
 
 from __future__ import annotations
@@ -55,15 +59,17 @@ MAD_TO_SIGMA = 1.4826
 SCALE_FLOOR_PX = 0.1
 TOL_PX = 1e-3
 MAX_ROUNDS = 100
-#: Over-relaxation of the rounds (module notes): 1 is plain majorise-minimise.
+#: Over-relaxation of the first relaxed round (module notes): 1 is plain majorise-minimise.
 OMEGA = 1.5
+#: The largest over-relaxation the rate estimate may choose.
+OMEGA_MAX = 3.0
 
 LineFit = Callable[[np.ndarray, float, float], Line | None]
 """``fit(points, reps, aeps)``: ``(n, 2)`` int32 ``(u, v)`` points -> line with ``vy > 0``, or None."""
 
 
 def _finish(vx: float, vy: float, x0: float, y0: float) -> Line | None:
-    if not all(math.isfinite(v) for v in (vx, vy, x0, y0)):
+    if not math.isfinite(vx + vy + x0 + y0):  # a sum is finite only when every term is
         return None
     if vy < 0.0:
         vx, vy = -vx, -vy
@@ -125,26 +131,33 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
     """
     m = len(point_sets)
     counts = [int(s.shape[0]) for s in point_sets]
-    stops = np.cumsum(counts).tolist()
-    slices = [slice(stop - n, stop) for stop, n in zip(stops, counts, strict=True)]
-    total = int(stops[-1]) if m else 0
+    total = sum(counts)
     block = np.zeros((6 * m, total))  # rows [1 | x | y | x^2 | xy | y^2], m rows each
-    for i, (pts, sl) in enumerate(zip(point_sets, slices, strict=True)):
-        block[i, sl] = 1.0
-        block[m + i : 3 * m : m, sl] = pts.T
-    ones = np.ones(total)
-    sums = (block[: 3 * m] @ ones).tolist()
+    slices: list[slice] = []
     centres: list[tuple[float, float]] = []
-    for i, (sl, n) in enumerate(zip(slices, counts, strict=True)):
-        centre = (sums[m + i] / n, sums[2 * m + i] / n) if n else (0.0, 0.0)
-        centres.append(centre)
-        xy = block[m + i : 3 * m : m, sl]
-        np.subtract(xy, np.array(centre)[:, None], out=xy)
+    # each set centred on its middle point (exact in integers): its points lie within the
+    # set's extent of it, so the squares keep their precision at any image size
+    shift = [[0.0] * m for _ in range(2 * m)]
+    lo = 0
+    for i, (pts, n) in enumerate(zip(point_sets, counts, strict=True)):
+        sl = slice(lo, lo + n)
+        slices.append(sl)
+        lo += n
+        centre = (0, 0)
+        if n:
+            block[i, sl] = 1.0
+            block[m + i : 3 * m : m, sl] = pts.T
+            centre = pts[n // 2].tolist()
+            shift[i][i], shift[m + i][i] = centre
+        centres.append((float(centre[0]), float(centre[1])))
+    xy = block[m : 3 * m]
+    xy -= np.dot(shift, block[:m])  # each set's centre over its own columns
     x, y = block[m : 2 * m], block[2 * m : 3 * m]
     np.multiply(x, x, out=block[3 * m : 4 * m])
     np.multiply(x, y, out=block[4 * m : 5 * m])
     np.multiply(y, y, out=block[5 * m :])
-    start = (block @ ones).tolist()
+    ones = np.ones(total)
+    start = np.dot(block, ones).tolist()
     lines: list[_Axis | None] = [None] * m
     reach = [1.0] * m
     for i in range(m):
@@ -152,7 +165,9 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
             lines[i] = _axis(start[i::m])
         if counts[i]:
             # twice the RMS distance from the mean: beyond the ends of an evenly covered segment
-            reach[i] = max(2.0 * math.sqrt((start[3 * m + i] + start[5 * m + i]) / start[i]), 1.0)
+            sw, sx, sy, sxx, _, syy = start[i::m]
+            spread = max((sxx + syy) / sw - ((sx / sw) ** 2 + (sy / sw) ** 2), 0.0)
+            reach[i] = max(2.0 * math.sqrt(spread), 1.0)
     active = [i for i in range(m) if lines[i] is not None]
     rounds = [0] * m
     linear = block[: 3 * m]
@@ -164,6 +179,7 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
     dot, absolute, maximum, divide = np.dot, np.abs, np.maximum, np.divide
     atan2, cos, sin = math.atan2, math.cos, math.sin
     omega = [OMEGA] * m
+    plain = [False] * m
     last_move = [math.inf] * m
     final: list[_Axis | None] = list(lines)
     while active:
@@ -207,9 +223,17 @@ def huber_rounds(point_sets: Sequence[np.ndarray]) -> list[tuple[Line | None, in
             if moved < TOL_PX:
                 continue
             still.append(i)
-            if moved >= last_move[i]:  # not contracting: plain rounds from here on
-                omega[i] = 1.0
+            last = last_move[i]
             last_move[i] = moved
+            if moved >= last:  # not contracting: plain rounds from here on
+                omega[i] = 1.0
+                plain[i] = True
+            elif not plain[i] and last < math.inf:
+                # a linear iteration's error shrinks by rho per plain round, by
+                # q = 1 - w + w rho per relaxed one: rho from the moves, then w = 1 / (1 - rho)
+                w_used = omega[i]
+                rho = (moved / last - 1.0 + w_used) / w_used
+                omega[i] = OMEGA_MAX if rho >= 1.0 - 1.0 / OMEGA_MAX else max(1.0 / (1.0 - rho), 1.0)
             step = omega[i]
             if step == 1.0:
                 lines[i] = (dx, dy, mx, my)
