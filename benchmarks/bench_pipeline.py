@@ -10,7 +10,8 @@ are decoded once and held in memory, so no stage is timed with decoding in it:
   over the frames with lines (``servo`` = features, depth along the centre line, ``J`` and the
   law; ``servo_law_ms`` is the law alone on the same inputs);
 * ``nmpc_ms``: the RTI and the IPOPT solver fed the same sequence of (x0, nu_c) the pipeline
-  produced, alternately, each with its own warm start;
+  produced, alternately, each with its own warm start shifted by the frame interval the
+  pipeline passed (``dt_since_last``), as in a replay;
 * ``baseline_total_ms``: the whole pipeline with the ``reference`` extractor and IPOPT (the
   paper's path), stepped on each frame right after the ``fast`` + RTI one, and
   ``total_ratio`` = baseline / ``total_ms``.
@@ -140,7 +141,7 @@ def bench_pipeline(
             self.inner, self.params, self.calls = inner, inner.params, []
 
         def solve(self, x0: np.ndarray, nu_c: np.ndarray, **kwargs: Any) -> Any:
-            self.calls.append((np.array(x0), np.array(nu_c)))
+            self.calls.append((np.array(x0), np.array(nu_c), kwargs.get("dt_since_last")))
             return self.inner.solve(x0, nu_c, **kwargs)
 
         def forget_input(self) -> None:
@@ -198,9 +199,9 @@ def bench_nmpc(calls: list[Any], cfg: Any, warmup: int, block: int = 10) -> dict
     for ks in _blocks(len(calls), block):  # alternately, each solver with its own warm start
         for name, solver in solvers.items():
             for k in ks:
-                x0, nu_c = calls[k]
+                x0, nu_c, since = calls[k]
                 t0 = time.perf_counter_ns()
-                res = solver.solve(x0, nu_c)
+                res = solver.solve(x0, nu_c, dt_since_last=since)  # shifted as in the replay
                 dt = (time.perf_counter_ns() - t0) / 1e6
                 fails[name] += res.status != "ok"
                 if k >= warmup:

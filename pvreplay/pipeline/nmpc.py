@@ -116,10 +116,21 @@ class NmpcSolver(Protocol):
     def reset(self) -> None: ...
 
 
-_Weights = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
-]
-"""``(ix, ix + 1, fx, 1 - fx, iu, iu + 1, fu, 1 - fu)`` of ``_WarmStart._interp`` (next indices clipped)."""
+_Weights = tuple[np.ndarray, np.ndarray]
+"""``(Wx, Wu)`` of ``_WarmStart._interp``."""
+
+
+def _interp_matrix(n: int, s: float) -> np.ndarray:
+    """``W`` (n x n): row ``k`` samples ``n`` nodes at ``k + s`` (linear, the last node held beyond)."""
+    t = np.minimum(np.arange(n) + s, n - 1)
+    i = np.minimum(np.floor(t).astype(np.intp), max(n - 2, 0))
+    f = t - i
+    w = np.zeros((n, n))
+    rows = np.arange(n)
+    w[rows, i] = 1.0 - f
+    np.add.at(w, (rows, np.minimum(i + 1, n - 1)), f)  # n == 1: both weights on the one node
+    w.setflags(write=False)
+    return w
 
 
 class _WarmStart:
@@ -146,35 +157,27 @@ class _WarmStart:
         return max(float(dt_since_last), 0.0) / self.p.dt
 
     def _interp(self, s: float) -> _Weights:
-        """Node indices and weights that sample the previous solution at ``t = (k + s) dt``.
+        """Matrices ``(Wx, Wu)`` with ``Wx @ X``, ``Wu @ U`` the previous solution at ``t = (k + s) dt``.
 
         States are interpolated linearly between nodes; controls between the stage starts
-        (the same nodes). Beyond the horizon the last state and control are held. The
-        indices of the next nodes and the complementary weights are kept too, so a frame
-        interval seen before costs the four products and two sums only.
+        (the same nodes). Beyond the horizon the last state and control are held. Row ``k``
+        holds the two weights of its neighbouring nodes, so the shift is two small products
+        (one numpy call each instead of four gathers and three sums), built once per frame
+        interval: a log's intervals take few values.
         """
         key = round(s, 9)
         w = self._weights.get(key)
         if w is None:
-            N = self.p.N
-            tx = np.minimum(np.arange(N + 1) + s, N)
-            tu = np.minimum(np.arange(N) + s, N - 1)
-            ix = np.minimum(np.floor(tx).astype(np.intp), N - 1)
-            iu = np.minimum(np.floor(tu).astype(np.intp), max(N - 2, 0))
-            fx = (tx - ix)[:, None]
-            fu = (tu - iu)[:, None] if N > 1 else np.zeros((N, 1))
-            w = (ix, np.minimum(ix + 1, N), fx, 1.0 - fx, iu, np.minimum(iu + 1, N - 1), fu, 1.0 - fu)
-            if len(self._weights) < 64:  # the frame intervals of a log take few values
+            w = (_interp_matrix(self.p.N + 1, s), _interp_matrix(self.p.N, s))
+            if len(self._weights) < 64:
                 self._weights[key] = w
         return w
 
     def shifted(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """The stored solution sampled ``s`` steps later (see ``_interp``)."""
         assert self.X is not None and self.U is not None
-        if s == 1.0:  # the common case: drop the first node, repeat the last
-            return np.concatenate((self.X[1:], self.X[-1:])), np.concatenate((self.U[1:], self.U[-1:]))
-        ix, ix1, fx, gx, iu, iu1, fu, gu = self._interp(s)
-        return self.X[ix] * gx + self.X[ix1] * fx, self.U[iu] * gu + self.U[iu1] * fu
+        wx, wu = self._interp(s)
+        return wx @ self.X, wu @ self.U
 
     def guess(self, x: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
         """The previous solution ``(X, U)`` shifted by ``s`` steps, cold when none, yaw aligned with ``x``.

@@ -440,8 +440,8 @@ class ReplayPipeline:
                 nu_ref_r=float(res.u0[3]), nmpc_status=res.status, nmpc_iters=int(res.iterations),
                 nmpc_cost=float(res.cost),
             )  # fmt: skip
-            zs = res.x_pred[1:, 2]
-            out["nmpc_z_max"] = float(np.max(zs)) if np.all(np.isfinite(zs)) else NAN
+            zs = res.x_pred[1:, 2].tolist()  # plain floats: two numpy reductions cost more here
+            out["nmpc_z_max"] = max(zs) if math.isfinite(sum(zs)) else NAN
             out["nmpc_max_violation"] = float(res.max_violation)
             if res.status != "ok":
                 flags.append("solver_fail")
