@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 from pathlib import Path
 
 import numpy as np
@@ -154,3 +155,85 @@ def test_a_command_that_fails_first_leaves_no_helper_behind(tmp_path: Path) -> N
     result = run_cli("run", str(tmp_path / "missing.bag"), "--out", str(tmp_path / "o"))
     assert result.code == 2, result.err
     assert plot_worker._early == []  # started before parsing, stopped when the command failed
+
+
+class _NoPipes:
+    """What a forked copy closes first (the helper's pipes to its parent)."""
+
+    closed = False
+
+    def close(self) -> None:
+        self.closed = True
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork on this platform")
+def test_a_forked_copy_draws_its_share_as_this_process_would(tmp_path: Path) -> None:
+    """The helper's copy (``_fork_draw``) replies with its share's paths, drawn as in this process."""
+    from PIL import Image
+
+    from pvreplay.report import plot_worker
+    from pvreplay.report.run_plots import write_run_plots
+
+    table = _with_commands(read_frame_table(_frames_csv(tmp_path / "frames.csv")))
+    share = SHARES[1]
+    pipes = _NoPipes()
+    child = plot_worker._fork_draw((table, tmp_path / "forked", "t", 0.2), share, None, pipes)  # type: ignore[arg-type]
+    assert child is not None and not pipes.closed  # closed in the copy only
+    ok, paths = plot_worker._join(child)
+    assert ok, paths
+    assert [Path(p).stem for p in paths] == list(share)
+    here = write_run_plots(table, tmp_path / "here", "t", 0.2, share)
+    for a, b in zip(paths, here, strict=True):
+        np.testing.assert_array_equal(np.asarray(Image.open(a)), np.asarray(Image.open(b)))
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork on this platform")
+def test_a_forked_copy_that_fails_says_why(tmp_path: Path) -> None:
+    from pvreplay.report import plot_worker
+
+    table = {k: v for k, v in read_frame_table(_frames_csv(tmp_path / "frames.csv")).items() if k != "t_ns"}
+    child = plot_worker._fork_draw((table, tmp_path / "p", "t", None), SHARES[0], None, _NoPipes())  # type: ignore[arg-type]
+    assert child is not None
+    ok, message = plot_worker._join(child)
+    assert not ok and "t_ns" in message
+
+
+def _alive(pid: int) -> bool:
+    """A process that runs (a zombie waiting for a reaper has ended)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(
+    not Path("/proc/self/stat").exists() or not hasattr(os, "fork"), reason="needs /proc and fork"
+)
+def test_closing_a_busy_helper_ends_its_whole_group() -> None:
+    """``close`` on a helper that does not quit ends its process group (the copy it forked too)."""
+    import subprocess
+    import sys
+    import time
+
+    from pvreplay.report.plot_worker import _kill_group
+
+    # a stand-in for a helper busy drawing, with a forked copy in its group
+    code = (
+        "import os, time\npid = os.fork()\nif pid == 0:\n    time.sleep(60)\n"
+        "print(pid, flush=True)\ntime.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, stdout=subprocess.PIPE)
+    try:
+        assert proc.stdout is not None
+        copy = int(proc.stdout.readline())
+        assert _alive(copy)
+        _kill_group(proc)
+        assert proc.wait(timeout=10) != 0
+        deadline = time.monotonic() + 10
+        while _alive(copy) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(copy), "the forked copy outlived the helper's close"
+    finally:
+        if proc.poll() is None:
+            proc.kill()

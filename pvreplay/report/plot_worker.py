@@ -16,7 +16,9 @@ while the first is still busy with the parsing, the configuration and the replay
 imports (the one stretch of a short run where a core is idle), and the replay's first log
 takes that helper (``take_plot_workers``). Measured on the 150-frame sample (2 cores): 2.0 s with one early
 helper, 2.3 s with two helpers started with the replay (two matplotlib imports compete with
-the replay for the same two cores, and what they save afterwards is less).
+the replay for the same two cores, and what they save afterwards is less). Once the data
+has come, that helper forks: the copy draws half of the figures on the core the finished
+replay left free, with matplotlib already imported and the figures laid out (``_serve``).
 
 Where no process can be started (a daemonic pool worker may not have children, or ``spawn``
 fails) the figures are drawn in this process.
@@ -40,8 +42,10 @@ HELPER_NICENESS = 10
 #: How long ``close`` waits for a helper to quit before it ends it (s).
 _QUIT_S = 0.2
 
-#: How the figures are shared out when there are two helpers (about equal drawing times).
-SHARES: tuple[tuple[str, ...], ...] = (("errors", "commands", "runtime"), ("trajectory", "divergence"))
+#: How the figures are shared out between two helpers, or a helper and its fork (about
+#: equal drawing times: errors 0.25 s, trajectory 0.14, runtime 0.09 against commands 0.2
+#: and divergence 0.27 on the 2-core machine).
+SHARES: tuple[tuple[str, ...], ...] = (("errors", "trajectory", "runtime"), ("commands", "divergence"))
 
 _Request = tuple[dict[str, Any], Path, str, "float | None"]
 
@@ -49,11 +53,15 @@ _Request = tuple[dict[str, Any], Path, str, "float | None"]
 def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
     """Helper process: import and lay out the figures of ``share``, then draw one request.
 
-    Replies ``(ok, paths or message)`` and exits at once (nothing to tear down that matters).
+    A helper that draws every figure on a machine with a second core forks once the request
+    has come: the copy draws half of the figures (``SHARES``) while this process draws the
+    other half. The fork inherits matplotlib and the laid-out figures, so the half costs no
+    second import; the replay is over by then, so the second core is free. Replies
+    ``(ok, paths or message)`` and exits at once (nothing to tear down that matters).
     """
     with contextlib.suppress(OSError, AttributeError):  # no nice() on this platform: same priority
         os.nice(HELPER_NICENESS)
-    from pvreplay.report.run_plots import Prepared, write_run_plots
+    from pvreplay.report.run_plots import Prepared
 
     # imports, fonts, axes and ticks before the request; on a short replay the request comes
     # first and the remaining figures are laid out as they are drawn (no work is wasted)
@@ -64,15 +72,76 @@ def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
         return
     if request is None:
         return
-    table, plots_dir, title, threshold = request
-    try:
-        paths = write_run_plots(table, Path(plots_dir), title, threshold, share, prepared)
-        reply: tuple[bool, Any] = (True, [str(p) for p in paths])
-    except Exception as exc:  # reported to the parent, which draws the figures itself
-        reply = (False, f"{type(exc).__name__}: {exc}")
+    child = _fork_draw(request, SHARES[1], prepared, conn) if share is None and _cpus() > 1 else None
+    if child is None:
+        reply = _draw(request, share, prepared)
+    else:
+        reply = _draw(request, SHARES[0], prepared)
+        theirs = _join(child)
+        if not theirs[0]:  # the copy failed: its figures are drawn here
+            theirs = _draw(request, SHARES[1], prepared)
+        reply = (True, reply[1] + theirs[1]) if reply[0] and theirs[0] else (False, reply[1] or theirs[1])
     conn.send(reply)
     conn.close()
     os._exit(0)  # a full interpreter shutdown (matplotlib's objects) would keep the parent waiting
+
+
+def _cpus() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _draw(request: _Request, share: tuple[str, ...] | None, prepared: Any) -> tuple[bool, Any]:
+    """``write_run_plots`` of ``share`` for ``request``: ``(True, paths)`` or ``(False, message)``."""
+    from pvreplay.report.run_plots import write_run_plots
+
+    table, plots_dir, title, threshold = request
+    try:
+        paths = write_run_plots(table, Path(plots_dir), title, threshold, share, prepared)
+        return True, [str(p) for p in paths]
+    except Exception as exc:  # reported to the parent, which draws the figures itself
+        return False, f"{type(exc).__name__}: {exc}"
+
+
+def _fork_draw(
+    request: _Request, share: tuple[str, ...], prepared: Any, conn: _Channel
+) -> tuple[int, int] | None:
+    """Draw ``share`` in a forked copy of this process: ``(pid, reply fd)``, or None (no fork here).
+
+    The copy is in this helper's process group, so the parent's ``close`` ends both. It
+    closes its copy of ``conn`` (the parent's pipes) first: only this helper speaks there.
+    """
+    if not hasattr(os, "fork"):
+        return None
+    rx, tx = os.pipe()
+    try:
+        pid = os.fork()
+    except OSError:
+        os.close(rx)
+        os.close(tx)
+        return None
+    if pid == 0:  # the copy: draw, reply on the pipe, and leave without any cleanup
+        try:
+            os.close(rx)
+            conn.close()
+            with os.fdopen(tx, "wb") as out:
+                pickle.dump(_draw(request, share, prepared), out, protocol=pickle.HIGHEST_PROTOCOL)
+        finally:
+            os._exit(0)
+    os.close(tx)
+    return pid, rx
+
+
+def _join(child: tuple[int, int]) -> tuple[bool, Any]:
+    """The reply of a ``_fork_draw`` copy, once it has ended."""
+    pid, rx = child
+    try:
+        with os.fdopen(rx, "rb") as f:
+            reply: tuple[bool, Any] = pickle.load(f)
+    except (EOFError, OSError, pickle.UnpicklingError):
+        reply = (False, "the helper's copy ended without a reply")
+    with contextlib.suppress(ChildProcessError):
+        os.waitpid(pid, 0)
+    return reply
 
 
 class _Channel:
@@ -215,7 +284,7 @@ class PlotWorkers:
             try:
                 proc.wait(timeout=_QUIT_S)
             except subprocess.TimeoutExpired:
-                proc.kill()
+                _kill_group(proc)
                 proc.wait()
         if self._workers:
             atexit.unregister(self.close)
@@ -226,6 +295,21 @@ class PlotWorkers:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _kill_group(proc: subprocess.Popen[bytes]) -> None:
+    """End a busy helper and the copy it may have forked (its own session and group: ``start_new_session``).
+
+    Called before ``proc`` is reaped, so its id still names its group.
+    """
+    import signal
+
+    killpg, sigkill = getattr(os, "killpg", None), getattr(signal, "SIGKILL", None)
+    if killpg is not None and sigkill is not None:
+        with contextlib.suppress(OSError):
+            killpg(proc.pid, sigkill)
+            return
+    proc.kill()
 
 
 _early: list[PlotWorkers] = []
