@@ -14,11 +14,12 @@ partners; the first camera info is always read (it is often published once, at t
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Generator, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pvreplay.errors import InputError, TopicError
 from pvreplay.io.base import LogReader
@@ -30,6 +31,7 @@ from pvreplay.io.truth import TRUTH_FEATURES_TOPIC, TruthCollector
 from pvreplay.records import CameraIntrinsics, Frame, RawMessage
 
 if TYPE_CHECKING:
+    from pvreplay.io.decode_ahead import DecodeAhead
     from pvreplay.io.sync import Synchronised, SyncStats
 
 #: Messages read on each side of a time range besides the range itself (ns): the partners of
@@ -108,6 +110,8 @@ class FrameSource:
             self.truth = TruthCollector(self.decoder)
         self._stream: Synchronised | None = None
         self._prefetch: Generator[tuple[Frame, int], None, None] | None = None
+        self._decode_ahead = False
+        self._ahead: DecodeAhead | None = None
 
     def _resolve_range(self) -> tuple[int | None, int | None]:
         """The range in log time (ns), checked against the log; ``(None, None)`` without one."""
@@ -162,9 +166,15 @@ class FrameSource:
             messages = self._diverted(self._messages([*wanted, self.truth.topic]), self.truth)
         else:
             messages = self._messages(wanted)
+        decoder: Any = self.decoder
+        if self._decode_ahead:
+            from pvreplay.io.decode_ahead import DecodeAhead
+
+            decoder = self._ahead = DecodeAhead(self.decoder, sel.color or "", sel.depth)
+            messages = decoder.messages(messages)
         self._stream = synchronise(
             messages,
-            self.decoder,
+            decoder,
             color=sel.color or "",
             depth=sel.depth,
             odom=sel.odom,
@@ -199,20 +209,28 @@ class FrameSource:
                 yield dataclasses.replace(f, index=k)
                 k += 1
 
-    def prefetched(self, depth: int = 4) -> Generator[tuple[Frame, int], None, None]:
+    def prefetched(
+        self, depth: int = 4, *, decode_ahead: bool = True
+    ) -> Generator[tuple[Frame, int], None, None]:
         """The frames with their read + decode + sync time (ns), produced by a reader thread.
 
-        See ``io.prefetch``: decoding the next frames overlaps the caller's work on this one.
+        See ``io.prefetch``: decoding the next frames overlaps the caller's work on this one;
+        ``decode_ahead``: compressed images are decoded on one more thread (``io.decode_ahead``)
+        where the machine has more than one core.
         ``close`` stops and joins the thread first, however the caller left the loop.
         """
         from pvreplay.io.prefetch import prefetched
 
+        # with a core to spare, the images are decoded on a third thread too (io.decode_ahead)
+        self._decode_ahead = decode_ahead and _cpus() > 1
         self._prefetch = prefetched(iter(self), depth)
         return self._prefetch
 
     def close(self) -> None:
         if self._prefetch is not None:  # stop and join the reader thread before the file closes
             self._prefetch.close()
+        if self._ahead is not None:  # and the decoding thread it fed
+            self._ahead.close()
         self.reader.close()
 
     def __enter__(self) -> FrameSource:
@@ -222,6 +240,10 @@ class FrameSource:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+def _cpus() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def iter_frames(
