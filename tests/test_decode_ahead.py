@@ -158,7 +158,7 @@ def _same(a: list[Frame], b: list[Frame]) -> None:
                 np.testing.assert_array_equal(pa, pb)
 
 
-@pytest.mark.parametrize("fmt", ["mcap", "ros1"])
+@pytest.mark.parametrize("fmt", ["mcap", "ros1", "ros2"])
 def test_the_synchronised_frames_are_those_of_decoding_on_demand(tmp_path: Path, fmt: str) -> None:
     """A real compressed log with a corrupt JPEG and a corrupt PNG: the same frames and issues either way."""
     log = write_small_log(tmp_path / f"log.{fmt}", fmt, frames=12, compressed=True)
