@@ -12,6 +12,9 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	# bytecode now, as pip does for a wheel (an editable checkout is compiled at its first
+	# import, or at every run where PYTHONDONTWRITEBYTECODE is set)
+	$(BIN)/python -m compileall -q pvreplay
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -15,7 +15,8 @@ CSV, summary, plots), and each stands beside a baseline measured in the same run
 * ``workers_speedup``: wall time of ``pvreplay run`` over 4 ``--workers-seconds`` s MCAP
   flights serially (``--workers 1``) divided by the time with ``--workers 2``.
 
-Simulated logs are cached in ``$TMPDIR/pvreplay_bench`` (``--cache``) across runs.
+Simulated logs are cached in ``$TMPDIR/pvreplay_bench`` (``--cache``) across runs, and
+pvreplay's bytecode is written before anything is timed (``precompile``).
 
     python benchmarks/bench_replay.py --json
 """
@@ -115,6 +116,20 @@ def simulated(cache: Path, fmt: str, seconds: float) -> Path:
     return path
 
 
+def precompile() -> str:
+    """Write pvreplay's bytecode before timing: the runs then cost what an installed pvreplay costs.
+
+    pip compiles a wheel's modules when it installs them, and an interpreter writes the
+    bytecode of an editable checkout on its first import, except where the environment says
+    not to (``PYTHONDONTWRITEBYTECODE``, set on some CI machines): there every run would
+    compile pvreplay's sources again (about 0.2 s of the fixed cost on the 2-core machine).
+    """
+    import compileall
+
+    ok = compileall.compile_dir(REPO / "pvreplay", quiet=1)
+    return "precompiled" if ok else "compile failed (timed from source)"
+
+
 def bench_fixed(out: Path, repeat: int) -> dict[str, Any]:
     runs = [run_cli("run", str(SAMPLE), "--out", str(out), "--force")["process_s"] for _ in range(repeat)]
     bare = statistics.median(_wall([PY, "-c", "pass"]) for _ in range(repeat))
@@ -157,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "pvreplay_bench")
     ap.add_argument("--skip", nargs="*", default=[], choices=["fixed", "fps", "rss", "workers"])
     args = ap.parse_args(argv)
-    result: dict[str, Any] = {}
+    result: dict[str, Any] = {"bytecode": precompile()}
     with tempfile.TemporaryDirectory(prefix="bench_replay_") as tmp:
         out = Path(tmp)
         if "fixed" not in args.skip:
