@@ -18,6 +18,7 @@ from pvreplay.io.frames import FrameSource
 from pvreplay.io.messages import MessageDecoder
 from pvreplay.io.open import open_log
 from pvreplay.io.sync import synchronise
+from pvreplay.machine import usable_cpus
 from pvreplay.records import Frame, RawMessage
 from tests.test_bad_input import COLOR, DEPTH, ODOM, write_small_log
 
@@ -212,5 +213,5 @@ def test_a_frame_source_stopped_early_leaves_no_decoding_thread(tmp_path: Path) 
     with FrameSource(log) as source:
         frames = source.prefetched(decode_ahead=True)
         next(frames)
-        assert _threads() == (1 if len(__import__("os").sched_getaffinity(0)) > 1 else 0)
+        assert _threads() == (1 if usable_cpus() > 1 else 0)
     assert _threads() == 0  # closed with the source, not left to the garbage collector

@@ -18,7 +18,6 @@ import csv
 import json
 import logging
 import math
-import os
 import shutil
 import sys
 import tempfile
@@ -35,6 +34,7 @@ from pvreplay.commands._outputs import OutputClaim, claim_all
 from pvreplay.commands._signals import init_worker, stop_pool, worker_job
 from pvreplay.csvsafe import csv_cell
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
+from pvreplay.machine import usable_cpus
 from pvreplay.progress import ProgressBar
 from pvreplay.records import seconds_from_start
 
@@ -651,7 +651,7 @@ def _run_in_processes(
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
     scratch = tempfile.mkdtemp(prefix="pvreplay-workers-")
     size = min(workers, len(jobs))
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    cpus = usable_cpus()
     pool = ProcessPoolExecutor(
         max_workers=size,
         mp_context=ctx,

@@ -14,7 +14,6 @@ partners; the first camera info is always read (it is often published once, at t
 from __future__ import annotations
 
 import dataclasses
-import os
 from collections.abc import Generator, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +27,7 @@ from pvreplay.io.open import open_log
 from pvreplay.io.select import Selection, select_topics
 from pvreplay.io.timerange import TimeRange, contains
 from pvreplay.io.truth import TRUTH_FEATURES_TOPIC, TruthCollector
+from pvreplay.machine import usable_cpus
 from pvreplay.records import CameraIntrinsics, Frame, RawMessage
 
 if TYPE_CHECKING:
@@ -222,7 +222,7 @@ class FrameSource:
         from pvreplay.io.prefetch import prefetched
 
         # with a core to spare, the images are decoded on a third thread too (io.decode_ahead)
-        self._decode_ahead = decode_ahead and _cpus() > 1
+        self._decode_ahead = decode_ahead and usable_cpus() > 1
         self._prefetch = prefetched(iter(self), depth)
         return self._prefetch
 
@@ -240,10 +240,6 @@ class FrameSource:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
-
-
-def _cpus() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def iter_frames(

@@ -65,6 +65,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from pvreplay.machine import usable_cpus
 from pvreplay.pipeline.extract_common import (
     Extraction,
     ExtractParams,
@@ -281,7 +282,7 @@ class FastExtractor:
     def __init__(self, params: ExtractParams | None = None, *, parallel_fit: bool | None = None) -> None:
         self.params = p = params if params is not None else ExtractParams()
         self.parallel_fit = parallel_fit
-        self._cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        self._cpus = usable_cpus()
         self._pool: ThreadPoolExecutor | None = None
         self._pool_pid = 0
         self._lo = np.array([0, 0, p.v_min], dtype=np.uint8)

@@ -37,6 +37,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from pvreplay.machine import usable_cpus
+
 #: How much lower the helper's priority is than the replay's (``os.nice`` increment).
 HELPER_NICENESS = 10
 #: How long ``close`` waits for a helper to quit before it ends it (s).
@@ -72,7 +74,7 @@ def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
         return
     if request is None:
         return
-    child = _fork_draw(request, SHARES[1], prepared, conn) if share is None and _cpus() > 1 else None
+    child = _fork_draw(request, SHARES[1], prepared, conn) if share is None and usable_cpus() > 1 else None
     if child is None:
         reply = _draw(request, share, prepared)
     else:
@@ -84,10 +86,6 @@ def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
     conn.send(reply)
     conn.close()
     os._exit(0)  # a full interpreter shutdown (matplotlib's objects) would keep the parent waiting
-
-
-def _cpus() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def _draw(request: _Request, share: tuple[str, ...] | None, prepared: Any) -> tuple[bool, Any]:
