@@ -8,12 +8,13 @@ SAMPLE := data/samples/inspection.mcap
 
 .PHONY: run test lint bench samples reproduce default-model clean
 
+# The install step also writes pvreplay's bytecode, as pip does for a wheel: an editable
+# checkout is otherwise compiled at its first import, or at every run where
+# PYTHONDONTWRITEBYTECODE is set.
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
-	# bytecode now, as pip does for a wheel (an editable checkout is compiled at its first
-	# import, or at every run where PYTHONDONTWRITEBYTECODE is set)
 	$(BIN)/python -m compileall -q pvreplay
 	touch $(STAMP)
 
