@@ -443,7 +443,9 @@ def test_compressed_depth_errors(ser: str) -> None:
 # -- odometry, commands, camera info --------------------------------------------------------------
 
 
-def odom_raw(ser: str, topic: str, pos, quat, lin, ang, *, stamp=(2, 500)) -> RawMessage:
+def odom_raw(
+    ser: str, topic: str, pos, quat, lin, ang, *, stamp=(2, 500), frame_id="world", child="body"
+) -> RawMessage:
     store = _store(ser)
     t = store.types
     pose = t["geometry_msgs/msg/PoseWithCovariance"](
@@ -461,7 +463,7 @@ def odom_raw(ser: str, topic: str, pos, quat, lin, ang, *, stamp=(2, 500)) -> Ra
         covariance=np.zeros(36),
     )
     msg = t["nav_msgs/msg/Odometry"](
-        header=_header(store, stamp, "world"), child_frame_id="body", pose=pose, twist=twist
+        header=_header(store, stamp, frame_id), child_frame_id=child, pose=pose, twist=twist
     )
     typename = "nav_msgs/msg/Odometry"
     return RawMessage(topic, typename, _encoding(ser), 77, _serialize(store, msg, typename, ser))
@@ -499,6 +501,58 @@ def test_dji_world_twist_converted_to_body(ser: str, mode: str) -> None:
     # the DJI topic read with an explicit body convention is passed through
     forced = decoder_for(ser, (topic, "nav_msgs/msg/Odometry"), odom_twist_frame="body").odometry(raw)
     assert (forced.u, forced.v, forced.w) == tuple(world_v)
+
+
+ODOM = "nav_msgs/msg/Odometry"
+
+
+@pytest.mark.parametrize("ser", SERIALIZATIONS)
+@pytest.mark.parametrize(("frame_id", "child"), [("", ""), ("a", "bc"), ("abc", "abcdefg"), ("world", "b")])
+def test_odometry_fast_path_equals_generic(ser: str, frame_id: str, child: str) -> None:
+    """The hand-written parser gives the record the generated deserializer gives (every string length
+    mod 8, so every CDR alignment of the float64 fields), NaN and inf included."""
+    rng = np.random.default_rng(len(frame_id) * 10 + len(child))
+    for k in range(5):
+        pos, lin, ang = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        if k == 4:
+            pos[1], ang[2] = np.nan, -np.inf
+        quat = Rotation.from_euler("ZYX", rng.uniform(-3, 3, 3)).as_quat()
+        raw = odom_raw(
+            ser, "/dji_sdk/odometry", pos, quat, lin, ang, stamp=(5, 7 + k), frame_id=frame_id, child=child
+        )
+        fast = decoder_for(ser, ("/dji_sdk/odometry", ODOM))
+        generic = decoder_for(ser, ("/dji_sdk/odometry", ODOM))
+        generic._fast[("/dji_sdk/odometry", ODOM, raw.encoding)] = False
+        a, b = fast.odometry(raw), generic.odometry(raw)
+        assert fast._fast[("/dji_sdk/odometry", ODOM, raw.encoding)] is True
+        assert repr(a) == repr(b)  # every field, NaN compared as text
+        assert (a.frame_id, a.child_frame_id) == (frame_id, child)
+
+
+@pytest.mark.parametrize("ser", SERIALIZATIONS)
+@pytest.mark.parametrize("change", ["cut", "extra"])
+def test_odometry_fast_path_refuses_what_the_generic_path_refuses(ser: str, change: str) -> None:
+    raw = odom_raw(ser, "/odom", (1, 2, 3), (0, 0, 0, 1), (0, 0, 0), (0, 0, 0))
+    data = raw.data[:-9] if change == "cut" else raw.data + bytes(9)
+    bad = RawMessage(raw.topic, raw.msgtype, raw.encoding, raw.log_time_ns, data)
+    for fast in (True, False):
+        dec = decoder_for(ser, ("/odom", ODOM))
+        dec._fast[("/odom", ODOM, raw.encoding)] = fast
+        with pytest.raises(DecodeError):
+            dec.odometry(bad)
+
+
+def test_custom_odometry_definition_uses_generic_path() -> None:
+    """A log whose Odometry differs from the standard one is not read by the hand-written parser."""
+    text = ROS2.generate_msgdef(ODOM, ros_version=2)[0].replace(
+        "string child_frame_id", "string child_frame_id\nuint8 quality", 1
+    )
+    assert "quality" in text
+    topic = TopicInfo("/odom", ODOM, "cdr", 1, text, "msg", None)
+    standard = TopicInfo("/odom", ODOM, "cdr", 1, ROS2.generate_msgdef(ODOM, ros_version=2)[0], "msg", None)
+    probe = RawMessage("/odom", ODOM, "cdr", 0, b"")
+    assert MessageDecoder([topic])._is_fast(probe, ODOM) is False
+    assert MessageDecoder([standard])._is_fast(probe, ODOM) is True
 
 
 def test_odometry_nan_is_kept() -> None:

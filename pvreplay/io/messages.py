@@ -48,7 +48,11 @@ TWIST = "geometry_msgs/msg/Twist"
 HEADER = "std_msgs/msg/Header"
 
 #: ROS 1 md5sums of the standard definitions, trusted by the fast parsers.
-STANDARD_MD5 = {IMAGE: "060021388200f6f0f447d0fcd9c64743", COMPRESSED: "8f7a12909da2c9d3332d540a0977563f"}
+STANDARD_MD5 = {
+    IMAGE: "060021388200f6f0f447d0fcd9c64743",
+    COMPRESSED: "8f7a12909da2c9d3332d540a0977563f",
+    ODOMETRY: "cd5e73d190d741a2f92e81eda573aca7",
+}
 
 #: Image encodings decoded as color (lower case) -> channels in the message.
 COLOR_ENCODINGS: dict[str, int] = {
@@ -98,6 +102,10 @@ _CDR = {
 }
 _CDR_STAMP = {True: struct.Struct("<iI"), False: struct.Struct(">iI")}
 _DEPTH_PARAMS = struct.Struct("<iff")
+#: Pose (position, orientation) and twist (linear, angular) of an Odometry, by byte order.
+_POSE7 = {True: struct.Struct("<7d"), False: struct.Struct(">7d")}
+_TWIST6 = {True: struct.Struct("<6d"), False: struct.Struct(">6d")}
+_COVARIANCE = 36 * 8  # float64[36], skipped
 
 
 class _ImageFields(NamedTuple):
@@ -124,7 +132,18 @@ class _CompressedFields(NamedTuple):
     data: Any
 
 
-# -- fast parsers of the standard image definitions ---------------------------------------
+class _OdometryFields(NamedTuple):
+    """The parts of a ``nav_msgs/Odometry`` the decoder needs (the covariances are skipped)."""
+
+    sec: int
+    nsec: int
+    frame_id: str
+    child_frame_id: str
+    pose: tuple[float, ...]  # position x, y, z, orientation x, y, z, w
+    twist: tuple[float, ...]  # linear x, y, z, angular x, y, z
+
+
+# -- fast parsers of the standard image and odometry definitions --------------------------
 
 
 def _text(buf: memoryview, start: int, length: int) -> str:
@@ -201,6 +220,38 @@ def _parse_compressed_cdr(buf: memoryview) -> _CompressedFields:
     pos = (pos + 4 + n + 3) & ~3
     (n,) = s_one.unpack_from(body, pos)
     return _CompressedFields(sec, nsec, frame_id, fmt, _payload(body, pos + 4, n))
+
+
+def _parse_odometry_ros1(buf: memoryview) -> _OdometryFields:
+    """ROS 1 layout: header, child_frame_id, pose, covariance, twist, covariance; no padding."""
+    sec, nsec, frame_id, pos = _header_ros1(buf)
+    (n,) = struct.unpack_from("<I", buf, pos)
+    child = _text(buf, pos + 4, n)
+    pos += 4 + n
+    pose = _POSE7[True].unpack_from(buf, pos)
+    pos += 56 + _COVARIANCE
+    twist = _TWIST6[True].unpack_from(buf, pos)
+    end = pos + 48 + _COVARIANCE
+    if end != len(buf):  # as rosbags checks: a message is exactly its fields
+        raise DecodeError(f"message size mismatch: its fields take {end} bytes, {len(buf)} present")
+    return _OdometryFields(sec, nsec, frame_id, child, pose, twist)
+
+
+def _parse_odometry_cdr(buf: memoryview) -> _OdometryFields:
+    """CDR layout: the float64 fields start 8-aligned after the two strings."""
+    body, little = _cdr_body(buf)
+    s_stamp, _, _, s_one = _CDR[little]
+    sec, nsec, frame_id, pos = _header_cdr(body, s_stamp)
+    (n,) = s_one.unpack_from(body, pos)
+    child = _text(body, pos + 4, max(n - 1, 0))
+    pos = (pos + 4 + n + 7) & ~7
+    pose = _POSE7[little].unpack_from(body, pos)
+    pos += 56 + _COVARIANCE
+    twist = _TWIST6[little].unpack_from(body, pos)
+    end = pos + 48 + _COVARIANCE
+    if not end <= len(body) <= end + 3:  # as rosbags checks: at most the alignment padding after
+        raise DecodeError(f"message size mismatch: its fields take {end} bytes, {len(body)} present")
+    return _OdometryFields(sec, nsec, frame_id, child, pose, twist)
 
 
 # -- pixel layouts -------------------------------------------------------------------------
@@ -570,39 +621,63 @@ class MessageDecoder:
         the angular rates are taken as published, about the body axes.
         """
         self._expect(raw, KIND_TYPES["odom"], "odometry")
+        if self._is_fast(raw, ODOMETRY):  # the standard definition: no generated deserializer
+            f = self._parse_fast(raw, _parse_odometry_ros1, _parse_odometry_cdr)
+            return self._odometry(raw, f.sec, f.nsec, f.frame_id, f.child_frame_id, f.pose, f.twist)
         msg = self._generic(raw)
         try:
             pose, twist = msg.pose.pose, msg.twist.twist
-            q = pose.orientation
-            yaw = _yaw(float(q.x), float(q.y), float(q.z), float(q.w))
-            lin, ang = twist.linear, twist.angular
-            vx, vy, vz = float(lin.x), float(lin.y), float(lin.z)
-            frame = self.twist_frame(raw.topic)
-            if frame == "world":
-                c, s = math.cos(yaw), math.sin(yaw)
-                u, v = c * vx + s * vy, -s * vx + c * vy
-            else:
-                u, v = vx, vy
+            p, q, lin, ang = pose.position, pose.orientation, twist.linear, twist.angular
             stamp = msg.header.stamp
-            return Odometry(
-                t_ns=_stamp(stamp.sec, stamp.nanosec, raw.log_time_ns),
-                record_ns=raw.log_time_ns,
-                x=float(pose.position.x),
-                y=float(pose.position.y),
-                z=float(pose.position.z),
-                yaw=yaw,
-                u=u,
-                v=v,
-                w=vz,
-                p=float(ang.x),
-                q=float(ang.y),
-                r=float(ang.z),
-                twist_frame_in=frame,
-                frame_id=msg.header.frame_id,
-                child_frame_id=msg.child_frame_id,
+            return self._odometry(
+                raw,
+                stamp.sec,
+                stamp.nanosec,
+                msg.header.frame_id,
+                msg.child_frame_id,
+                tuple(float(v) for v in (p.x, p.y, p.z, q.x, q.y, q.z, q.w)),
+                tuple(float(v) for v in (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)),
             )
         except (AttributeError, TypeError, ValueError) as exc:
             raise self._fail(raw, exc) from None
+
+    def _odometry(
+        self,
+        raw: RawMessage,
+        sec: int,
+        nsec: int,
+        frame_id: str,
+        child_frame_id: str,
+        pose: tuple[float, ...],
+        twist: tuple[float, ...],
+    ) -> Odometry:
+        """The record from the fields, whichever parser read them."""
+        x, y, z, qx, qy, qz, qw = pose
+        vx, vy, vz, wx, wy, wz = twist
+        yaw = _yaw(qx, qy, qz, qw)
+        frame = self.twist_frame(raw.topic)
+        if frame == "world":
+            c, s = math.cos(yaw), math.sin(yaw)
+            u, v = c * vx + s * vy, -s * vx + c * vy
+        else:
+            u, v = vx, vy
+        return Odometry(
+            t_ns=_stamp(sec, nsec, raw.log_time_ns),
+            record_ns=raw.log_time_ns,
+            x=x,
+            y=y,
+            z=z,
+            yaw=yaw,
+            u=u,
+            v=v,
+            w=vz,
+            p=wx,
+            q=wy,
+            r=wz,
+            twist_frame_in=frame,
+            frame_id=frame_id,
+            child_frame_id=child_frame_id,
+        )
 
     def twist(self, raw: RawMessage) -> TwistCommand:
         """A logged command; an unstamped ``Twist`` takes the record time."""

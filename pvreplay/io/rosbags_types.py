@@ -43,7 +43,7 @@ _IDL_SEPARATOR = "=" * 80 + "\n"
 #: A rosbags field list: ``[(name, (nodetype, payload)), ...]``.
 Fields = list[tuple[str, Any]]
 
-_BASE, _NAME, _SEQUENCE = 1, 2, 4  # rosbags' Nodetype values
+_BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4  # rosbags' Nodetype values
 _TIME = [("sec", (_BASE, ("int32", 0))), ("nanosec", (_BASE, ("uint32", 0)))]
 _BYTES = (_SEQUENCE, ((_BASE, ("uint8", 0)), 0))
 _IMAGES: dict[str, Fields] = {
@@ -63,14 +63,48 @@ _IMAGES: dict[str, Fields] = {
     ],
     "builtin_interfaces/msg/Time": _TIME,
 }
+_F64 = (_BASE, ("float64", 0))
+_COVARIANCE = (_ARRAY, (_F64, 36))
+_XYZ: Fields = [("x", _F64), ("y", _F64), ("z", _F64)]
+_ODOMETRY: dict[str, Fields] = {
+    "nav_msgs/msg/Odometry": [
+        ("header", (_NAME, "std_msgs/msg/Header")),
+        ("child_frame_id", (_BASE, ("string", 0))),
+        ("pose", (_NAME, "geometry_msgs/msg/PoseWithCovariance")),
+        ("twist", (_NAME, "geometry_msgs/msg/TwistWithCovariance")),
+    ],
+    "geometry_msgs/msg/PoseWithCovariance": [
+        ("pose", (_NAME, "geometry_msgs/msg/Pose")),
+        ("covariance", _COVARIANCE),
+    ],
+    "geometry_msgs/msg/Pose": [
+        ("position", (_NAME, "geometry_msgs/msg/Point")),
+        ("orientation", (_NAME, "geometry_msgs/msg/Quaternion")),
+    ],
+    "geometry_msgs/msg/Point": _XYZ,
+    "geometry_msgs/msg/Quaternion": [*_XYZ, ("w", _F64)],
+    "geometry_msgs/msg/TwistWithCovariance": [
+        ("twist", (_NAME, "geometry_msgs/msg/Twist")),
+        ("covariance", _COVARIANCE),
+    ],
+    "geometry_msgs/msg/Twist": [
+        ("linear", (_NAME, "geometry_msgs/msg/Vector3")),
+        ("angular", (_NAME, "geometry_msgs/msg/Vector3")),
+    ],
+    "geometry_msgs/msg/Vector3": _XYZ,
+}
 _STAMP_AND_FRAME: Fields = [
     ("stamp", (_NAME, "builtin_interfaces/msg/Time")),
     ("frame_id", (_BASE, ("string", 0))),
 ]
 #: The default stores' layouts of the types the fast parsers read (``matches_default``).
 STANDARD_LAYOUTS: dict[str, dict[str, Fields]] = {
-    "ros1": {**_IMAGES, "std_msgs/msg/Header": [("seq", (_BASE, ("uint32", 0))), *_STAMP_AND_FRAME]},
-    "cdr": {**_IMAGES, "std_msgs/msg/Header": _STAMP_AND_FRAME},
+    "ros1": {
+        **_IMAGES,
+        **_ODOMETRY,
+        "std_msgs/msg/Header": [("seq", (_BASE, ("uint32", 0))), *_STAMP_AND_FRAME],
+    },
+    "cdr": {**_IMAGES, **_ODOMETRY, "std_msgs/msg/Header": _STAMP_AND_FRAME},
 }
 
 
