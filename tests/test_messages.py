@@ -590,7 +590,49 @@ def test_twist_stamped_and_twist(ser: str) -> None:
     assert dec.header_stamp_ns(RawMessage("/cmd", tw, _encoding(ser), 5, b"")) is None
 
 
-def camera_info_raw(ser: str, k, d=(0.1, -0.2, 0.0, 0.0, 0.01)) -> RawMessage:
+@pytest.mark.parametrize("ser", SERIALIZATIONS)
+@pytest.mark.parametrize("frame_id", ["", "b", "body", "abcdefg"])
+def test_twist_fast_path_equals_generic(ser: str, frame_id: str) -> None:
+    store = _store(ser)
+    t = store.types
+    twist = t["geometry_msgs/msg/Twist"](
+        linear=t["geometry_msgs/msg/Vector3"](x=0.5, y=np.nan, z=0.2),
+        angular=t["geometry_msgs/msg/Vector3"](x=-np.inf, y=0.01, z=-0.3),
+    )
+    stamped = t["geometry_msgs/msg/TwistStamped"](header=_header(store, (9, 1), frame_id), twist=twist)
+    for name, msg in (("geometry_msgs/msg/TwistStamped", stamped), ("geometry_msgs/msg/Twist", twist)):
+        raw = RawMessage("/cmd", name, _encoding(ser), 5, _serialize(store, msg, name, ser))
+        fast, generic = decoder_for(ser, ("/cmd", name)), decoder_for(ser, ("/cmd", name))
+        generic._fast[("/cmd", name, raw.encoding)] = False
+        assert repr(fast.twist(raw)) == repr(generic.twist(raw))
+        assert fast._fast[("/cmd", name, raw.encoding)] is True
+        for data in (raw.data[:-5], raw.data + bytes(9)):  # cut, or longer than its padding
+            bad = RawMessage("/cmd", name, raw.encoding, 5, data)
+            for dec in (fast, generic):
+                with pytest.raises(DecodeError):
+                    dec.twist(bad)
+
+
+@pytest.mark.parametrize("ser", SERIALIZATIONS)
+@pytest.mark.parametrize("d", [(), (0.1,), (0.1, -0.2, 0.0, 0.0, 0.01), tuple(0.5 * i for i in range(8))])
+@pytest.mark.parametrize("model", ["", "plumb_bob", "equidistant"])
+def test_camera_info_fast_path_equals_generic(ser: str, d: tuple[float, ...], model: str) -> None:
+    """Every distortion length and model-name length, so every CDR alignment of the matrices."""
+    raw = camera_info_raw(ser, [605.2, 0, 316.9, 0, 604.9, 243.2, 0, 0, 1], d, model)
+    fast = decoder_for(ser, ("/info", "sensor_msgs/msg/CameraInfo"))
+    generic = decoder_for(ser, ("/info", "sensor_msgs/msg/CameraInfo"))
+    generic._fast[("/info", "sensor_msgs/msg/CameraInfo", raw.encoding)] = False
+    a, b = fast.camera_info(raw), generic.camera_info(raw)
+    assert fast._fast[("/info", "sensor_msgs/msg/CameraInfo", raw.encoding)] is True
+    assert a == b and a.distortion == tuple(float(x) for x in d) and a.distortion_model == model
+    for data in (raw.data[:-5], raw.data + bytes(9)):
+        bad = RawMessage("/info", raw.msgtype, raw.encoding, 3, data)
+        for dec in (fast, generic):
+            with pytest.raises(DecodeError):
+                dec.camera_info(bad)
+
+
+def camera_info_raw(ser: str, k, d=(0.1, -0.2, 0.0, 0.0, 0.01), model: str = "plumb_bob") -> RawMessage:
     store = _store(ser)
     t = store.types
     kw = {"D": np.array(d), "K": np.array(k, float), "R": np.eye(3).ravel(), "P": np.zeros(12)}
@@ -600,7 +642,7 @@ def camera_info_raw(ser: str, k, d=(0.1, -0.2, 0.0, 0.0, 0.01)) -> RawMessage:
         header=_header(store, (1, 0), "cam"),
         height=480,
         width=640,
-        distortion_model="plumb_bob",
+        distortion_model=model,
         binning_x=0,
         binning_y=0,
         roi=t["sensor_msgs/msg/RegionOfInterest"](

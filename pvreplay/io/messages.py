@@ -52,6 +52,9 @@ STANDARD_MD5 = {
     IMAGE: "060021388200f6f0f447d0fcd9c64743",
     COMPRESSED: "8f7a12909da2c9d3332d540a0977563f",
     ODOMETRY: "cd5e73d190d741a2f92e81eda573aca7",
+    CAMERA_INFO: "c9a58c1b0b154e0e6da7578cb991d214",
+    TWIST_STAMPED: "98d34b0043a2093cf9d9345ab6eef12e",
+    TWIST: "9f195f881246fdfa2798d1d3eebca84a",
 }
 
 #: Image encodings decoded as color (lower case) -> channels in the message.
@@ -106,6 +109,11 @@ _DEPTH_PARAMS = struct.Struct("<iff")
 _POSE7 = {True: struct.Struct("<7d"), False: struct.Struct(">7d")}
 _TWIST6 = {True: struct.Struct("<6d"), False: struct.Struct(">6d")}
 _COVARIANCE = 36 * 8  # float64[36], skipped
+#: CameraInfo: K (float64[9]) and, after R and P (float64[21] skipped), its tail
+#: (binning_x, binning_y, roi x_offset, y_offset, height, width: uint32; do_rectify: bool).
+_K9 = {True: struct.Struct("<9d"), False: struct.Struct(">9d")}
+_RP = 21 * 8
+_INFO_TAIL = 6 * 4 + 1
 
 
 class _ImageFields(NamedTuple):
@@ -143,7 +151,20 @@ class _OdometryFields(NamedTuple):
     twist: tuple[float, ...]  # linear x, y, z, angular x, y, z
 
 
-# -- fast parsers of the standard image and odometry definitions --------------------------
+class _CameraInfoFields(NamedTuple):
+    """The parts of a ``sensor_msgs/CameraInfo`` the decoder needs."""
+
+    sec: int
+    nsec: int
+    frame_id: str
+    height: int
+    width: int
+    distortion_model: str
+    d: tuple[float, ...]
+    k: tuple[float, ...]
+
+
+# -- fast parsers of the standard image, odometry, camera info and twist definitions ------
 
 
 def _text(buf: memoryview, start: int, length: int) -> str:
@@ -231,9 +252,7 @@ def _parse_odometry_ros1(buf: memoryview) -> _OdometryFields:
     pose = _POSE7[True].unpack_from(buf, pos)
     pos += 56 + _COVARIANCE
     twist = _TWIST6[True].unpack_from(buf, pos)
-    end = pos + 48 + _COVARIANCE
-    if end != len(buf):  # as rosbags checks: a message is exactly its fields
-        raise DecodeError(f"message size mismatch: its fields take {end} bytes, {len(buf)} present")
+    _exact_end(pos + 48 + _COVARIANCE, len(buf), 0)
     return _OdometryFields(sec, nsec, frame_id, child, pose, twist)
 
 
@@ -248,10 +267,72 @@ def _parse_odometry_cdr(buf: memoryview) -> _OdometryFields:
     pose = _POSE7[little].unpack_from(body, pos)
     pos += 56 + _COVARIANCE
     twist = _TWIST6[little].unpack_from(body, pos)
-    end = pos + 48 + _COVARIANCE
-    if not end <= len(body) <= end + 3:  # as rosbags checks: at most the alignment padding after
-        raise DecodeError(f"message size mismatch: its fields take {end} bytes, {len(body)} present")
+    _exact_end(pos + 48 + _COVARIANCE, len(body), 3)
     return _OdometryFields(sec, nsec, frame_id, child, pose, twist)
+
+
+def _exact_end(end: int, size: int, padding: int) -> None:
+    """As rosbags checks: a message is its fields, followed by at most ``padding`` bytes."""
+    if not end <= size <= end + padding:
+        raise DecodeError(f"message size mismatch: its fields take {end} bytes, {size} present")
+
+
+def _parse_camera_info_ros1(buf: memoryview) -> _CameraInfoFields:
+    """ROS 1 layout: header, height, width, distortion_model, D, K, R, P, binning, roi."""
+    sec, nsec, frame_id, pos = _header_ros1(buf)
+    height, width, n = _U32x3.unpack_from(buf, pos)
+    model = _text(buf, pos + 12, n)
+    pos += 12 + n
+    (count,) = struct.unpack_from("<I", buf, pos)
+    d = struct.unpack_from(f"<{count}d", buf, pos + 4)
+    pos += 4 + 8 * count
+    k = _K9[True].unpack_from(buf, pos)
+    _exact_end(pos + 72 + _RP + _INFO_TAIL, len(buf), 0)
+    return _CameraInfoFields(sec, nsec, frame_id, height, width, model, d, k)
+
+
+def _parse_camera_info_cdr(buf: memoryview) -> _CameraInfoFields:
+    """CDR layout: as ROS 1 without seq, each field aligned to its size after the encapsulation."""
+    body, little = _cdr_body(buf)
+    s_stamp, s_three, _, s_one = _CDR[little]
+    sec, nsec, frame_id, pos = _header_cdr(body, s_stamp)
+    height, width, n = s_three.unpack_from(body, pos)
+    model = _text(body, pos + 12, max(n - 1, 0))
+    pos = (pos + 12 + n + 3) & ~3
+    (count,) = s_one.unpack_from(body, pos)
+    pos = (pos + 4 + 7) & ~7
+    d = struct.unpack_from(f"{'<' if little else '>'}{count}d", body, pos)
+    pos += 8 * count
+    k = _K9[little].unpack_from(body, pos)
+    _exact_end(pos + 72 + _RP + _INFO_TAIL, len(body), 3)
+    return _CameraInfoFields(sec, nsec, frame_id, height, width, model, d, k)
+
+
+def _parse_twist_stamped_ros1(buf: memoryview) -> tuple[int, int, tuple[float, ...]]:
+    sec, nsec, _, pos = _header_ros1(buf)
+    twist = _TWIST6[True].unpack_from(buf, pos)
+    _exact_end(pos + 48, len(buf), 0)
+    return sec, nsec, twist
+
+
+def _parse_twist_stamped_cdr(buf: memoryview) -> tuple[int, int, tuple[float, ...]]:
+    body, little = _cdr_body(buf)
+    sec, nsec, _, pos = _header_cdr(body, _CDR[little][0])
+    pos = (pos + 7) & ~7
+    twist = _TWIST6[little].unpack_from(body, pos)
+    _exact_end(pos + 48, len(body), 3)
+    return sec, nsec, twist
+
+
+def _parse_twist_ros1(buf: memoryview) -> tuple[int, int, tuple[float, ...]]:
+    _exact_end(48, len(buf), 0)
+    return 0, 0, _TWIST6[True].unpack_from(buf, 0)
+
+
+def _parse_twist_cdr(buf: memoryview) -> tuple[int, int, tuple[float, ...]]:
+    body, little = _cdr_body(buf)
+    _exact_end(48, len(body), 3)
+    return 0, 0, _TWIST6[little].unpack_from(body, 0)
 
 
 # -- pixel layouts -------------------------------------------------------------------------
@@ -682,6 +763,15 @@ class MessageDecoder:
     def twist(self, raw: RawMessage) -> TwistCommand:
         """A logged command; an unstamped ``Twist`` takes the record time."""
         typename = self._expect(raw, KIND_TYPES["cmd"], "a command")
+        if self._is_fast(raw, typename):  # the standard definition: no generated deserializer
+            stamped = typename == TWIST_STAMPED
+            sec, nsec, (vx, vy, vz, wx, wy, wz) = self._parse_fast(
+                raw,
+                _parse_twist_stamped_ros1 if stamped else _parse_twist_ros1,
+                _parse_twist_stamped_cdr if stamped else _parse_twist_cdr,
+            )
+            t_ns = _stamp(sec, nsec, raw.log_time_ns) if stamped else raw.log_time_ns
+            return TwistCommand(t_ns, raw.log_time_ns, vx, vy, vz, wx, wy, wz)
         msg = self._generic(raw)
         try:
             if typename == TWIST_STAMPED:
@@ -714,6 +804,9 @@ class MessageDecoder:
             DecodeError: the message carries no calibration (K is zero or not finite).
         """
         self._expect(raw, KIND_TYPES["camera_info"], "camera info")
+        if self._is_fast(raw, CAMERA_INFO):  # the standard definition: no generated deserializer
+            f = self._parse_fast(raw, _parse_camera_info_ros1, _parse_camera_info_cdr)
+            return self._intrinsics(raw, f.width, f.height, f.k, f.d, f.distortion_model, f.frame_id)
         msg = self._generic(raw)
         k = getattr(msg, "k", None)
         k = getattr(msg, "K", None) if k is None else k
@@ -721,20 +814,28 @@ class MessageDecoder:
         d = getattr(msg, "D", ()) if d is None else d
         if k is None or len(k) < 9:
             raise self._fail(raw, "camera info has no 3x3 K matrix")
+        return self._intrinsics(
+            raw, int(msg.width), int(msg.height), k, d, str(msg.distortion_model), msg.header.frame_id
+        )
+
+    def _intrinsics(
+        self, raw: RawMessage, width: int, height: int, k: Any, d: Any, model: str, frame_id: str
+    ) -> CameraIntrinsics:
+        """The record from the fields, whichever parser read them."""
         fx, fy, cx, cy = float(k[0]), float(k[4]), float(k[2]), float(k[5])
         if not all(math.isfinite(x) for x in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
             raise self._fail(raw, f"camera info is not calibrated (fx={fx}, fy={fy})")
         return CameraIntrinsics(
-            width=int(msg.width),
-            height=int(msg.height),
+            width=width,
+            height=height,
             fx=fx,
             fy=fy,
             cx=cx,
             cy=cy,
             source="camera_info",
-            distortion_model=str(msg.distortion_model),
+            distortion_model=model,
             distortion=tuple(float(x) for x in d),
-            frame_id=msg.header.frame_id,
+            frame_id=frame_id,
         )
 
     # -- stamps ---------------------------------------------------------------------------

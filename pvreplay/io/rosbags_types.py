@@ -93,6 +93,41 @@ _ODOMETRY: dict[str, Fields] = {
     ],
     "geometry_msgs/msg/Vector3": _XYZ,
 }
+_U32 = (_BASE, ("uint32", 0))
+
+
+def _camera_info(d: str, k: str, r: str, p: str) -> dict[str, Fields]:
+    """CameraInfo and its ROI; ROS 1 names the matrices ``D K R P``, ROS 2 ``d k r p``."""
+    return {
+        "sensor_msgs/msg/CameraInfo": [
+            ("header", (_NAME, "std_msgs/msg/Header")),
+            ("height", _U32),
+            ("width", _U32),
+            ("distortion_model", (_BASE, ("string", 0))),
+            (d, (_SEQUENCE, (_F64, 0))),
+            (k, (_ARRAY, (_F64, 9))),
+            (r, (_ARRAY, (_F64, 9))),
+            (p, (_ARRAY, (_F64, 12))),
+            ("binning_x", _U32),
+            ("binning_y", _U32),
+            ("roi", (_NAME, "sensor_msgs/msg/RegionOfInterest")),
+        ],
+        "sensor_msgs/msg/RegionOfInterest": [
+            ("x_offset", _U32),
+            ("y_offset", _U32),
+            ("height", _U32),
+            ("width", _U32),
+            ("do_rectify", (_BASE, ("bool", 0))),
+        ],
+    }
+
+
+_TWIST_STAMPED: dict[str, Fields] = {
+    "geometry_msgs/msg/TwistStamped": [
+        ("header", (_NAME, "std_msgs/msg/Header")),
+        ("twist", (_NAME, "geometry_msgs/msg/Twist")),
+    ],
+}
 _STAMP_AND_FRAME: Fields = [
     ("stamp", (_NAME, "builtin_interfaces/msg/Time")),
     ("frame_id", (_BASE, ("string", 0))),
@@ -102,9 +137,17 @@ STANDARD_LAYOUTS: dict[str, dict[str, Fields]] = {
     "ros1": {
         **_IMAGES,
         **_ODOMETRY,
+        **_TWIST_STAMPED,
+        **_camera_info("D", "K", "R", "P"),
         "std_msgs/msg/Header": [("seq", (_BASE, ("uint32", 0))), *_STAMP_AND_FRAME],
     },
-    "cdr": {**_IMAGES, **_ODOMETRY, "std_msgs/msg/Header": _STAMP_AND_FRAME},
+    "cdr": {
+        **_IMAGES,
+        **_ODOMETRY,
+        **_TWIST_STAMPED,
+        **_camera_info("d", "k", "r", "p"),
+        "std_msgs/msg/Header": _STAMP_AND_FRAME,
+    },
 }
 
 
