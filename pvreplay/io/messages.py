@@ -223,11 +223,21 @@ def _parse_image_cdr(buf: memoryview) -> _ImageFields:
     return _ImageFields(sec, nsec, frame_id, height, width, encoding, big, step, data)
 
 
+def _string_ros1(buf: memoryview, pos: int) -> tuple[str, int]:
+    """A ROS 1 string at ``pos`` (uint32 length, bytes): the text and the offset after it."""
+    (n,) = struct.unpack_from("<I", buf, pos)
+    return _text(buf, pos + 4, n), pos + 4 + n
+
+
+def _string_cdr(body: memoryview, pos: int, s_one: struct.Struct) -> tuple[str, int]:
+    """A CDR string at 4-aligned ``pos`` (uint32 length with the NUL, bytes): text, offset after it."""
+    (n,) = s_one.unpack_from(body, pos)
+    return _text(body, pos + 4, max(n - 1, 0)), pos + 4 + n
+
+
 def _parse_compressed_ros1(buf: memoryview) -> _CompressedFields:
     sec, nsec, frame_id, pos = _header_ros1(buf)
-    (n,) = struct.unpack_from("<I", buf, pos)
-    fmt = _text(buf, pos + 4, n)
-    pos += 4 + n
+    fmt, pos = _string_ros1(buf, pos)
     (n,) = struct.unpack_from("<I", buf, pos)
     return _CompressedFields(sec, nsec, frame_id, fmt, _payload(buf, pos + 4, n))
 
@@ -236,9 +246,8 @@ def _parse_compressed_cdr(buf: memoryview) -> _CompressedFields:
     body, little = _cdr_body(buf)
     s_stamp, _, _, s_one = _CDR[little]
     sec, nsec, frame_id, pos = _header_cdr(body, s_stamp)
-    (n,) = s_one.unpack_from(body, pos)
-    fmt = _text(body, pos + 4, max(n - 1, 0))
-    pos = (pos + 4 + n + 3) & ~3
+    fmt, pos = _string_cdr(body, pos, s_one)
+    pos = (pos + 3) & ~3
     (n,) = s_one.unpack_from(body, pos)
     return _CompressedFields(sec, nsec, frame_id, fmt, _payload(body, pos + 4, n))
 
@@ -246,9 +255,7 @@ def _parse_compressed_cdr(buf: memoryview) -> _CompressedFields:
 def _parse_odometry_ros1(buf: memoryview) -> _OdometryFields:
     """ROS 1 layout: header, child_frame_id, pose, covariance, twist, covariance; no padding."""
     sec, nsec, frame_id, pos = _header_ros1(buf)
-    (n,) = struct.unpack_from("<I", buf, pos)
-    child = _text(buf, pos + 4, n)
-    pos += 4 + n
+    child, pos = _string_ros1(buf, pos)
     pose = _POSE7[True].unpack_from(buf, pos)
     pos += 56 + _COVARIANCE
     twist = _TWIST6[True].unpack_from(buf, pos)
@@ -261,9 +268,8 @@ def _parse_odometry_cdr(buf: memoryview) -> _OdometryFields:
     body, little = _cdr_body(buf)
     s_stamp, _, _, s_one = _CDR[little]
     sec, nsec, frame_id, pos = _header_cdr(body, s_stamp)
-    (n,) = s_one.unpack_from(body, pos)
-    child = _text(body, pos + 4, max(n - 1, 0))
-    pos = (pos + 4 + n + 7) & ~7
+    child, pos = _string_cdr(body, pos, s_one)
+    pos = (pos + 7) & ~7
     pose = _POSE7[little].unpack_from(body, pos)
     pos += 56 + _COVARIANCE
     twist = _TWIST6[little].unpack_from(body, pos)
