@@ -78,11 +78,13 @@ def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
     if child is None:
         reply = _draw(request, share, prepared)
     else:
-        reply = _draw(request, SHARES[0], prepared)
+        mine = _draw(request, SHARES[0], prepared)
         theirs = _join(child)
         if not theirs[0]:  # the copy failed: its figures are drawn here
             theirs = _draw(request, SHARES[1], prepared)
-        reply = (True, reply[1] + theirs[1]) if reply[0] and theirs[0] else (False, reply[1] or theirs[1])
+        # a half that still failed sends its message: the parent then draws every figure
+        failed = next((half for half in (mine, theirs) if not half[0]), None)
+        reply = failed or (True, mine[1] + theirs[1])
     conn.send(reply)
     conn.close()
     os._exit(0)  # a full interpreter shutdown (matplotlib's objects) would keep the parent waiting
