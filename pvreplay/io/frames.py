@@ -110,7 +110,6 @@ class FrameSource:
             self.truth = TruthCollector(self.decoder)
         self._stream: Synchronised | None = None
         self._prefetch: Generator[tuple[Frame, int], None, None] | None = None
-        self._decode_ahead = False
         self._ahead: DecodeAhead | None = None
 
     def _resolve_range(self) -> tuple[int | None, int | None]:
@@ -158,6 +157,10 @@ class FrameSource:
         return None if self._stream is None else self._stream.stats
 
     def __iter__(self) -> Iterator[Frame]:
+        return self._frames(decode_ahead=False)
+
+    def _frames(self, decode_ahead: bool) -> Iterator[Frame]:
+        """The frames; ``decode_ahead``: compressed images decoded on a thread (``io.decode_ahead``)."""
         from pvreplay.io.sync import synchronise
 
         sel = self.selection
@@ -167,7 +170,7 @@ class FrameSource:
         else:
             messages = self._messages(wanted)
         decoder: Any = self.decoder
-        if self._decode_ahead:
+        if decode_ahead:
             from pvreplay.io.decode_ahead import DecodeAhead
 
             decoder = self._ahead = DecodeAhead(self.decoder, sel.color or "", sel.depth)
@@ -222,8 +225,7 @@ class FrameSource:
         from pvreplay.io.prefetch import prefetched
 
         # with a core to spare, the images are decoded on a third thread too (io.decode_ahead)
-        self._decode_ahead = decode_ahead and usable_cpus() > 1
-        self._prefetch = prefetched(iter(self), depth)
+        self._prefetch = prefetched(self._frames(decode_ahead and usable_cpus() > 1), depth)
         return self._prefetch
 
     def close(self) -> None:
