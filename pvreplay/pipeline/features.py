@@ -218,7 +218,9 @@ def feature_jacobian(
 
     ``z`` is one depth for both points (the pipeline's median depth) or one per point.
     """
-    z1, z2 = (float(z), float(z)) if np.ndim(z) == 0 else (float(z[0]), float(z[1]))  # type: ignore[arg-type,index]
+    # a Python float first: np.ndim costs more than the rest of the 4x6 rows
+    one = isinstance(z, (float, int, np.generic)) or np.ndim(z) == 0
+    z1, z2 = (float(z), float(z)) if one else (float(z[0]), float(z[1]))  # type: ignore[arg-type,index]
     return np.array(
         _point_rows(float(zeta1[0]), float(zeta1[1]), z1, fx, fy)
         + _point_rows(float(zeta2[0]), float(zeta2[1]), z2, fx, fy)
@@ -265,7 +267,10 @@ def task_jacobian(
     width), giving the rate of ``alpha = (r / r_max, theta)`` instead; see the module notes
     for why the pipeline uses the DESIGN form.
     """
-    J = line_jacobian(zeta1, zeta2) @ feature_jacobian(zeta1, zeta2, z, intr.fx, intr.fy) @ ext.T_inv
+    # np.dot, not @: the same products of these small arrays without matmul's per-call cost
+    J = np.dot(
+        np.dot(line_jacobian(zeta1, zeta2), feature_jacobian(zeta1, zeta2, z, intr.fx, intr.fy)), ext.T_inv
+    )
     if alpha_units:
         J[0] /= intr.width / 2.0 if r_max is None else r_max
     return J

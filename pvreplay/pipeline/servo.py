@@ -117,13 +117,14 @@ def weighted_pseudoinverse(J: np.ndarray, params: ServoParams) -> np.ndarray | N
     The 2x2 ``J W^-1 J^T`` is one product and its inverse is written out, so the call is a
     few numpy operations on 2x6 arrays.
     """
-    JWi = J * params.w_inv if params.w_inv is not None else J @ params.W_inv
-    (a, b), (c, d) = (JWi @ J.T).tolist()
+    # np.dot rather than @ throughout: on 2x6 arrays matmul's per-call cost is most of the product
+    JWi = J * params.w_inv if params.w_inv is not None else np.dot(J, params.W_inv)
+    (a, b), (c, d) = np.dot(JWi, J.T).tolist()
     det = a * d - b * c
     scale = abs(a * d) + abs(b * c)
     if not (math.isfinite(det) and scale > 0.0 and abs(det) > SINGULAR_RCOND * scale):
         return None
-    return JWi.T @ np.array([[d / det, -b / det], [-c / det, a / det]])
+    return np.dot(JWi.T, np.array([[d / det, -b / det], [-c / det, a / det]]))
 
 
 def servo_law(
@@ -148,6 +149,6 @@ def servo_law(
     J_dag = weighted_pseudoinverse(J, params)
     if J_dag is None:
         return ServoOutput(np.zeros(6), nu_d, np.zeros((6, 2)), singular=True)
-    task = xi_d_dot + params.K @ np.array([e0, e1])
-    nu_c = J_dag @ (task - J @ nu_d) + nu_d
+    task = xi_d_dot + np.dot(params.K, np.array([e0, e1]))
+    nu_c = np.dot(J_dag, task - np.dot(J, nu_d)) + nu_d
     return ServoOutput(nu_c, nu_d, J_dag)

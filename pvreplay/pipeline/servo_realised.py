@@ -45,7 +45,7 @@ def task_for_realised_vz(
         params: the servo's gains (``W``).
     """
     w_inv_z = params.W_inv[:, VZ]
-    g = w_inv_z - J_dag @ (J @ w_inv_z)
+    g = w_inv_z - np.dot(J_dag, np.dot(J, w_inv_z))
     if not g[VZ] > MIN_FREEDOM * w_inv_z[VZ]:
         return nu_c
     out = nu_c + g * ((vz - nu_c[VZ]) / g[VZ])
