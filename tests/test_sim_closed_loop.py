@@ -379,3 +379,18 @@ def test_pvreplay_run_on_the_log_reproduces_the_loop(tmp_path: Path) -> None:
         np.testing.assert_allclose(rows[name].to_numpy(), f.st(name), atol=0.05, err_msg=name)
     nu_ref = rows[["nu_ref_u", "nu_ref_v", "nu_ref_w", "nu_ref_r"]].to_numpy()
     assert np.abs(nu_ref - f.cmd).max() < 0.05
+
+
+def test_a_throttled_recording_keeps_every_nth_frame_of_the_same_flight(tmp_path: Path) -> None:
+    """``output.frame_every = 2``: the loop flies at 30 fps, the log holds 15 fps of its frames."""
+    full = _fly(tmp_path, "full", **OFFSET, **{"flight.duration_s": 1.0})
+    half = _fly(tmp_path, "half", **OFFSET, **{"flight.duration_s": 1.0, "output.frame_every": 2})
+    assert len(full.truth) == 30 and len(half.truth) == 15 and half.fps == 15
+    np.testing.assert_array_equal(half.frame_t, full.frame_t[::2])
+    np.testing.assert_array_equal(half.truth, full.truth[::2])  # the same flight, every other frame
+    # what the loop did at every frame it flew is logged, recorded frame or not
+    np.testing.assert_array_equal(half.cmd, full.cmd)
+    np.testing.assert_array_equal(half.cmd_t, full.cmd_t)
+    np.testing.assert_array_equal(half.state, full.state)
+    with pytest.raises(ConfigError, match=r"output\.frame_every"):
+        load_sim_config(None, {"output.frame_every": 0})

@@ -106,7 +106,8 @@ def simulate(
     topics = topic_names(cfg)
     counts = {"frames": 0, "odom": 0, "cmd": 0}
     labels = sim.loop.labels if sim.loop is not None else ()
-    bar = ProgressBar(progress, sim.n_frames, "simulating")
+    every = cfg.output.frame_every
+    bar = ProgressBar(progress, len(range(0, sim.n_frames, every)), "simulating")
     try:
         writer = open_writer(
             out,
@@ -130,17 +131,22 @@ def simulate(
                     )
                     counts["odom"] += 1
                     continue
-                _write_frame(w, cfg, topics, t_ns, ev.bgr, ev.depth_mm, k)
-                R, C = camera_pose(ev.state)
-                w.add_pose(topics["truth_pose"], t_ns, C, quaternion_xyzw(R))
-                w.add_float_array(topics["truth_features"], t_ns, features(sim.scene, ev.state, k), LABELS)
-                if ev.step is not None:
+                recorded = ev.index % every == 0  # else seen by the loop only (output.frame_every)
+                if recorded:
+                    _write_frame(w, cfg, topics, t_ns, ev.bgr, ev.depth_mm, k)
+                    R, C = camera_pose(ev.state)
+                    w.add_pose(topics["truth_pose"], t_ns, C, quaternion_xyzw(R))
+                    w.add_float_array(
+                        topics["truth_features"], t_ns, features(sim.scene, ev.state, k), LABELS
+                    )
+                if ev.step is not None:  # the loop's command and state at every frame it flew
                     nu_ref = ev.step.command
                     w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
                     w.add_float_array(topics["closed_loop"], t_ns, ev.step.state_values(), labels)
                     counts["cmd"] += 1
-                counts["frames"] += 1
-                bar.advance()
+                if recorded:
+                    counts["frames"] += 1
+                    bar.advance()
             written = dict(w.counts)
     finally:
         bar.stop()

@@ -177,6 +177,10 @@ class OutputConfig:
     compress: bool = field(default=False, metadata=BOOL)
     jpeg_quality: int = field(default=85, metadata=num(1, 100, integer=True))
     png_level: int = field(default=1, metadata=num(0, 9, integer=True))
+    #: Write every n-th camera frame (images, camera info, truth), as a recording throttled
+    #: below the camera rate does; the pilot or the closed loop still sees every frame at
+    #: ``flight.fps``, and a closed loop's commands are written at that rate.
+    frame_every: int = field(default=1, metadata=num(1, 100, integer=True))
     color_topic: str = field(default="/camera/color/image_raw", metadata=text())
     depth_topic: str = field(default="/camera/aligned_depth_to_color/image_raw", metadata=text())
     camera_info_topic: str = field(default="/camera/color/camera_info", metadata=text())
