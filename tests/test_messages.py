@@ -817,3 +817,79 @@ def test_empty_definition_text_falls_back_to_default() -> None:
     np.testing.assert_array_equal(dec.color(raw).image[:, :, 0], [[9, 8], [7, 6]])
     empty = MessageDecoder([TopicInfo("/e", "acme_msgs/msg/Empty", "cdr", 1, "", "msg")])
     assert empty.types.has_type("acme_msgs/msg/Empty", "cdr")
+
+
+# -- labelled float64 arrays (the simulator's truth and loop state) --------------------------
+
+FLOAT_ARRAY = "std_msgs/msg/Float64MultiArray"
+
+
+def float_array_raw(ser: str, labels: list[str], data: list[float], topic: str = "/truth") -> RawMessage:
+    store = _store(ser)
+    t = store.types
+    dims = [t["std_msgs/msg/MultiArrayDimension"](label=s, size=1, stride=1) for s in labels]
+    msg = t[FLOAT_ARRAY](
+        layout=t["std_msgs/msg/MultiArrayLayout"](dim=dims, data_offset=3),
+        data=np.asarray(data, dtype=np.float64),
+    )
+    return RawMessage(topic, FLOAT_ARRAY, _encoding(ser), 5, _serialize(store, msg, FLOAT_ARRAY, ser))
+
+
+@pytest.mark.parametrize("ser", SERIALIZATIONS)
+@pytest.mark.parametrize("n_dims", [0, 1, 2, 5])
+def test_float64_array_fast_path_equals_generic(ser: str, n_dims: int) -> None:
+    """The hand-written parser gives the labels and values of the generated deserializer, for every
+    label length mod 8 (so every CDR alignment of the float64 data) and 0 to 3 values, NaN included."""
+    for first in range(9):
+        labels = ["x" * first, *(f"left_{k}" * (k % 3) for k in range(n_dims - 1))][:n_dims]
+        for n in range(4):
+            data = [float(k) - 0.25 for k in range(n)]
+            if n == 3:
+                data[1] = math.nan
+            raw = float_array_raw(ser, labels, data)
+            fast = decoder_for(ser, ("/truth", FLOAT_ARRAY))
+            generic = decoder_for(ser, ("/truth", FLOAT_ARRAY))
+            generic._fast[("/truth", FLOAT_ARRAY, raw.encoding)] = False
+            a, b = fast.float64_array(raw), generic.float64_array(raw)
+            assert fast._fast[("/truth", FLOAT_ARRAY, raw.encoding)] is True
+            assert repr(a) == repr(b) == repr((tuple(labels), tuple(data)))  # NaN compared as text
+
+
+@pytest.mark.parametrize("ser", SERIALIZATIONS)
+@pytest.mark.parametrize("change", ["cut", "extra", "dims", "in_layout"])
+def test_float64_array_fast_path_refuses_what_the_generic_path_refuses(ser: str, change: str) -> None:
+    raw = float_array_raw(ser, ["left_vx", "left_vy"], [1.0, 2.0])
+    data = bytearray(raw.data)
+    if change == "cut":
+        data = data[:-5]
+    elif change == "in_layout":  # after the same layout was read whole (the decoder remembers it)
+        decoder_for(ser, ("/truth", FLOAT_ARRAY)).float64_array(raw)
+        data = data[:14]
+    elif change == "extra":
+        data += bytes(9)
+    else:  # a dimension count no message of this size can hold
+        start = 0 if ser == "ros1" else 4
+        data[start : start + 4] = struct.pack("<I" if ser != "cdr_be" else ">I", 2**31)
+    bad = RawMessage(raw.topic, raw.msgtype, raw.encoding, raw.log_time_ns, bytes(data))
+    for fast in (True, False):
+        dec = decoder_for(ser, ("/truth", FLOAT_ARRAY))
+        dec._fast[("/truth", FLOAT_ARRAY, raw.encoding)] = fast
+        with pytest.raises(DecodeError):
+            dec.float64_array(bad)
+
+
+def test_custom_float64_array_definition_uses_generic_path() -> None:
+    text = ROS2.generate_msgdef(FLOAT_ARRAY, ros_version=2)[0].replace(
+        "uint32 stride", "uint32 stride\nint8 x", 1
+    )
+    assert "int8 x" in text
+    probe = RawMessage("/truth", FLOAT_ARRAY, "cdr", 0, b"")
+    assert (
+        MessageDecoder([TopicInfo("/truth", FLOAT_ARRAY, "cdr", 1, text, "msg", None)])._is_fast(
+            probe, FLOAT_ARRAY
+        )
+        is False
+    )
+    assert decoder_for("cdr", ("/truth", FLOAT_ARRAY))._is_fast(probe, FLOAT_ARRAY) is True
+    with pytest.raises(MessageDefinitionError):  # another type on the topic
+        decoder_for("cdr", ("/truth", ODOM)).float64_array(RawMessage("/truth", ODOM, "cdr", 0, b""))

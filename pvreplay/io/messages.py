@@ -46,6 +46,7 @@ ODOMETRY = "nav_msgs/msg/Odometry"
 TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
 TWIST = "geometry_msgs/msg/Twist"
 HEADER = "std_msgs/msg/Header"
+FLOAT64_ARRAY = "std_msgs/msg/Float64MultiArray"
 
 #: ROS 1 md5sums of the standard definitions, trusted by the fast parsers.
 STANDARD_MD5 = {
@@ -55,6 +56,7 @@ STANDARD_MD5 = {
     CAMERA_INFO: "c9a58c1b0b154e0e6da7578cb991d214",
     TWIST_STAMPED: "98d34b0043a2093cf9d9345ab6eef12e",
     TWIST: "9f195f881246fdfa2798d1d3eebca84a",
+    FLOAT64_ARRAY: "4b7d974086d4060e7db4613a7e6c3ba4",
 }
 
 #: Image encodings decoded as color (lower case) -> channels in the message.
@@ -164,7 +166,7 @@ class _CameraInfoFields(NamedTuple):
     k: tuple[float, ...]
 
 
-# -- fast parsers of the standard image, odometry, camera info and twist definitions ------
+# -- fast parsers of the standard image, odometry, camera info, twist and float64 array types
 
 
 def _text(buf: memoryview, start: int, length: int) -> str:
@@ -339,6 +341,94 @@ def _parse_twist_cdr(buf: memoryview) -> tuple[int, int, tuple[float, ...]]:
     body, little = _cdr_body(buf)
     _exact_end(48, len(body), 3)
     return 0, 0, _TWIST6[little].unpack_from(body, 0)
+
+
+_FloatArray = tuple[tuple[str, ...], tuple[float, ...]]
+"""The dimension labels and the values of a ``std_msgs/Float64MultiArray``."""
+#: Bytes a dimension takes at least: an empty label's length field, size and stride.
+_DIM_MIN = 12
+
+
+def _dim_count(count: int, size: int) -> int:
+    """A dimension count the message can hold (a corrupt one would loop over garbage)."""
+    if count * _DIM_MIN > size:
+        raise DecodeError(f"message truncated: {count} array dimensions declared in {size} bytes")
+    return count
+
+
+#: The last layout read per serialization (``ros1``, CDR little / big endian): its bytes and
+#: labels. A topic repeats one layout in every message (the simulator's truth has 18 labels,
+#: whose parse was most of the message's), so one comparison of bytes replaces it.
+_LAST_LAYOUT: dict[str, tuple[bytes, tuple[str, ...]]] = {}
+
+
+def _remembered(key: str, buf: memoryview) -> tuple[tuple[str, ...], int] | None:
+    last = _LAST_LAYOUT.get(key)
+    if last is None or buf[: len(last[0])] != last[0]:
+        return None
+    return last[1], len(last[0])  # the same bytes parse to the same labels and end
+
+
+def _layout_ros1(buf: memoryview) -> tuple[tuple[str, ...], int]:
+    """``MultiArrayLayout`` of ROS 1 (dim[]: label, size, stride; data_offset): labels, end."""
+    known = _remembered("ros1", buf)
+    if known is not None:
+        return known
+    (count,) = struct.unpack_from("<I", buf, 0)
+    pos = 4
+    labels = []
+    for _ in range(_dim_count(count, len(buf))):
+        label, pos = _string_ros1(buf, pos)
+        labels.append(label)
+        pos += 8  # size, stride
+    pos += 4  # data_offset
+    if pos > len(buf):
+        raise DecodeError("message truncated in its array layout")
+    _LAST_LAYOUT["ros1"] = (bytes(buf[:pos]), tuple(labels))
+    return tuple(labels), pos
+
+
+def _layout_cdr(body: memoryview, little: bool, s_one: struct.Struct) -> tuple[tuple[str, ...], int]:
+    """``MultiArrayLayout`` in CDR, each field aligned to its size: labels, end."""
+    key = "cdr" if little else "cdr_be"
+    known = _remembered(key, body)
+    if known is not None:
+        return known
+    (count,) = s_one.unpack_from(body, 0)
+    pos = 4
+    labels = []
+    for _ in range(_dim_count(count, len(body))):
+        label, pos = _string_cdr(body, pos, s_one)
+        labels.append(label)
+        pos = ((pos + 3) & ~3) + 8  # size, stride
+    pos += 4  # data_offset
+    if pos > len(body):
+        raise DecodeError("message truncated in its array layout")
+    _LAST_LAYOUT[key] = (bytes(body[:pos]), tuple(labels))
+    return tuple(labels), pos
+
+
+def _parse_float64_array_ros1(buf: memoryview) -> _FloatArray:
+    """ROS 1 layout: the array layout, then data[] (uint32 count, float64 values); no padding."""
+    labels, pos = _layout_ros1(buf)
+    (n,) = struct.unpack_from("<I", buf, pos)
+    data = struct.unpack_from(f"<{n}d", buf, pos + 4)
+    _exact_end(pos + 4 + 8 * n, len(buf), 0)
+    return labels, data
+
+
+def _parse_float64_array_cdr(buf: memoryview) -> _FloatArray:
+    """CDR layout: as ROS 1, each field aligned to its size after the encapsulation."""
+    body, little = _cdr_body(buf)
+    s_one = _CDR[little][3]
+    labels, pos = _layout_cdr(body, little, s_one)
+    (n,) = s_one.unpack_from(body, pos)
+    pos += 4
+    if n:  # the values are 8-aligned; an empty sequence ends at its count
+        pos = (pos + 7) & ~7
+    data = struct.unpack_from(f"{'<' if little else '>'}{n}d", body, pos)
+    _exact_end(pos + 8 * n, len(body), 3)
+    return labels, data
 
 
 # -- pixel layouts -------------------------------------------------------------------------
@@ -694,6 +784,22 @@ class MessageDecoder:
         except DecodeError as exc:
             raise self._fail(raw, exc) from None
         return pixels, enc, _stamp(sec, nsec, raw.log_time_ns), frame_id
+
+    def float64_array(self, raw: RawMessage) -> _FloatArray:
+        """The dimension labels and the values of a ``std_msgs/Float64MultiArray``.
+
+        The standard definition is read by a hand-written parser (the simulator's truth and
+        loop state come once per frame); another one by the log's own definition.
+        """
+        self._expect(raw, (FLOAT64_ARRAY,), "a labelled float64 array")
+        if self._is_fast(raw, FLOAT64_ARRAY):
+            return self._parse_fast(raw, _parse_float64_array_ros1, _parse_float64_array_cdr)
+        msg = self._generic(raw)
+        try:
+            labels = tuple(str(d.label) for d in msg.layout.dim)
+            return labels, tuple(np.asarray(msg.data, dtype=np.float64).tolist())
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise self._fail(raw, exc) from None
 
     def twist_frame(self, topic: str) -> str:
         """``world`` or ``body``: the frame the topic's linear twist is published in."""

@@ -94,6 +94,17 @@ _ODOMETRY: dict[str, Fields] = {
     "geometry_msgs/msg/Vector3": _XYZ,
 }
 _U32 = (_BASE, ("uint32", 0))
+_FLOAT64_ARRAY: dict[str, Fields] = {
+    "std_msgs/msg/Float64MultiArray": [
+        ("layout", (_NAME, "std_msgs/msg/MultiArrayLayout")),
+        ("data", (_SEQUENCE, (_F64, 0))),
+    ],
+    "std_msgs/msg/MultiArrayLayout": [
+        ("dim", (_SEQUENCE, ((_NAME, "std_msgs/msg/MultiArrayDimension"), 0))),
+        ("data_offset", _U32),
+    ],
+    "std_msgs/msg/MultiArrayDimension": [("label", (_BASE, ("string", 0))), ("size", _U32), ("stride", _U32)],
+}
 
 
 def _camera_info(d: str, k: str, r: str, p: str) -> dict[str, Fields]:
@@ -138,6 +149,7 @@ STANDARD_LAYOUTS: dict[str, dict[str, Fields]] = {
         **_IMAGES,
         **_ODOMETRY,
         **_TWIST_STAMPED,
+        **_FLOAT64_ARRAY,
         **_camera_info("D", "K", "R", "P"),
         "std_msgs/msg/Header": [("seq", (_BASE, ("uint32", 0))), *_STAMP_AND_FRAME],
     },
@@ -145,6 +157,7 @@ STANDARD_LAYOUTS: dict[str, dict[str, Fields]] = {
         **_IMAGES,
         **_ODOMETRY,
         **_TWIST_STAMPED,
+        **_FLOAT64_ARRAY,
         **_camera_info("d", "k", "r", "p"),
         "std_msgs/msg/Header": _STAMP_AND_FRAME,
     },

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pvreplay.errors import DecodeError
+from pvreplay.errors import DecodeError, MessageDefinitionError
 from pvreplay.io.messages import MessageDecoder
 from pvreplay.io.open import open_log
 from pvreplay.records import RawMessage
@@ -64,13 +64,12 @@ class TruthCollector:
     def add(self, raw: RawMessage) -> None:
         """Decode one truth message (copied out of the reader's buffers, which are reused)."""
         try:
-            msg = self._decoder.deserialize(raw)
-            labels = [d.label for d in msg.layout.dim]
-            values = dict(zip(labels, np.asarray(msg.data, dtype=np.float64).tolist(), strict=False))
+            labels, data = self._decoder.float64_array(raw)
+            values = dict(zip(labels, data, strict=False))
             row_l = [values[f"left_{k}"] for k in _STATE]
             row_r = [values[f"right_{k}"] for k in _STATE]
             stamp = self._decoder.stamp_ns(raw)
-        except (DecodeError, KeyError, AttributeError, TypeError, ValueError):
+        except (DecodeError, MessageDefinitionError, KeyError):  # not the simulator's labels
             return
         self._stamps.append(stamp)
         self._left.append(row_l)
