@@ -535,11 +535,16 @@ def test_odometry_fast_path_refuses_what_the_generic_path_refuses(ser: str, chan
     raw = odom_raw(ser, "/odom", (1, 2, 3), (0, 0, 0, 1), (0, 0, 0), (0, 0, 0))
     data = raw.data[:-9] if change == "cut" else raw.data + bytes(9)
     bad = RawMessage(raw.topic, raw.msgtype, raw.encoding, raw.log_time_ns, data)
+    _refused_by_both_paths(ser, bad, "odometry")
+
+
+def _refused_by_both_paths(ser: str, bad: RawMessage, method: str) -> None:
+    """The hand-written parser and the generated deserializer both raise DecodeError on ``bad``."""
     for fast in (True, False):
-        dec = decoder_for(ser, ("/odom", ODOM))
-        dec._fast[("/odom", ODOM, raw.encoding)] = fast
+        dec = decoder_for(ser, (bad.topic, bad.msgtype))
+        dec._fast[(bad.topic, bad.msgtype, bad.encoding)] = fast
         with pytest.raises(DecodeError):
-            dec.odometry(bad)
+            getattr(dec, method)(bad)
 
 
 def test_custom_odometry_definition_uses_generic_path() -> None:
@@ -871,11 +876,7 @@ def test_float64_array_fast_path_refuses_what_the_generic_path_refuses(ser: str,
         start = 0 if ser == "ros1" else 4
         data[start : start + 4] = struct.pack("<I" if ser != "cdr_be" else ">I", 2**31)
     bad = RawMessage(raw.topic, raw.msgtype, raw.encoding, raw.log_time_ns, bytes(data))
-    for fast in (True, False):
-        dec = decoder_for(ser, ("/truth", FLOAT_ARRAY))
-        dec._fast[("/truth", FLOAT_ARRAY, raw.encoding)] = fast
-        with pytest.raises(DecodeError):
-            dec.float64_array(bad)
+    _refused_by_both_paths(ser, bad, "float64_array")
 
 
 def test_custom_float64_array_definition_uses_generic_path() -> None:
