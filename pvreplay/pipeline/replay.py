@@ -415,19 +415,16 @@ class ReplayPipeline:
             else:  # no lines: the reference commands zero (DESIGN step 1)
                 nu_c = np.zeros(6)
                 nu_d = np.full(6, NAN)
+            c = nu_c.tolist()  # plain floats: indexing the array costs a scalar object each
             out.update(
-                zip(
-                    ("nu_c_vx", "nu_c_vy", "nu_c_vz", "nu_c_wx", "nu_c_wy", "nu_c_wz"),
-                    nu_c.tolist(),
-                    strict=True,
-                )
+                zip(("nu_c_vx", "nu_c_vy", "nu_c_vz", "nu_c_wx", "nu_c_wy", "nu_c_wz"), c, strict=True)
             )
             out.update(nu_d_vx=float(nu_d[0]), nu_d_vz=float(nu_d[2]))
             if odom is not None:
-                out["err_vx"] = float(nu_c[0]) - odom.u
+                out["err_vx"] = c[0] - odom.u
                 x0 = odom.state8()
                 x0[2] = eta_z
-            nu_c4 = np.array([nu_c[0], nu_c[1], nu_c[2], nu_c[5]])
+            nu_c4 = np.array((c[0], c[1], c[2], c[5]))
 
         # 7. NMPC from the odometry state (z = height over the array) towards nu_c
         t4 = time.perf_counter_ns()
@@ -501,8 +498,9 @@ class ReplayPipeline:
             )
         except ValueError:  # degenerate (horizontal) filtered lines
             return None
-        values = (*feats.zeta1, *feats.zeta2, feats.r, feats.theta)
-        if not all(math.isfinite(v) for v in values) or feats.p_f <= 0.0:
+        (u1, v1), (u2, v2) = feats.zeta1, feats.zeta2
+        # a sum is finite only when every term is (pixels and radians: no overflow to inf)
+        if not math.isfinite(u1 + v1 + u2 + v2 + feats.r + feats.theta) or feats.p_f <= 0.0:
             return None
         return feats
 
