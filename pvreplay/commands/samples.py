@@ -6,6 +6,7 @@ CSV and the seed fully determine the bytes, so a regenerated sample is identical
 
 from __future__ import annotations
 
+import logging
 import sys
 from pathlib import Path
 
@@ -18,6 +19,8 @@ SAMPLES = ("manual", "inspection")
 
 def main(argv: list[str] | None = None) -> int:
     """Write ``<name>.mcap`` beside each ``<name>.toml``; print sizes and the total."""
+    # warnings as the CLI prints them (the inspection loop converts the 15 fps Kalman model to 30)
+    logging.basicConfig(format="warning: %(message)s", level=logging.WARNING)
     folder = Path(argv[0]) if argv else SAMPLES_DIR
     total = 0
     for name in SAMPLES:
