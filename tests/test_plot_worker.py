@@ -49,6 +49,14 @@ def test_helpers_draw_all_plots(tmp_path: Path, helpers: int) -> None:
     assert sorted(n for share in SHARES for n in share) == sorted((*PLOTS, "divergence"))
 
 
+def test_fork_shares_draw_every_figure_once() -> None:
+    from pvreplay.report.plot_worker import FORK_SHARES
+
+    for divergence, halves in FORK_SHARES.items():
+        expected = (*PLOTS, "divergence") if divergence else PLOTS
+        assert sorted(n for half in halves for n in half) == sorted(expected)
+
+
 def test_without_helpers_draws_in_process(tmp_path: Path) -> None:
     table = read_frame_table(_frames_csv(tmp_path / "frames.csv"))
     workers = PlotWorkers(helpers=0)
@@ -237,3 +245,13 @@ def test_closing_a_busy_helper_ends_its_whole_group() -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_a_log_without_flown_commands_gets_the_run_plots_alone(tmp_path: Path) -> None:
+    """No divergence figure: the helper and its fork share the four run plots (``FORK_SHARES``)."""
+    table = read_frame_table(_frames_csv(tmp_path / "frames.csv"))
+    with PlotWorkers(1) as workers:
+        workers.submit(table, tmp_path / "plots", "t")
+        paths = workers.result()
+    assert [p.name for p in paths] == [f"{name}.png" for name in PLOTS]
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == sorted(f"{n}.png" for n in PLOTS)

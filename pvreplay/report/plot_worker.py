@@ -44,10 +44,18 @@ HELPER_NICENESS = 10
 #: How long ``close`` waits for a helper to quit before it ends it (s).
 _QUIT_S = 0.2
 
-#: How the figures are shared out between two helpers, or a helper and its fork (about
-#: equal drawing times: errors 0.25 s, trajectory 0.14, runtime 0.09 against commands 0.2
-#: and divergence 0.27 on the 2-core machine).
+#: How the figures are shared out between two helpers, chosen before the data is there
+#: (about equal drawing times: errors 0.25 s, trajectory 0.14, runtime 0.09 against commands
+#: 0.2 and divergence 0.27 on the 2-core machine, each figure drawn from scratch).
 SHARES: tuple[tuple[str, ...], ...] = (("errors", "trajectory", "runtime"), ("commands", "divergence"))
+#: How a helper and its fork share them, by whether the log has flown commands (then the
+#: divergence figure is drawn too): about equal halves of the drawing times of figures laid
+#: out beforehand (errors 0.084 s, commands 0.110, trajectory 0.092, runtime 0.067 and
+#: divergence 0.166 on the 2-core machine). The helper draws the first, its fork the second.
+FORK_SHARES: dict[bool, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    True: (("errors", "commands", "runtime"), ("trajectory", "divergence")),
+    False: (("errors", "trajectory"), ("commands", "runtime")),
+}
 
 _Request = tuple[dict[str, Any], Path, str, "float | None"]
 
@@ -74,14 +82,19 @@ def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
         return
     if request is None:
         return
-    child = _fork_draw(request, SHARES[1], prepared, conn) if share is None and usable_cpus() > 1 else None
+    child = None
+    if share is None and usable_cpus() > 1:
+        from pvreplay.report.run_plots import has_commands
+
+        halves = FORK_SHARES[has_commands(request[0])]
+        child = _fork_draw(request, halves[1], prepared, conn)
     if child is None:
         reply = _draw(request, share, prepared)
     else:
-        mine = _draw(request, SHARES[0], prepared)
+        mine = _draw(request, halves[0], prepared)
         theirs = _join(child)
         if not theirs[0]:  # the copy failed: its figures are drawn here
-            theirs = _draw(request, SHARES[1], prepared)
+            theirs = _draw(request, halves[1], prepared)
         # a half that still failed sends its message: the parent then draws every figure
         failed = next((half for half in (mine, theirs) if not half[0]), None)
         reply = failed or (True, mine[1] + theirs[1])
