@@ -299,16 +299,20 @@ def depth_along_centre_line(
     run, found by two ``searchsorted`` instead of masks and boolean gathers.
     """
     h, w = depth_mm.shape[:2]
-    rows = _rows(h)
-    u = np.rint(centre.u_at(rows))
+    # u_at's arithmetic, (v - v_o) * dx / dy + u_o, with v - v_o cached: v_o is the camera's cy
+    u = np.divide(np.multiply(_rows_from(h, centre.v_o), centre.dx), centre.dy)
+    np.add(u, centre.u_o, out=u)
+    np.rint(u, out=u)
     lo_hi = _inside_run(u, w, centre)
     if lo_hi is None:  # a slope that is not finite: test every row
+        rows = _rows(h)
         inside = (u >= 0.0) & (u < w)
         flat = rows[inside] * w + u[inside]
         index = flat.astype(np.intp)
     else:
         lo, hi = lo_hi
-        index = _row_starts(h, w)[lo:hi] + u[lo:hi].astype(np.intp)
+        # the columns are whole numbers already: the cast in the add is exact
+        index = np.add(_row_starts(h, w)[lo:hi], u[lo:hi], dtype=np.intp, casting="unsafe")
     d = np.take(depth_mm.ravel(), index)  # a view for the usual contiguous image
     keep = d > 0
     if d.dtype.kind == "f":
@@ -353,6 +357,22 @@ def _rows(height: int) -> np.ndarray:
         rows.setflags(write=False)
         _ROWS[height] = rows
     return rows
+
+
+_ROWS_FROM: dict[tuple[int, float], np.ndarray] = {}
+
+
+def _rows_from(height: int, v_o: float) -> np.ndarray:
+    """``rows - v_o`` (float64, read-only), built once per image height and centre row."""
+    key = (height, v_o)
+    out = _ROWS_FROM.get(key)
+    if out is None:
+        if len(_ROWS_FROM) > 64:  # a log changing its camera often: keep the cache small
+            _ROWS_FROM.clear()
+        out = _rows(height) - v_o
+        out.setflags(write=False)
+        _ROWS_FROM[key] = out
+    return out
 
 
 def _row_starts(height: int, width: int) -> np.ndarray:
