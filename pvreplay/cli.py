@@ -508,6 +508,12 @@ def simulate(
     height: Annotated[float | None, typer.Option(help="Start at this height (m) over the array.")] = None,
     duration: Annotated[float | None, typer.Option(help="Flight duration in seconds.")] = None,
     fps: Annotated[int | None, typer.Option(help="Camera rate: 15 or 30.")] = None,
+    frame_every: Annotated[
+        int | None,
+        typer.Option(
+            min=1, help="Write every n-th camera frame, as a throttled recording (the loop sees all)."
+        ),
+    ] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed (same seed, same bytes).")] = None,
     compress: Annotated[
         bool | None, typer.Option("--compress/--raw", help="jpeg color + compressedDepth png, or raw images.")
@@ -531,6 +537,7 @@ def simulate(
         "flight.height_over_array_m": height,
         "flight.duration_s": duration,
         "flight.fps": fps,
+        "output.frame_every": frame_every,
         "seed": seed,
         "output.compress": compress,
         "camera.preset": camera,

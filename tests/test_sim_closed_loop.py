@@ -394,3 +394,18 @@ def test_a_throttled_recording_keeps_every_nth_frame_of_the_same_flight(tmp_path
     np.testing.assert_array_equal(half.state, full.state)
     with pytest.raises(ConfigError, match=r"output\.frame_every"):
         load_sim_config(None, {"output.frame_every": 0})
+
+
+def test_cli_writes_a_throttled_recording(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from pvreplay.cli import app
+
+    out = tmp_path / "cl.mcap"
+    args = ["simulate", "-o", str(out), "--mode", "closed-loop", "--camera", "webots", "--duration", "1"]
+    result = CliRunner().invoke(app, [*args, "--fps", "30", "--frame-every", "3"])
+    assert result.exit_code == 0, result.output
+    assert "10 frames" in result.output
+    f = Flight(out)
+    assert len(f.truth) == 10 and len(f.cmd) == 30 and f.fps == 10
+    assert CliRunner().invoke(app, [*args, "--frame-every", "0"]).exit_code == 2
