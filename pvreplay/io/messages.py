@@ -369,48 +369,33 @@ def _remembered(key: str, buf: memoryview) -> tuple[tuple[str, ...], int] | None
     return last[1], len(last[0])  # the same bytes parse to the same labels and end
 
 
-def _layout_ros1(buf: memoryview) -> tuple[tuple[str, ...], int]:
-    """``MultiArrayLayout`` of ROS 1 (dim[]: label, size, stride; data_offset): labels, end."""
-    known = _remembered("ros1", buf)
+def _array_layout(buf: memoryview, key: str, s_one: struct.Struct) -> tuple[tuple[str, ...], int]:
+    """``MultiArrayLayout`` (dim[]: label, size, stride; data_offset) at the start of ``buf``.
+
+    ``key`` is the serialization (``ros1``, ``cdr``, ``cdr_be``); CDR aligns each field to its
+    size, ROS 1 packs them. Returns the labels and the offset after the layout.
+    """
+    known = _remembered(key, buf)
     if known is not None:
         return known
-    (count,) = struct.unpack_from("<I", buf, 0)
+    cdr = key != "ros1"
+    (count,) = s_one.unpack_from(buf, 0)
     pos = 4
     labels = []
     for _ in range(_dim_count(count, len(buf))):
-        label, pos = _string_ros1(buf, pos)
+        label, pos = _string_cdr(buf, pos, s_one) if cdr else _string_ros1(buf, pos)
         labels.append(label)
-        pos += 8  # size, stride
+        pos = (((pos + 3) & ~3) if cdr else pos) + 8  # size, stride
     pos += 4  # data_offset
     if pos > len(buf):
         raise DecodeError("message truncated in its array layout")
-    _LAST_LAYOUT["ros1"] = (bytes(buf[:pos]), tuple(labels))
-    return tuple(labels), pos
-
-
-def _layout_cdr(body: memoryview, little: bool, s_one: struct.Struct) -> tuple[tuple[str, ...], int]:
-    """``MultiArrayLayout`` in CDR, each field aligned to its size: labels, end."""
-    key = "cdr" if little else "cdr_be"
-    known = _remembered(key, body)
-    if known is not None:
-        return known
-    (count,) = s_one.unpack_from(body, 0)
-    pos = 4
-    labels = []
-    for _ in range(_dim_count(count, len(body))):
-        label, pos = _string_cdr(body, pos, s_one)
-        labels.append(label)
-        pos = ((pos + 3) & ~3) + 8  # size, stride
-    pos += 4  # data_offset
-    if pos > len(body):
-        raise DecodeError("message truncated in its array layout")
-    _LAST_LAYOUT[key] = (bytes(body[:pos]), tuple(labels))
+    _LAST_LAYOUT[key] = (bytes(buf[:pos]), tuple(labels))
     return tuple(labels), pos
 
 
 def _parse_float64_array_ros1(buf: memoryview) -> _FloatArray:
     """ROS 1 layout: the array layout, then data[] (uint32 count, float64 values); no padding."""
-    labels, pos = _layout_ros1(buf)
+    labels, pos = _array_layout(buf, "ros1", _CDR[True][3])
     (n,) = struct.unpack_from("<I", buf, pos)
     data = struct.unpack_from(f"<{n}d", buf, pos + 4)
     _exact_end(pos + 4 + 8 * n, len(buf), 0)
@@ -421,7 +406,7 @@ def _parse_float64_array_cdr(buf: memoryview) -> _FloatArray:
     """CDR layout: as ROS 1, each field aligned to its size after the encapsulation."""
     body, little = _cdr_body(buf)
     s_one = _CDR[little][3]
-    labels, pos = _layout_cdr(body, little, s_one)
+    labels, pos = _array_layout(body, "cdr" if little else "cdr_be", s_one)
     (n,) = s_one.unpack_from(body, pos)
     pos += 4
     if n:  # the values are 8-aligned; an empty sequence ends at its count
