@@ -271,11 +271,7 @@ def convert_dt(model: LinearModel, dt: float) -> LinearModel:
         raise ConfigError("model key 'dt': unknown, so the model cannot be converted to another interval")
     if not (math.isfinite(dt) and dt > 0.0):
         raise ConfigError(f"frame interval must be a positive number of seconds, got {dt!r}")
-    from scipy.linalg import expm, logm
-
     ratio = dt / model.dt
-    m = np.eye(10)
-    m[:4, :4], m[:4, 4:] = model.A, model.B
     eig = np.linalg.eigvals(model.A)
     bad = [e for e in eig if abs(e) < 1e-9 or (abs(e.imag) < 1e-12 and e.real < 0.0)]
     if bad:
@@ -285,18 +281,17 @@ def convert_dt(model: LinearModel, dt: float) -> LinearModel:
             "hold produces",
             hint=f"identify a model at this rate (pvreplay identify --dt {dt:.6g})",
         )
-    with np.errstate(all="ignore"):
-        log_m = logm(m)
-    if not np.isfinite(log_m).all() or np.abs(np.imag(log_m)).max() > 1e-8 * max(1.0, np.abs(log_m).max()):
-        raise ConfigError(
-            f"model dt {model.dt:.6g} s cannot be converted to the log's frame interval {dt:.6g} s: "
-            "the model's transition has no real matrix logarithm",
-            hint=f"identify a model at this rate (pvreplay identify --dt {dt:.6g})",
-        )
-    out = expm(np.real(log_m) * ratio)
+    from pvreplay.pipeline.model_cache import cached_conversion, store_conversion
+
+    known = cached_conversion(model.A, model.B, model.dt, dt)  # no scipy import (model_cache)
+    if known is None:
+        A, B = _converted(model.A, model.B, model.dt, dt)
+        store_conversion(model.A, model.B, model.dt, dt, A, B)
+    else:
+        A, B = known
     return LinearModel(
-        A=out[:4, :4],
-        B=out[:4, 4:],
+        A=A,
+        B=B,
         input_frame=model.input_frame,
         dt=float(dt),
         Q=None if model.Q is None else model.Q * ratio,
@@ -305,6 +300,24 @@ def convert_dt(model: LinearModel, dt: float) -> LinearModel:
         rank=model.rank,
         dynamics=model.dynamics,
     )
+
+
+def _converted(A: np.ndarray, B: np.ndarray, dt_from: float, dt_to: float) -> tuple[np.ndarray, np.ndarray]:
+    """``A``, ``B`` resampled from ``dt_from`` to ``dt_to`` through the augmented matrix logarithm."""
+    from scipy.linalg import expm, logm
+
+    m = np.eye(10)
+    m[:4, :4], m[:4, 4:] = A, B
+    with np.errstate(all="ignore"):
+        log_m = logm(m)
+    if not np.isfinite(log_m).all() or np.abs(np.imag(log_m)).max() > 1e-8 * max(1.0, np.abs(log_m).max()):
+        raise ConfigError(
+            f"model dt {dt_from:.6g} s cannot be converted to the log's frame interval {dt_to:.6g} s: "
+            "the model's transition has no real matrix logarithm",
+            hint=f"identify a model at this rate (pvreplay identify --dt {dt_to:.6g})",
+        )
+    out = expm(np.real(log_m) * (dt_to / dt_from))
+    return out[:4, :4], out[:4, 4:]
 
 
 def model_for_interval(model: LinearModel, frame_dt: float | None) -> tuple[LinearModel, str | None]:
