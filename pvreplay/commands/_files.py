@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import hashlib
-import json
-import os
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from pvreplay.errors import InputError
+from pvreplay.private_cache import load_json, private_folder, store_json
 
 #: A file modified this recently (ns) is not cached: within a coarse timestamp's tick it could
 #: change again without its stat changing.
@@ -23,27 +21,25 @@ def input_digest(path: Path, *, cache: bool = True) -> tuple[int, str]:
     sha256 runs at ~270 MB/s on a slow core: a 1.8 GB bag costs 7 s of every run of it. With
     ``cache`` a digest is kept per file identity (path, size, mtime, ctime, inode: as git's
     index and ccache do; ctime changes with every write and cannot be set back) in the
-    private cache folder of ``nmpc_native.cache_dir``, so replaying a log again, as sweeps
+    private cache folder (``private_cache``), so replaying a log again, as sweeps
     and re-runs do, does not hash it again. Without a usable private folder nothing is cached.
     """
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
     entry = _cache_entry(path, files) if cache else None
     if entry is not None:
+        got = load_json(entry)
         try:
-            got = json.loads(entry.read_text(encoding="utf-8"))
             return int(got["size"]), str(got["sha256"])
-        except (OSError, ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError):
             pass
     value = _hash_files(path, files)
     if entry is not None:
-        _store(entry, {"size": value[0], "sha256": value[1]})
+        store_json(entry, {"size": value[0], "sha256": value[1]})
     return value
 
 
 def _cache_entry(path: Path, files: Sequence[Path]) -> Path | None:
     """The cache file for this exact state of ``files`` (None: no private cache folder)."""
-    from pvreplay.pipeline.nmpc_native import _unsafe, cache_dir
-
     try:
         identity = [str(path.resolve())]
         for f in files:
@@ -51,29 +47,13 @@ def _cache_entry(path: Path, files: Sequence[Path]) -> Path | None:
             if time.time_ns() - st.st_mtime_ns < RACY_NS:  # may still be written (racy git)
                 return None
             identity.append(f"{f}:{st.st_size}:{st.st_mtime_ns}:{st.st_ctime_ns}:{st.st_ino}:{st.st_dev}")
-        folder = cache_dir()
-        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-        if _unsafe(folder) is not None:  # a digest others could write is no fingerprint
-            return None
-        key = hashlib.sha256("\0".join(identity).encode()).hexdigest()
     except OSError:
         return None
-    return folder / "digests" / f"{key}.json"
-
-
-def _store(entry: Path, value: dict[str, object]) -> None:
-    """Write ``entry`` atomically; a cache that cannot be written is no error."""
-    try:
-        entry.parent.mkdir(mode=0o700, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=entry.parent, suffix=".tmp")
-    except OSError:
-        return
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(value, fh)
-        Path(tmp).replace(entry)
-    except OSError:
-        Path(tmp).unlink(missing_ok=True)
+    folder = private_folder("digests")  # a digest others could write is no fingerprint
+    if folder is None:
+        return None
+    key = hashlib.sha256("\0".join(identity).encode()).hexdigest()
+    return folder / f"{key}.json"
 
 
 def _hash_files(path: Path, files: Sequence[Path]) -> tuple[int, str]:

@@ -281,14 +281,9 @@ def convert_dt(model: LinearModel, dt: float) -> LinearModel:
             "hold produces",
             hint=f"identify a model at this rate (pvreplay identify --dt {dt:.6g})",
         )
-    from pvreplay.pipeline.model_cache import cached_conversion, store_conversion
+    from pvreplay.pipeline.model_cache import converted
 
-    known = cached_conversion(model.A, model.B, model.dt, dt)  # no scipy import (model_cache)
-    if known is None:
-        A, B = _converted(model.A, model.B, model.dt, dt)
-        store_conversion(model.A, model.B, model.dt, dt, A, B)
-    else:
-        A, B = known
+    A, B = converted(model.A, model.B, model.dt, dt, _converted)  # stored: no scipy import
     return LinearModel(
         A=A,
         B=B,

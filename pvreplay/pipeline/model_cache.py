@@ -7,22 +7,21 @@ every run. The converted ``A`` and ``B`` are stored once per model, pair of inte
 scipy version, as JSON (floats round-trip exactly), so later runs read them back without
 scipy.
 
-The cache is data, not code, but it decides the filter's matrices, so it is used only where
-``nmpc_native`` would load compiled code from: a folder of this user that no one else can
-write. A file that cannot be read or does not hold the expected shapes is ignored (and
-written again); a folder that cannot be written is no error.
+The cache is data, not code, but it decides the filter's matrices, so it is used only in a
+folder of this user that no one else can write (``private_cache``). A file that cannot be
+read or does not hold the expected shapes is ignored (and written again); a folder that
+cannot be written is no error.
 """
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import json
-import os
-import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from pvreplay.private_cache import load_json, private_folder, store_json
 
 #: Part of every key: raise it when ``convert_dt``'s arithmetic changes.
 CONVERSION_VERSION = 1
@@ -39,8 +38,6 @@ def _scipy_version() -> str:
 
 def _entry(A: np.ndarray, B: np.ndarray, dt_from: float, dt_to: float) -> Path | None:
     """The cache file of this conversion, or None where there is no private cache folder."""
-    from pvreplay.pipeline.nmpc_native import _unsafe, cache_dir
-
     h = hashlib.sha256()
     for part in (
         str(CONVERSION_VERSION),
@@ -53,48 +50,33 @@ def _entry(A: np.ndarray, B: np.ndarray, dt_from: float, dt_to: float) -> Path |
         h.update(part.encode() + b"\0")
     h.update(np.ascontiguousarray(A, dtype="<f8").tobytes())
     h.update(np.ascontiguousarray(B, dtype="<f8").tobytes())
-    try:
-        folder = cache_dir() / "models"
-        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-        if _unsafe(folder) is not None or _unsafe(folder.parent) is not None:
-            return None
-    except OSError:
+    folder = private_folder("models")
+    if folder is None:
         return None
     return folder / f"dt_{h.hexdigest()[:32]}.json"
 
 
-def cached_conversion(
-    A: np.ndarray, B: np.ndarray, dt_from: float, dt_to: float
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(A, B)`` converted from ``dt_from`` to ``dt_to`` as stored before, or None."""
+_Pair = tuple[np.ndarray, np.ndarray]
+
+
+def converted(
+    A: np.ndarray, B: np.ndarray, dt_from: float, dt_to: float, convert: Callable[..., _Pair]
+) -> _Pair:
+    """``convert(A, B, dt_from, dt_to)``, read from the cache where it was stored before.
+
+    A result computed here is stored for later runs; one ``convert`` refuses (it raises) is not.
+    """
     entry = _entry(A, B, dt_from, dt_to)
-    if entry is None:
-        return None
-    try:
-        data = json.loads(entry.read_text(encoding="utf-8"))
-        a, b = np.array(data["A"], dtype=np.float64), np.array(data["B"], dtype=np.float64)
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    if a.shape != A.shape or b.shape != B.shape or not (np.isfinite(a).all() and np.isfinite(b).all()):
-        return None
+    if entry is not None:
+        data = load_json(entry)
+        try:
+            a, b = np.array(data["A"], dtype=np.float64), np.array(data["B"], dtype=np.float64)
+        except (ValueError, KeyError, TypeError):
+            pass
+        else:
+            if a.shape == A.shape and b.shape == B.shape and np.isfinite(a).all() and np.isfinite(b).all():
+                return a, b
+    a, b = convert(A, B, dt_from, dt_to)
+    if entry is not None:
+        store_json(entry, {"A": a.tolist(), "B": b.tolist()})
     return a, b
-
-
-def store_conversion(
-    A: np.ndarray, B: np.ndarray, dt_from: float, dt_to: float, A_new: np.ndarray, B_new: np.ndarray
-) -> None:
-    """Keep a conversion for later runs (written whole or not at all)."""
-    entry = _entry(A, B, dt_from, dt_to)
-    if entry is None:
-        return
-    try:
-        fd, tmp = tempfile.mkstemp(dir=entry.parent, suffix=".tmp")
-    except OSError:
-        return
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump({"A": A_new.tolist(), "B": B_new.tolist()}, fh)
-        Path(tmp).replace(entry)
-    except OSError:
-        with contextlib.suppress(OSError):
-            Path(tmp).unlink()

@@ -34,7 +34,6 @@ import hashlib
 import logging
 import os
 import shutil
-import stat
 import subprocess
 import tempfile
 import threading
@@ -43,6 +42,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from pvreplay.private_cache import cache_dir
+from pvreplay.private_cache import unsafe as _unsafe
 
 if TYPE_CHECKING:
     import casadi
@@ -57,15 +59,6 @@ _COMPILE_TIMEOUT_S = 300.0
 _CALL_LOCK = threading.Lock()
 
 
-def cache_dir() -> Path:
-    """Where compiled objects live: ``$PVREPLAY_CACHE_DIR``, else ``$XDG_CACHE_HOME/pvreplay``."""
-    env = os.environ.get("PVREPLAY_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "pvreplay"
-
-
 _private: list[Path] = []  # this process's fallback cache, made once
 
 
@@ -75,18 +68,6 @@ def _file_sha256(fd: int) -> str:
     while chunk := os.read(fd, 1 << 20):
         h.update(chunk)
     return h.hexdigest()
-
-
-def _unsafe(folder: Path) -> str | None:
-    """Why ``folder`` must not hold code this process loads (None: it is private to this user)."""
-    st = folder.stat()
-    if not stat.S_ISDIR(st.st_mode):
-        return "it is not a folder"
-    if st.st_uid != os.getuid():
-        return "it belongs to another user"
-    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        return "others can write to it"
-    return None
 
 
 def usable_cache_dir() -> Path:
