@@ -44,32 +44,35 @@ _IDL_SEPARATOR = "=" * 80 + "\n"
 Fields = list[tuple[str, Any]]
 
 _BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4  # rosbags' Nodetype values
-_TIME = [("sec", (_BASE, ("int32", 0))), ("nanosec", (_BASE, ("uint32", 0)))]
+_U32 = (_BASE, ("uint32", 0))
+_F64 = (_BASE, ("float64", 0))
+_STRING = (_BASE, ("string", 0))
+_HEADER = (_NAME, "std_msgs/msg/Header")
+_TIME = [("sec", (_BASE, ("int32", 0))), ("nanosec", _U32)]
 _BYTES = (_SEQUENCE, ((_BASE, ("uint8", 0)), 0))
 _IMAGES: dict[str, Fields] = {
     "sensor_msgs/msg/Image": [
-        ("header", (_NAME, "std_msgs/msg/Header")),
-        ("height", (_BASE, ("uint32", 0))),
-        ("width", (_BASE, ("uint32", 0))),
-        ("encoding", (_BASE, ("string", 0))),
+        ("header", _HEADER),
+        ("height", _U32),
+        ("width", _U32),
+        ("encoding", _STRING),
         ("is_bigendian", (_BASE, ("uint8", 0))),
-        ("step", (_BASE, ("uint32", 0))),
+        ("step", _U32),
         ("data", _BYTES),
     ],
     "sensor_msgs/msg/CompressedImage": [
-        ("header", (_NAME, "std_msgs/msg/Header")),
-        ("format", (_BASE, ("string", 0))),
+        ("header", _HEADER),
+        ("format", _STRING),
         ("data", _BYTES),
     ],
     "builtin_interfaces/msg/Time": _TIME,
 }
-_F64 = (_BASE, ("float64", 0))
 _COVARIANCE = (_ARRAY, (_F64, 36))
 _XYZ: Fields = [("x", _F64), ("y", _F64), ("z", _F64)]
 _ODOMETRY: dict[str, Fields] = {
     "nav_msgs/msg/Odometry": [
-        ("header", (_NAME, "std_msgs/msg/Header")),
-        ("child_frame_id", (_BASE, ("string", 0))),
+        ("header", _HEADER),
+        ("child_frame_id", _STRING),
         ("pose", (_NAME, "geometry_msgs/msg/PoseWithCovariance")),
         ("twist", (_NAME, "geometry_msgs/msg/TwistWithCovariance")),
     ],
@@ -93,7 +96,6 @@ _ODOMETRY: dict[str, Fields] = {
     ],
     "geometry_msgs/msg/Vector3": _XYZ,
 }
-_U32 = (_BASE, ("uint32", 0))
 _FLOAT64_ARRAY: dict[str, Fields] = {
     "std_msgs/msg/Float64MultiArray": [
         ("layout", (_NAME, "std_msgs/msg/MultiArrayLayout")),
@@ -103,7 +105,7 @@ _FLOAT64_ARRAY: dict[str, Fields] = {
         ("dim", (_SEQUENCE, ((_NAME, "std_msgs/msg/MultiArrayDimension"), 0))),
         ("data_offset", _U32),
     ],
-    "std_msgs/msg/MultiArrayDimension": [("label", (_BASE, ("string", 0))), ("size", _U32), ("stride", _U32)],
+    "std_msgs/msg/MultiArrayDimension": [("label", _STRING), ("size", _U32), ("stride", _U32)],
 }
 
 
@@ -111,10 +113,10 @@ def _camera_info(d: str, k: str, r: str, p: str) -> dict[str, Fields]:
     """CameraInfo and its ROI; ROS 1 names the matrices ``D K R P``, ROS 2 ``d k r p``."""
     return {
         "sensor_msgs/msg/CameraInfo": [
-            ("header", (_NAME, "std_msgs/msg/Header")),
+            ("header", _HEADER),
             ("height", _U32),
             ("width", _U32),
-            ("distortion_model", (_BASE, ("string", 0))),
+            ("distortion_model", _STRING),
             (d, (_SEQUENCE, (_F64, 0))),
             (k, (_ARRAY, (_F64, 9))),
             (r, (_ARRAY, (_F64, 9))),
@@ -135,32 +137,23 @@ def _camera_info(d: str, k: str, r: str, p: str) -> dict[str, Fields]:
 
 _TWIST_STAMPED: dict[str, Fields] = {
     "geometry_msgs/msg/TwistStamped": [
-        ("header", (_NAME, "std_msgs/msg/Header")),
+        ("header", _HEADER),
         ("twist", (_NAME, "geometry_msgs/msg/Twist")),
     ],
 }
 _STAMP_AND_FRAME: Fields = [
     ("stamp", (_NAME, "builtin_interfaces/msg/Time")),
-    ("frame_id", (_BASE, ("string", 0))),
+    ("frame_id", _STRING),
 ]
 #: The default stores' layouts of the types the fast parsers read (``matches_default``).
+_BOTH = {**_IMAGES, **_ODOMETRY, **_TWIST_STAMPED, **_FLOAT64_ARRAY}  # the same in ROS 1 and ROS 2
 STANDARD_LAYOUTS: dict[str, dict[str, Fields]] = {
     "ros1": {
-        **_IMAGES,
-        **_ODOMETRY,
-        **_TWIST_STAMPED,
-        **_FLOAT64_ARRAY,
+        **_BOTH,
         **_camera_info("D", "K", "R", "P"),
-        "std_msgs/msg/Header": [("seq", (_BASE, ("uint32", 0))), *_STAMP_AND_FRAME],
+        "std_msgs/msg/Header": [("seq", _U32), *_STAMP_AND_FRAME],
     },
-    "cdr": {
-        **_IMAGES,
-        **_ODOMETRY,
-        **_TWIST_STAMPED,
-        **_FLOAT64_ARRAY,
-        **_camera_info("d", "k", "r", "p"),
-        "std_msgs/msg/Header": _STAMP_AND_FRAME,
-    },
+    "cdr": {**_BOTH, **_camera_info("d", "k", "r", "p"), "std_msgs/msg/Header": _STAMP_AND_FRAME},
 }
 
 

@@ -64,10 +64,11 @@ def _serve(conn: Any, share: tuple[str, ...] | None) -> None:
     """Helper process: import and lay out the figures of ``share``, then draw one request.
 
     A helper that draws every figure on a machine with a second core forks once the request
-    has come: the copy draws half of the figures (``SHARES``) while this process draws the
-    other half. The fork inherits matplotlib and the laid-out figures, so the half costs no
-    second import; the replay is over by then, so the second core is free. Replies
-    ``(ok, paths or message)`` and exits at once (nothing to tear down that matters).
+    has come: the copy draws half of the figures (``FORK_SHARES``, by whether the data has
+    flown commands) while this process draws the other half. The fork inherits matplotlib
+    and the laid-out figures, so the half costs no second import; the replay is over by
+    then, so the second core is free. Replies ``(ok, paths or message)`` and exits at once
+    (nothing to tear down that matters).
     """
     with contextlib.suppress(OSError, AttributeError):  # no nice() on this platform: same priority
         os.nice(HELPER_NICENESS)
