@@ -29,8 +29,8 @@ import numpy as np
 from mcap.records import Schema
 from rosbags.typesys import Stores, get_typestore
 
-from pvreplay.io.messages import MessageDecoder
-from pvreplay.io.sync import synchronise
+from pvreplay.io.messages.decoder import MessageDecoder
+from pvreplay.io.stream.sync import synchronise
 from pvreplay.records import RawMessage, TopicInfo
 
 IMAGE = "sensor_msgs/msg/Image"

@@ -48,7 +48,7 @@ SAMPLE = REPO / "data" / "samples" / "inspection.mcap"
 
 
 def load_frames(log: Path, limit: int) -> list[Any]:
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
     from pvreplay.settings.pipeline import load_config
 
     cfg = load_config()

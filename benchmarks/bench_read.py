@@ -45,7 +45,7 @@ ODOM = "/dji_sdk/odometry"
 
 def write_log(path: Path, fmt: str, frames: int) -> Path:
     """A synthetic flight: noise images (incompressible, like real footage) and smooth odometry."""
-    from pvreplay.io.write import open_writer
+    from pvreplay.io.write.logs import open_writer
 
     rng = np.random.default_rng(0)
     color = rng.integers(0, 255, size=(480, 640, 3), dtype=np.uint8)
@@ -109,7 +109,7 @@ def peer_read(path: Path, fmt: str) -> int:
 
 def pvreplay_read(path: Path, options: Any = None) -> int:
     """pvreplay's whole read path to synchronised numpy frames (``ReadOptions``); returns frames."""
-    from pvreplay.io.frames import iter_frames
+    from pvreplay.io.stream.frames import iter_frames
 
     frames = 0
     for frame in iter_frames(path, options):
@@ -184,7 +184,7 @@ def sequential_copy(src: Path, dst: Path, *, data_crc: bool) -> Path:
 
 def bench_checks(root: Path, frames: int, repeats: int) -> dict[str, dict[str, float]]:
     """Median read time with and without each integrity check, interleaved; ratio = with / without."""
-    from pvreplay.io.frames import ReadOptions
+    from pvreplay.io.stream.frames import ReadOptions
 
     indexed = write_log(root / "checks.mcap", "mcap", frames)
     cases: dict[str, tuple[Path, Any, Path, Any]] = {

@@ -58,7 +58,7 @@ print("{mark}" + json.dumps({{"wall_s": time.perf_counter() - t0, "code": code,
 _READ = """
 import json, sys, time
 t0 = time.perf_counter()
-from pvreplay.io.frames import FrameSource
+from pvreplay.io.stream.frames import FrameSource
 from pvreplay.settings.pipeline import load_config
 cfg = load_config()
 n = 0

@@ -27,8 +27,8 @@ from rosbags.rosbag2 import Reader, StoragePlugin
 from rosbags.rosbag2 import Writer as BagWriter
 from rosbags.typesys import Stores, get_typestore
 
-from pvreplay.io.mcapfile import McapFileReader
-from pvreplay.io.ros2bag import Ros2BagReader
+from pvreplay.io.formats.mcapfile import McapFileReader
+from pvreplay.io.formats.ros2bag import Ros2BagReader
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 IMAGE = "sensor_msgs/msg/Image"

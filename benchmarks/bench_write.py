@@ -1,7 +1,7 @@
 """Write speed of pvreplay's log writers next to the bare peer libraries, per format.
 
 Each run writes the same 300-frame flight (640x480 bgr8 colour + 16UC1 depth at 30 Hz,
-50 Hz odometry) once through ``pvreplay.io.write.open_writer`` and once the way a user
+50 Hz odometry) once through ``pvreplay.io.write.logs.open_writer`` and once the way a user
 would with the peers alone: rosbags type-store objects, the generic serializer
 (``serialize_ros1`` / ``serialize_cdr``) and the same container writer with the same chunk
 compression. The two alternate, in tmpfs by default (``--dir``) so disk write-back does not
@@ -57,7 +57,7 @@ def events(frames: int) -> list[tuple[int, str]]:
 def write_pvreplay(
     path: Path, fmt: str, frames: int, color: np.ndarray, depth: np.ndarray, compress: bool = True
 ) -> None:
-    from pvreplay.io.write import open_writer
+    from pvreplay.io.write.logs import open_writer
 
     with open_writer(path, fmt, compress_chunks=compress) as w:
         for t, kind in events(frames):
@@ -198,7 +198,7 @@ def time_once(fn: Callable[..., None], path: Path, *args: Any) -> float:
 
 def serializer_times(color: np.ndarray, reps: int = 50) -> dict[str, float]:
     """Median ms per colour Image: hand-built layout vs rosbags' generic CDR serializer."""
-    from pvreplay.io.write_formats import image_buffer
+    from pvreplay.io.write.backends import image_buffer
 
     peer = PeerMessages(2)
     fast, generic = [], []

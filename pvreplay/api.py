@@ -56,7 +56,7 @@ def load_config(
 def _range_options(config: Config, topics: Mapping[str, str | None] | None, start: Any, end: Any) -> Any:
     import dataclasses
 
-    from pvreplay.io.timerange import TimeRange
+    from pvreplay.io.stream.timerange import TimeRange
 
     options = config.read_options(topics)
     return dataclasses.replace(options, time_range=TimeRange.of(start, end))
@@ -77,7 +77,7 @@ def read_frames(
     ``topics`` overrides the automatic topic choice per role (``color``, ``depth``, ``odom``,
     ``camera_info``, ``cmd``). The log is closed when the iterator is exhausted or closed.
     """
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
 
     cfg = load_config(config)
     with FrameSource(log, _range_options(cfg, topics, start, end), cfg.camera.intrinsics()) as source:
@@ -120,7 +120,7 @@ def replay(
     if out is not None:
         result = runner.run_log(log, out, cfg, topics=topics, force=force, time_range=(start, end))
         return pd.read_csv(result.frames_csv, keep_default_na=False, na_values=[""])
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
     from pvreplay.pipeline.replay import ReplayPipeline
 
     camera = cfg.camera.intrinsics()

@@ -15,7 +15,7 @@ from rich.text import Text
 
 from pvreplay.commands._text import printable
 from pvreplay.commands.info import LogInfo
-from pvreplay.io.select import ROLES
+from pvreplay.io.stream.select import ROLES
 
 
 def _stamp(t_ns: int | None) -> str:

@@ -14,8 +14,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pvreplay.io.messages import MessageDecoder
-from pvreplay.io.open import open_log
+from pvreplay.io.formats.open import open_log
+from pvreplay.io.messages.decoder import MessageDecoder
 from tests.conftest import REPO, run_cli
 
 SAMPLE = REPO / "data" / "samples" / "inspection.mcap"

@@ -22,8 +22,8 @@ import pytest
 import yaml
 
 from pvreplay.commands.run import run_log
-from pvreplay.io.annotate import FULL_TOPICS, TOPICS
-from pvreplay.io.write import open_writer
+from pvreplay.io.write.annotate import FULL_TOPICS, TOPICS
+from pvreplay.io.write.logs import open_writer
 from pvreplay.records import FRAME_COLUMNS
 from pvreplay.settings.pipeline import load_config
 from tests.test_replay import INTR, draw_scene

@@ -14,8 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pvreplay.errors import PvreplayError
-from pvreplay.io.open import open_log
-from pvreplay.io.write import open_writer
+from pvreplay.io.formats.open import open_log
+from pvreplay.io.write.logs import open_writer
 from tests.conftest import run_cli
 
 COLOR = "/camera/color/image_raw"

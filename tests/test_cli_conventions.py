@@ -28,8 +28,8 @@ def _choices(schema: type, section: str, key: str) -> tuple:
 
 
 def test_choice_types_match_their_sources() -> None:
-    from pvreplay.io.write import FORMATS
-    from pvreplay.io.write_formats import ROS2_DISTROS
+    from pvreplay.io.write.backends import ROS2_DISTROS
+    from pvreplay.io.write.logs import FORMATS
     from pvreplay.pipeline.extract import EXTRACTORS
     from pvreplay.pipeline.kalman import INPUT_FRAMES
     from pvreplay.pipeline.nmpc import NMPC_SOLVERS
@@ -130,7 +130,7 @@ def test_run_identify_report_json(tmp_path: Path) -> None:
 
 
 def test_info_piped_never_breaks_a_topic_name(tmp_path: Path) -> None:
-    from pvreplay.io.write import open_writer
+    from pvreplay.io.write.logs import open_writer
 
     topic = "/a/very/long/namespace/of/the/drone/camera/color/image_raw_with_a_long_suffix"
     log = tmp_path / "long.mcap"

@@ -34,9 +34,9 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.rosbag1 import Reader as Ros1Peer
 
 from pvreplay.errors import LogFormatError, PvreplayError
-from pvreplay.io.frames import iter_frames
-from pvreplay.io.open import open_log
-from pvreplay.io.write import open_writer
+from pvreplay.io.formats.open import open_log
+from pvreplay.io.stream.frames import iter_frames
+from pvreplay.io.write.logs import open_writer
 
 FORMATS = ("ros1", "ros2", "ros2-mcap", "mcap")
 COLOR = "/camera/color/image_raw"
@@ -262,7 +262,7 @@ def test_random_damage_never_escapes_nor_hangs(
 _RSS_SCRIPT = """
 import json, sys
 from pvreplay.errors import PvreplayError
-from pvreplay.io.open import open_log
+from pvreplay.io.formats.open import open_log
 def peak_kb():
     with open("/proc/self/status") as f:
         return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))

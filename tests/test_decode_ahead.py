@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from pvreplay.errors import DecodeError, UnsupportedEncodingError
-from pvreplay.io.decode_ahead import DecodeAhead
-from pvreplay.io.frames import FrameSource
-from pvreplay.io.messages import MessageDecoder
-from pvreplay.io.open import open_log
-from pvreplay.io.sync import synchronise
+from pvreplay.io.formats.open import open_log
+from pvreplay.io.messages.decoder import MessageDecoder
+from pvreplay.io.stream.decode_ahead import DecodeAhead
+from pvreplay.io.stream.frames import FrameSource
+from pvreplay.io.stream.sync import synchronise
 from pvreplay.machine import usable_cpus
 from pvreplay.records import Frame, RawMessage
 from tests.test_bad_input import COLOR, DEPTH, ODOM, write_small_log

@@ -13,9 +13,16 @@ from typing import Any
 import pytest
 
 from pvreplay.errors import PvreplayError
-from pvreplay.io.messages import CAMERA_INFO, FLOAT64_ARRAY, ODOMETRY, TWIST, TWIST_STAMPED, MessageDecoder
-from pvreplay.io.open import open_log
-from pvreplay.io.rosbags_types import normalize_msgtype
+from pvreplay.io.formats.open import open_log
+from pvreplay.io.messages.decoder import (
+    CAMERA_INFO,
+    FLOAT64_ARRAY,
+    ODOMETRY,
+    TWIST,
+    TWIST_STAMPED,
+    MessageDecoder,
+)
+from pvreplay.io.messages.typestore import normalize_msgtype
 from tests.conftest import conformance_manifest, require_conformance
 
 DECODE = {

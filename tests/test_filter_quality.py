@@ -187,8 +187,8 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 @pytest.mark.parametrize("which", ["log", "bag"])
 def test_truth_from_the_replay_pass_equals_a_read_of_its_own(simulated: dict, which: str) -> None:
-    from pvreplay.io.frames import FrameSource
-    from pvreplay.io.truth import read_truth_lines
+    from pvreplay.io.stream.frames import FrameSource
+    from pvreplay.io.stream.truth import read_truth_lines
 
     path = simulated[which]
     cfg = _sim_config()
@@ -217,7 +217,7 @@ def test_the_runs_filter_block_is_the_one_a_separate_read_gives(simulated: dict)
 
 def test_a_log_without_truth_has_no_collector_and_no_filter_block(tmp_path: Path) -> None:
     from pvreplay.commands.simulate import simulate
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
     from pvreplay.settings.simulate import load_sim_config
 
     log = tmp_path / "other.mcap"  # truth under another topic name: not the simulator's truth

@@ -10,7 +10,7 @@ import pytest
 
 from pvreplay.commands.identify import IdentifyOptions, identify
 from pvreplay.errors import TopicError
-from pvreplay.io.write import open_writer
+from pvreplay.io.write.logs import open_writer
 from pvreplay.pipeline.dynamics import AUTHORS_X, DynamicsParams, kinematic_matrix, rk4_step
 from pvreplay.pipeline.identify import IllPosedError
 from pvreplay.pipeline.identify_dynamics import (

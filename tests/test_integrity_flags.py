@@ -54,7 +54,7 @@ def test_every_reading_command_passes_the_flags_to_the_reader(
         seen.append(kwargs)
         raise InputError("stopped by the test", path=path)
 
-    monkeypatch.setattr("pvreplay.io.frames.open_log", spy)
+    monkeypatch.setattr("pvreplay.io.stream.frames.open_log", spy)
     monkeypatch.setattr("pvreplay.commands.info.open_log", spy)
     log = tmp_path / "x.mcap"
     log.write_bytes(b"\x89MCAP0\r\n")

@@ -17,8 +17,8 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
 from pvreplay.errors import LogFormatError, PvreplayError
-from pvreplay.io.mcap_adapter import VIEW_MIN_BYTES
-from pvreplay.io.mcapfile import McapFileReader
+from pvreplay.io.formats.mcap_adapter import VIEW_MIN_BYTES
+from pvreplay.io.formats.mcapfile import McapFileReader
 from tests.conftest import run_cli
 
 CONFORMANCE = Path(__file__).resolve().parents[1].parent / "shared" / "conformance"

@@ -17,8 +17,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from scipy.spatial.transform import Rotation
 
 from pvreplay.errors import DecodeError, MessageDefinitionError, UnsupportedEncodingError
-from pvreplay.io.messages import MessageDecoder, metres_to_mm
-from pvreplay.io.rosbags_types import build_typestore
+from pvreplay.io.messages.decoder import MessageDecoder, metres_to_mm
+from pvreplay.io.messages.typestore import build_typestore
 from pvreplay.records import RawMessage, TopicInfo
 
 ROS1 = get_typestore(Stores.ROS1_NOETIC)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from pvreplay.io.prefetch import prefetched
+from pvreplay.io.stream.prefetch import prefetched
 
 
 def _threads() -> int:
@@ -69,7 +69,7 @@ def test_frame_source_prefetch_matches_plain_iteration(tmp_path: Path) -> None:
     """The frames of the bundled sample, decoded in the thread, equal the plain iteration's."""
     import numpy as np
 
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
 
     sample = Path(__file__).resolve().parents[1] / "data" / "samples" / "inspection.mcap"
     with FrameSource(sample) as a, FrameSource(sample) as b:
@@ -82,7 +82,7 @@ def test_frame_source_prefetch_matches_plain_iteration(tmp_path: Path) -> None:
 
 
 def test_frame_source_close_stops_an_unfinished_prefetch() -> None:
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
 
     sample = Path(__file__).resolve().parents[1] / "data" / "samples" / "inspection.mcap"
     with FrameSource(sample) as src:

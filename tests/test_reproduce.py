@@ -195,8 +195,8 @@ def test_plant_scaling_changes_the_plant_not_the_nmpc_model() -> None:
 def test_fly_in_memory_is_the_flight_simulate_writes(tmp_path: Path) -> None:
     """Same config, same flight: fly()'s rows and commands equal the log's closed-loop state topic."""
     from pvreplay.commands.simulate import simulate
-    from pvreplay.io.messages import MessageDecoder
-    from pvreplay.io.open import open_log
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.messages.decoder import MessageDecoder
     from pvreplay.settings.simulate import load_sim_config
     from pvreplay.sim.closed_loop import STATE_LABELS, STATE_TOPIC
     from pvreplay.sim.engine import fly

@@ -21,8 +21,8 @@ from rosbags.rosbag1 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from pvreplay.errors import LogFormatError, PvreplayError
-from pvreplay.io import ros1bag
-from pvreplay.io.ros1bag import Ros1BagReader, normalize_msgtype, normalize_topic
+from pvreplay.io.formats import ros1bag
+from pvreplay.io.formats.ros1bag import Ros1BagReader, normalize_msgtype, normalize_topic
 from tests.conftest import conformance_manifest, require_conformance
 
 TS = get_typestore(Stores.ROS1_NOETIC)

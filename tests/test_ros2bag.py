@@ -20,7 +20,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StorageP
 from rosbags.typesys import Stores, get_typestore
 
 from pvreplay.errors import LogFormatError, PvreplayError
-from pvreplay.io.ros2bag import Ros2BagReader
+from pvreplay.io.formats.ros2bag import Ros2BagReader
 
 CONFORMANCE = Path(__file__).resolve().parents[1].parent / "shared" / "conformance"
 MANIFEST = CONFORMANCE / "manifest.json"

@@ -83,7 +83,7 @@ def write_log(
     all_broken: bool = False,
 ) -> Path:
     """An inspection-like log: color, aligned depth, CameraInfo at 15 fps; odometry, commands at 50 Hz."""
-    from pvreplay.io.write import open_writer
+    from pvreplay.io.write.logs import open_writer
 
     with open_writer(path, "mcap", chunk_size=256 * 1024) as w:
         end = T0 + n * FRAME_NS
@@ -225,7 +225,7 @@ def test_summary_fields(replayed: SimpleNamespace) -> None:
 
 
 def test_annotated_mcap_has_standard_types(replayed: SimpleNamespace) -> None:
-    from pvreplay.io.open import open_log
+    from pvreplay.io.formats.open import open_log
 
     with open_log(replayed.root / "annotated.mcap") as reader:
         topics = {t.name: t for t in reader.topics()}
@@ -355,7 +355,7 @@ def test_unreachable_dask_scheduler_is_one_error_line(tmp_path: Path) -> None:
 def test_depth_on_another_clock_is_explained(tmp_path: Path) -> None:
     import numpy as np
 
-    from pvreplay.io.write import open_writer
+    from pvreplay.io.write.logs import open_writer
 
     log = tmp_path / "offset.mcap"
     rng = np.random.default_rng(0)

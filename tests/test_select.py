@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from pvreplay.errors import TopicError
-from pvreplay.io.select import image_kind, select_topics
+from pvreplay.io.stream.select import image_kind, select_topics
 from pvreplay.records import TopicInfo
 
 IMG = "sensor_msgs/msg/Image"

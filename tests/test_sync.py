@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from pvreplay.io.messages import MessageDecoder
-from pvreplay.io.sync import interpolate_odometry, synchronise
+from pvreplay.io.messages.decoder import MessageDecoder
+from pvreplay.io.stream.sync import interpolate_odometry, synchronise
 from pvreplay.records import CameraIntrinsics, Odometry, RawMessage, TopicInfo
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)
@@ -497,7 +497,9 @@ def test_unsupported_encoding_after_a_failed_first_message_is_an_issue() -> None
 
 def _sync_warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
     return [
-        r.getMessage() for r in caplog.records if r.name == "pvreplay.io.sync" and r.levelname == "WARNING"
+        r.getMessage()
+        for r in caplog.records
+        if r.name == "pvreplay.io.stream.sync" and r.levelname == "WARNING"
     ]
 
 

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from pvreplay.errors import InputError
-from pvreplay.io.frames import FrameSource, ReadOptions
-from pvreplay.io.timerange import TimeRange, parse_bound
+from pvreplay.io.stream.frames import FrameSource, ReadOptions
+from pvreplay.io.stream.timerange import TimeRange, parse_bound
 from tests.conftest import run_cli
 
 T0 = 1_700_000_000_000_000_000
@@ -28,7 +28,7 @@ FORMATS = ("ros1", "ros2", "ros2-mcap", "mcap")
 
 def _write(path: Path, fmt: str) -> Path:
     """A 6 s log in small chunks: color at 15 fps, odometry at 50 Hz, camera info once at the start."""
-    from pvreplay.io.write import open_writer
+    from pvreplay.io.write.logs import open_writer
 
     rng = np.random.default_rng(0)
     with open_writer(path, fmt, chunk_size=16 * 1024) as w:
@@ -90,7 +90,7 @@ def _count_reads(monkeypatch: pytest.MonkeyPatch, fmt: str) -> list[int]:
     """Patch the unit a format reads (a chunk, or a sqlite row) to be counted."""
     calls: list[int] = []
     if fmt in ("mcap", "ros2-mcap"):
-        from pvreplay.io.mcap_adapter import McapFile
+        from pvreplay.io.formats.mcap_adapter import McapFile
 
         original = McapFile._load_or_skip
 
@@ -100,7 +100,7 @@ def _count_reads(monkeypatch: pytest.MonkeyPatch, fmt: str) -> list[int]:
 
         monkeypatch.setattr(McapFile, "_load_or_skip", counted)
     elif fmt == "ros1":
-        from pvreplay.io.ros1bag import Ros1BagReader
+        from pvreplay.io.formats.ros1bag import Ros1BagReader
 
         original_load = Ros1BagReader._load
 
@@ -115,7 +115,7 @@ def _count_reads(monkeypatch: pytest.MonkeyPatch, fmt: str) -> list[int]:
 def test_the_reader_seeks_instead_of_reading_from_the_start(
     log: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pvreplay.io.open import open_log
+    from pvreplay.io.formats.open import open_log
 
     fmt = {".bag": "ros1", ".mcap": "mcap"}.get(log.suffix) or (
         "ros2-mcap" if any(log.glob("*.mcap")) else "ros2"

@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from pvreplay.errors import InputError
-from pvreplay.io.write import FORMATS, open_writer
-from pvreplay.io.write_formats import compressed_image_bytes, image_buffer
+from pvreplay.io.write.backends import compressed_image_bytes, image_buffer
+from pvreplay.io.write.logs import FORMATS, open_writer
 
 T0 = 1_700_000_000_123_456_789
 DT = 33_333_333
@@ -529,8 +529,8 @@ def test_closed_writer_refuses_more_messages(tmp_path: Path) -> None:
 
 def _pvreplay_io() -> tuple[Any, Any]:
     try:
-        from pvreplay.io.messages import MessageDecoder
-        from pvreplay.io.open import open_log
+        from pvreplay.io.formats.open import open_log
+        from pvreplay.io.messages.decoder import MessageDecoder
     except ImportError as exc:  # pragma: no cover - the readers land in parallel
         pytest.skip(f"pvreplay readers not importable yet: {exc}")
     return open_log, MessageDecoder
@@ -701,8 +701,8 @@ def test_ros2_distro_sets_the_metadata_version(tmp_path: Path, fmt: str, distro:
 
 @pytest.mark.parametrize("fmt", ["ros2", "ros2-mcap"])
 def test_own_reader_reads_the_humble_bag(tmp_path: Path, fmt: str) -> None:
-    from pvreplay.io.messages import MessageDecoder
-    from pvreplay.io.open import open_log
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.messages.decoder import MessageDecoder
 
     path = tmp_path / "bag"
     _write_small_bag(path, fmt, "humble")

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 if TYPE_CHECKING:
-    from pvreplay.io.truth import TruthLines
+    from pvreplay.io.stream.truth import TruthLines
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +48,7 @@ def filter_summary(
     if cy is None:
         return None
     if truth is True:
-        from pvreplay.io.truth import read_truth_lines
+        from pvreplay.io.stream.truth import read_truth_lines
 
         truth = read_truth_lines(log_path, validate_crcs=validate_crcs, decoder=decoder)
     if truth is None:

@@ -346,7 +346,7 @@ def read_log_streams(
 ) -> tuple[list[Stream], dict[str, Any]]:
     """Run the extractor over a log's frames (those in ``time_range``): line states and twists per frame."""
     from pvreplay.commands.run import read_options
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
     from pvreplay.pipeline.extract import make_extractor
 
     overrides = {"color": options.color_topic, "depth": options.depth_topic, "odom": options.odom_topic}
@@ -381,7 +381,7 @@ def read_log_streams(
         raise IllPosedError("the log has no color frames", path=path)
     data = np.vstack(rows)
     t_ns = np.asarray(t_list, dtype=np.int64)
-    from pvreplay.io.truth import read_truth_lines
+    from pvreplay.io.stream.truth import read_truth_lines
 
     truth = read_truth_lines(path, validate_crcs=config.sync.validate_crcs)
     aligned = None if truth is None else truth.aligned(t_ns)
@@ -599,10 +599,10 @@ def read_dynamics_log(
     Raises:
         TopicError: the log has no odometry or no command topic.
     """
-    from pvreplay.io.inspect import make_probe
-    from pvreplay.io.messages import MessageDecoder
-    from pvreplay.io.open import open_log
-    from pvreplay.io.select import select_topics
+    from pvreplay.io.formats.inspect import make_probe
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.messages.decoder import MessageDecoder
+    from pvreplay.io.stream.select import select_topics
 
     with open_log(path, validate_crcs=config.sync.validate_crcs, check_db=config.sync.check_db) as reader:
         topics = reader.topics()
@@ -779,8 +779,8 @@ def _without_camera(paths: Sequence[Path], options: IdentifyOptions) -> dict[int
     """
     if not (options.fit_dynamics and options.fit_lines) or options.color_topic is not None:
         return {}
-    from pvreplay.io.open import open_log
-    from pvreplay.io.select import IMAGE_TYPES, base_type
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.stream.select import IMAGE_TYPES, base_type
 
     notes = {}
     for i, p in enumerate(paths):

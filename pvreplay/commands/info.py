@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay.io.inspect import TopicSummary, make_probe, scan_topics, summarise_topics
-from pvreplay.io.open import open_log
-from pvreplay.io.select import Selection, base_type, select_topics
-from pvreplay.io.timerange import TimeRange
+from pvreplay.io.formats.inspect import TopicSummary, make_probe, scan_topics, summarise_topics
+from pvreplay.io.formats.open import open_log
+from pvreplay.io.stream.select import Selection, base_type, select_topics
+from pvreplay.io.stream.timerange import TimeRange
 
 
 @dataclass(frozen=True, slots=True)

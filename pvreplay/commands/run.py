@@ -153,7 +153,7 @@ def run_log(
             another process writing ``out_dir``.
         WorkFailedError: the log was read but no frame could be processed (outputs are kept).
     """
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
 
     t_start = time.perf_counter()
     log_path, out_dir = Path(log_path), Path(out_dir)
@@ -164,7 +164,7 @@ def run_log(
         OutputClaim(out_dir, force=force, lock=not claimed) as claim,
         FrameSource(log_path, read_options(config, topics, time_range), camera) as source,
     ):
-        from pvreplay.io.timing import frame_interval_s
+        from pvreplay.io.stream.timing import frame_interval_s
         from pvreplay.pipeline.replay import ReplayPipeline
 
         pipeline = ReplayPipeline(
@@ -200,7 +200,7 @@ def time_range_of(value: Any) -> Any:
     Raises:
         InputError: a bound that is not a time, or an end before the start.
     """
-    from pvreplay.io.timerange import TimeRange
+    from pvreplay.io.stream.timerange import TimeRange
 
     return value if isinstance(value, TimeRange | None) else TimeRange.of(*value)
 
@@ -290,7 +290,7 @@ def _replay(
     t_loop = time.perf_counter()
     try:
         if mcap_out is not None:
-            from pvreplay.io.annotate import AnnotatedWriter
+            from pvreplay.io.write.annotate import AnnotatedWriter
 
             annot = AnnotatedWriter(
                 mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options

@@ -2,7 +2,7 @@
 
 ``simulate()`` is the library function behind the command: it ties the simulator's parts
 (``pvreplay.sim``: scene, renderer, sensor noise, UAV, pilot, closed loop) to a log writer
-(``pvreplay.io.write``). Everything is driven by one
+(``pvreplay.io.write.logs``). Everything is driven by one
 ``SimConfig`` and its seed: the scene, the pilot's excitation and every noise stream are
 seeded from it, and stamps are integer ticks, so the same config gives the same bytes.
 
@@ -80,7 +80,7 @@ def simulate(
     Args:
         config: the whole simulation (see ``pvreplay.settings.simulate``).
         out: output file (``ros1``, ``mcap``) or bag directory (``ros2``, ``ros2-mcap``).
-        fmt: one of ``pvreplay.io.write.FORMATS``.
+        fmt: one of ``pvreplay.io.write.logs.FORMATS``.
         progress: show a progress bar (the CLI passes True on a terminal).
         overwrite: replace an existing output.
         ros2_distro: ROS 2 distribution that must read a ROS 2 / MCAP log (``humble``: rosbag2
@@ -94,7 +94,7 @@ def simulate(
         InputError: an unknown ``fmt``, or the output exists (without ``overwrite``) or
             cannot be written.
     """
-    from pvreplay.io.write import FORMATS, open_writer
+    from pvreplay.io.write.logs import FORMATS, open_writer
 
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")

@@ -111,7 +111,7 @@ def _with_wall(r: PairResult, wall: float, pairs: int) -> PairResult:
 def _replay(unit: Unit, tmp: Path) -> list[PairResult]:
     from pvreplay.commands.run import _timed
     from pvreplay.commands.sweep_grid import stage_keys
-    from pvreplay.io.frames import FrameSource
+    from pvreplay.io.stream.frames import FrameSource
     from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS, ReplayPipeline
 
     first = unit.combos[0][1]

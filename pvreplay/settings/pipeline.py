@@ -302,7 +302,7 @@ class Config:
 
     def read_options(self, overrides: Mapping[str, str | None] | None = None) -> Any:
         """The reader's ``ReadOptions`` for this configuration and the CLI's topic overrides."""
-        from pvreplay.io.frames import ReadOptions
+        from pvreplay.io.stream.frames import ReadOptions
 
         s = self.sync
         return ReadOptions(

@@ -21,18 +21,18 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 from pvreplay.errors import InputError, TopicError
-from pvreplay.io.base import LogReader
-from pvreplay.io.inspect import make_probe
-from pvreplay.io.open import open_log
-from pvreplay.io.select import Selection, select_topics
-from pvreplay.io.timerange import TimeRange, contains
-from pvreplay.io.truth import TRUTH_FEATURES_TOPIC, TruthCollector
+from pvreplay.io.formats.base import LogReader
+from pvreplay.io.formats.inspect import make_probe
+from pvreplay.io.formats.open import open_log
+from pvreplay.io.stream.select import Selection, select_topics
+from pvreplay.io.stream.timerange import TimeRange, contains
+from pvreplay.io.stream.truth import TRUTH_FEATURES_TOPIC, TruthCollector
 from pvreplay.machine import usable_cpus
 from pvreplay.records import CameraIntrinsics, Frame, RawMessage
 
 if TYPE_CHECKING:
-    from pvreplay.io.decode_ahead import DecodeAhead
-    from pvreplay.io.sync import Synchronised, SyncStats
+    from pvreplay.io.stream.decode_ahead import DecodeAhead
+    from pvreplay.io.stream.sync import Synchronised, SyncStats
 
 #: Messages read on each side of a time range besides the range itself (ns): the partners of
 #: the first and last frames (depth within the slop, odometry to interpolate between).
@@ -70,7 +70,7 @@ class FrameSource:
         options: ReadOptions | None = None,
         camera_default: CameraIntrinsics | None = None,
     ) -> None:
-        from pvreplay.io.messages import MessageDecoder
+        from pvreplay.io.messages.decoder import MessageDecoder
 
         self.path = Path(path)
         self.options = options or ReadOptions()
@@ -161,7 +161,7 @@ class FrameSource:
 
     def _frames(self, decode_ahead: bool) -> Iterator[Frame]:
         """The frames; ``decode_ahead``: compressed images decoded on a thread (``io.decode_ahead``)."""
-        from pvreplay.io.sync import synchronise
+        from pvreplay.io.stream.sync import synchronise
 
         sel = self.selection
         wanted = [name for name in (sel.color, sel.depth, sel.odom, sel.cmd, sel.camera_info) if name]
@@ -171,7 +171,7 @@ class FrameSource:
             messages = self._messages(wanted)
         decoder: Any = self.decoder
         if decode_ahead:
-            from pvreplay.io.decode_ahead import DecodeAhead
+            from pvreplay.io.stream.decode_ahead import DecodeAhead
 
             decoder = self._ahead = DecodeAhead(self.decoder, sel.color or "", sel.depth)
             messages = decoder.messages(messages)
@@ -222,7 +222,7 @@ class FrameSource:
         where the machine has more than one core.
         ``close`` stops and joins the thread first, however the caller left the loop.
         """
-        from pvreplay.io.prefetch import prefetched
+        from pvreplay.io.stream.prefetch import prefetched
 
         # with a core to spare, the images are decoded on a third thread too (io.decode_ahead)
         self._prefetch = prefetched(self._frames(decode_ahead and usable_cpus() > 1), depth)

@@ -26,7 +26,7 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 
 from pvreplay.errors import ConfigError, DecodeError, MessageDefinitionError, UnsupportedEncodingError
-from pvreplay.io.rosbags_types import TypeStore, build_typestore, normalize_msgtype
+from pvreplay.io.messages.typestore import TypeStore, build_typestore, normalize_msgtype
 from pvreplay.records import (
     CameraIntrinsics,
     ColorImage,

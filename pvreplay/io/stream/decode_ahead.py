@@ -22,8 +22,8 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
-from pvreplay.io.messages import COMPRESSED  # the one type whose images are worth decoding ahead
-from pvreplay.io.rosbags_types import normalize_msgtype
+from pvreplay.io.messages.decoder import COMPRESSED  # the one type whose images are worth decoding ahead
+from pvreplay.io.messages.typestore import normalize_msgtype
 from pvreplay.records import RawMessage
 
 _T = TypeVar("_T")

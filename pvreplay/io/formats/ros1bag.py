@@ -31,7 +31,7 @@ from typing import BinaryIO
 import lz4.frame
 
 from pvreplay.errors import LogFormatError
-from pvreplay.io.base import LogReader, in_range
+from pvreplay.io.formats.base import LogReader, in_range
 from pvreplay.records import RawMessage, TopicInfo
 
 MAGIC = b"#ROSBAG V2.0\n"

@@ -27,7 +27,7 @@ import numpy as np
 
 from pvreplay import __version__
 from pvreplay.errors import InputError
-from pvreplay.io.write_formats import (
+from pvreplay.io.write.backends import (
     DEFAULT_ROS2_DISTRO,
     Backend,
     check_ros2_distro,

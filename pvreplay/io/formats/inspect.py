@@ -11,7 +11,7 @@ from itertools import islice
 from typing import Any
 
 from pvreplay.errors import PvreplayError
-from pvreplay.io.base import LogReader
+from pvreplay.io.formats.base import LogReader
 from pvreplay.records import TopicInfo
 
 
@@ -26,7 +26,7 @@ class TopicSummary:
 
 def make_probe(reader: LogReader, decoder: Any = None) -> Any:
     """An ``ImageProbe`` that decodes the first message of a topic to read its encoding."""
-    from pvreplay.io.messages import MessageDecoder
+    from pvreplay.io.messages.decoder import MessageDecoder
 
     decoder = decoder or MessageDecoder(reader.topics(), path=reader.path)
 

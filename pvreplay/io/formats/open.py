@@ -12,7 +12,7 @@ import importlib
 from pathlib import Path
 
 from pvreplay.errors import InputError, LogFormatError
-from pvreplay.io.base import LogReader
+from pvreplay.io.formats.base import LogReader
 
 ROS1_MAGIC = b"#ROSBAG V"
 MCAP_MAGIC = b"\x89MCAP"
@@ -21,9 +21,9 @@ ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
 
 #: kind -> "module:Class"; kinds are what ``detect_kind`` returns.
 READERS: dict[str, str] = {
-    "ros1": "pvreplay.io.ros1bag:Ros1BagReader",
-    "ros2": "pvreplay.io.ros2bag:Ros2BagReader",
-    "mcap": "pvreplay.io.mcapfile:McapFileReader",
+    "ros1": "pvreplay.io.formats.ros1bag:Ros1BagReader",
+    "ros2": "pvreplay.io.formats.ros2bag:Ros2BagReader",
+    "mcap": "pvreplay.io.formats.mcapfile:McapFileReader",
 }
 
 _STORAGE_SUFFIXES = (".db3", ".mcap", ".db3.zstd", ".mcap.zstd")

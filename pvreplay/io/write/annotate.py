@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from pvreplay.io.annotate_msgs import DEFINITIONS, INT_COLUMNS, TEXT_COLUMNS, schema_text
-from pvreplay.io.write import LogWriter, open_writer
+from pvreplay.io.write.annotate_msgs import DEFINITIONS, INT_COLUMNS, TEXT_COLUMNS, schema_text
+from pvreplay.io.write.logs import LogWriter, open_writer
 from pvreplay.records import FRAME_COLUMNS, seconds_from_start
 
 TOPICS: dict[str, str] = {

@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 
-from pvreplay.io.base import LogReader
+from pvreplay.io.formats.base import LogReader
 from pvreplay.numeric import median
 
 #: Intervals the median is taken over: enough to ignore one dropped frame.

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from pvreplay.errors import DecodeError, MessageDefinitionError
-from pvreplay.io.messages import MessageDecoder
-from pvreplay.io.open import open_log
+from pvreplay.io.formats.open import open_log
+from pvreplay.io.messages.decoder import MessageDecoder
 from pvreplay.records import RawMessage
 
 TRUTH_FEATURES_TOPIC = "/pvreplay/truth/features"

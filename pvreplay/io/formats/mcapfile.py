@@ -26,8 +26,8 @@ from __future__ import annotations
 from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
 
-from pvreplay.io.base import LogReader, in_range
-from pvreplay.io.mcap_adapter import (
+from pvreplay.io.formats.base import LogReader, in_range
+from pvreplay.io.formats.mcap_adapter import (
     ChannelRec,
     ChunkRef,
     McapDamageError,

@@ -34,8 +34,8 @@ import yaml
 import zstandard
 
 from pvreplay.errors import LogFormatError, PvreplayError
-from pvreplay.io.base import LogReader
-from pvreplay.io.mcapfile import McapFileReader
+from pvreplay.io.formats.base import LogReader
+from pvreplay.io.formats.mcapfile import McapFileReader
 from pvreplay.records import RawMessage, TopicInfo
 
 SQLITE_MAGIC = b"SQLite format 3\x00"

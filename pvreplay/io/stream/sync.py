@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pvreplay.errors import DecodeError, UnsupportedEncodingError
-from pvreplay.io.messages import MessageDecoder
+from pvreplay.io.messages.decoder import MessageDecoder
 from pvreplay.numeric import median
 from pvreplay.records import (
     CameraIntrinsics,

@@ -1,0 +1,1 @@
+"""Writers: logs in every container format (``simulate``, tests) and the annotated MCAP."""
