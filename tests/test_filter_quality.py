@@ -256,7 +256,8 @@ def test_run_reports_the_filter_against_truth(simulated: dict) -> None:
     reason=(
         "no linear filter of the line state meets it on the simulator: the identified model's one-step "
         "error of the true edges (about 0.4-1 px) dwarfs the extractor's white noise (about 0.06 px), the "
-        "steady gain is ~1 and the innovations are not white (lag-1 autocorrelation ~0.97); see README"
+        "steady gain is ~1 and the innovations are not white (lag-1 autocorrelation ~0.97); "
+        "see docs/kalman-noise.md"
     ),
 )
 def test_filter_halves_the_jitter_on_a_simulated_flight(simulated: dict) -> None:

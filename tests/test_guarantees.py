@@ -1,4 +1,4 @@
-"""The README's "Guarantees", each checked: outputs are claimed, complete and removed only when
+"""docs/guarantees.md, each promise checked: outputs are claimed, complete and removed only when
 pvreplay wrote them; untrusted text stays text; a wrong scheduler is one error line."""
 
 from __future__ import annotations

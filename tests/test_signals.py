@@ -1,5 +1,5 @@
 """SIGINT and SIGTERM stop ``pvreplay run`` within 2 s, serial and with ``--workers 2``, leaving
-no worker, no temporary file or folder, and only complete outputs (README "Guarantees")."""
+no worker, no temporary file or folder, and only complete outputs (docs/guarantees.md)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ import pytest
 from tests.test_runner import write_log
 
 REPO = Path(__file__).resolve().parents[1]
-#: The promise of the README: all work stopped within this time of the signal.
+#: The promise of docs/guarantees.md: all work stopped within this time of the signal.
 STOP_S = 2.0
 #: Bound on waiting for the run to be mid-way (a loaded machine replays slowly).
 START_TIMEOUT_S = 240.0
