@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from pvreplay.settings.pipeline import Config
 
 #: A time bound: seconds from the log's start (``12.5``), or absolute (``"@1700000012.5"``,
-#: ISO 8601 text such as ``"2023-11-14T22:13:32.5Z"``, a ``datetime``); see ``io.timerange``.
+#: ISO 8601 text such as ``"2023-11-14T22:13:32.5Z"``, a ``datetime``); see ``io.stream.timerange``.
 TimeBound = float | int | str | Any
 
 

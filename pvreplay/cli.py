@@ -38,11 +38,11 @@ Preset = Literal["real", "sim"]  # settings.pipeline.PRESETS
 NmpcSolver = Literal["rti", "ipopt"]  # pipeline.nmpc.NMPC_SOLVERS, settings nmpc.solver
 ExtractorImpl = Literal["fast", "reference"]  # pipeline.extract.EXTRACTORS, settings extract.impl
 TwistFrame = Literal["camera", "body"]  # pipeline.kalman.INPUT_FRAMES
-LogFormat = Literal["ros1", "ros2", "ros2-mcap", "mcap"]  # io.write.FORMATS
+LogFormat = Literal["ros1", "ros2", "ros2-mcap", "mcap"]  # io.write.logs.FORMATS
 FlightMode = Literal["manual", "scripted", "closed-loop"]  # settings.simulate.MODES
 Controller = Literal["vs-nmpc", "vs"]  # settings.simulate.CONTROLLERS
 CameraPreset = Literal["d435i", "webots"]  # settings camera.preset
-Ros2Distro = Literal["humble", "jazzy"]  # io.write_formats.ROS2_DISTROS
+Ros2Distro = Literal["humble", "jazzy"]  # io.write.backends.ROS2_DISTROS
 
 #: ``--ros2-distro`` of ``run`` (the annotated MCAP) and ``simulate``.
 ROS2_DISTRO_OPTION = typer.Option(

@@ -1,4 +1,4 @@
-"""io.decode_ahead: the same frames, issues and errors as decoding on demand, bounded, and joined."""
+"""io.stream.decode_ahead: the same frames, issues and errors as decoding on demand, bounded, and joined."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The reader thread of io.prefetch: same items in order, errors in place, bounded, joined on close."""
+"""The reader thread of io.stream.prefetch: same items in order, errors in place, bounded, joined on close."""
 
 from __future__ import annotations
 

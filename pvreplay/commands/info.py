@@ -33,7 +33,7 @@ class LogInfo:
     topics: tuple[TopicSummary, ...]
     selection: Selection
     warnings: tuple[str, ...] = field(default_factory=tuple)
-    #: ``--start``/``--end`` as resolved (``io.timerange.TimeRange.as_dict``); None: the whole log.
+    #: ``--start``/``--end`` as resolved (``io.stream.timerange.TimeRange.as_dict``); None: the whole log.
     time_range: dict[str, Any] | None = None
 
     @property
@@ -84,7 +84,7 @@ def inspect_log(
 ) -> LogInfo:
     """Open ``path``, read it through once, and choose the pipeline's topics.
 
-    With ``time_range`` (an ``io.timerange.TimeRange`` or a ``(start, end)`` pair of
+    With ``time_range`` (an ``io.stream.timerange.TimeRange`` or a ``(start, end)`` pair of
     ``--start``/``--end`` bounds) the counts,
     first/last times and rates are those of the messages logged inside it.
     ``validate_crcs=False`` (``--no-crc``) skips the checksums the format stores and

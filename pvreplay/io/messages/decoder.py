@@ -6,7 +6,7 @@ and the pixels are returned as ``numpy`` views of the message buffer, without co
 Such views are read-only whenever the reader handed out ``bytes``; callers that want to
 draw into an image must copy it first. Everything else, and images whose definition in
 the log is not the standard one, goes through the generic rosbags type store
-(``io.rosbags_types``), which decodes custom types from the log's own definitions.
+(``io.messages.typestore``), which decodes custom types from the log's own definitions.
 
 Every per-message defect raises ``DecodeError`` (one line: topic, type, why): the
 synchroniser turns it into a frame status. ``MessageDefinitionError`` and

@@ -1,6 +1,6 @@
 """Images decoded on a helper thread a few messages before the synchroniser asks for them.
 
-The reader thread of ``io.prefetch`` reads, synchronises and decodes each frame while the
+The reader thread of ``io.stream.prefetch`` reads, synchronises and decodes each frame while the
 pipeline runs the previous one; with JPEG colour and PNG depth (``cv2.imdecode``, about
 1.5 ms each for 640x480 here) that thread is the slower of the two. ``cv2.imdecode``
 releases the GIL, so a second thread can decode the next images meanwhile:

@@ -160,7 +160,7 @@ class FrameSource:
         return self._frames(decode_ahead=False)
 
     def _frames(self, decode_ahead: bool) -> Iterator[Frame]:
-        """The frames; ``decode_ahead``: compressed images decoded on a thread (``io.decode_ahead``)."""
+        """The frames; ``decode_ahead``: compressed images decoded on a thread (``stream.decode_ahead``)."""
         from pvreplay.io.stream.sync import synchronise
 
         sel = self.selection
@@ -217,14 +217,14 @@ class FrameSource:
     ) -> Generator[tuple[Frame, int], None, None]:
         """The frames with their read + decode + sync time (ns), produced by a reader thread.
 
-        See ``io.prefetch``: decoding the next frames overlaps the caller's work on this one;
-        ``decode_ahead``: compressed images are decoded on one more thread (``io.decode_ahead``)
+        See ``io.stream.prefetch``: decoding the next frames overlaps the caller's work on this one;
+        ``decode_ahead``: compressed images are decoded on one more thread (``io.stream.decode_ahead``)
         where the machine has more than one core.
         ``close`` stops and joins the thread first, however the caller left the loop.
         """
         from pvreplay.io.stream.prefetch import prefetched
 
-        # with a core to spare, the images are decoded on a third thread too (io.decode_ahead)
+        # with a core to spare, the images are decoded on a third thread too (io.stream.decode_ahead)
         self._prefetch = prefetched(self._frames(decode_ahead and usable_cpus() > 1), depth)
         return self._prefetch
 

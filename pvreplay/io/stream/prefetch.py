@@ -65,7 +65,7 @@ def prefetched(items: Iterator[T], depth: int = 4) -> Generator[tuple[T, int], N
                     return
         except BaseException as exc:  # handed to the consumer, which re-raises it
             put(_Failure(exc))
-        finally:  # a generator's own cleanup (e.g. io.decode_ahead's thread) runs in this thread, now
+        finally:  # a generator's own cleanup (e.g. io.stream.decode_ahead's thread) runs in this thread, now
             close = getattr(items, "close", None)
             if close is not None:
                 close()

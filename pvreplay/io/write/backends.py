@@ -2,7 +2,7 @@
 
 Each backend only moves already-serialized messages into a container (ROS 1 bag,
 ROS 2 bag directory, plain MCAP). Message construction and serialization live in
-``io.write``; keeping the third-party writer APIs here means an upstream change touches
+``io.write.logs``; keeping the third-party writer APIs here means an upstream change touches
 one file. Every backend registers the full message definition with each connection
 (ROS 1 connection header + md5sum, rosbag2 ``message_definitions`` / MCAP schema), so any
 reader can decode the log without a default type store.

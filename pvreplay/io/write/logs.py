@@ -3,7 +3,7 @@
 One ``LogWriter`` API for the four container formats (``FORMATS``). Messages are built as
 rosbags type-store objects (``ROS1_NOETIC`` for ROS 1 bags, ``ROS2_HUMBLE`` for ROS 2 and
 MCAP) and serialized by rosbags, except images, whose wire bytes are built directly in a
-pre-sized buffer (``write_formats.image_buffer``): at 640x480, 30 Hz, colour plus depth,
+pre-sized buffer (``backends.image_buffer``): at 640x480, 30 Hz, colour plus depth,
 the serializer must not be the bottleneck. The record time of every message is its
 header stamp, so readers that use either see the same time.
 
