@@ -10,8 +10,6 @@ The Python API (see the README's "Python API" section)::
 Everything heavy is imported when a function is called, so ``import pvreplay`` stays fast.
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
 import pvreplay.report as _report_package
 from pvreplay.api import (
     Model,
@@ -24,16 +22,11 @@ from pvreplay.api import (
     sample,
 )
 from pvreplay.errors import PvreplayError
+from pvreplay.version import __version__
 
 # ``pvreplay.report`` is the subpackage of that name, which calls ``api.report`` (see ReportPackage).
 _report_package.__class__ = ReportPackage
 report = _report_package
-
-try:
-    #: The installed distribution's version: ``pyproject.toml`` is its one source.
-    __version__ = version("pvreplay")
-except PackageNotFoundError:  # a source tree on sys.path without an install
-    __version__ = "0+unknown"
 
 __all__ = [
     "Model",

@@ -46,10 +46,7 @@ def load_config(
 
     dotted = {k.replace("__", "."): v for k, v in (overrides or {}).items()}
     if isinstance(config, ConfigClass):
-        import tomllib
-
-        data = tomllib.loads(config.to_toml())  # the round trip the TOML files make
-        return from_mapping(data, preset=preset, overrides=dotted, where=config.source)
+        return from_mapping(config.to_mapping(), preset=preset, overrides=dotted, where=config.source)
     return load(config, preset=preset, overrides=dotted)
 
 

@@ -27,10 +27,10 @@ from typing import Annotated, Any, Literal
 import typer
 import typer.core
 
-from pvreplay import __version__
 from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._text import printable
 from pvreplay.errors import InputError, PvreplayError
+from pvreplay.version import __version__
 
 # The fixed sets of choices, as types so that help and shell completion list them.
 # tests/test_cli_conventions.py checks each against its source (settings, registries).

@@ -329,6 +329,25 @@ def to_dict(obj: Any) -> dict[str, Any]:
     return out
 
 
+def to_mapping(obj: Any) -> dict[str, Any]:
+    """The mapping ``build`` reads back to the same value: what ``to_toml`` writes, as values.
+
+    Unset (None) keys are left out, as ``to_toml`` comments them out; tuples and ``inf``
+    stay Python values (``build`` checks them as it checks parsed TOML). For a root whose
+    sections are plain key tables (a section with its own ``toml_lines`` is refused).
+    """
+    out: dict[str, Any] = {}
+    for key in _values(type(obj)):
+        if (value := getattr(obj, key)) is not None:
+            out[key] = value
+    for name in sections(type(obj)):
+        section = getattr(obj, name)
+        if hasattr(section, "toml_lines"):
+            raise TypeError(f"{name}: a section with its own TOML lines has no plain mapping")
+        out[name] = {k: v for k in _values(type(section)) if (v := getattr(section, k)) is not None}
+    return out
+
+
 def to_toml(obj: Any) -> str:
     """TOML text of a root schema that ``build`` reads back to the same value (``--print-config``)."""
     lines: list[str] = []

@@ -23,7 +23,23 @@ FORBIDDEN = {
     "sim": (*_TOP, "pvreplay.report"),
     "settings": (*_TOP, "pvreplay.sim", "pvreplay.report"),
     "commands": ("pvreplay.cli", "pvreplay.console"),
+    # the identification work (segments, fits, noise, scores): pure, below the commands
+    "identify": (*_TOP, *_CONFIG, "pvreplay.report", "pvreplay.api"),
 }
+#: io's rooms: readers and decoders know no stream or writer; stream and writers not each other.
+_IO_ROOMS = ("pvreplay.io.stream", "pvreplay.io.write")
+FORBIDDEN_ROOMS = {
+    "io/formats": _IO_ROOMS,
+    "io/messages": _IO_ROOMS,
+    "io/stream": ("pvreplay.io.write",),
+    "io/write": ("pvreplay.io.stream",),
+}
+#: The floors that must not reach the package's face (``pvreplay/__init__.py`` imports ``api``).
+BELOW_THE_FACE = ("commands", "io", "identify", "pipeline", "sim", "report", "settings")
+#: A command module reads inputs, calls the library and writes outputs: it stays short.
+COMMAND_LINES = 300
+#: Being moved into the library, one command per commit.
+_STILL_LONG = {"identify.py", "reproduce.py", "run.py", "sweep.py"}
 
 
 def _imports(path: Path) -> set[str]:
@@ -47,6 +63,70 @@ def test_layers_import_downwards_only() -> None:
     assert problems == []
 
 
+def test_io_rooms_import_one_way() -> None:
+    """``io/formats`` and ``io/messages`` sit under ``io/stream``; ``io/write`` stands apart."""
+    assert {r.split("/")[1] for r in FORBIDDEN_ROOMS} == {
+        p.name for p in (PACKAGE / "io").iterdir() if (p / "__init__.py").is_file()
+    }
+    problems = []
+    for room, forbidden in FORBIDDEN_ROOMS.items():
+        for path in sorted((PACKAGE / room).rglob("*.py")):
+            problems += [
+                f"{path.relative_to(PACKAGE)} imports {n}" for n in _imports(path) if n.startswith(forbidden)
+            ]
+    assert problems == []
+
+
+def test_every_package_has_its_rule() -> None:
+    """A new package under ``pvreplay/`` gets a row in ``FORBIDDEN`` (or it would go unchecked)."""
+    packages = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
+    assert packages - set(FORBIDDEN) == set()
+
+
+def _face_imports(path: Path) -> list[str]:
+    """``import pvreplay`` and ``from pvreplay import X`` where X is not a submodule: the face."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [a.name for a in node.names if a.name == "pvreplay"]
+        elif isinstance(node, ast.ImportFrom) and node.module == "pvreplay" and node.level == 0:
+            found += [
+                f"pvreplay.{a.name}"
+                for a in node.names
+                if not ((PACKAGE / f"{a.name}.py").is_file() or (PACKAGE / a.name / "__init__.py").is_file())
+            ]
+    return found
+
+
+def test_the_floors_below_do_not_import_the_package_face() -> None:
+    problems = [
+        f"{path.relative_to(PACKAGE)} imports {name}"
+        for floor in BELOW_THE_FACE
+        for path in sorted((PACKAGE / floor).rglob("*.py"))
+        for name in _face_imports(path)
+    ]
+    assert problems == []
+
+
+def test_the_face_rule_sees_a_face_import(tmp_path: Path) -> None:
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "import pvreplay\nfrom pvreplay import __version__, config\nfrom pvreplay.version import x\n"
+    )
+    assert _face_imports(probe) == ["pvreplay", "pvreplay.__version__"]
+
+
+def test_command_modules_stay_short() -> None:
+    """A command orchestrates; the work it calls lives in the library (``identify``, ``sim``, ...)."""
+    long = {
+        p.name: n
+        for p in sorted((PACKAGE / "commands").glob("*.py"))
+        if (n := len(p.read_text().splitlines())) > COMMAND_LINES
+    }
+    assert set(long) == _STILL_LONG, long
+
+
 def test_the_config_mechanism_needs_only_errors() -> None:
     assert _pvreplay_names(PACKAGE / "config.py") <= {"pvreplay.errors"}
 
@@ -57,7 +137,13 @@ def _pvreplay_names(path: Path) -> set[str]:
 
 def test_cli_reaches_the_work_only_through_commands() -> None:
     """``cli.py`` parses, prints and maps exit codes; what a command does is in ``commands/``."""
-    allowed = ("pvreplay.commands", "pvreplay.settings", "pvreplay.console", "pvreplay.errors")
+    allowed = (
+        "pvreplay.commands",
+        "pvreplay.settings",
+        "pvreplay.console",
+        "pvreplay.errors",
+        "pvreplay.version",
+    )
     names = _pvreplay_names(PACKAGE / "cli.py") - {"pvreplay"}
     assert sorted(n for n in names if not n.startswith(allowed)) == []
 

@@ -21,8 +21,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 
-from pvreplay import __version__
 from pvreplay.errors import InputError
+from pvreplay.version import __version__
 
 MANIFEST = ".pvreplay-manifest.json"
 _EXISTS_HINT = "use --force to replace it, or another --out"

@@ -45,12 +45,12 @@ from typing import Any
 
 import numpy as np
 
-from pvreplay import __version__
 from pvreplay.commands._files import check_outputs, input_digest
 from pvreplay.commands._filter import measured_frames
 from pvreplay.errors import InputError, TopicError
 from pvreplay.pipeline.identify import IllPosedError
 from pvreplay.progress import ProgressBar
+from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)
 

@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay import __version__
 from pvreplay.commands._files import check_outputs
 from pvreplay.errors import InputError, WorkFailedError
 from pvreplay.report.batch import DEFAULT_SIGNALS, DEFAULT_VALID
+from pvreplay.version import __version__
 
 ACROSS_CSV = "across_runs.csv"
 PER_RUN_CSV = "per_run.csv"

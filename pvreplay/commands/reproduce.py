@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
-from pvreplay import __version__
 from pvreplay.commands._files import check_outputs
 from pvreplay.progress import ProgressBar
 from pvreplay.report.settling import final_window, max_abs, max_abs_step, settling_time
+from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)
 

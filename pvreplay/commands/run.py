@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay import __version__
 from pvreplay.commands._files import DigestInBackground
 from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._outputs import OutputClaim, claim_all
@@ -37,6 +36,7 @@ from pvreplay.errors import InputError, PvreplayError, WorkFailedError
 from pvreplay.machine import usable_cpus
 from pvreplay.progress import ProgressBar
 from pvreplay.records import seconds_from_start
+from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)
 

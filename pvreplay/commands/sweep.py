@@ -33,10 +33,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay import __version__
 from pvreplay.commands.sweep_grid import Combination, combinations, swept_keys, value_text
 from pvreplay.commands.sweep_worker import PairResult, Unit, replay_unit, split_units
 from pvreplay.errors import InputError, WorkFailedError
+from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)
 

@@ -296,6 +296,10 @@ class Config:
         """Plain JSON-able mapping (tuples as lists, inf as the strings ``inf``/``-inf``)."""
         return mechanism.to_dict(self)
 
+    def to_mapping(self) -> dict[str, Any]:
+        """The mapping ``from_mapping`` builds this configuration again from (no TOML text between)."""
+        return mechanism.to_mapping(self)
+
     def to_toml(self) -> str:
         """TOML text that ``load_config`` reads back to the same configuration."""
         return mechanism.to_toml(self)

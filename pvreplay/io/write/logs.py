@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from pvreplay import __version__
 from pvreplay.errors import InputError
 from pvreplay.io.write.backends import (
     DEFAULT_ROS2_DISTRO,
@@ -36,6 +35,7 @@ from pvreplay.io.write.backends import (
     make_backend,
     resolve_compression,
 )
+from pvreplay.version import __version__
 
 FORMATS = ("ros1", "ros2", "ros2-mcap", "mcap")
 
