@@ -19,9 +19,9 @@ import pandas as pd
 import pytest
 
 from pvreplay.commands.identify import LINE_COLUMNS, TWIST_COLUMNS, IdentifyOptions, identify
+from pvreplay.pipeline.filter_quality import column_at_row, side_quality
 from pvreplay.pipeline.kalman import LineKalmanFilter, load_model
 from pvreplay.pipeline.lines import Line
-from pvreplay.report.filter_quality import column_at_row, side_quality
 from tests.conftest import run_cli
 
 DT_NS = 66_666_667  # 15 Hz

@@ -1,7 +1,7 @@
 """The ``filter`` block of ``summary.json``: the Kalman filter against the log's true edges.
 
 Only simulated logs carry truth (``/pvreplay/truth/features``); for any other log there is no
-block. The arithmetic is ``report.filter_quality``; this module joins it to ``frames.csv``.
+block. The arithmetic is ``pipeline.filter_quality``; this module joins it to ``frames.csv``.
 """
 
 from __future__ import annotations
@@ -16,14 +16,6 @@ if TYPE_CHECKING:
     from pvreplay.io.stream.truth import TruthLines
 
 log = logging.getLogger(__name__)
-
-
-def measured_frames(flags: Any, left_x0: Any, right_x0: Any) -> np.ndarray:
-    """Rows whose two lines were both valid (the filter's measurement): no ``no_lines`` flag, both fits."""
-    tags = [{f.split(":", 1)[0] for f in str(v).split("|")} if isinstance(v, str) else set() for v in flags]
-    no_lines = np.array(["no_lines" in t for t in tags], dtype=bool)
-    both = np.isfinite(np.asarray(left_x0, dtype=float)) & np.isfinite(np.asarray(right_x0, dtype=float))
-    return both & ~no_lines
 
 
 def filter_summary(
@@ -43,7 +35,7 @@ def filter_summary(
     built again); ``truth``: the true lines the replay collected (``FrameSource.truth``: None
     when the log has none), or True to read them from ``log_path``.
     """
-    from pvreplay.report.filter_quality import frames_quality
+    from pvreplay.pipeline.filter_quality import frames_quality, measured_frames
 
     if cy is None:
         return None

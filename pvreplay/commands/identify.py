@@ -15,7 +15,7 @@ What is identified (issue 5, DESIGN step 2 and 8):
   minus the measurement noise it contains; written into ``model.json``. The validation split
   is filtered with them: the innovations' lag-1 autocorrelation says whether the filter is
   consistent (white innovations), and on a log with truth topics (``pvreplay simulate``) the
-  filtered lines are scored against the true edges (``report.filter_quality``).
+  filtered lines are scored against the true edges (``pipeline.filter_quality``).
 - **UAV dynamics** X1..X19 (``dynamics``) by least squares on odometry and the logged
   velocity references (``pipeline.identify_dynamics``).
 
@@ -46,8 +46,8 @@ from typing import Any
 import numpy as np
 
 from pvreplay.commands._files import check_outputs, input_digest
-from pvreplay.commands._filter import measured_frames
 from pvreplay.errors import InputError, TopicError
+from pvreplay.pipeline.filter_quality import measured_frames
 from pvreplay.pipeline.identify import IllPosedError
 from pvreplay.progress import ProgressBar
 from pvreplay.version import __version__
@@ -345,8 +345,8 @@ def read_log_streams(
     path: Path, source: int, options: IdentifyOptions, config: Any, time_range: Any = None
 ) -> tuple[list[Stream], dict[str, Any]]:
     """Run the extractor over a log's frames (those in ``time_range``): line states and twists per frame."""
-    from pvreplay.commands.run import read_options
     from pvreplay.io.stream.frames import FrameSource
+    from pvreplay.io.stream.timerange import read_options
     from pvreplay.pipeline.extract import make_extractor
 
     overrides = {"color": options.color_topic, "depth": options.depth_topic, "odom": options.odom_topic}
@@ -541,6 +541,7 @@ def kalman_noise(
     Returns ``(Q, R, report_section)``; the section has the estimates, the steady-state gain,
     the innovations' whiteness and, for runs with truth, ``filter_quality`` per side.
     """
+    from pvreplay.pipeline.filter_quality import side_quality
     from pvreplay.pipeline.kalman_noise import (
         ORDER,
         WINDOW,
@@ -550,7 +551,6 @@ def kalman_noise(
         process_noise,
         steady_gain,
     )
-    from pvreplay.report.filter_quality import side_quality
 
     R, n_res = measurement_noise([s.states for s in train])
     Q, resid_cov = process_noise(A, B, [s.states for s in train], [s.inputs for s in train], R)
@@ -631,7 +631,7 @@ def read_dynamics_log(
         decoder.check(by_name[sel.odom], "odom")
         decoder.check(by_name[sel.cmd], "cmd")
         odom_t, odom_v, cmd_t, cmd_v = [], [], [], []
-        from pvreplay.commands.run import time_range_of
+        from pvreplay.io.stream.timerange import time_range_of
 
         rng = time_range_of(time_range)
         lo, hi = (None, None) if rng is None else rng.resolve(reader.time_range()[0])

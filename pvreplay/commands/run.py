@@ -33,6 +33,7 @@ from pvreplay.commands._outputs import OutputClaim, claim_all
 from pvreplay.commands._signals import init_worker, stop_pool, worker_job
 from pvreplay.csvsafe import csv_cell
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
+from pvreplay.io.stream.timerange import read_options, time_range_of
 from pvreplay.machine import usable_cpus
 from pvreplay.progress import ProgressBar
 from pvreplay.records import seconds_from_start
@@ -192,24 +193,6 @@ def run_log(
             hint=f"see {result.frames_csv}",
         )
     return result
-
-
-def time_range_of(value: Any) -> Any:
-    """A ``io.timerange.TimeRange`` (or None: the whole log) from one or a ``(start, end)`` pair.
-
-    Raises:
-        InputError: a bound that is not a time, or an end before the start.
-    """
-    from pvreplay.io.stream.timerange import TimeRange
-
-    return value if isinstance(value, TimeRange | None) else TimeRange.of(*value)
-
-
-def read_options(config: Any, topics: Mapping[str, str | None] | None, time_range: Any) -> Any:
-    """The reader options of ``config`` with the topic overrides and the time range, if any."""
-    import dataclasses
-
-    return dataclasses.replace(config.read_options(topics), time_range=time_range_of(time_range))
 
 
 def _finish(result: RunResult, out_dir: Path, wall_s: float) -> RunResult:

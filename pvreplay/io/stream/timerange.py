@@ -11,6 +11,7 @@ exactly (no float rounding of ``@1700000012.5``).
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Mapping
 from dataclasses import dataclass
 from decimal import Decimal, InvalidOperation
 from typing import Any
@@ -127,3 +128,19 @@ class TimeRange:
 def contains(t_ns: int, lo: int | None, hi: int | None) -> bool:
     """``lo <= t_ns <= hi`` with open sides."""
     return (lo is None or t_ns >= lo) and (hi is None or t_ns <= hi)
+
+
+def time_range_of(value: Any) -> Any:
+    """A ``io.timerange.TimeRange`` (or None: the whole log) from one or a ``(start, end)`` pair.
+
+    Raises:
+        InputError: a bound that is not a time, or an end before the start.
+    """
+    return value if isinstance(value, TimeRange | None) else TimeRange.of(*value)
+
+
+def read_options(config: Any, topics: Mapping[str, str | None] | None, time_range: Any) -> Any:
+    """The reader options of ``config`` with the topic overrides and the time range, if any."""
+    import dataclasses
+
+    return dataclasses.replace(config.read_options(topics), time_range=time_range_of(time_range))

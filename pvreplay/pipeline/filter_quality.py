@@ -1,5 +1,8 @@
 """How much the line Kalman filter improves on the raw fits, judged against the true edges.
 
+Pure arithmetic on line states (no file), so the replay's summary (``commands._filter``) and
+identification (``identify.lines``) score the filter the same way.
+
 DESIGN step 2, "Kalman noise": per side, the error of a line is its column at row ``cy``
 minus the true edge's there. ``jitter`` is the standard deviation of that error's first
 difference over consecutive frames (what the filter should smooth), ``rms`` its root mean
@@ -90,3 +93,11 @@ def frames_quality(
         "consecutive frames with both lines valid; ratios filtered / raw (targets: jitter <= 0.5, rms <= 1)"
     )
     return out
+
+
+def measured_frames(flags: Any, left_x0: Any, right_x0: Any) -> np.ndarray:
+    """Rows whose two lines were both valid (the filter's measurement): no ``no_lines`` flag, both fits."""
+    tags = [{f.split(":", 1)[0] for f in str(v).split("|")} if isinstance(v, str) else set() for v in flags]
+    no_lines = np.array(["no_lines" in t for t in tags], dtype=bool)
+    both = np.isfinite(np.asarray(left_x0, dtype=float)) & np.isfinite(np.asarray(right_x0, dtype=float))
+    return both & ~no_lines
