@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pvreplay.commands.identify import LINE_COLUMNS, TWIST_COLUMNS, IdentifyOptions, identify
+from pvreplay.commands.identify import identify
+from pvreplay.identification.options import LINE_COLUMNS, TWIST_COLUMNS, IdentifyOptions
 from pvreplay.pipeline.filter_quality import column_at_row, side_quality
 from pvreplay.pipeline.kalman import LineKalmanFilter, load_model
 from pvreplay.pipeline.lines import Line

@@ -13,13 +13,8 @@ import pandas as pd
 import pytest
 
 from pvreplay.cli import main
-from pvreplay.commands.identify import (
-    LINE_COLUMNS,
-    TWIST_COLUMNS,
-    ColumnsError,
-    IdentifyOptions,
-    identify,
-)
+from pvreplay.commands.identify import identify
+from pvreplay.identification.options import LINE_COLUMNS, TWIST_COLUMNS, ColumnsError, IdentifyOptions
 from pvreplay.pipeline.camera import DEFAULT_EXTRINSICS
 from pvreplay.pipeline.identify import IllPosedError
 from pvreplay.pipeline.kalman import load_model

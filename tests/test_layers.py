@@ -24,7 +24,7 @@ FORBIDDEN = {
     "settings": (*_TOP, "pvreplay.sim", "pvreplay.report"),
     "commands": ("pvreplay.cli", "pvreplay.console"),
     # the identification work (segments, fits, noise, scores): pure, below the commands
-    "identify": (*_TOP, *_CONFIG, "pvreplay.report", "pvreplay.api"),
+    "identification": (*_TOP, *_CONFIG, "pvreplay.report", "pvreplay.api"),
 }
 #: io's rooms: readers and decoders know no stream or writer; stream and writers not each other.
 _IO_ROOMS = ("pvreplay.io.stream", "pvreplay.io.write")
@@ -35,11 +35,11 @@ FORBIDDEN_ROOMS = {
     "io/write": ("pvreplay.io.stream",),
 }
 #: The floors that must not reach the package's face (``pvreplay/__init__.py`` imports ``api``).
-BELOW_THE_FACE = ("commands", "io", "identify", "pipeline", "sim", "report", "settings")
+BELOW_THE_FACE = ("commands", "io", "identification", "pipeline", "sim", "report", "settings")
 #: A command module reads inputs, calls the library and writes outputs: it stays short.
 COMMAND_LINES = 300
 #: Being moved into the library, one command per commit.
-_STILL_LONG = {"identify.py", "reproduce.py", "run.py", "sweep.py"}
+_STILL_LONG = {"reproduce.py", "run.py", "sweep.py"}
 
 
 def _imports(path: Path) -> set[str]:
@@ -118,7 +118,7 @@ def test_the_face_rule_sees_a_face_import(tmp_path: Path) -> None:
 
 
 def test_command_modules_stay_short() -> None:
-    """A command orchestrates; the work it calls lives in the library (``identify``, ``sim``, ...)."""
+    """A command orchestrates; the work it calls lives in the library (``identification``, ``sim``, ...)."""
     long = {
         p.name: n
         for p in sorted((PACKAGE / "commands").glob("*.py"))

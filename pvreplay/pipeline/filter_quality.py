@@ -1,7 +1,7 @@
 """How much the line Kalman filter improves on the raw fits, judged against the true edges.
 
 Pure arithmetic on line states (no file), so the replay's summary (``commands._filter``) and
-identification (``identify.lines``) score the filter the same way.
+identification (``identification.lines``) score the filter the same way.
 
 DESIGN step 2, "Kalman noise": per side, the error of a line is its column at row ``cy``
 minus the true edge's there. ``jitter`` is the standard deviation of that error's first
