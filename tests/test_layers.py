@@ -39,7 +39,7 @@ BELOW_THE_FACE = ("commands", "io", "identification", "pipeline", "sim", "report
 #: A command module reads inputs, calls the library and writes outputs: it stays short.
 COMMAND_LINES = 300
 #: Being moved into the library, one command per commit.
-_STILL_LONG = {"reproduce.py", "run.py", "sweep.py"}
+_STILL_LONG = {"reproduce.py", "sweep.py"}
 
 
 def _imports(path: Path) -> set[str]:

@@ -14,41 +14,45 @@ file is not parsed again.
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
-import math
 import shutil
-import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay.commands._files import DigestInBackground
-from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._outputs import OutputClaim, claim_all
-from pvreplay.commands._signals import init_worker, stop_pool, worker_job
-from pvreplay.csvsafe import csv_cell
-from pvreplay.errors import InputError, PvreplayError, WorkFailedError
+from pvreplay.commands.run_frames import ERROR_SIGNALS, UNPROCESSED, _replay, frame_columns, replay_rows
+from pvreplay.commands.run_pool import _run_claimed, mcap_out_for
+from pvreplay.errors import InputError, WorkFailedError
 from pvreplay.io.stream.timerange import read_options, time_range_of
-from pvreplay.machine import usable_cpus
-from pvreplay.progress import ProgressBar
-from pvreplay.records import seconds_from_start
-from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)
+
+#: What the CLI, the API, ``sweep`` and the tests call (the replay loop is ``run_frames``,
+#: several logs ``run_pool``).
+__all__ = [
+    "ERROR_SIGNALS",
+    "SAMPLE_RELATIVE",
+    "UNPROCESSED",
+    "RunResult",
+    "default_sample",
+    "format_result",
+    "frame_columns",
+    "mcap_out_for",
+    "output_dir_for",
+    "read_options",
+    "replay_rows",
+    "run_log",
+    "run_logs",
+    "time_range_of",
+]
 
 #: The bundled inspection sample ``pvreplay run`` uses without a LOG, relative to the package
 #: (package data: ``pvreplay/data/samples/inspection.mcap`` links to the repository's
 #: ``data/samples/inspection.mcap``, and the wheel carries the file itself).
 SAMPLE_RELATIVE = Path("data") / "samples" / "inspection.mcap"
-#: Statuses of frames where nothing could be computed.
-UNPROCESSED = ("decode_error", "error")
-#: Signals of the paper's statistics, from ``frames.csv``.
-ERROR_SIGNALS = ("err_r", "err_theta", "err_vx")
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,33 +94,6 @@ def default_sample() -> Path:
 def output_dir_for(log_path: Path, out_root: Path) -> Path:
     """``OUT/<stem>``: a ``.mcap``/``.bag``/``.db3`` suffix is dropped, a bag directory keeps its name."""
     return out_root / (log_path.name if log_path.is_dir() else log_path.stem)
-
-
-def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
-    """Each frame with the time the reader took to produce it (read + decode + sync)."""
-    while True:
-        t0 = time.perf_counter_ns()
-        frame = next(frames, None)
-        dt = time.perf_counter_ns() - t0
-        if frame is None:
-            return
-        yield frame, dt
-
-
-#: Whether a replay decodes ahead on a reader thread (``replay_rows``): yes, except in a pool
-#: worker with no spare core for that thread (``_init_pool_worker``).
-_prefetch = [True]
-
-
-def _init_pool_worker(scratch: str, prefetch: bool) -> None:
-    """Pool initializer: ``init_worker``, and the worker's choice of decoding ahead.
-
-    With as many workers as cores, each worker's reader thread competes with the other
-    workers for a core it does not have: 4 logs of 60 s with 2 workers on 2 cores took
-    26.3 s decoding in line and 28.0 s with the threads (33-34 s serially, threads on).
-    """
-    init_worker(scratch)
-    _prefetch[0] = prefetch
 
 
 def run_log(
@@ -211,261 +188,7 @@ def _finish(result: RunResult, out_dir: Path, wall_s: float) -> RunResult:
     )
 
 
-def frame_columns(source: Any) -> list[str]:
-    """The ``frames.csv`` columns for ``source``: command columns only when it has a command topic."""
-    from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS
-
-    columns = [c for c in COLUMNS if source.selection.cmd is not None or c not in CMD_COLUMNS]
-    columns.append("t_s")  # seconds from the first frame (pvreplay.records.FRAME_COLUMNS)
-    return columns
-
-
-def replay_rows(
-    source: Any, pipeline: Any, columns: Sequence[str], *, prefetch: bool = False
-) -> Iterator[tuple[Any, Any, Any, dict[str, Any]]]:
-    """Each frame of ``source`` through ``pipeline``: ``(frame, row, detail, values)``.
-
-    The one replay loop behind ``run`` (which writes ``values`` as a CSV row) and the
-    in-memory ``pvreplay.replay`` (which collects them into a DataFrame); ``values`` maps
-    every name of ``columns`` (see ``frame_columns``) to the row's value. ``prefetch`` decodes
-    the next frames in a reader thread meanwhile (``FrameSource.prefetched``).
-    """
-    t0_ns: int | None = None
-    frames = source.prefetched() if prefetch else _timed(iter(source))
-    for frame, decode_ns in frames:
-        row, detail = pipeline.step_detailed(frame, decode_ns)
-        t0_ns = row.t_ns if t0_ns is None else t0_ns
-        values = {c: getattr(row, c) for c in columns if c != "t_s"}
-        values["t_s"] = seconds_from_start(row.t_ns, t0_ns)
-        yield frame, row, detail, values
-
-
-def _replay(
-    source: Any,
-    pipeline: Any,
-    log_path: Path,
-    tmp: Path,
-    out_dir: Path,
-    config: Any,
-    mcap: tuple[str | Path | None, dict[str, Any]],
-    force: bool,
-    progress: bool,
-) -> RunResult:
-    from pvreplay.pipeline.replay import STAGES, STATUSES, model_source
-
-    digest = DigestInBackground(log_path)  # overlaps the replay
-    sel = source.selection
-    columns = frame_columns(source)
-    color_info = source.reader.topic(sel.color)
-    total = color_info.count if color_info is not None else None
-    mcap_out, mcap_options = mcap
-    from pvreplay.report.frame_table import FrameTable
-    from pvreplay.report.plot_worker import take_plot_workers
-
-    table = FrameTable(columns)  # what the summary and the plots read, without reading the CSV back
-    # the helpers start first: a signal while they start must find no annotated MCAP to leave
-    plotter = take_plot_workers()  # matplotlib is imported in a helper process while the frames replay
-    annot = None
-    bar = ProgressBar(progress, total, log_path.name)
-    n = 0
-    camera_used = None
-    annot_failed = False
-    t_loop = time.perf_counter()
-    try:
-        if mcap_out is not None:
-            from pvreplay.io.write.annotate import AnnotatedWriter
-
-            annot = AnnotatedWriter(
-                mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
-            )
-        with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(columns)
-            for frame, row, detail, values in replay_rows(source, pipeline, columns, prefetch=_prefetch[0]):
-                # a finite plain float (most cells) is written as csv_cell would, without the call
-                writer.writerow(
-                    [
-                        repr(v) if type(v) is float and v - v == 0.0 else csv_cell(v)
-                        for v in map(values.__getitem__, columns)
-                    ]
-                )
-                table.add(values)
-                if camera_used is None and detail.camera is not None:
-                    camera_used = detail.camera
-                if annot is not None and not annot_failed:
-                    try:
-                        annot.add(row, detail, frame)
-                    except (ValueError, InputError) as exc:
-                        annot_failed = True
-                        log.warning("%s: annotated MCAP stopped at frame %d: %s", mcap_out, frame.index, exc)
-                n += 1
-                bar.advance()
-        if annot is not None:
-            annot.close()
-    except BaseException:
-        plotter.close()
-        if annot is not None:
-            annot.abort()
-        raise
-    finally:
-        bar.stop()
-    replay_s = time.perf_counter() - t_loop
-
-    from pvreplay.commands._filter import filter_summary
-    from pvreplay.report.divergence import divergence as command_divergence
-    from pvreplay.report.stats import error_statistics, runtime_table, status_counts
-
-    with plotter:  # stopped if anything below fails
-        df = table.arrays()
-        plotter.submit(df, tmp / "plots", log_path.name, config.divergence.threshold)  # drawn meanwhile
-        counts = status_counts(df["status"].tolist(), STATUSES[:-1])
-        stats = error_statistics({s: df[s] for s in ERROR_SIGNALS})
-        timing = runtime_table({s: df[f"t_{s}_ms"] for s in STAGES})
-        size, sha = digest.result()
-        reader = source.reader
-        sync_stats = source.stats
-        if sync_stats is not None:
-            for sentence in sync_stats.explain():  # e.g. depth recorded on another clock
-                log.warning("%s: %s", log_path, sentence)
-        summary = {
-            "pvreplay_version": __version__,
-            "input": {
-                "path": str(log_path.resolve()),
-                "size_bytes": size,
-                "sha256": sha,
-                "format": reader.format,
-                "truncated": bool(reader.truncated),
-                "damaged_chunks": int(reader.damaged_chunks),
-                "warnings": list(reader.warnings),
-            },
-            "topics": {
-                role: {"topic": getattr(sel, role), "reason": sel.reasons.get(role, "")}
-                for role in ("color", "depth", "odom", "camera_info", "cmd")
-            },
-            "camera": None if camera_used is None else _camera_dict(camera_used),
-            "model": {
-                "source": model_source(config.kalman.model),
-                "input_frame": pipeline.model.input_frame,
-                "dt": pipeline.model.dt,
-                "noise": pipeline.noise_source,
-            },
-            "filter": filter_summary(
-                log_path,
-                df,
-                None if camera_used is None else camera_used.cy,
-                validate_crcs=config.sync.validate_crcs,
-                decoder=source.decoder,
-                truth=None if source.truth is None else source.truth.result(),
-            ),
-            "nmpc": {
-                "solver": config.nmpc.solver,
-                "compiled": bool(getattr(pipeline.nmpc, "is_compiled", False)),
-            },
-            "config": config.to_dict(),
-            "frames": n,
-            "counts": counts,
-            "statistics": stats,
-            "statistics_note": "mean and std of |x| over frames where x was computed (paper Sec. III-C)",
-            "runtime_ms": timing,
-            "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
-            "divergence": command_divergence(df, config.divergence.threshold),
-            "sync": None if sync_stats is None else _plain(sync_stats),
-            "time_range": source.range_summary(),
-            "outputs": {
-                "frames_csv": str(out_dir / "frames.csv"),
-                "plots": [],  # below, once drawn
-                "mcap_out": None if mcap_out is None else str(Path(mcap_out)),
-            },
-            "replay_s": replay_s,
-        }
-        plots = plotter.result()
-        summary["outputs"]["plots"] = [str(out_dir / "plots" / p.name) for p in plots]
-    (tmp / "summary.json").write_text(json.dumps(_plain(summary), indent=1, allow_nan=False) + "\n")
-    return RunResult(
-        log=log_path,
-        out_dir=tmp,
-        frames=n,
-        counts=counts,
-        statistics=stats,
-        runtime_ms=timing,
-        plots=plots,
-        mcap_out=None if mcap_out is None else Path(mcap_out),
-    )
-
-
-def _camera_dict(c: Any) -> dict[str, Any]:
-    return {
-        "width": c.width,
-        "height": c.height,
-        "fx": c.fx,
-        "fy": c.fy,
-        "cx": c.cx,
-        "cy": c.cy,
-        "source": c.source,
-    }
-
-
-def _plain(value: Any) -> Any:
-    """JSON-safe copy: dataclasses to dicts, tuples to lists, NaN/inf to null or strings."""
-    import dataclasses
-
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return _plain(dataclasses.asdict(value))
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, float):
-        if math.isnan(value):
-            return None
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return value
-    if hasattr(value, "item") and callable(value.item):  # numpy scalars
-        return _plain(value.item())
-    return value
-
-
 # --- several logs --------------------------------------------------------------------------
-
-
-def _run_one(args: tuple[Any, ...]) -> RunResult:
-    """Worker entry point (module level so it pickles)."""
-    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range = args
-    _quiet_worker_logging()
-    with worker_job():
-        return run_log(
-            log_path,
-            out_dir,
-            config,
-            topics=topics,
-            mcap_out=mcap_out,
-            force=force,
-            progress=False,
-            mcap_options=mcap_options,
-            claimed=True,
-            time_range=time_range,
-        )
-
-
-def _quiet_worker_logging() -> None:
-    """Workers print their warnings as the CLI does, one ``warning:`` line each."""
-    root = logging.getLogger("pvreplay")
-    if not root.handlers:
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("warning: %(message)s"))
-        handler.addFilter(OncePerMessage())
-        root.addHandler(handler)
-        root.setLevel(logging.WARNING)
-        root.propagate = False
-
-
-def mcap_out_for(mcap_out: Path | None, log_path: Path, several: bool) -> Path | None:
-    """With several logs, ``--mcap-out x.mcap`` becomes ``x_<stem>.mcap`` per log."""
-    if mcap_out is None or not several:
-        return mcap_out
-    stem = log_path.name if log_path.is_dir() else log_path.stem
-    return mcap_out.with_name(f"{mcap_out.stem}_{stem}{mcap_out.suffix or '.mcap'}")
 
 
 def run_logs(
@@ -526,164 +249,6 @@ def run_logs(
             mcap_options,
             time_range,
         )
-
-
-def _run_claimed(
-    paths: list[Path],
-    out_root: Path,
-    targets: list[Path],
-    claims: list[OutputClaim],
-    config: Any,
-    topics: Mapping[str, str | None] | None,
-    mcap_out: str | Path | None,
-    force: bool,
-    workers: int,
-    progress: bool,
-    on_done: Callable[[RunResult], None] | None,
-    scheduler: str | None,
-    mcap_options: Mapping[str, Any] | None,
-    time_range: Any,
-) -> list[RunResult]:
-    """``run_logs`` once every ``OUT/<stem>`` is claimed by this process."""
-    several = len(paths) > 1
-    jobs = [
-        (
-            p,
-            t,
-            config,
-            dict(topics or {}),
-            mcap_out_for(None if mcap_out is None else Path(mcap_out), p, several),
-            force,
-            dict(mcap_options or {}),
-            time_range,
-        )
-        for p, t in zip(paths, targets, strict=True)
-    ]
-    results: list[RunResult] = []
-    failures: list[tuple[Path, BaseException]] = []
-    if scheduler is not None:
-        outcomes = _run_on_dask(scheduler, jobs)
-    elif workers <= 1 or len(jobs) == 1:
-        outcomes = _run_serially(jobs, config, force=force, progress=progress, several=several)
-    else:
-        outcomes = _run_in_processes(jobs, workers, claims)
-    try:
-        for log_path, outcome in outcomes:
-            if isinstance(outcome, PvreplayError):
-                failures.append((log_path, outcome))
-                log.warning("%s", outcome.line())
-                continue
-            results.append(outcome)
-            if on_done is not None:
-                on_done(outcome)
-    finally:
-        close = getattr(outcomes, "close", None)
-        if close is not None:
-            close()  # a pool stops here when the loop above was interrupted
-    order = {p: i for i, p in enumerate(paths)}
-    results.sort(key=lambda r: order[r.log])
-    if failures:
-        first = failures[0][1]
-        if results:
-            log.warning("%d of %d logs failed; the others were written", len(failures), len(paths))
-        raise first
-    return results
-
-
-def _run_serially(
-    jobs: list[tuple[Any, ...]], config: Any, *, force: bool, progress: bool, several: bool
-) -> Iterator[tuple[Path, Any]]:
-    """Replay the logs one after the other in this process; a lone log's failure is raised at once."""
-    for job in jobs:
-        try:
-            yield (
-                job[0],
-                run_log(
-                    job[0],
-                    job[1],
-                    config,
-                    topics=job[3],
-                    mcap_out=job[4],
-                    force=force,
-                    progress=progress,
-                    mcap_options=job[6],
-                    claimed=True,
-                    time_range=job[7],
-                ),
-            )
-        except PvreplayError as exc:
-            if not several:
-                raise
-            yield job[0], exc
-
-
-def _run_in_processes(
-    jobs: list[tuple[Any, ...]], workers: int, claims: list[OutputClaim]
-) -> Iterator[tuple[Path, Any]]:
-    """Replay the logs in a pool of fresh processes; yield results as they finish.
-
-    Interrupted (Ctrl-C, SIGTERM, an error in the caller), the pool stops at once: queued
-    logs are dropped, workers clean up and exit (or are killed after a grace time), and
-    what a killed worker left is removed here: its temporary output folder (the claim is
-    ours), its ``.partial`` annotated MCAP and its temp files (all under a private folder).
-    """
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
-    scratch = tempfile.mkdtemp(prefix="pvreplay-workers-")
-    size = min(workers, len(jobs))
-    cpus = usable_cpus()
-    pool = ProcessPoolExecutor(
-        max_workers=size,
-        mp_context=ctx,
-        initializer=_init_pool_worker,
-        initargs=(scratch, cpus >= 2 * size),  # a core for each worker's reader thread
-    )
-    try:
-        futures = {pool.submit(_run_one, job): job for job in jobs}
-        for fut in as_completed(futures):
-            try:
-                yield futures[fut][0], fut.result()
-            except PvreplayError as exc:
-                yield futures[fut][0], exc
-            except BrokenProcessPool:
-                yield futures[fut][0], WorkFailedError("its worker process died", path=futures[fut][0])
-    except BaseException:
-        stop_pool(pool)
-        for claim in claims:
-            claim.discard_temps()
-        for job in jobs:
-            if job[4] is not None:  # io.write names an unfinished log .<name>.partial
-                Path(job[4]).with_name(f".{Path(job[4]).name}.partial").unlink(missing_ok=True)
-        raise
-    else:
-        pool.shutdown(wait=True)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-
-
-def _run_on_dask(scheduler: str, jobs: list[tuple[Any, ...]]) -> Iterator[tuple[Path, Any]]:
-    """Submit one task per log to the Dask scheduler at ``scheduler``; yield results as they finish."""
-    from pvreplay.commands._scheduler import connect
-
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError as exc:
-        raise InputError(
-            "--scheduler needs dask.distributed", hint="pip install 'pvreplay[cluster]'"
-        ) from exc
-    client = connect(Client, scheduler)
-    try:
-        futures = {client.submit(_run_one, job, pure=False): job[0] for job in jobs}
-        for fut in as_completed(futures):
-            try:
-                yield futures[fut], fut.result()
-            except PvreplayError as exc:
-                yield futures[fut], exc
-    finally:
-        client.close()
 
 
 # --- console text -----------------------------------------------------------------------------

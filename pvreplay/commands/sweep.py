@@ -288,7 +288,7 @@ def _write_outputs(
     workers: int,
     scheduler: str | None,
 ) -> dict[str, Path]:
-    from pvreplay.commands.run import _plain
+    from pvreplay.commands.run_summary import _plain
     from pvreplay.report.batch import rows_to_csv
     from pvreplay.report.divergence import MAX_LAG_S
     from pvreplay.report.divergence import NOTE as DIVERGENCE_NOTE

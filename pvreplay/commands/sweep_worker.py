@@ -88,7 +88,7 @@ class _Pair:
 
 def replay_unit(unit: Unit) -> list[PairResult]:
     """Replay ``unit``; never raises a ``PvreplayError``: each failing pair carries its error line."""
-    from pvreplay.commands.run import _quiet_worker_logging
+    from pvreplay.commands.run_pool import _quiet_worker_logging
 
     _quiet_worker_logging()
     t0 = time.perf_counter()
@@ -109,7 +109,7 @@ def _with_wall(r: PairResult, wall: float, pairs: int) -> PairResult:
 
 
 def _replay(unit: Unit, tmp: Path) -> list[PairResult]:
-    from pvreplay.commands.run import _timed
+    from pvreplay.commands.run_frames import _timed
     from pvreplay.commands.sweep_grid import stage_keys
     from pvreplay.io.stream.frames import FrameSource
     from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS, ReplayPipeline
