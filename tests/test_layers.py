@@ -25,6 +25,8 @@ FORBIDDEN = {
     "commands": ("pvreplay.cli", "pvreplay.console"),
     # the identification work (segments, fits, noise, scores): pure, below the commands
     "identification": (*_TOP, *_CONFIG, "pvreplay.report", "pvreplay.api"),
+    # reproduce's experiments: simulator flights (settings keys) and their scores (report)
+    "experiments": (*_TOP, "pvreplay.api"),
 }
 #: io's rooms: readers and decoders know no stream or writer; stream and writers not each other.
 _IO_ROOMS = ("pvreplay.io.stream", "pvreplay.io.write")
@@ -35,11 +37,11 @@ FORBIDDEN_ROOMS = {
     "io/write": ("pvreplay.io.stream",),
 }
 #: The floors that must not reach the package's face (``pvreplay/__init__.py`` imports ``api``).
-BELOW_THE_FACE = ("commands", "io", "identification", "pipeline", "sim", "report", "settings")
+BELOW_THE_FACE = ("commands", "experiments", "io", "identification", "pipeline", "sim", "report", "settings")
 #: A command module reads inputs, calls the library and writes outputs: it stays short.
 COMMAND_LINES = 300
 #: Being moved into the library, one command per commit.
-_STILL_LONG = {"reproduce.py", "sweep.py"}
+_STILL_LONG = {"sweep.py"}
 
 
 def _imports(path: Path) -> set[str]:

@@ -1,23 +1,7 @@
 """``pvreplay reproduce``: the paper's experiments (Sec. III) flown in closed loop, claim by claim.
 
-Every experiment is a set of closed-loop flights of the simulator (``pvreplay.sim.engine.fly``:
-the rendered RGB-D frames through the whole pipeline, its command flying the UAV, nothing
-written but the numbers), described here only by ``pvreplay simulate`` keys:
-
-* ``w_selection`` (paper Fig. 5): ``servo.W = I`` against the paper's ``diag(1,1,1,50,50,1)``,
-  ``vx_max`` 1 m/s, ``eta_zd`` 3 m; under the NMPC (the proposal) and under the servo alone;
-* ``workspace`` (Fig. 6): ``eta_zd`` 5 m, above the NMPC's 4.5 m ceiling, servo alone against
-  servo + NMPC, each also with eq. 6 as printed (``servo.vz_feedback = none``);
-* ``eight_flights`` (Fig. 9): eight servo + NMPC flights from different offsets, yaws and
-  heights, ``vx_max`` 0.5 m/s, ``eta_zd`` 3 m, ``K = diag(300, 0.8)``; their ``frames.csv`` go
-  to ``OUT/eight_flights/<n>/`` and through ``pvreplay report`` (per-time mean/std);
-* ``runtime_ms`` (Table 3): the stage timings of every frame flown;
-* ``input_cost`` (beyond the paper): ``nmpc.input_cost`` rate / steady_state / absolute, each
-  also with the plant's X10 scaled by 0.8 and 1.25 against an unchanged NMPC model.
-
-``--quick`` flies the same experiments shortened (fewer and shorter flights, same keys) for
-the tests. The flights run in a pool of processes; ``results.json``, the figures and
-``reproduction.md`` (the paper's value beside pvreplay's) are written into ``--out``.
+What is flown and how it is scored: ``pvreplay.experiments``. This module flies the specs in a
+pool of processes and writes ``results.json``, the figures and ``reproduction.md`` into ``--out``.
 """
 
 from __future__ import annotations
@@ -30,17 +14,37 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pvreplay.commands._files import check_outputs
+from pvreplay.experiments.definitions import (
+    BANDS,
+    FINAL_WINDOW_S,
+    FPS,
+    FULL,
+    INPUT_COSTS,
+    PAPER,
+    QUICK,
+    FlightSpec,
+    flight_specs,
+    fly_spec,
+    input_cost_available,
+)
+from pvreplay.experiments.results import (
+    _eight_flights,
+    _input_cost,
+    _runtime,
+    _w_selection,
+    _workspace,
+    flight_metrics,
+    series,
+)
 from pvreplay.progress import ProgressBar
-from pvreplay.report.settling import final_window, max_abs, max_abs_step, settling_time
 from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)
@@ -52,78 +56,6 @@ EIGHT_FLIGHTS = "eight_flights"
 #: Everything ``reproduce`` writes into ``--out``; only these are replaced with ``force``.
 OUTPUTS: tuple[str, ...] = (RESULTS_JSON, REPRODUCTION_MD, FIGURES, EIGHT_FLIGHTS)
 
-#: Camera rate of every flight: the paper's (Sec. III, 30 fps). Not the simulator's default 15 fps:
-#: there the servo's height loop (Table 2's k2 = 10) under the NMPC's ``rate`` input cost
-#: limit-cycles by about +-0.17 m, while at 30 fps it decays (``tests/test_sim_closed_loop.py``).
-FPS = 30
-#: Settling bands (DESIGN has none; the paper quotes times only): ``r~`` is normalised by
-#: ``r_max`` = 320 px, so 0.02 is 6.4 px; ``theta~`` 0.02 rad (1.1 deg); ``vx~`` 5 % of 1 m/s.
-BANDS: dict[str, float] = {"r": 0.02, "theta": 0.02, "vx": 0.05}
-#: The "final" window of the paper's bounds, as ``pvreplay report``'s default.
-FINAL_WINDOW_S = 5.0
-#: Index of X10 (the forward-speed damping) in X1..X19.
-X10 = 9
-PLANT_SCALES: tuple[float, ...] = (0.8, 1.25)
-#: The workspace flights: (controller, name, ``servo.vz_feedback``). Both controllers with the
-#: servo realised for the measured vertical speed (``measured``), and again with eq. 6 as
-#: printed (``none``, the pipeline's default), whose lateral command counts on a climb the UAV
-#: does not fly (clipped to u_max, or held at the NMPC's bound) and loses the array.
-WORKSPACE_FLIGHTS: tuple[tuple[str, str, str], ...] = (
-    ("vs", "vs", "measured"),
-    ("vs-nmpc", "vs-nmpc", "measured"),
-    ("vs", "vs/eq6", "none"),
-    ("vs-nmpc", "vs-nmpc/eq6", "none"),
-)
-INPUT_COSTS: tuple[str, ...] = ("rate", "steady_state", "absolute")
-#: The eight flights' starts: lateral offset (m, left > 0), yaw offset (deg), height (m).
-EIGHT_STARTS: tuple[tuple[float, float, float], ...] = (
-    (0.5, 10.0, 3.0),
-    (-0.5, -10.0, 3.0),
-    (0.3, -15.0, 2.6),
-    (-0.3, 15.0, 3.4),
-    (0.6, 0.0, 3.2),
-    (-0.6, 5.0, 2.8),
-    (0.0, 20.0, 3.0),
-    (0.2, -5.0, 3.5),
-)
-
-#: The paper's numbers, claim by claim (Sec. III-B, III-C, Table 3).
-PAPER: dict[str, Any] = {
-    "w_selection": {
-        "settling_s": {"W_identity": 30.0, "W_paper": 7.0},
-        "settling_vx_s": {"W_identity": 30.0, "W_paper": 7.0},
-    },
-    "workspace": {"z_max_bound_m": 4.5, "eta_zd_m": 5.0},
-    "eight_flights": {"final_abs_r_max": 0.18, "final_abs_theta_max": 0.05, "note": "real flights"},
-    "runtime_ms": {"extract": 13.9, "servo": 1.2, "nmpc": 3.0, "total": 18.1},
-}
-
-
-@dataclass(frozen=True, slots=True)
-class Durations:
-    """Flight lengths (s) and how many of the eight flights are flown."""
-
-    w_selection: float
-    workspace: float
-    eight_flights: float
-    input_cost: float
-    n_eight: int
-
-
-#: The full set is sized for 15 minutes on 2 cores at 30 fps: W = I needs the paper's ~30 s and
-#: more; the other experiments settle within 10 s and keep a 5 s final window after that.
-FULL = Durations(w_selection=40.0, workspace=12.0, eight_flights=20.0, input_cost=15.0, n_eight=8)
-QUICK = Durations(w_selection=3.0, workspace=3.0, eight_flights=3.0, input_cost=1.0, n_eight=3)
-
-
-@dataclass(frozen=True, slots=True)
-class FlightSpec:
-    """One flight: its experiment, its name there, and the ``pvreplay simulate`` overrides."""
-
-    experiment: str
-    name: str
-    overrides: tuple[tuple[str, Any], ...]
-
 
 @dataclass(frozen=True, slots=True)
 class ReproduceResult:
@@ -133,112 +65,6 @@ class ReproduceResult:
     out_dir: Path
     files: dict[str, Path] = field(default_factory=dict)
     wall_s: float = 0.0
-
-
-# --- the experiments -----------------------------------------------------------------------
-
-
-def _base(duration_s: float, **flight: Any) -> dict[str, Any]:
-    base: dict[str, Any] = {
-        "flight.mode": "closed-loop",
-        "flight.fps": FPS,
-        "flight.duration_s": duration_s,
-        "flight.start_along_m": 3.0,
-        "flight.lateral_offset_m": 0.5,
-        "flight.yaw_offset_deg": 10.0,
-    }
-    base.update({f"flight.{k}": v for k, v in flight.items()})
-    return base
-
-
-def _spec(experiment: str, name: str, values: Mapping[str, Any]) -> FlightSpec:
-    return FlightSpec(experiment, name, tuple(values.items()))
-
-
-def flight_specs(quick: bool = False, has_input_cost: bool = True) -> list[FlightSpec]:
-    """Every flight of every experiment (``quick``: the shortened set)."""
-    d = QUICK if quick else FULL
-    specs: list[FlightSpec] = []
-    for controller in ("vs-nmpc", "vs"):
-        for w_name, w in (("W_identity", (1.0,) * 6), ("W_paper", (1.0, 1.0, 1.0, 50.0, 50.0, 1.0))):
-            values = _base(d.w_selection, controller=controller)
-            values.update(
-                {"pipeline.servo.W": list(w), "pipeline.servo.vx_max": 1.0, "pipeline.servo.eta_zd": 3.0}
-            )
-            specs.append(_spec("w_selection", f"{controller}/{w_name}", values))
-    for controller, name, feedback in WORKSPACE_FLIGHTS:
-        values = _base(d.workspace, controller=controller, lateral_offset_m=0.3, yaw_offset_deg=5.0)
-        values.update(
-            {
-                "pipeline.servo.eta_zd": 5.0,
-                "pipeline.servo.vx_max": 1.0,
-                "pipeline.servo.vz_feedback": feedback,
-            }
-        )
-        specs.append(_spec("workspace", name, values))
-    for n, (lateral, yaw, height) in enumerate(EIGHT_STARTS[: d.n_eight], start=1):
-        values = _base(
-            d.eight_flights,
-            controller="vs-nmpc",
-            lateral_offset_m=lateral,
-            yaw_offset_deg=yaw,
-            height_over_array_m=height,
-        )
-        values.update(
-            {
-                "seed": n,
-                "pipeline.servo.vx_max": 0.5,
-                "pipeline.servo.eta_zd": 3.0,
-                "pipeline.servo.K": [300.0, 0.8],
-            }
-        )
-        specs.append(_spec("eight_flights", str(n), values))
-    if has_input_cost:
-        for cost in INPUT_COSTS:
-            for scale in (1.0, *PLANT_SCALES):
-                values = _base(d.input_cost, controller="vs-nmpc")
-                factors = [1.0] * 19
-                factors[X10] = scale
-                values.update(
-                    {
-                        "pipeline.nmpc.input_cost": cost,
-                        "pipeline.servo.vx_max": 1.0,
-                        "flight.dynamics_scale": factors,
-                    }
-                )
-                specs.append(_spec("input_cost", f"{cost}/{_plant_name(scale)}", values))
-    return specs
-
-
-def _plant_name(scale: float) -> str:
-    return "nominal" if scale == 1.0 else f"X10x{scale:g}"
-
-
-def input_cost_available() -> bool:
-    """Whether this pipeline has ``nmpc.input_cost`` (the ``input_cost`` experiment needs it)."""
-    from pvreplay.settings.pipeline import NmpcConfig
-
-    return any(f.name == "input_cost" for f in dataclasses.fields(NmpcConfig))
-
-
-# --- flying ------------------------------------------------------------------------------
-
-
-@lru_cache(maxsize=4)
-def _scene(scene_cfg: Any, seed: int) -> Any:
-    """Scenes are rebuilt only per seed (textures take a second or two)."""
-    from pvreplay.sim.scene import build_scene
-
-    return build_scene(scene_cfg, seed)
-
-
-def fly_spec(spec: FlightSpec) -> Any:
-    """Fly one spec in this process; returns its ``LoopFlight`` (module level so it pickles)."""
-    from pvreplay.settings.simulate import load_sim_config
-    from pvreplay.sim.engine import fly
-
-    cfg = load_sim_config(None, dict(spec.overrides))
-    return fly(cfg, _scene(cfg.scene, cfg.seed))
 
 
 class _Once(logging.Filter):
@@ -289,193 +115,6 @@ def _fly_all(specs: Sequence[FlightSpec], workers: int, progress: bool) -> Itera
                 yield futures[fut], fut.result()
     finally:
         bar.stop()
-
-
-# --- per-flight numbers --------------------------------------------------------------------
-
-
-def _column(flight: Any, name: str) -> np.ndarray:
-    return np.array([getattr(r, name) for r in flight.rows], dtype=np.float64)
-
-
-def series(flight: Any, vx_max: float) -> dict[str, np.ndarray]:
-    """What the metrics and figures use: errors, speed, height, lost-lines mask, commands."""
-    status = np.array([r.status for r in flight.rows])
-    u = _column(flight, "u")
-    return {
-        "t_s": flight.t_s - flight.t_s[0],
-        "err_r": _column(flight, "err_r"),
-        "err_theta": _column(flight, "err_theta"),
-        "err_vx": _column(flight, "err_vx"),
-        "vx_tilde": vx_max - u,
-        "u": u,
-        "height_m": flight.height_m,
-        "no_lines": status == "no_lines",
-        "wx": _column(flight, "nu_c_wx"),
-        "wy": _column(flight, "nu_c_wy"),
-        "commands": flight.commands,
-    }
-
-
-def flight_metrics(s: Mapping[str, np.ndarray]) -> dict[str, Any]:
-    """Settling times, peaks, final-window bounds and the share of lost-lines frames of one flight."""
-    t = s["t_s"]
-    settle = {
-        "r": settling_time(t, s["err_r"], BANDS["r"]),
-        "theta": settling_time(t, s["err_theta"], BANDS["theta"]),
-        "vx": settling_time(t, s["vx_tilde"], BANDS["vx"]),
-    }
-    final = final_window(t, FINAL_WINDOW_S)
-    return {
-        "settling_s": settle,
-        "peak_abs_wx": max_abs(s["wx"]),
-        "peak_abs_wy": max_abs(s["wy"]),
-        "max_z": float(np.max(s["height_m"])),
-        "no_lines_share": float(np.mean(s["no_lines"])),
-        "final_abs_r_max": max_abs(s["err_r"][final]),
-        "final_abs_theta_max": max_abs(s["err_theta"][final]),
-        "final_abs_vx_max": max_abs(s["err_vx"][final]),
-        "settled_vx": float(np.nanmean(s["u"][final])),
-        "max_abs_u": max_abs(s["commands"]),
-        "max_abs_du": max_abs_step(s["commands"]),
-        "duration_s": float(t[-1]) if t.size else 0.0,
-        "frames": int(t.size),
-    }
-
-
-def _all_settled(settle: Mapping[str, float | None], keys: Sequence[str]) -> float | None:
-    """When every named signal has settled (None if one has not)."""
-    values = [settle[k] for k in keys]
-    return None if any(v is None for v in values) else max(v for v in values if v is not None)
-
-
-# --- the experiments' results ------------------------------------------------------------------
-
-_WS = ("W_identity", "W_paper")
-
-
-def _w_selection(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for prefix, key in (("vs-nmpc", None), ("vs", "vs_alone")):
-        part = {
-            "settling_s": {w: _all_settled(m[f"{prefix}/{w}"]["settling_s"], ("r", "theta")) for w in _WS},
-            "settling_vx_s": {w: m[f"{prefix}/{w}"]["settling_s"]["vx"] for w in _WS},
-            "settling_s_per_signal": {w: m[f"{prefix}/{w}"]["settling_s"] for w in _WS},
-            "peak_abs_wxy": {
-                w: max(m[f"{prefix}/{w}"]["peak_abs_wx"], m[f"{prefix}/{w}"]["peak_abs_wy"]) for w in _WS
-            },
-            "peak_abs_wx": {w: m[f"{prefix}/{w}"]["peak_abs_wx"] for w in _WS},
-            "peak_abs_wy": {w: m[f"{prefix}/{w}"]["peak_abs_wy"] for w in _WS},
-            "settled_vx": {w: m[f"{prefix}/{w}"]["settled_vx"] for w in _WS},
-        }
-        if key is None:
-            out.update(part, controller="vs-nmpc")
-        else:
-            out[key] = dict(part, controller="vs")
-    out["paper"] = PAPER["w_selection"]
-    return out
-
-
-def _workspace(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name, key in (
-        ("vs", "vs"),
-        ("vs-nmpc", "vs_nmpc"),
-        ("vs/eq6", "vs_eq6"),
-        ("vs-nmpc/eq6", "vs_nmpc_eq6"),
-    ):
-        f = m[name]
-        out[key] = {
-            "max_z": f["max_z"],
-            "no_lines_share": f["no_lines_share"],
-            "final_abs_r_max": f["final_abs_r_max"],
-            "final_abs_theta_max": f["final_abs_theta_max"],
-        }
-    bound = PAPER["workspace"]["z_max_bound_m"]
-    out["claims"] = {
-        "vs_exceeds_bound": out["vs"]["max_z"] > bound,
-        "vs_nmpc_within_bound": out["vs_nmpc"]["max_z"] <= bound,
-        "vs_loses_more_lines": out["vs"]["no_lines_share"] > out["vs_nmpc"]["no_lines_share"],
-        "vs_nmpc_keeps_lines": out["vs_nmpc"]["no_lines_share"] == 0.0,
-        "eq6_vs_loses_lines": out["vs_eq6"]["no_lines_share"] > 0.0,
-        "eq6_vs_nmpc_loses_lines": out["vs_nmpc_eq6"]["no_lines_share"] > 0.0,
-    }
-    out["eq6"] = "vs_eq6, vs_nmpc_eq6: servo.vz_feedback = none (eq. 6 as printed, perfect tracking assumed)"
-    out["paper"] = PAPER["workspace"]
-    return out
-
-
-def _eight_flights(m: Mapping[str, dict[str, Any]], report: Mapping[str, Any]) -> dict[str, Any]:
-    names = sorted(m, key=int)
-    per = {
-        n: {k: m[n][k] for k in ("final_abs_r_max", "final_abs_theta_max", "final_abs_vx_max", "max_z")}
-        for n in names
-    }
-    out: dict[str, Any] = {
-        key: max(per[n][key] for n in names)
-        for key in ("final_abs_r_max", "final_abs_theta_max", "final_abs_vx_max")
-    }
-    out.update(
-        flights=len(names),
-        final_window_s=FINAL_WINDOW_S,
-        starts=[{"lateral_m": a, "yaw_deg": b, "height_m": c} for a, b, c in EIGHT_STARTS[: len(names)]],
-        per_flight=per,
-        report=dict(report),
-        paper=PAPER["eight_flights"],
-    )
-    out["claims"] = {
-        "r_within_paper_bound": out["final_abs_r_max"] < PAPER["eight_flights"]["final_abs_r_max"],
-        "theta_within_paper_bound": out["final_abs_theta_max"]
-        < PAPER["eight_flights"]["final_abs_theta_max"],
-    }
-    return out
-
-
-def _input_cost(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for cost in INPUT_COSTS:
-        entry: dict[str, Any] = {}
-        for scale in (1.0, *PLANT_SCALES):
-            f = m[f"{cost}/{_plant_name(scale)}"]
-            row = {
-                "settled_vx": f["settled_vx"],
-                "settling_s": _all_settled(f["settling_s"], ("r", "theta")),
-                "settling_r_s": f["settling_s"]["r"],
-                "settling_theta_s": f["settling_s"]["theta"],
-                "max_abs_u": f["max_abs_u"],
-                "max_abs_du": f["max_abs_du"],
-            }
-            if scale == 1.0:
-                entry.update(row)
-            else:
-                entry.setdefault("plant", {})[_plant_name(scale)] = row
-        out[cost] = entry
-    out["vx_max"] = 1.0
-    return out
-
-
-def _runtime(flights: Sequence[Any]) -> dict[str, Any]:
-    """Mean stage times over every frame that ran the stage, all flights together (ms)."""
-    cols = {
-        name: np.concatenate([_column(f, f"t_{name}_ms") for f in flights])
-        for name in ("extract", "kalman", "servo", "nmpc", "total")
-    }
-
-    def mean(a: np.ndarray) -> float:
-        a = a[np.isfinite(a)]
-        return float(a.mean()) if a.size else math.nan
-
-    return {
-        "extract": mean(cols["extract"] + cols["kalman"]),
-        "extract_only": mean(cols["extract"]),
-        "kalman": mean(cols["kalman"]),
-        "servo": mean(cols["servo"]),
-        "nmpc": mean(cols["nmpc"]),
-        "total": mean(cols["total"]),
-        "frames": int(np.isfinite(cols["total"]).sum()),
-        "paper": PAPER["runtime_ms"],
-        "note": "extract = extractor + Kalman filter (the paper's feature extraction includes the filter)",
-    }
 
 
 # --- outputs ------------------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """The figures of ``pvreplay reproduce``: one small PNG per experiment, the paper's figures' axes.
 
-Each takes the per-flight series ``commands.reproduce.series`` builds (plain arrays keyed by
+Each takes the per-flight series ``experiments.results.series`` builds (plain arrays keyed by
 ``(experiment, flight name)``), so this module needs nothing of the simulator. Matplotlib's
 object API on the Agg canvas, 100 dpi, few ticks: the PNGs stay small enough to commit.
 """
