@@ -41,7 +41,7 @@ BELOW_THE_FACE = ("commands", "experiments", "io", "identification", "pipeline",
 #: A command module reads inputs, calls the library and writes outputs: it stays short.
 COMMAND_LINES = 300
 #: Being moved into the library, one command per commit.
-_STILL_LONG = {"sweep.py"}
+_STILL_LONG: set[str] = set()
 
 
 def _imports(path: Path) -> set[str]:

@@ -31,7 +31,6 @@ log = logging.getLogger(__name__)
 
 #: Statuses of frames where nothing could be computed.
 UNPROCESSED = ("decode_error", "error")
-
 #: Signals of the paper's statistics, from ``frames.csv``.
 ERROR_SIGNALS = ("err_r", "err_theta", "err_vx")
 

@@ -8,19 +8,15 @@ from dataclasses import dataclass
 from pvreplay.errors import InputError
 
 STATE_NAMES: tuple[str, ...] = ("vx", "vy", "x0", "y0")
-
 TWIST_NAMES: tuple[str, ...] = ("vx", "vy", "vz", "wx", "wy", "wz")
-
 LINE_COLUMNS: dict[str, tuple[str, ...]] = {
     "left": tuple(f"l_{n}" for n in STATE_NAMES),
     "right": tuple(f"r_{n}" for n in STATE_NAMES),
 }
 
 TWIST_COLUMNS: tuple[str, ...] = tuple(f"tw_{n}" for n in TWIST_NAMES)
-
 #: Frame statuses whose twist or timing cannot be trusted (the frame splits the data).
 BAD_STATUSES: frozenset[str] = frozenset({"decode_error", "time_backwards", "nan_odom", "no_odom"})
-
 #: Frame issue tags (``Frame.issues``) with the same meaning, for logs.
 BAD_ISSUES: tuple[str, ...] = ("decode_error", "time_backwards", "nan_odom")
 
