@@ -34,7 +34,7 @@ from pvreplay.errors import InputError, PvreplayError
 
 # The fixed sets of choices, as types so that help and shell completion list them.
 # tests/test_cli_conventions.py checks each against its source (settings, registries).
-Preset = Literal["real", "sim"]  # settings.pipeline.PRESETS
+Preset = Literal["real", "sim", "authors"]  # settings.pipeline.PRESETS
 NmpcSolver = Literal["rti", "ipopt"]  # pipeline.nmpc.NMPC_SOLVERS, settings nmpc.solver
 ExtractorImpl = Literal["fast", "reference"]  # pipeline.extract.EXTRACTORS, settings extract.impl
 TwistFrame = Literal["camera", "body"]  # pipeline.kalman.INPUT_FRAMES

@@ -204,6 +204,36 @@ def _load_authors_model() -> LinearModel:
 AUTHORS_MODEL: LinearModel = _load_authors_model()
 
 
+#: ``kalman.twist_rotation`` choices (settings/pipeline.py; docs/authors-code.md).
+TWIST_ROTATIONS: tuple[str, ...] = ("body", "authors", "world")
+
+
+def rotated_twist(nu_body: np.ndarray, yaw: float, twist_frame_in: str, rotation: str) -> np.ndarray:
+    """The 6-D twist the Kalman model gets under ``kalman.twist_rotation`` (body frame for ``body``).
+
+    ``authors`` and ``world`` start from the odometry message's own twist (undoing the reader's
+    world-to-body yaw rotation of the linear part when the topic is world-frame) and rotate all
+    six components: the authors' ``vel_body = Rt.transpose() * vel_world``
+    (kalman_filter_panelLines.cpp:199-223) fills ``Rt`` from ``R_odom(0..8)``, single-index reads
+    of a column-major Eigen matrix, so ``Rt``'s blocks hold ``R^T`` and the product is
+    ``blockdiag(R, R) v`` (``authors``); ``world`` is ``blockdiag(R^T, R^T) v``, the line's stated
+    intent. ``R`` is the yaw rotation: the odometry record keeps no roll or pitch (pvreplay's own
+    world-to-body rotation makes the same level-flight assumption).
+    """
+    nu = np.asarray(nu_body, dtype=np.float64)
+    if rotation == "body":
+        return nu
+    if rotation not in TWIST_ROTATIONS:
+        raise ValueError(f"twist_rotation must be one of {TWIST_ROTATIONS}, got {rotation!r}")
+    c, s = math.cos(yaw), math.sin(yaw)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    raw = nu.copy()
+    if twist_frame_in == "world":  # the message's linear twist, as published
+        raw[:3] = Rz @ nu[:3]
+    R = Rz if rotation == "authors" else Rz.T
+    return np.concatenate((R @ raw[:3], R @ raw[3:]))
+
+
 def twist_in_model_frame(
     nu_body: np.ndarray, model: LinearModel, ext: Extrinsics = DEFAULT_EXTRINSICS
 ) -> np.ndarray:

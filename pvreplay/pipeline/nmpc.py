@@ -152,6 +152,8 @@ class _WarmStart:
 
     def steps(self, dt_since_last: float | None) -> float:
         """The shift in steps of ``dt``: one when not given, none for a time going backwards."""
+        if self.p.formulation == "authors":  # acados' RTI reuses its last iterate as is (nmpc_authors)
+            return 0.0
         if dt_since_last is None or not math.isfinite(dt_since_last):
             return 1.0
         return max(float(dt_since_last), 0.0) / self.p.dt
@@ -407,6 +409,7 @@ _STEP_NAMES = {False: "pvreplay_rti", True: "pvreplay_rti_soft"}
 _GENERATOR_MODULES = (
     "pvreplay.pipeline.nmpc_rti",
     "pvreplay.pipeline.nmpc_ocp",
+    "pvreplay.pipeline.nmpc_authors",
     "pvreplay.pipeline.dynamics",
 )
 
@@ -493,11 +496,16 @@ class IpoptNmpc:
         u_prev = ca.SX.sym("u_prev", NU)
         Q = ca.DM(p.Q)
         J: ca.SX | int = 0
-        for k in range(N + 1):
-            e = X[4:8, k] - nu_c
-            J += ca.dot(Q * e, e)
-        d = ca.mtimes(ca.DM(input_difference_matrix(p)), ca.vec(U)) - casadi_input_offset(p, nu_c, u_prev)
-        J += ca.dot(ca.repmat(ca.DM(p.R), N, 1) * d, d)
+        if p.formulation == "authors":
+            from pvreplay.pipeline.nmpc_authors import casadi_authors_cost
+
+            J = casadi_authors_cost(X, U, x0, nu_c, p.Q, p.R, p.barrier)
+        else:
+            for k in range(N + 1):
+                e = X[4:8, k] - nu_c
+                J += ca.dot(Q * e, e)
+            d = ca.mtimes(ca.DM(input_difference_matrix(p)), ca.vec(U)) - casadi_input_offset(p, nu_c, u_prev)
+            J += ca.dot(ca.repmat(ca.DM(p.R), N, 1) * d, d)
         g = [X[:, 0] - x0] + [X[:, k + 1] - F(X[:, k], U[:, k]) for k in range(N)]
         ng = NX * (N + 1)
         lo, hi = p.solver_x_bounds()

@@ -51,6 +51,8 @@ _INF = math.inf
 
 INPUT_COSTS: tuple[str, ...] = ("rate", "steady_state", "absolute")
 """The ``input_cost`` options (module doc); the first is the default."""
+FORMULATIONS: tuple[str, ...] = ("paper", "authors")
+"""``paper``: eq. mpc:5 (this module); ``authors``: their published cost (``nmpc_authors``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,6 +79,9 @@ class NmpcParams:
             0.006 m/s of overspeed through the model's coupling).
         slack_l2: quadratic penalty weight (conditioning only; small against ``slack_l1``).
         input_cost: ``rate``, ``steady_state`` or ``absolute`` (module doc).
+        formulation: ``paper`` or ``authors`` (``nmpc_authors``: stages 0..N-1, the height
+            barrier, the w weight scaled by it, the previous iterate reused unshifted).
+        barrier: ``(weight, z_max, n, a_z)`` of the authors' height barrier (``authors`` only).
     """
 
     N: int = 10
@@ -91,6 +96,8 @@ class NmpcParams:
     slack_l1: float = 1e3
     slack_l2: float = 1.0
     input_cost: str = INPUT_COSTS[0]
+    formulation: str = FORMULATIONS[0]
+    barrier: tuple[float, float, float, float] = (5.0, 4.3, 2.0, 0.1)
 
     def __post_init__(self) -> None:
         if self.N < 1:
@@ -116,6 +123,16 @@ class NmpcParams:
             object.__setattr__(self, name, value)
         if self.input_cost not in INPUT_COSTS:
             raise ValueError(f"NmpcParams.input_cost must be one of {INPUT_COSTS}, got {self.input_cost!r}")
+        if self.formulation not in FORMULATIONS:
+            raise ValueError(
+                f"NmpcParams.formulation must be one of {FORMULATIONS}, got {self.formulation!r}"
+            )
+        barrier = tuple(float(v) for v in self.barrier)
+        if len(barrier) != 4 or not all(map(math.isfinite, barrier)) or barrier[3] <= 0.0 or barrier[0] < 0.0:
+            raise ValueError(
+                f"NmpcParams.barrier must be (weight >= 0, z_max, n, a_z > 0), got {self.barrier}"
+            )
+        object.__setattr__(self, "barrier", barrier)
 
     def soft_rows(self) -> np.ndarray:
         """Indices of the state components with a finite solver bound: one slack each per stage."""
@@ -194,7 +211,14 @@ def ocp_cost(
     p: NmpcParams,
     u_prev: np.ndarray | None = None,
 ) -> float:
-    """Objective of eq. mpc:5 for a prediction: ``sum_k |nu_c - C_v x_k|_Q^2 + l_u(u_k)`` + terminal."""
+    """Objective of eq. mpc:5 for a prediction: ``sum_k |nu_c - C_v x_k|_Q^2 + l_u(u_k)`` + terminal.
+
+    Under ``formulation = authors`` their objective (``nmpc_authors.authors_cost``).
+    """
+    if p.formulation == "authors":
+        from pvreplay.pipeline.nmpc_authors import authors_cost
+
+        return authors_cost(x_pred, u_pred, nu_c, p.Q, p.R, p.barrier)
     e = np.asarray(x_pred)[:, VEL] - np.asarray(nu_c)[None, :]
     d = input_residuals(u_pred, nu_c, p, u_prev)
     return float(np.sum(e * e * np.asarray(p.Q)) + np.sum(d * d * np.asarray(p.R)))

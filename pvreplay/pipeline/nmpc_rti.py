@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from pvreplay.pipeline.dynamics import NU, NX, casadi_rk4
+from pvreplay.pipeline.nmpc_authors import barrier_field, casadi_authors_cost, velocity_weights
 from pvreplay.pipeline.nmpc_ocp import NmpcParams, casadi_input_offset, input_difference_matrix
 
 DAQP_OPTIONS = {"primal_tol": 1e-9, "iter_limit": 1000}
@@ -73,9 +74,13 @@ def build_rti_prep(p: NmpcParams) -> ca.Function:
         Gs.append(G)
         cs.append(c)
 
+    authors = p.formulation == "authors"
+    if authors:  # nmpc_authors: stages 0..N-1, the w weight scaled by the field at the measured z
+        Q = ca.diag(ca.vertcat(*velocity_weights(p.Q, x0[2], p.barrier)))
+    stages = range(N) if authors else range(N + 1)
     H = ca.SX(nU, nU)
     g = ca.SX(nU, 1)
-    for k in range(N + 1):
+    for k in stages:
         Gv = Gs[k][4:8, :]
         ev = cs[k][4:8] - nu_c
         H += ca.mtimes([Gv.T, Q, Gv])
@@ -86,8 +91,23 @@ def build_rti_prep(p: NmpcParams) -> ca.Function:
     r = casadi_input_offset(p, nu_c, u_prev)
     H = 2.0 * (H + ca.mtimes([D.T, Rb, D]))
     g = 2.0 * (g - ca.mtimes([D.T, Rb, r]))
-    const = sum(ca.mtimes([(cs[k][4:8] - nu_c).T, Q, cs[k][4:8] - nu_c]) for k in range(N + 1))
+    const = sum(ca.mtimes([(cs[k][4:8] - nu_c).T, Q, cs[k][4:8] - nu_c]) for k in stages)
     const += ca.bilin(Rb, r, r)
+    if authors:
+        # The barrier on z_1..z_{N-1} (z_0 is measured): exact slope at the guess's prediction,
+        # curvature clipped at zero (nmpc_authors' module doc); z_k = Gz_k U + cz_k.
+        w_b, z_max, n, a_z = p.barrier
+        zs = ca.SX.sym("zs")
+        bz = w_b * barrier_field(zs, z_max, n, a_z)
+        db = ca.Function("db", [zs], [ca.jacobian(bz, zs), ca.hessian(bz, zs)[0]])
+        u_guess = ca.vec(Ug)
+        for k in range(1, N):
+            Gz = Gs[k][2, :]
+            z_bar = cs[k][2] + ca.mtimes(Gz, u_guess)
+            slope, curv = db(z_bar)
+            h = ca.fmax(curv, 0.0)
+            H += h * ca.mtimes(Gz.T, Gz)
+            g += (slope - h * (z_bar - cs[k][2])) * Gz.T
 
     lo, hi = p.solver_x_bounds()
     rows, lba, uba = [], [], []
@@ -105,9 +125,9 @@ def build_rti_prep(p: NmpcParams) -> ca.Function:
         [
             H,
             g,
-            ca.vertcat(*rows),
-            ca.vertcat(*lba),
-            ca.vertcat(*uba),
+            ca.vertcat(*rows) if rows else ca.SX(0, nU),  # no state bounds (the authors' OCP)
+            ca.vertcat(*lba) if rows else ca.SX(0, 1),
+            ca.vertcat(*uba) if rows else ca.SX(0, 1),
             ca.vertcat(*Gs),
             ca.vertcat(*cs),
             const,
@@ -212,15 +232,20 @@ def build_rti_step(p: NmpcParams, *, error_on_fail: bool = True, slacked: bool =
         sol = qp(h=Hm, g=gm, a=Am, lba=lbam, uba=ubam, lbx=-umax, ubx=umax)
         U, lam_a = sol["x"], sol["lam_a"]
     X = ca.reshape(ca.mtimes(Gm, U) + cm, NX, N + 1)
-    cost = 0.5 * ca.bilin(Hm, U, U) + ca.dot(gm, U) + constm
+    if p.formulation == "authors":  # the barrier is not quadratic: its cost at the prediction
+        cost = casadi_authors_cost(X, ca.reshape(U, NU, N), mx0, mnu, p.Q, p.R, p.barrier)
+    else:
+        cost = 0.5 * ca.bilin(Hm, U, U) + ca.dot(gm, U) + constm
     AU = ca.mtimes(Am, U)
-    state_viol = ca.mmax(ca.vertcat(lbam - AU, AU - ubam))
+    has_rows = prep.sparsity_out("A").size1() > 0  # none without state bounds
+    state_viol = ca.mmax(ca.vertcat(lbam - AU, AU - ubam)) if has_rows else ca.MX(-math.inf)
+    lam_max = ca.mmax(ca.fabs(lam_a)) if has_rows else ca.MX(0.0)
     ctrl_viol = ca.mmax(ca.fabs(U) - umax)
     viol = ctrl_viol if slacked else ca.fmax(ctrl_viol, state_viol)
     return ca.Function(
         "pvreplay_rti_soft" if slacked else "pvreplay_rti",
         [mx0, mnu, mXp, mUp, mup],
-        [ca.reshape(U, NU, N), X, cost, viol, ca.fmax(state_viol, 0.0), ca.mmax(ca.fabs(lam_a))],
+        [ca.reshape(U, NU, N), X, cost, viol, ca.fmax(state_viol, 0.0), lam_max],
         ["x0", "nu_c", "X_guess", "U_guess", "u_prev"],
         ["U", "X", "cost", "viol", "xviol", "lam_max"],
     )

@@ -46,10 +46,13 @@ from pvreplay.pipeline.kalman import (
     TwinLineFilter,
     filter_noise,
     model_for_interval,
+    rotated_twist,
     twist_in_model_frame,
 )
 from pvreplay.pipeline.lines import Line
+from pvreplay.pipeline.rate import ServoHold, Ticker
 from pvreplay.pipeline.servo import servo_law
+from pvreplay.pipeline.servo_authors import authors_error, authors_jacobian, authors_servo_law
 from pvreplay.pipeline.servo_realised import task_for_realised_vz
 from pvreplay.records import CameraIntrinsics, Frame
 
@@ -275,6 +278,18 @@ class ReplayPipeline:
         self._last_depth: float | None = None
         self._last_height: float | None = None
         self._nmpc_t_ns: int | None = None  # stamp of the last NMPC call (its warm-start shift)
+        # The authors' code beside the paper (docs/authors-code.md): each option, paper by default.
+        s, n = config.servo, config.nmpc
+        self.authors_law = s.law == "authors"
+        self.authors_jacobian = s.jacobian == "authors"
+        self.twist_rotation = config.kalman.twist_rotation
+        self.authors_nmpc = n.formulation == "authors"
+        self.ref_scale = float(n.ref_scale)
+        idle: tuple[np.ndarray, np.ndarray] = (np.zeros(6), np.full(6, NAN))
+        self._servo_hold = ServoHold(s.rate_hz, idle) if s.rate_hz > 0.0 else None
+        self._nmpc_ticker = Ticker(n.rate_hz) if n.rate_hz > 0.0 else None
+        self._nmpc_period_s = 0.0 if n.rate_hz <= 0.0 else 1.0 / n.rate_hz
+        self._nmpc_last: Any = None  # the last NMPC result, held between its ticks
 
     # -- public ------------------------------------------------------------------------
 
@@ -369,6 +384,8 @@ class ReplayPipeline:
         twist = None
         if odom_ok and odom is not None:
             nu_body = np.array([odom.u, odom.v, odom.w, odom.p, odom.q, odom.r])
+            if self.twist_rotation != "body":
+                nu_body = rotated_twist(nu_body, odom.yaw, odom.twist_frame_in, self.twist_rotation)
             twist = twist_in_model_frame(nu_body, self.model, self.ext)
             out.update(
                 zip(("tw_vx", "tw_vy", "tw_vz", "tw_wx", "tw_wy", "tw_wz"), twist.tolist(), strict=True)
@@ -402,10 +419,15 @@ class ReplayPipeline:
         depth_m, depth_src = self._depth(measured, eta_z)
         out.update(eta_z=eta_z, depth_m=depth_m, depth_src=depth_src, height_src=height_src)
         controls = odom_ok and decoded
+        nmpc_ticks = 1 if self._nmpc_ticker is None else self._nmpc_ticker.ticks(frame.t_ns)
         if controls:
             if feats is not None:
-                J = task_jacobian(feats.zeta1, feats.zeta2, depth_m, intr, self.ext)
-                so = servo_law(J, feats.xi_tilde, eta_z, self.servo, self.xi_d_dot)
+                J, xi = self._task(feats, depth_m, intr)
+                if self.authors_law:
+                    d_des = self._d_desired(intr)
+                    so = authors_servo_law(J, xi, feats.centre.d_l1l2_px, d_des, self.servo, self.xi_d_dot)
+                else:
+                    so = servo_law(J, xi, eta_z, self.servo, self.xi_d_dot)
                 if so.singular:
                     flags.append("singular")
                 nu_c = so.nu_c
@@ -415,6 +437,8 @@ class ReplayPipeline:
             else:  # no lines: the reference commands zero (DESIGN step 1)
                 nu_c = np.zeros(6)
                 nu_d = np.full(6, NAN)
+            if self._servo_hold is not None:  # the command published at the servo's own rate
+                nu_c, nu_d = self._servo_hold.step(frame.t_ns, (nu_c, nu_d))
             c = nu_c.tolist()  # plain floats: indexing the array costs a scalar object each
             out.update(
                 zip(("nu_c_vx", "nu_c_vy", "nu_c_vz", "nu_c_wx", "nu_c_wy", "nu_c_wz"), c, strict=True)
@@ -423,24 +447,27 @@ class ReplayPipeline:
             if odom is not None:
                 out["err_vx"] = c[0] - odom.u
                 x0 = odom.state8()
-                x0[2] = eta_z
+                if not self.authors_nmpc:  # theirs: the odometry's z (nmpc_authors)
+                    x0[2] = eta_z
             nu_c4 = np.array((c[0], c[1], c[2], c[5]))
+            if self.ref_scale != 1.0:  # xref[4:8] = 1.575 * hdp_vision (S_UAV_simple_acados.py:586-590)
+                nu_c4 = self.ref_scale * nu_c4
+        elif self._servo_hold is not None:  # no callback on this frame; the ticks still count
+            self._servo_hold.step(frame.t_ns, None)
 
         # 7. NMPC from the odometry state (z = height over the array) towards nu_c
         t4 = time.perf_counter_ns()
         if x0 is not None and nu_c4 is not None:
-            since = None if self._nmpc_t_ns is None else (frame.t_ns - self._nmpc_t_ns) / 1e9
-            res = self.nmpc.solve(x0, nu_c4, dt_since_last=since)
-            self._nmpc_t_ns = frame.t_ns
+            res, iters = self._nmpc(x0, nu_c4, frame.t_ns, nmpc_ticks)
             out.update(
                 nu_ref_u=float(res.u0[0]), nu_ref_v=float(res.u0[1]), nu_ref_w=float(res.u0[2]),
-                nu_ref_r=float(res.u0[3]), nmpc_status=res.status, nmpc_iters=int(res.iterations),
+                nu_ref_r=float(res.u0[3]), nmpc_status=res.status, nmpc_iters=iters,
                 nmpc_cost=float(res.cost),
             )  # fmt: skip
             zs = res.x_pred[1:, 2].tolist()  # plain floats: two numpy reductions cost more here
             out["nmpc_z_max"] = max(zs) if math.isfinite(sum(zs)) else NAN
             out["nmpc_max_violation"] = float(res.max_violation)
-            if res.status != "ok":
+            if res.status != "ok" and iters > 0:
                 flags.append("solver_fail")
         t5 = time.perf_counter_ns()
 
@@ -467,6 +494,43 @@ class ReplayPipeline:
         return row, StepDetail(image, extraction, left_f, right_f, feats, intr)
 
     # -- helpers ---------------------------------------------------------------------------
+
+    def _task(self, feats: LineFeatures, depth_m: float, intr: CameraIntrinsics) -> tuple[np.ndarray, Any]:
+        """The task Jacobian and error: DESIGN step 5, or the authors' ``J_sal`` (``servo.jacobian``)."""
+        if not self.authors_jacobian:
+            return task_jacobian(feats.zeta1, feats.zeta2, depth_m, intr, self.ext), feats.xi_tilde
+        f = self.config.features
+        J = authors_jacobian(
+            feats.zeta1, feats.zeta2, depth_m, intr.fx, intr.fy, self.ext.R_bc, self.ext.t_bc
+        )
+        return J, authors_error(feats.zeta1, feats.zeta2, intr.width, r_d=f.r_d, theta_d=f.theta_d)
+
+    def _d_desired(self, intr: CameraIntrinsics) -> float:
+        """Their ``d_panel_d`` (px): ``features.d_desired_px``, else the array's width at ``eta_zd``."""
+        f = self.config.features
+        if f.d_desired_px is not None:
+            return float(f.d_desired_px)
+        return intr.fx * f.array_width_m / self.servo.eta_zd
+
+    def _nmpc(self, x0: np.ndarray, nu: np.ndarray, t_ns: int, ticks: int) -> tuple[Any, int]:
+        """The NMPC's result at this frame and the iterations run for it (``nmpc.rate_hz``).
+
+        One call per frame by default. At its own rate, one RTI per tick since the previous
+        frame, each from this frame's state (the newest odometry pvreplay has) towards the
+        command in effect now; with no tick the last result is held (0 iterations).
+        """
+        if ticks <= 0 and self._nmpc_last is not None:
+            return self._nmpc_last, 0
+        res = None
+        for i in range(max(ticks, 1)):
+            if i == 0:
+                since = None if self._nmpc_t_ns is None else (t_ns - self._nmpc_t_ns) / 1e9
+            else:
+                since = self._nmpc_period_s
+            res = self.nmpc.solve(x0, nu, dt_since_last=since)
+        self._nmpc_t_ns = t_ns
+        self._nmpc_last = res
+        return res, int(res.iterations) if ticks <= 1 else ticks
 
     def _extract(
         self, image: np.ndarray, depth: np.ndarray | None, flags: list[str]

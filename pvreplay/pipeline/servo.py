@@ -47,6 +47,10 @@ class ServoParams:
     vx_max: float = 1.0
     eta_zd: float = 3.0
     eta_zd_dot: float = 0.0
+    #: ``paper`` (eq. 7's ``nu_d``) or ``authors`` (their null-space vector, ``servo_authors``).
+    law: str = "paper"
+    #: Gain of the authors' vertical term on the width error in pixels (m/s per px).
+    lambda7: float = 0.0025
     #: ``diag(W)^-1`` when ``W`` is diagonal (fast path), else None.
     w_inv: np.ndarray | None = field(init=False, repr=False)
     #: ``W^-1`` in full, for the general path.
@@ -60,6 +64,10 @@ class ServoParams:
                 raise ConfigError(f"servo.{name}: must be finite")
         if self.k1 < 0.0 or self.k2 < 0.0:
             raise ConfigError("servo.k1/k2: must be >= 0")
+        if self.law not in ("paper", "authors"):
+            raise ConfigError(f"servo.law: expected 'paper' or 'authors', got {self.law!r}")
+        if not (math.isfinite(self.lambda7) and self.lambda7 >= 0.0):
+            raise ConfigError("servo.lambda7: must be finite and >= 0")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "W", W)
         diagonal = np.count_nonzero(W - np.diag(np.diag(W))) == 0

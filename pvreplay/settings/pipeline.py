@@ -29,7 +29,7 @@ from pvreplay import config as mechanism
 from pvreplay.config import BOOL, INTERNAL, check, choice, num, text, vec
 from pvreplay.errors import ConfigError
 
-PRESETS: tuple[str, ...] = ("real", "sim")
+PRESETS: tuple[str, ...] = ("real", "sim", "authors")
 #: The authors' identified Matrice 100 parameters X1..X19 (DESIGN step 8).
 AUTHORS_X: tuple[float, ...] = (
     *(0.6756, 1.0, 0.6344, 1.0, 0.4080, 1.0, 1.0, 1.0, 0.2953, 0.5941),
@@ -105,6 +105,13 @@ class KalmanConfig:
     R: tuple[float, ...] | None = field(default=None, metadata=vec(4, "positive", bound=_GAIN, optional=True))
     P0: tuple[float, ...] = field(default=(1.0, 1.0, 1.0, 1.0), metadata=vec(4, "positive", bound=_GAIN))
     max_coast: int = field(default=5, metadata=num(0, 1000, integer=True))
+    #: How the odometry twist reaches the model's input (docs/authors-code.md): ``body`` (the
+    #: paper: the body twist of the odometry record); ``authors``: the message's twist times
+    #: ``blockdiag(R, R)`` as their node computes it (kalman_filter_panelLines.cpp:215-223,
+    #: Eigen's column-major single-index reads make ``Rt^T`` hold ``R``); ``world``: times
+    #: ``blockdiag(R^T, R^T)``, what that line's comment means (the whole twist, angular rates
+    #: included, taken as world-frame).
+    twist_rotation: str = field(default="body", metadata=choice("body", "authors", "world"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +147,20 @@ class ServoConfig:
     #: measures, not the one eq. 6 asks for (``pipeline.servo_realised``; at the NMPC's height
     #: bound they differ, and eq. 6's lateral command then drives the array out of the image).
     vz_feedback: str = field(default="none", metadata=choice("none", "measured"))
+    #: ``paper``: eq. 7's ``nu_d``; ``authors``: their null-space vector
+    #: ``[vx_max / (1 + |xi~|), 0, lambda7 (d_panel - d_desired), 0, 0, 0]``
+    #: (visual_servo_space_null.cpp:597-602; ``k1``, ``k2``, ``eta_zd_dot`` unused), ``d_panel`` the
+    #: edge lines' distance in pixels, ``d_desired`` ``features.d_desired_px`` (else the width at ``eta_zd``).
+    law: str = field(default="paper", metadata=choice("paper", "authors"))
+    lambda7: float = field(default=0.0025, metadata=num(0, _GAIN))
+    #: ``paper``: ``J = J_l J_f T^-1`` (DESIGN step 5); ``authors``: their ``J_sal`` as written
+    #: (visual_servo_space_null.cpp:447-559: ``lx``/``ly`` mixed, the lever arm as an
+    #: element-wise product ``Rdc.cwiseProduct(ntc)``, the error from their ``r``, ``ang_theta``).
+    jacobian: str = field(default="paper", metadata=choice("paper", "authors"))
+    #: Servo updates per second; 0: every frame (the paper). Their node publishes at 20 Hz
+    #: (visual_servo_space_null.cpp:751-827): a tick publishes the newest frame's command
+    #: computed before it, held until the next tick (pipeline/rate.py).
+    rate_hz: float = field(default=0.0, metadata=num(0, 1000))
 
     def params(self) -> Any:
         """The pipeline's ``ServoParams``."""
@@ -155,6 +176,8 @@ class ServoConfig:
             vx_max=self.vx_max,
             eta_zd=self.eta_zd,
             eta_zd_dot=self.eta_zd_dot,
+            law=self.law,
+            lambda7=self.lambda7,
         )
 
 
@@ -183,6 +206,19 @@ class NmpcConfig:
     slack_l1: float = field(default=1e3, metadata=num(0, _WEIGHT, lo_open=True))
     slack_l2: float = field(default=1.0, metadata=num(0, _WEIGHT, lo_open=True))
     input_cost: str = field(default="rate", metadata=choice("rate", "steady_state", "absolute"))
+    #: ``paper``: eq. mpc:5 (stages 0..N, Q on the velocity errors); ``authors``: their cost
+    #: (S_UAV_simple_acados.py:317-341): stages 0..N-1, the w weight times ``1 - barrier(z0)``,
+    #: plus ``barrier_weight * exp(-(z - barrier_z_max)^barrier_n / barrier_az)`` per stage, z the
+    #: odometry's, and the previous iterate reused unshifted (acados' RTI, l.601-616).
+    formulation: str = field(default="paper", metadata=choice("paper", "authors"))
+    #: NMPC iterations per second; 0: one per frame (the paper). Theirs runs at 30 Hz (l.484, 567).
+    rate_hz: float = field(default=0.0, metadata=num(0, 1000))
+    #: The servo command times this is the NMPC's reference (theirs: 1.575, l.586-590).
+    ref_scale: float = field(default=1.0, metadata=num(0, 100))
+    barrier_weight: float = field(default=5.0, metadata=num(0, _WEIGHT))
+    barrier_z_max: float = field(default=4.3, metadata=num(-_FIELD_M, _FIELD_M))
+    barrier_n: int = field(default=2, metadata=num(1, 8, integer=True))
+    barrier_az: float = field(default=0.1, metadata=num(0, _GAIN, lo_open=True))
 
     def params(self) -> Any:
         """The pipeline's ``NmpcParams``."""
@@ -202,6 +238,8 @@ class NmpcConfig:
             slack_l1=self.slack_l1,
             slack_l2=self.slack_l2,
             input_cost=self.input_cost,
+            formulation=self.formulation,
+            barrier=(self.barrier_weight, self.barrier_z_max, float(self.barrier_n), self.barrier_az),
         )
 
     def cross_check(self) -> None:
@@ -274,6 +312,36 @@ class DivergenceConfig:
 PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
     "real": {"extract": {"v_min": 250, "s_max": 100, "area_min": 800.0}, "servo": {"vx_max": 0.5}},
     "sim": {"extract": {"v_min": 200, "s_max": 30, "area_min": 40.0}, "servo": {"vx_max": 1.0}},
+    # Their code as published (docs/authors-code.md has the file and line of each value): the
+    # real thresholds and speed, their servo node, Kalman node and NMPC node.
+    "authors": {
+        "extract": {"v_min": 250, "s_max": 100, "area_min": 800.0},
+        "kalman": {"model": "authors", "noise": "authors", "twist_rotation": "authors"},
+        "features": {"depth_mode": "constant", "depth_constant_m": 1.0, "d_desired_px": 300.0},
+        "servo": {
+            "vx_max": 0.5,
+            "K": (150.0, 0.5),
+            "W": (1.0, 1.0, 1.0, 50.0, 50.0, 1.0),
+            "law": "authors",
+            "jacobian": "authors",
+            "lambda7": 0.0025,
+            "rate_hz": 20.0,
+        },
+        "nmpc": {
+            "formulation": "authors",
+            "rate_hz": 30.0,
+            "N": 11,
+            "dt": (10.0 / 30.0) / 11.0,
+            "Q": (1.1, 1.1, 1.0, 1.1),
+            "R": (1.3 / 5.0, 1.3 / 5.0, 1.3 / 5.0, 1.3 / 5.0),
+            "u_max": (5.0, 5.0, 5.0, 5.0),
+            "x_min": (-_INF,) * 8,
+            "x_max": (_INF,) * 8,
+            "soft_state_bounds": False,
+            "input_cost": "absolute",
+            "ref_scale": 1.575,
+        },
+    },
 }
 
 
