@@ -458,7 +458,7 @@ class ReplayPipeline:
         # 7. NMPC from the odometry state (z = height over the array) towards nu_c
         t4 = time.perf_counter_ns()
         if x0 is not None and nu_c4 is not None:
-            res, iters = self._nmpc(x0, nu_c4, frame.t_ns, nmpc_ticks)
+            res, iters, fresh = self._nmpc(x0, nu_c4, frame.t_ns, nmpc_ticks)
             out.update(
                 nu_ref_u=float(res.u0[0]), nu_ref_v=float(res.u0[1]), nu_ref_w=float(res.u0[2]),
                 nu_ref_r=float(res.u0[3]), nmpc_status=res.status, nmpc_iters=iters,
@@ -467,7 +467,7 @@ class ReplayPipeline:
             zs = res.x_pred[1:, 2].tolist()  # plain floats: two numpy reductions cost more here
             out["nmpc_z_max"] = max(zs) if math.isfinite(sum(zs)) else NAN
             out["nmpc_max_violation"] = float(res.max_violation)
-            if res.status != "ok" and iters > 0:
+            if res.status != "ok" and fresh:
                 flags.append("solver_fail")
         t5 = time.perf_counter_ns()
 
@@ -512,15 +512,15 @@ class ReplayPipeline:
             return float(f.d_desired_px)
         return intr.fx * f.array_width_m / self.servo.eta_zd
 
-    def _nmpc(self, x0: np.ndarray, nu: np.ndarray, t_ns: int, ticks: int) -> tuple[Any, int]:
-        """The NMPC's result at this frame and the iterations run for it (``nmpc.rate_hz``).
+    def _nmpc(self, x0: np.ndarray, nu: np.ndarray, t_ns: int, ticks: int) -> tuple[Any, int, bool]:
+        """The NMPC's result at this frame, its iterations, and whether it ran now (``nmpc.rate_hz``).
 
         One call per frame by default. At its own rate, one RTI per tick since the previous
         frame, each from this frame's state (the newest odometry pvreplay has) towards the
         command in effect now; with no tick the last result is held (0 iterations).
         """
         if ticks <= 0 and self._nmpc_last is not None:
-            return self._nmpc_last, 0
+            return self._nmpc_last, 0, False
         res = None
         for i in range(max(ticks, 1)):
             if i == 0:
@@ -530,7 +530,7 @@ class ReplayPipeline:
             res = self.nmpc.solve(x0, nu, dt_since_last=since)
         self._nmpc_t_ns = t_ns
         self._nmpc_last = res
-        return res, int(res.iterations) if ticks <= 1 else ticks
+        return res, int(res.iterations) if ticks <= 1 else ticks, True
 
     def _extract(
         self, image: np.ndarray, depth: np.ndarray | None, flags: list[str]
