@@ -40,6 +40,7 @@ import numpy as np
 
 from pvreplay import __version__
 from pvreplay.commands._files import check_outputs
+from pvreplay.commands.reproduce_readings import as_reading, reading_results
 from pvreplay.progress import ProgressBar
 from pvreplay.report.settling import final_window, max_abs, max_abs_step, settling_time
 
@@ -155,8 +156,14 @@ def _spec(experiment: str, name: str, values: Mapping[str, Any]) -> FlightSpec:
     return FlightSpec(experiment, name, tuple(values.items()))
 
 
-def flight_specs(quick: bool = False, has_input_cost: bool = True) -> list[FlightSpec]:
-    """Every flight of every experiment (``quick``: the shortened set)."""
+def flight_specs(
+    quick: bool = False, has_input_cost: bool = True, reading: str = "paper"
+) -> list[FlightSpec]:
+    """Every flight of every experiment (``quick``: the shortened set) under ``reading``.
+
+    ``paper`` as printed, or a reading of ``reproduce_readings.READINGS`` (``authors``: their code),
+    whose experiments are named ``<reading>/<experiment>``.
+    """
     d = QUICK if quick else FULL
     specs: list[FlightSpec] = []
     for controller in ("vs-nmpc", "vs"):
@@ -207,7 +214,7 @@ def flight_specs(quick: bool = False, has_input_cost: bool = True) -> list[Fligh
                     }
                 )
                 specs.append(_spec("input_cost", f"{cost}/{_plant_name(scale)}", values))
-    return specs
+    return specs if reading == "paper" else as_reading(specs, reading)
 
 
 def _plant_name(scale: float) -> str:
@@ -555,7 +562,7 @@ def reproduce(
     check_outputs(out, OUTPUTS, force, "reproduce")
     n_workers = workers if workers is not None else max(1, min(2, os.cpu_count() or 1))
     has_cost = input_cost_available()
-    specs = flight_specs(quick, has_cost)
+    specs = flight_specs(quick, has_cost) + flight_specs(quick, False, reading="authors")
     flights: dict[tuple[str, str], Any] = {}
     for spec, flight in _fly_all(specs, n_workers, progress):
         flights[(spec.experiment, spec.name)] = flight
@@ -605,8 +612,12 @@ def reproduce(
         "w_selection": _w_selection(metrics["w_selection"]),
         "workspace": _workspace(metrics["workspace"]),
         "eight_flights": _eight_flights(metrics["eight_flights"], report_info),
-        "runtime_ms": _runtime(list(flights.values())),
+        "runtime_ms": _runtime([f for (exp, _), f in flights.items() if "/" not in exp]),
     }
+    summarise = {"w_selection": _w_selection, "workspace": _workspace, "eight_flights": _eight_flights}
+    results["authors"] = reading_results(
+        "authors", metrics, flights, specs, eight_dir, summarise, _write_frames, FINAL_WINDOW_S
+    )
     if has_cost:
         results["input_cost"] = _input_cost(metrics["input_cost"])
     results = _jsonable(results)

@@ -11,6 +11,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pvreplay.report.reproduction_readings import readings_section
+
 
 def _n(v: Any, digits: int = 3) -> str:
     if v is None:
@@ -204,6 +206,7 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
         "wind nor the unmodelled dynamics the paper blames for them, so smaller values are expected. "
         "Run times are this machine's (a shared x86 CPU), the paper's a Jetson Orin NX.",
         "",
+        *(readings_section(r, claims, _table) if "authors" in r else []),
         "## Definitions",
         "",
         f"- settling time: {meta['definitions']['settling_s']}; bands |r~| <= {bands['r']:g} "
