@@ -202,7 +202,7 @@ class Recorder:
         self.calls: list[tuple[np.ndarray, np.ndarray]] = []
         self._result = NmpcResult(np.zeros(4), "ok", 1, np.zeros((12, 8)), np.zeros((11, 4)), 0.0, 0.0)
 
-    def solve(self, x0, nu_c, **kw):  # type: ignore[no-untyped-def]
+    def solve(self, x0, nu_c, **kw):
         self.calls.append((np.array(x0), np.array(nu_c)))
         return self._result
 

@@ -81,7 +81,7 @@ def reading_results(
     flights: Mapping[tuple[str, str], Any],
     specs: Sequence[Any],
     eight_dir: Path,
-    summarise: Mapping[str, Callable[..., dict[str, Any]]],  # reproduce's per-experiment summaries
+    summarise: Mapping[str, Any],  # reproduce's per-experiment summaries, by experiment
     write_frames: Callable[[Path, Any, Any], None],
     final_window_s: float,
 ) -> dict[str, Any]:

@@ -521,13 +521,10 @@ class ReplayPipeline:
         """
         if ticks <= 0 and self._nmpc_last is not None:
             return self._nmpc_last, 0, False
-        res = None
-        for i in range(max(ticks, 1)):
-            if i == 0:
-                since = None if self._nmpc_t_ns is None else (t_ns - self._nmpc_t_ns) / 1e9
-            else:
-                since = self._nmpc_period_s
-            res = self.nmpc.solve(x0, nu, dt_since_last=since)
+        since = None if self._nmpc_t_ns is None else (t_ns - self._nmpc_t_ns) / 1e9
+        res = self.nmpc.solve(x0, nu, dt_since_last=since)
+        for _ in range(ticks - 1):  # the further ticks since the previous frame
+            res = self.nmpc.solve(x0, nu, dt_since_last=self._nmpc_period_s)
         self._nmpc_t_ns = t_ns
         self._nmpc_last = res
         return res, int(res.iterations) if ticks <= 1 else ticks, True
