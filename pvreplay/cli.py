@@ -276,7 +276,7 @@ def run(
     ),
     config: Annotated[Path | None, typer.Option("--config", help="TOML configuration file.")] = None,
     preset: Annotated[
-        Preset | None, typer.Option("--preset", help="real (D435i footage) or sim (simulator thresholds).")
+        Preset | None, typer.Option("--preset", help="real (D435i), sim (simulator) or authors (their code).")
     ] = None,
     model: Annotated[
         str | None, typer.Option("--model", help="Kalman model.json (or 'authors', 'default').")
@@ -418,7 +418,7 @@ def identify(
     ] = None,
     config: Annotated[Path | None, typer.Option("--config", help="TOML configuration file.")] = None,
     preset: Annotated[
-        Preset | None, typer.Option("--preset", help="real (D435i footage) or sim (simulator thresholds).")
+        Preset | None, typer.Option("--preset", help="real (D435i), sim (simulator) or authors (their code).")
     ] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the figures.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
