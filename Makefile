@@ -36,7 +36,8 @@ bench: $(STAMP)
 samples: $(STAMP)
 	$(BIN)/python -m pvreplay.commands.samples
 
-# The paper's experiments in closed loop (25 flights, about 2 min on 2 cores): out/reproduce/results.json,
+# The paper's experiments in closed loop, as printed and under the authors' code (41 flights, about
+# 4 min on 2 cores): out/reproduce/results.json,
 # and the committed docs/reproduction.md with its figures in docs/figures/.
 reproduce: $(STAMP)
 	$(BIN)/pvreplay reproduce --out out/reproduce --force
