@@ -471,3 +471,21 @@ def test_pipeline_feeds_the_rotated_twist_to_the_model() -> None:
     got = np.array([row.tw_vx, row.tw_vy, row.tw_vz, row.tw_wx, row.tw_wy, row.tw_wz])
     np.testing.assert_allclose(got, want, atol=1e-15)  # their model takes the body twist as is
     assert not np.allclose(got, [o.u, o.v, o.w, o.p, o.q, o.r])
+
+
+def test_run_preset_authors_on_the_bundled_sample(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``pvreplay run --preset authors`` replays the sample with their code and reports the divergence
+    of its commands from the flown ones, which differs from ``--preset real``'s."""
+    import json
+
+    from tests.conftest import run_cli
+
+    divergence = {}
+    for preset in ("real", "authors"):
+        result = run_cli("run", "--out", str(tmp_path / preset), "--preset", preset)
+        assert result.code == 0, result.err
+        summary = json.loads((tmp_path / preset / "inspection" / "summary.json").read_text())
+        assert summary["config"]["servo"]["law"] == ("authors" if preset == "authors" else "paper")
+        divergence[preset] = summary["divergence"]["nu_c"]["w"]["rms"]
+    # the sample flies at ~3 m, where the array is ~400 px wide: their width term climbs
+    assert divergence["authors"] > 2 * divergence["real"]
