@@ -35,6 +35,7 @@ from pvreplay.experiments.definitions import (
     fly_spec,
     input_cost_available,
 )
+from pvreplay.experiments.readings import reading_results
 from pvreplay.experiments.results import (
     _eight_flights,
     _input_cost,
@@ -194,7 +195,7 @@ def reproduce(
     check_outputs(out, OUTPUTS, force, "reproduce")
     n_workers = workers if workers is not None else max(1, min(2, os.cpu_count() or 1))
     has_cost = input_cost_available()
-    specs = flight_specs(quick, has_cost)
+    specs = flight_specs(quick, has_cost) + flight_specs(quick, False, reading="authors")
     flights: dict[tuple[str, str], Any] = {}
     for spec, flight in _fly_all(specs, n_workers, progress):
         flights[(spec.experiment, spec.name)] = flight
@@ -244,8 +245,12 @@ def reproduce(
         "w_selection": _w_selection(metrics["w_selection"]),
         "workspace": _workspace(metrics["workspace"]),
         "eight_flights": _eight_flights(metrics["eight_flights"], report_info),
-        "runtime_ms": _runtime(list(flights.values())),
+        "runtime_ms": _runtime([f for (exp, _), f in flights.items() if "/" not in exp]),
     }
+    summarise = {"w_selection": _w_selection, "workspace": _workspace, "eight_flights": _eight_flights}
+    results["authors"] = reading_results(
+        "authors", metrics, flights, specs, eight_dir, summarise, _write_frames, FINAL_WINDOW_S
+    )
     if has_cost:
         results["input_cost"] = _input_cost(metrics["input_cost"])
     results = _jsonable(results)

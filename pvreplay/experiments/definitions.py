@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
+from pvreplay.experiments.readings import as_reading
+
 #: Camera rate of every flight: the paper's (Sec. III, 30 fps). Not the simulator's default 15 fps:
 #: there the servo's height loop (Table 2's k2 = 10) under the NMPC's ``rate`` input cost
 #: limit-cycles by about +-0.17 m, while at 30 fps it decays (``tests/test_sim_closed_loop.py``).
@@ -102,8 +104,14 @@ def _spec(experiment: str, name: str, values: Mapping[str, Any]) -> FlightSpec:
     return FlightSpec(experiment, name, tuple(values.items()))
 
 
-def flight_specs(quick: bool = False, has_input_cost: bool = True) -> list[FlightSpec]:
-    """Every flight of every experiment (``quick``: the shortened set)."""
+def flight_specs(
+    quick: bool = False, has_input_cost: bool = True, reading: str = "paper"
+) -> list[FlightSpec]:
+    """Every flight of every experiment (``quick``: the shortened set) under ``reading``.
+
+    ``paper`` as printed, or a reading of ``readings.READINGS`` (``authors``: their code),
+    whose experiments are named ``<reading>/<experiment>``.
+    """
     d = QUICK if quick else FULL
     specs: list[FlightSpec] = []
     for controller in ("vs-nmpc", "vs"):
@@ -154,7 +162,7 @@ def flight_specs(quick: bool = False, has_input_cost: bool = True) -> list[Fligh
                     }
                 )
                 specs.append(_spec("input_cost", f"{cost}/{_plant_name(scale)}", values))
-    return specs
+    return specs if reading == "paper" else as_reading(specs, reading)
 
 
 def _plant_name(scale: float) -> str:
