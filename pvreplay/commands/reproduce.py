@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from pvreplay.commands._files import check_outputs
+from pvreplay.commands._readings import reading_results
 from pvreplay.experiments.definitions import (
     BANDS,
     FINAL_WINDOW_S,
@@ -35,7 +36,6 @@ from pvreplay.experiments.definitions import (
     fly_spec,
     input_cost_available,
 )
-from pvreplay.experiments.readings import reading_results
 from pvreplay.experiments.results import (
     _eight_flights,
     _input_cost,
