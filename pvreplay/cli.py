@@ -192,6 +192,23 @@ CheckDbOption = Annotated[
 JsonOption = Annotated[
     bool, typer.Option("--json", help="Print the summary as one JSON line per log (errors as JSON too).")
 ]
+MsgPathOption = Annotated[
+    list[Path] | None,
+    typer.Option(
+        "--msg-path",
+        metavar="DIR",
+        help="a folder of <package>/msg/*.msg for the message types the log does not define"
+        " (repeatable); looked in before a sourced ROS workspace and pvreplay's own definitions",
+        show_default=False,
+    ),
+]
+
+
+def _msg_paths(paths: list[Path] | None) -> Any:
+    """``--msg-path`` checked and passed on to the command's readers (``commands._msg_path``)."""
+    from pvreplay.commands._msg_path import msg_paths
+
+    return msg_paths(paths)
 
 
 def _note(text: str, as_json: bool) -> None:
@@ -251,12 +268,16 @@ def info(
     end: EndOption = None,
     no_crc: NoCrcOption = False,
     check_db: CheckDbOption = None,
+    msg_path: MsgPathOption = None,
 ) -> None:
     """Formats, topics, counts, duration and rates; which topics pvreplay would use, and why."""
     from pvreplay.commands.info import inspect_log
 
     topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
-    result = inspect_log(log, topics, (start, end), validate_crcs=not no_crc, check_db=check_db is not False)
+    with _msg_paths(msg_path):
+        result = inspect_log(
+            log, topics, (start, end), validate_crcs=not no_crc, check_db=check_db is not False
+        )
     if as_json:
         typer.echo(json.dumps(result.as_json(), indent=1))
         return
@@ -306,6 +327,7 @@ def run(
     no_crc: NoCrcOption = False,
     check_db: CheckDbOption = None,
     as_json: JsonOption = False,
+    msg_path: MsgPathOption = None,
 ) -> None:
     """Open-loop replay of each log through extractor, Kalman filter, visual servoing and NMPC."""
     if workers == 1 and scheduler is None and not print_config:
@@ -337,22 +359,23 @@ def run(
         )
         paths = [sample]
     topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
-    results = runner.run_logs(
-        paths,
-        out,
-        cfg,
-        topics=topics,
-        mcap_out=mcap_out,
-        force=force,
-        workers=workers,
-        scheduler=scheduler,
-        progress=sys.stdout.isatty() and not as_json,
-        on_done=lambda r: typer.echo(
-            _json_line(r.summary_json) if as_json else printable(runner.format_result(r), lines=True)
-        ),
-        mcap_options={"full": mcap_out_full, "ros2_distro": ros2_distro},
-        time_range=time_range,
-    )
+    with _msg_paths(msg_path):
+        results = runner.run_logs(
+            paths,
+            out,
+            cfg,
+            topics=topics,
+            mcap_out=mcap_out,
+            force=force,
+            workers=workers,
+            scheduler=scheduler,
+            progress=sys.stdout.isatty() and not as_json,
+            on_done=lambda r: typer.echo(
+                _json_line(r.summary_json) if as_json else printable(runner.format_result(r), lines=True)
+            ),
+            mcap_options={"full": mcap_out_full, "ros2_distro": ros2_distro},
+            time_range=time_range,
+        )
     if len(results) > 1 and not as_json:
         typer.echo(f"{len(results)} logs replayed into {out}")
 
@@ -431,6 +454,7 @@ def identify(
     no_crc: NoCrcOption = False,
     check_db: CheckDbOption = None,
     as_json: JsonOption = False,
+    msg_path: MsgPathOption = None,
 ) -> None:
     """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
     from pvreplay.commands.identify import IdentifyOptions, format_result
@@ -465,7 +489,10 @@ def identify(
 
     time_range = time_range_of((start, end))
     cfg = load_config(config, preset=preset, overrides=_integrity(no_crc, check_db))
-    result = run_identify(inputs, out, options, cfg, force=force, model_out=model_out, time_range=time_range)
+    with _msg_paths(msg_path):
+        result = run_identify(
+            inputs, out, options, cfg, force=force, model_out=model_out, time_range=time_range
+        )
     typer.echo(_json_line(result.report_path) if as_json else printable(format_result(result), lines=True))
 
 
@@ -584,15 +611,17 @@ def sweep(
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out folder.")] = False,
     no_crc: NoCrcOption = False,
     check_db: CheckDbOption = None,
+    msg_path: MsgPathOption = None,
 ) -> None:
     """Replay logs under every combination of a grid of settings; one table, plots and page."""
     from pvreplay.commands import sweep as sweeper
 
-    result = sweeper.sweep(
-        logs, grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
-        keep_frames=frames, force=force, on_pair=lambda row: typer.echo(sweeper.format_row(row)),
-        overrides=_integrity(no_crc, check_db),
-    )  # fmt: skip
+    with _msg_paths(msg_path):
+        result = sweeper.sweep(
+            logs, grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
+            keep_frames=frames, force=force, on_pair=lambda row: typer.echo(sweeper.format_row(row)),
+            overrides=_integrity(no_crc, check_db),
+        )  # fmt: skip
     typer.echo(sweeper.format_result(result))
 
 

@@ -72,6 +72,7 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
         ("encoding", "left"),
         ("count", "right"),
         ("rate [Hz]", "right"),
+        ("definition", "left"),
     ):
         if column == "topic":  # a topic name is never broken: it is what users copy
             topics.add_column(column, no_wrap=True, min_width=topic_width)
@@ -79,7 +80,8 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
             topics.add_column(column, justify=justify, overflow="fold")  # type: ignore[arg-type]
     for t in info.topics:
         rate = "-" if t.rate_hz is None else f"{t.rate_hz:.2f}"
-        topics.add_row(_lit(t.name), _lit(t.type), _lit(t.encoding), str(t.count), rate)
+        definition = t.definition if t.definition in ("", "log") else f"{t.definition}: {t.definition_detail}"
+        topics.add_row(_lit(t.name), _lit(t.type), _lit(t.encoding), str(t.count), rate, _lit(definition))
     console.print(topics)
 
     chosen = Table(title="selected for the pipeline", title_justify="left")

@@ -7,11 +7,13 @@ as the table a user sees.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import dataclasses
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pvreplay.errors import MessageDefinitionError
 from pvreplay.io.formats.inspect import TopicSummary, make_probe, scan_topics, summarise_topics
 from pvreplay.io.formats.open import open_log
 from pvreplay.io.stream.select import Selection, base_type, select_topics
@@ -60,6 +62,8 @@ class LogInfo:
                     "encoding": t.encoding,
                     "count": t.count,
                     "rate_hz": t.rate_hz,
+                    "definition": t.definition,
+                    "definition_detail": t.definition_detail,
                 }
                 for t in self.topics
             ],
@@ -68,6 +72,24 @@ class LogInfo:
             "warnings": list(self.warnings),
             "time_range": self.time_range,
         }
+
+
+def _with_definition(row: TopicSummary, decoder: Any, reader: Any) -> TopicSummary:
+    """The row with where its type's definition comes from; a layout still open is settled by a message."""
+    types = decoder.types
+    if types.pending_layout(row.type, row.encoding) and row.count:
+        stream = reader.messages([row.name])
+        first = next(iter(stream), None)
+        close = getattr(stream, "close", None)  # release the reader's handle now, not at GC
+        if close is not None:
+            close()
+        if first is not None:
+            try:
+                types.choose_layout(first)
+            except MessageDefinitionError as exc:
+                return dataclasses.replace(row, definition="missing", definition_detail=exc.message)
+    source = types.source(row.type, row.encoding)
+    return dataclasses.replace(row, definition=source.kind, definition_detail=source.detail)
 
 
 def _range(value: Any) -> TimeRange | None:
@@ -81,6 +103,7 @@ def inspect_log(
     *,
     validate_crcs: bool = True,
     check_db: bool = True,
+    msg_paths: Sequence[str | Path] = (),
 ) -> LogInfo:
     """Open ``path``, read it through once, and choose the pipeline's topics.
 
@@ -89,7 +112,12 @@ def inspect_log(
     first/last times and rates are those of the messages logged inside it.
     ``validate_crcs=False`` (``--no-crc``) skips the checksums the format stores and
     ``check_db=False`` (``--no-check-db``) sqlite's quick_check of ROS 2 .db3 storage.
+    ``msg_paths`` (``--msg-path``): folders of ``<package>/msg/*.msg`` for the types the log
+    does not define; each topic's row says where its definition came from, or why none.
     """
+    from pvreplay.io.messages.decoder import MessageDecoder
+    from pvreplay.io.messages.msgpath import DefinitionSearch
+
     with open_log(path, validate_crcs=validate_crcs, check_db=check_db) as reader:
         topics = reader.topics()
         lo = hi = None
@@ -107,13 +135,16 @@ def inspect_log(
             end_ns = max(last for _, _, last in scanned.values())
         else:
             start_ns = end_ns = None
+        search = DefinitionSearch.from_environment(msg_paths)
+        decoder = MessageDecoder(topics, path=reader.path, search=search)
         probe = (
-            make_probe(reader)
+            make_probe(reader, decoder)
             if any(base_type(t.msgtype).startswith("sensor_msgs/") for t in topics)
             else None
         )
         selection = select_topics(topics, overrides=dict(overrides or {}), probe=probe, path=str(path))
         summaries = summarise_topics(topics, scanned, reader.truncated or time_range is not None)
+        summaries = tuple(_with_definition(t, decoder, reader) for t in summaries)
         return LogInfo(
             path=str(path),
             format=reader.format,

@@ -17,11 +17,20 @@ from pvreplay.records import TopicInfo
 
 @dataclass(frozen=True, slots=True)
 class TopicSummary:
+    """One row of ``pvreplay info``'s topic table.
+
+    ``definition``: where the type's definition comes from (``log``, ``--msg-path``,
+    ``workspace``, ``shipped``, ``missing``; empty when not asked), ``definition_detail``
+    the file or store, or why it is missing.
+    """
+
     name: str
     type: str
     encoding: str
     count: int
     rate_hz: float | None
+    definition: str = ""
+    definition_detail: str = ""
 
 
 def make_probe(reader: LogReader, decoder: Any = None) -> Any:

@@ -26,7 +26,8 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 
 from pvreplay.errors import ConfigError, DecodeError, MessageDefinitionError, UnsupportedEncodingError
-from pvreplay.io.messages.typestore import TypeStore, build_typestore, normalize_msgtype
+from pvreplay.io.messages.msgpath import DefinitionSearch
+from pvreplay.io.messages.typestore import DefinitionSource, TypeStore, build_typestore, normalize_msgtype
 from pvreplay.records import (
     CameraIntrinsics,
     ColorImage,
@@ -603,18 +604,50 @@ def _stamp(sec: int, nsec: int, record_ns: int) -> int:
     return t if t != 0 else record_ns
 
 
+class _Route:
+    """How one topic's messages are decoded, resolved on its first message and kept.
+
+    ``fast``: the hand-written parser may read it (the standard layout); ``header``: where
+    its stamp is (``fast``: a standard Header first, ``generic``: another Header first,
+    ``none``); ``generic``: the type store's decoding function, made on first use.
+    """
+
+    __slots__ = ("encoding", "fast", "generic", "header", "msgtype", "typename")
+
+    def __init__(self, msgtype: str, encoding: str, typename: str, fast: bool, header: str) -> None:
+        self.msgtype = msgtype
+        self.encoding = encoding
+        self.typename = typename
+        self.fast = fast
+        self.header = header
+        self.generic: Callable[[RawMessage], Any] | None = None
+
+
 class MessageDecoder:
     """Decodes a log's messages into pvreplay records, using the log's own type definitions.
+
+    One entry per message family: ``color`` and ``depth`` (images), ``odometry``, ``twist``
+    (commands), ``camera_info``, ``float64_array`` (the simulator's truth), and
+    ``deserialize`` for any other type. Each topic is resolved once, on its first message
+    (``_route``: its type, whether the fast parser may read it, where its stamp is, the type
+    store's decoding function); later messages go straight to the parser.
 
     Args:
         topics: the reader's topic list (definitions and md5sums decide the decode path).
         path: the log, named in fatal errors.
         odom_twist_frame: ``auto`` (world-frame linear twist on ``/dji_sdk/odometry``, body
             elsewhere, per REP 105), ``world`` or ``body``.
+        search: where definitions the log lacks are looked for; by default ``PVREPLAY_MSG_PATH``
+            (``--msg-path``), the sourced ROS workspace and pvreplay's shipped definitions.
     """
 
     def __init__(
-        self, topics: Sequence[TopicInfo], *, path: str | Path | None = None, odom_twist_frame: str = "auto"
+        self,
+        topics: Sequence[TopicInfo],
+        *,
+        path: str | Path | None = None,
+        odom_twist_frame: str = "auto",
+        search: DefinitionSearch | None = None,
     ) -> None:
         if odom_twist_frame not in TWIST_FRAMES:
             raise ConfigError(
@@ -623,9 +656,15 @@ class MessageDecoder:
         self.topics = {t.name: t for t in topics}
         self.path = None if path is None else str(path)
         self.odom_twist_frame = odom_twist_frame
-        self.types: TypeStore = build_typestore(list(topics))
+        self.types: TypeStore = build_typestore(
+            list(topics), DefinitionSearch.from_environment() if search is None else search
+        )
+        #: The route of each topic's (first) type, and of any other (topic, type, encoding) seen.
+        self._routes: dict[str, _Route] = {}
+        self._more_routes: dict[tuple[str, str, str], _Route] = {}
+        #: (topic, type, encoding) -> whether the hand-written parser reads it; filled as routes are
+        #: made (an entry set before a topic's first message decides it: the tests force the generic path).
         self._fast: dict[tuple[str, str, str], bool] = {}
-        self._header: dict[tuple[str, str], str] = {}
         self._names: dict[str, str] = {}
 
     # -- helpers --------------------------------------------------------------------------
@@ -636,8 +675,26 @@ class MessageDecoder:
             name = self._names[msgtype] = normalize_msgtype(msgtype)
         return name
 
-    def _is_fast(self, raw: RawMessage, typename: str) -> bool:
-        """True when the hand-written parser may read this topic (standard definition)."""
+    def _route(self, raw: RawMessage) -> _Route:
+        """The topic's route (made on its first message; a topic with two types gets two)."""
+        route = self._routes.get(raw.topic)
+        if route is not None and route.msgtype == raw.msgtype and route.encoding == raw.encoding:
+            return route
+        key = (raw.topic, raw.msgtype, raw.encoding)
+        route = self._more_routes.get(key)
+        if route is None:
+            route = self._more_routes[key] = self._new_route(raw)
+            self._routes.setdefault(raw.topic, route)
+        return route
+
+    def _new_route(self, raw: RawMessage) -> _Route:
+        """Ask the type store, once per topic, everything decoding its messages needs."""
+        typename = self._type(raw.msgtype)
+        if self.types.pending_layout(typename, raw.encoding):
+            try:
+                self.types.choose_layout(raw)
+            except MessageDefinitionError as exc:
+                raise MessageDefinitionError(exc.message, path=self.path) from None
         key = (raw.topic, typename, raw.encoding)
         fast = self._fast.get(key)
         if fast is None:
@@ -648,40 +705,61 @@ class MessageDecoder:
             elif md5:
                 fast = md5 == STANDARD_MD5.get(typename)
             else:
-                fast = self.types.matches_default(typename, raw.encoding)
+                fast = typename in STANDARD_MD5 and self.types.matches_default(typename, raw.encoding)
             self._fast[key] = fast
-        return fast
+        return _Route(raw.msgtype, raw.encoding, typename, fast, self._header_mode(typename, raw.encoding))
+
+    def _is_fast(self, raw: RawMessage, typename: str) -> bool:
+        """True when the hand-written parser reads ``raw``'s topic (its type has the standard layout)."""
+        route = self._route(raw)
+        return route.fast and route.typename == typename
+
+    def _header_mode(self, typename: str, encoding: str) -> str:
+        """``fast`` (standard Header first), ``generic`` (other Header first) or ``none``."""
+        fields = self.types.fields(typename, encoding) or []
+        first = fields[0] if fields else None
+        if first is None or first[0] != "header" or int(first[1][0]) != 2 or first[1][1] != HEADER:
+            return "none"
+        return "fast" if self.types.matches_default(HEADER, encoding) else "generic"
+
+    def definition_source(self, topic: TopicInfo) -> DefinitionSource:
+        """Where ``topic``'s definition comes from: log, --msg-path, workspace, shipped or missing (why)."""
+        return self.types.source(topic.msgtype, topic.encoding)
 
     def _fail(self, raw: RawMessage, why: object) -> DecodeError:
         text = " ".join(str(why).split()) or type(why).__name__
         prefix = f"{raw.topic}: {raw.msgtype}: "
         return DecodeError(text if text.startswith(prefix) else prefix + text)
 
-    def _expect(self, raw: RawMessage, typenames: tuple[str, ...], kind: str) -> str:
-        typename = self._type(raw.msgtype)
-        if typename not in typenames:
+    def _expect(self, raw: RawMessage, typenames: tuple[str, ...], kind: str) -> _Route:
+        route = self._route(raw)
+        if route.typename not in typenames:
             raise MessageDefinitionError(
                 f"topic {raw.topic} has type {raw.msgtype}, which cannot be decoded as {kind} "
                 f"(expected {' or '.join(typenames)})",
                 path=self.path,
             )
-        return typename
+        return route
 
     def deserialize(self, raw: RawMessage) -> Any:
         """Any message as the type store's object (for topics without a typed decoder)."""
-        return self._generic(raw)
+        return self._generic(raw, self._route(raw))
 
-    def _generic(self, raw: RawMessage) -> Any:
-        try:
-            return self.types.deserialize(raw)
-        except MessageDefinitionError as exc:
-            raise MessageDefinitionError(exc.message, path=self.path) from None
+    def _generic(self, raw: RawMessage, route: _Route) -> Any:
+        decode = route.generic
+        if decode is None:
+            try:
+                decode = route.generic = self.types.deserializer(raw)
+            except MessageDefinitionError as exc:
+                raise MessageDefinitionError(exc.message, path=self.path) from None
+        return decode(raw)
 
     def image_fields(self, raw: RawMessage) -> _ImageFields:
         """Header and pixel fields of a ``sensor_msgs/Image`` (fast path when standard)."""
-        if self._is_fast(raw, IMAGE):
+        route = self._route(raw)
+        if route.fast:
             return self._parse_fast(raw, _parse_image_ros1, _parse_image_cdr)
-        msg = self._generic(raw)
+        msg = self._generic(raw, route)
         stamp = msg.header.stamp
         return _ImageFields(
             stamp.sec,
@@ -697,9 +775,10 @@ class MessageDecoder:
 
     def compressed_fields(self, raw: RawMessage) -> _CompressedFields:
         """Header, format and payload of a ``sensor_msgs/CompressedImage``."""
-        if self._is_fast(raw, COMPRESSED):
+        route = self._route(raw)
+        if route.fast:
             return self._parse_fast(raw, _parse_compressed_ros1, _parse_compressed_cdr)
-        msg = self._generic(raw)
+        msg = self._generic(raw, route)
         stamp = msg.header.stamp
         return _CompressedFields(stamp.sec, stamp.nanosec, msg.header.frame_id, msg.format, msg.data)
 
@@ -719,7 +798,7 @@ class MessageDecoder:
 
     def image_encoding(self, raw: RawMessage) -> str | None:
         """The ``encoding`` of an Image or ``format`` of a CompressedImage; None for other types."""
-        typename = self._type(raw.msgtype)
+        typename = self._route(raw).typename
         if typename == IMAGE:
             return self.image_fields(raw).encoding
         if typename == COMPRESSED:
@@ -754,7 +833,7 @@ class MessageDecoder:
         from_compressed: Callable[[_CompressedFields, str], tuple[np.ndarray, str]],
     ) -> tuple[np.ndarray, str, int, str]:
         """Pixels, source encoding, stamp and frame id of an Image or CompressedImage message."""
-        typename = self._expect(raw, KIND_TYPES[kind], kind)
+        typename = self._expect(raw, KIND_TYPES[kind], kind).typename
         try:
             if typename == IMAGE:
                 img = self.image_fields(raw)
@@ -776,10 +855,10 @@ class MessageDecoder:
         The standard definition is read by a hand-written parser (the simulator's truth and
         loop state come once per frame); another one by the log's own definition.
         """
-        self._expect(raw, (FLOAT64_ARRAY,), "a labelled float64 array")
-        if self._is_fast(raw, FLOAT64_ARRAY):
+        route = self._expect(raw, (FLOAT64_ARRAY,), "a labelled float64 array")
+        if route.fast:
             return self._parse_fast(raw, _parse_float64_array_ros1, _parse_float64_array_cdr)
-        msg = self._generic(raw)
+        msg = self._generic(raw, route)
         try:
             labels = tuple(str(d.label) for d in msg.layout.dim)
             return labels, tuple(np.asarray(msg.data, dtype=np.float64).tolist())
@@ -798,11 +877,11 @@ class MessageDecoder:
         Only the linear twist is rotated for a world-frame topic (the DJI SDK's convention);
         the angular rates are taken as published, about the body axes.
         """
-        self._expect(raw, KIND_TYPES["odom"], "odometry")
-        if self._is_fast(raw, ODOMETRY):  # the standard definition: no generated deserializer
+        route = self._expect(raw, KIND_TYPES["odom"], "odometry")
+        if route.fast:  # the standard definition: no generated deserializer
             f = self._parse_fast(raw, _parse_odometry_ros1, _parse_odometry_cdr)
             return self._odometry(raw, f.sec, f.nsec, f.frame_id, f.child_frame_id, f.pose, f.twist)
-        msg = self._generic(raw)
+        msg = self._generic(raw, route)
         try:
             pose, twist = msg.pose.pose, msg.twist.twist
             p, q, lin, ang = pose.position, pose.orientation, twist.linear, twist.angular
@@ -859,8 +938,9 @@ class MessageDecoder:
 
     def twist(self, raw: RawMessage) -> TwistCommand:
         """A logged command; an unstamped ``Twist`` takes the record time."""
-        typename = self._expect(raw, KIND_TYPES["cmd"], "a command")
-        if self._is_fast(raw, typename):  # the standard definition: no generated deserializer
+        route = self._expect(raw, KIND_TYPES["cmd"], "a command")
+        typename = route.typename
+        if route.fast:  # the standard definition: no generated deserializer
             stamped = typename == TWIST_STAMPED
             sec, nsec, (vx, vy, vz, wx, wy, wz) = self._parse_fast(
                 raw,
@@ -869,7 +949,7 @@ class MessageDecoder:
             )
             t_ns = _stamp(sec, nsec, raw.log_time_ns) if stamped else raw.log_time_ns
             return TwistCommand(t_ns, raw.log_time_ns, vx, vy, vz, wx, wy, wz)
-        msg = self._generic(raw)
+        msg = self._generic(raw, route)
         try:
             if typename == TWIST_STAMPED:
                 stamp = msg.header.stamp
@@ -900,11 +980,11 @@ class MessageDecoder:
         Raises:
             DecodeError: the message carries no calibration (K is zero or not finite).
         """
-        self._expect(raw, KIND_TYPES["camera_info"], "camera info")
-        if self._is_fast(raw, CAMERA_INFO):  # the standard definition: no generated deserializer
+        route = self._expect(raw, KIND_TYPES["camera_info"], "camera info")
+        if route.fast:  # the standard definition: no generated deserializer
             f = self._parse_fast(raw, _parse_camera_info_ros1, _parse_camera_info_cdr)
             return self._intrinsics(raw, f.width, f.height, f.k, f.d, f.distortion_model, f.frame_id)
-        msg = self._generic(raw)
+        msg = self._generic(raw, route)
         k = getattr(msg, "k", None)
         k = getattr(msg, "K", None) if k is None else k
         d: Any = getattr(msg, "d", None)
@@ -937,28 +1017,13 @@ class MessageDecoder:
 
     # -- stamps ---------------------------------------------------------------------------
 
-    def _header_mode(self, raw: RawMessage) -> str:
-        """``fast`` (standard Header first), ``generic`` (other Header first) or ``none``."""
-        key = (self._type(raw.msgtype), raw.encoding)
-        mode = self._header.get(key)
-        if mode is None:
-            fields = self.types.fields(raw.msgtype, raw.encoding) or []
-            first = fields[0] if fields else None
-            if first is None or first[0] != "header" or int(first[1][0]) != 2 or first[1][1] != HEADER:
-                mode = "none"
-            elif self.types.matches_default(HEADER, raw.encoding):
-                mode = "fast"
-            else:
-                mode = "generic"
-            self._header[key] = mode
-        return mode
-
     def header_stamp_ns(self, raw: RawMessage) -> int | None:
         """The header stamp (0 when unset) read straight from the bytes; None without a header.
 
         Cheap enough to call on every message, which the synchroniser does to look ahead.
         """
-        mode = self._header_mode(raw)
+        route = self._route(raw)
+        mode = route.header
         if mode == "none":
             return None
         try:
@@ -970,7 +1035,7 @@ class MessageDecoder:
                     _, little = _cdr_body(buf)
                     sec, nsec = _CDR_STAMP[little].unpack_from(buf, 4)
             else:
-                stamp = self._generic(raw).header.stamp
+                stamp = self._generic(raw, route).header.stamp
                 sec, nsec = stamp.sec, stamp.nanosec
         except (struct.error, DecodeError):
             return None

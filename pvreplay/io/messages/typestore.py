@@ -1,10 +1,17 @@
 """The one adapter to ``rosbags.typesys`` / ``rosbags.serde``: type stores and generic decoding.
 
-Logs carry their own message definitions (ROS 1 connection headers, rosbag2 metadata, MCAP
-schemas). Registering those first lets custom or modified types decode exactly as they were
-recorded; a default store (ROS1_NOETIC for ``ros1``, ROS2_HUMBLE for ``cdr``) fills in what
-the log does not define. A definition that fails to parse is recorded per type and skipped
-so one odd schema (a service event with ``---``) cannot stop the rest of the log.
+Logs carry their own message definitions (ROS 1 connection headers, the Jazzy sqlite3
+``message_definitions`` table, MCAP schemas). Registering those first lets custom or
+modified types decode exactly as they were recorded. A type the log does not define is
+looked up once, when the store is built, in this order (``io.messages.msgpath``):
+``--msg-path`` folders, then, for the standard packages, a default store (ROS1_NOETIC for
+``ros1``, ROS2_HUMBLE for ``cdr``), then a sourced ROS workspace, then the definitions
+pvreplay ships for its platforms. Where each topic's definition came from is kept
+(``source``: log, --msg-path, workspace, shipped or missing, with the file or the reason),
+for ``pvreplay info`` and for the error that names a needed topic nothing defines; a topic
+without a definition is never decoded by guess. A definition that fails to parse is
+recorded per type and skipped so one odd schema (a service event with ``---``) cannot stop
+the rest of the log.
 An upstream API change in rosbags should only ever touch this file.
 
 The default stores are large (building ROS2_HUMBLE's classes was a third of a second of
@@ -18,9 +25,11 @@ does not build a default store either.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
-from collections.abc import Iterable
+import struct
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,6 +39,7 @@ from rosbags.typesys.msg import normalize_msgtype as _rosbags_normalize
 from rosbags.typesys.store import Typestore
 
 from pvreplay.errors import DecodeError, MessageDefinitionError, UnsupportedEncodingError
+from pvreplay.io.messages.msgpath import DefinitionSearch, MsgFile
 from pvreplay.records import RawMessage, TopicInfo
 
 log = logging.getLogger(__name__)
@@ -198,6 +208,25 @@ def _parse_cached(text: str, fmt: str, msgtype: str) -> dict[str, Any]:
     return dict(get_types_from_msg(text, normalize_msgtype(msgtype)))
 
 
+@dataclass(frozen=True, slots=True)
+class DefinitionSource:
+    """Where one type's definition came from: ``kind`` (``msgpath.SOURCES``) and what exactly.
+
+    ``detail`` is the file or store it was read from, or, for ``missing``, why none was found.
+    """
+
+    kind: str
+    detail: str = ""
+
+    def text(self) -> str:
+        """``shipped (px4_msgs v1.15: .../VehicleOdometry.msg)``, as ``pvreplay info`` prints it."""
+        return f"{self.kind} ({self.detail})" if self.detail else self.kind
+
+
+#: Why a shipped type with several layouts has none chosen yet.
+_CHOSEN_BY_MESSAGE = "the layout its first message fits"
+
+
 def _field_key(fields: Fields) -> list[tuple[str, Any]]:
     """Field names compared case-insensitively, as rosbags does when it detects conflicts."""
     return [(name.lower(), desc) for name, desc in fields]
@@ -218,6 +247,14 @@ class TypeStore:
     defaults: dict[str, str] = field(default_factory=dict)
     problems: dict[str, str] = field(default_factory=dict)
     from_log: set[tuple[str, str]] = field(default_factory=set)
+    #: Where definitions the log lacks are looked for (``io.messages.msgpath``).
+    search: DefinitionSearch = field(default_factory=DefinitionSearch)
+    #: (encoding, type name) -> where its definition came from (``source``).
+    sources: dict[tuple[str, str], DefinitionSource] = field(default_factory=dict)
+    #: (encoding, type) -> shipped layouts still to choose from by the first message (``choose_layout``).
+    _choices: dict[tuple[str, str], list[tuple[MsgFile, dict[str, Any]]]] = field(
+        default_factory=dict, repr=False
+    )
     #: Encodings whose default types are not merged into ``stores`` yet (``_with_defaults``).
     _pending: set[str] = field(default_factory=set, repr=False)
     #: (encoding, type) whose nested types are all in the store.
@@ -276,8 +313,84 @@ class TypeStore:
     # -- queries --------------------------------------------------------------------------
 
     def has_type(self, msgtype: str, encoding: str) -> bool:
-        """True when ``msgtype`` can be decoded in ``encoding`` (log or default definition)."""
-        return self._entry(normalize_msgtype(msgtype), encoding) is not None
+        """True when ``msgtype`` can be decoded in ``encoding`` (a layout to choose by message included)."""
+        name = normalize_msgtype(msgtype)
+        return (encoding, name) in self._choices or self._entry(name, encoding) is not None
+
+    def source(self, msgtype: str, encoding: str) -> DefinitionSource:
+        """Where the definition of ``msgtype`` in ``encoding`` comes from (``missing``: why none does)."""
+        name = normalize_msgtype(msgtype)
+        known = self.sources.get((encoding, name))
+        if known is not None:
+            return known
+        if encoding not in DEFAULT_STORES:
+            return DefinitionSource("missing", f"pvreplay does not decode the serialization {encoding!r}")
+        if (encoding, name) in self.from_log:
+            return DefinitionSource("log")
+        if self._entry(name, encoding) is not None:
+            return DefinitionSource("shipped", f"rosbags {self.defaults.get(encoding, '')} store")
+        return DefinitionSource("missing", self._nowhere(name, encoding))
+
+    def _nowhere(self, name: str, encoding: str) -> str:
+        """Why ``name`` has no definition (the places looked in), for a ``missing`` source and its error."""
+        known = self.sources.get((encoding, name))
+        if known is not None and known.kind == "missing" and known.detail:
+            return known.detail
+        why = self.problems.get(name)
+        if why:
+            return f"the log stores no definition for it (its definition could not be parsed: {why})"
+        paths = ", ".join(str(p) for p in self.search.msg_paths)
+        sourced = self.search.ament or self.search.ros_package_path
+        return (
+            "the log stores no definition for it, "
+            + (f"none is under --msg-path {paths}, " if paths else "no --msg-path is given, ")
+            + ("none is in the sourced ROS workspace" if sourced else "no ROS workspace is sourced")
+            + ", and pvreplay ships none"
+        )
+
+    def pending_layout(self, msgtype: str, encoding: str) -> bool:
+        """True while several shipped layouts of ``msgtype`` wait for a message to choose between."""
+        return (encoding, normalize_msgtype(msgtype)) in self._choices
+
+    def choose_layout(self, raw: RawMessage) -> DefinitionSource:
+        """Settle which shipped layout ``raw``'s type has: the only one its bytes fit exactly.
+
+        Layouts of one type differ between a platform's releases (``px4_msgs`` v1.13 to
+        v1.16) while the name stays; a log without definitions does not say which it
+        used, but a message decodes, field for field and to its last byte, under one.
+
+        Raises:
+            MessageDefinitionError: no shipped layout fits, or several do (then ``--msg-path``
+                must name the release's definitions).
+        """
+        key = (raw.encoding, normalize_msgtype(raw.msgtype))
+        options = self._choices.get(key)
+        if options is None:
+            return self.source(raw.msgtype, raw.encoding)
+        store = self._with_defaults(raw.encoding)
+        assert store is not None
+        fits = [(f, types) for f, types in options if _fits(raw, key[1], types, store)]
+        releases = ", ".join(f.release or f.origin for f, _ in options)
+        if len(fits) != 1:
+            found = ", ".join(f.release or f.origin for f, _ in fits)
+            why = (
+                f"its {len(raw.data)} bytes fit none of the layouts pvreplay ships ({releases})"
+                if not fits
+                else f"its {len(raw.data)} bytes fit the layouts of {found} alike"
+            )
+            raise MessageDefinitionError(
+                f"topic {raw.topic}: type {raw.msgtype}: the log stores no definition and {why}; "
+                "give the platform's own with --msg-path DIR (a folder of <package>/msg/*.msg)"
+            )
+        chosen, types = fits[0]
+        del self._choices[key]
+        store.register({name: entry for name, entry in types.items() if name not in store.fielddefs})
+        self._closed.discard(key)
+        package = key[1].split("/", 1)[0]
+        where = f"{package} {chosen.release}, {_CHOSEN_BY_MESSAGE}: {chosen.origin}"
+        source = DefinitionSource(chosen.source, where)
+        self.sources[key] = source
+        return source
 
     def fields(self, msgtype: str, encoding: str) -> Fields | None:
         """The field list the store will decode ``msgtype`` with, or None when unknown."""
@@ -319,12 +432,11 @@ class TypeStore:
                 path=path,
             )
         if not self.has_type(topic.msgtype, topic.encoding):
-            why = self.problems.get(normalize_msgtype(topic.msgtype))
-            detail = f" (its definition could not be parsed: {why})" if why else ""
             raise MessageDefinitionError(
-                f"topic {topic.name}: type {topic.msgtype} is unknown: the log stores no definition for "
-                f"it{detail} and the default {self.defaults.get(topic.encoding, '')} store has none",
+                f"topic {topic.name}: type {topic.msgtype} has no definition: "
+                f"{self._nowhere(normalize_msgtype(topic.msgtype), topic.encoding)}",
                 path=path,
+                hint="give it with --msg-path DIR, a folder of <package>/msg/*.msg",
             )
 
     # -- decoding -------------------------------------------------------------------------
@@ -333,8 +445,20 @@ class TypeStore:
         """Decode ``raw`` into a rosbags message object (numpy arrays for numeric sequences).
 
         Raises:
-            MessageDefinitionError: the type is unknown to the log and the default store.
+            MessageDefinitionError: no definition of the type was found (``source`` says where
+                it was looked for), or no shipped layout fits it.
             DecodeError: anything else (unknown serialization, corrupt or short data).
+        """
+        return self.deserializer(raw)(raw)
+
+    def deserializer(self, raw: RawMessage) -> Callable[[RawMessage], object]:
+        """The decoding function of ``raw``'s topic, resolved once: call it on each of its messages.
+
+        Settles a shipped layout by this message when several wait (``choose_layout``) and
+        merges the default types it refers to, so the function only deserializes.
+
+        Raises:
+            MessageDefinitionError, DecodeError: as ``deserialize``.
         """
         store = self.stores.get(raw.encoding)
         if store is None:
@@ -343,21 +467,22 @@ class TypeStore:
                 "(expected ros1 or cdr)"
             )
         typename = normalize_msgtype(raw.msgtype)
+        if (raw.encoding, typename) in self._choices:
+            self.choose_layout(raw)
         if self._entry(typename, raw.encoding) is None:
-            why = self.problems.get(typename)
-            detail = f" (its definition could not be parsed: {why})" if why else ""
-            raise MessageDefinitionError(
-                f"topic {raw.topic}: type {raw.msgtype} is unknown: "
-                f"the log stores no definition for it{detail}"
-            )
+            why = self._nowhere(typename, raw.encoding)
+            raise MessageDefinitionError(f"topic {raw.topic}: type {raw.msgtype} has no definition: {why}")
         self._close(typename, raw.encoding)
-        try:
-            if raw.encoding == "ros1":
-                return store.deserialize_ros1(raw.data, typename)
-            return store.deserialize_cdr(raw.data, typename)
-        except (SerdeError, TypesysError, ValueError, TypeError, IndexError, KeyError) as exc:
-            why = " ".join(str(exc).split()) or type(exc).__name__
-            raise DecodeError(f"{raw.topic}: {raw.msgtype}: {why}") from exc
+        decode = store.deserialize_ros1 if raw.encoding == "ros1" else store.deserialize_cdr
+
+        def run(message: RawMessage) -> object:
+            try:
+                return decode(message.data, typename)
+            except (SerdeError, TypesysError, ValueError, TypeError, IndexError, KeyError) as exc:
+                why = " ".join(str(exc).split()) or type(exc).__name__
+                raise DecodeError(f"{message.topic}: {message.msgtype}: {why}") from exc
+
+        return run
 
 
 def _nested_names(fields: Fields) -> Iterable[str]:
@@ -372,15 +497,16 @@ def _nested_names(fields: Fields) -> Iterable[str]:
                 yield inner
 
 
-def build_typestore(topics: list[TopicInfo]) -> TypeStore:
-    """Register every type defined by the log, on top of a default store per serialization.
+def build_typestore(topics: list[TopicInfo], search: DefinitionSearch | None = None) -> TypeStore:
+    """Register every type defined by the log, then find each other topic's type once.
 
-    The log's definitions take precedence over the defaults (they say how the bytes were
-    written); types the log does not define come from ROS1_NOETIC (``ros1``) or ROS2_HUMBLE
-    (``cdr``). A definition that fails to parse, or that conflicts with one registered from
-    another topic, is recorded in ``problems`` and skipped.
+    The log's definitions take precedence (they say how the bytes were written); a topic's
+    type the log does not define is looked up in ``search`` (``--msg-path``, the default
+    store for standard types, a workspace, pvreplay's shipped definitions; see the module
+    docstring) and its source recorded. A definition that fails to parse, or that
+    conflicts with one registered from another topic, is recorded in ``problems`` and skipped.
     """
-    result = TypeStore()
+    result = TypeStore(search=search or DefinitionSearch())
     for encoding in sorted({t.encoding for t in topics if t.encoding in DEFAULT_STORES}):
         result.defaults[encoding] = DEFAULT_STORES[encoding].value
         store = get_typestore(Stores.EMPTY)
@@ -394,7 +520,119 @@ def build_typestore(topics: list[TopicInfo]) -> TypeStore:
             _register_topic(result, store, topic, encoding)
         result.stores[encoding] = store
         result._pending.add(encoding)  # the defaults join when a type is missing
+        for typename in sorted({normalize_msgtype(t.msgtype) for t in topics if t.encoding == encoding}):
+            if typename and (encoding, typename) not in result.from_log and typename not in result.problems:
+                result.sources[(encoding, typename)] = _find_elsewhere(result, store, typename, encoding)
     return result
+
+
+def _find_elsewhere(result: TypeStore, store: Typestore, typename: str, encoding: str) -> DefinitionSource:
+    """Find and register a type the log does not define; its source (``missing``: none found)."""
+    search = result.search
+    found = search.from_msg_path(typename)
+    if found is None and _default_has(encoding, typename):
+        return DefinitionSource("shipped", f"rosbags {DEFAULT_STORES[encoding].value} store")
+    found = found or search.from_workspace(typename, encoding)
+    if found is not None:
+        return _register_file(result, store, found, encoding)
+    layouts = _distinct_layouts(result, search.from_shipped(typename), encoding)
+    if not layouts:
+        return DefinitionSource("missing", result._nowhere(typename, encoding))
+    if len(layouts) == 1:
+        return _register_file(result, store, layouts[0][0], encoding)
+    result._choices[(encoding, typename)] = layouts
+    releases = ", ".join(f.release or f.origin for f, _ in layouts)
+    return DefinitionSource("shipped", f"{typename.split('/', 1)[0]} {releases}: {_CHOSEN_BY_MESSAGE}")
+
+
+def _file_types(result: TypeStore, found: MsgFile, encoding: str, seen: set[str]) -> dict[str, Any]:
+    """The types of one ``.msg`` file and of every type it refers to that nothing else defines.
+
+    Raises:
+        MessageDefinitionError: a type it refers to is defined nowhere.
+    """
+    types = dict(_parse_cached(found.text, "msg", found.msgtype))
+    seen.add(found.msgtype)
+    store = result.stores.get(encoding)
+    for nested in sorted({n for entry in types.values() for n in _nested_names(list(entry[1]))}):
+        if nested in seen or nested in types or (store is not None and nested in store.fielddefs):
+            continue
+        inner = result.search.from_msg_path(nested)
+        if inner is None and _default_has(encoding, nested):
+            continue
+        inner = inner or result.search.from_workspace(nested, encoding)
+        if inner is None:
+            shipped = result.search.from_shipped(nested)
+            inner = shipped[0] if len(shipped) == 1 else None
+        if inner is None:
+            raise MessageDefinitionError(f"{found.origin} refers to {nested}, which is defined nowhere")
+        types.update({k: v for k, v in _file_types(result, inner, encoding, seen).items() if k not in types})
+    return types
+
+
+def _register_file(result: TypeStore, store: Typestore, found: MsgFile, encoding: str) -> DefinitionSource:
+    """Register a definition found outside the log; its source, or ``missing`` with the parse error."""
+    try:
+        types = _file_types(result, found, encoding, set())
+        store.register({name: entry for name, entry in types.items() if name not in store.fielddefs})
+    except MessageDefinitionError as exc:
+        return DefinitionSource("missing", exc.message)
+    except (TypesysError, ValueError, KeyError, IndexError, SyntaxError) as exc:
+        why = " ".join(str(exc).split())[:160] or type(exc).__name__
+        return DefinitionSource("missing", f"{found.origin} could not be parsed: {why}")
+    package = found.msgtype.split("/", 1)[0]
+    where = f"{package} {found.release}: {found.origin}" if found.release else found.origin
+    return DefinitionSource(found.source, where)
+
+
+def _distinct_layouts(
+    result: TypeStore, candidates: Iterable[MsgFile], encoding: str
+) -> list[tuple[MsgFile, dict[str, Any]]]:
+    """One candidate per layout, its ``release`` naming every release that has it (``v1.16/v1.15``).
+
+    Releases that changed only comments or constants share a layout, and a message cannot
+    tell them apart: the source names them all rather than one of them.
+    """
+    out: list[tuple[MsgFile, dict[str, Any]]] = []
+    keys: list[Any] = []
+    for candidate in candidates:
+        try:
+            types = _file_types(result, candidate, encoding, set())
+        except (MessageDefinitionError, TypesysError, ValueError, KeyError, IndexError):
+            continue
+        key = {name: _field_key(list(entry[1])) for name, entry in types.items()}
+        if key in keys:
+            first, first_types = out[keys.index(key)]
+            if first.release and candidate.release:
+                release = f"{first.release}/{candidate.release}"
+                out[keys.index(key)] = (dataclasses.replace(first, release=release), first_types)
+            continue
+        keys.append(key)
+        out.append((candidate, types))
+    return out
+
+
+def _fits(raw: RawMessage, typename: str, types: dict[str, Any], store: Typestore) -> bool:
+    """True when ``raw`` decodes under ``types`` to its last byte (CDR's 3 bytes of padding allowed)."""
+    scratch = get_typestore(Stores.EMPTY)
+    nested = {n for entry in types.values() for n in _nested_names(list(entry[1]))}
+    wanted = dict(types)
+    todo = [n for n in nested if n not in wanted]
+    while todo:
+        name = todo.pop()
+        if name in wanted or name not in store.fielddefs:
+            continue
+        wanted[name] = store.fielddefs[name]
+        todo.extend(_nested_names(list(store.fielddefs[name][1])))
+    try:
+        scratch.register(wanted)
+        if raw.encoding == "ros1":
+            scratch.deserialize_ros1(raw.data, typename)
+        else:
+            scratch.deserialize_cdr(raw.data, typename)
+    except (SerdeError, TypesysError, ValueError, TypeError, IndexError, KeyError, struct.error):
+        return False
+    return True
 
 
 def _default_has(encoding: str, msgtype: str) -> bool:

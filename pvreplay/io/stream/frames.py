@@ -55,6 +55,9 @@ class ReadOptions:
     time_range: TimeRange | None = None
     #: Decode the simulator's truth topic in the same pass (``FrameSource.truth``), when the log has it.
     collect_truth: bool = True
+    #: ``--msg-path`` folders of ``<package>/msg/*.msg`` for types the log does not define
+    #: (before ``PVREPLAY_MSG_PATH``'s, a sourced workspace's and pvreplay's own: ``io.messages.msgpath``).
+    msg_paths: tuple[str, ...] = ()
 
 
 class FrameSource:
@@ -71,6 +74,7 @@ class FrameSource:
         camera_default: CameraIntrinsics | None = None,
     ) -> None:
         from pvreplay.io.messages.decoder import MessageDecoder
+        from pvreplay.io.messages.msgpath import DefinitionSearch
 
         self.path = Path(path)
         self.options = options or ReadOptions()
@@ -81,7 +85,10 @@ class FrameSource:
         try:
             topics = self.reader.topics()
             self.decoder = MessageDecoder(
-                topics, path=self.path, odom_twist_frame=self.options.odom_twist_frame
+                topics,
+                path=self.path,
+                odom_twist_frame=self.options.odom_twist_frame,
+                search=DefinitionSearch.from_environment(self.options.msg_paths),
             )
             self.selection: Selection = select_topics(
                 topics,
