@@ -177,6 +177,26 @@ def test_humble_bag_px4_odometry_decodes_with_the_shipped_layout_it_fits(
     assert after.detail.endswith("VehicleOdometry.msg")
 
 
+def test_shipped_layouts_are_parsed_only_for_the_topics_that_are_used(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    asked: list[str] = []
+    real = msgpath.shipped_definitions
+    monkeypatch.setattr(msgpath, "shipped_definitions", lambda t: asked.append(t) or real(t))
+    used, unused = TopicInfo("/o", ODOM, "cdr", 1), TopicInfo("/s", STATUS, "cdr", 1)
+    decoder = MessageDecoder([used, unused], search=DefinitionSearch())
+    assert asked == []
+    decoder.require(used)
+    assert asked == [ODOM] and decoder.fields(used) is None  # the layout waits for a message
+    decoder.deserialize(RawMessage("/o", ODOM, "cdr", 0, _odometry_cdr("v1.16", 1.0)))
+    assert [name for name, _ in decoder.fields(used) or []][:3] == [
+        "timestamp",
+        "timestamp_sample",
+        "pose_frame",
+    ]
+    assert asked == [ODOM]
+
+
 def test_two_releases_a_message_fits_alike_are_refused_not_guessed(tmp_path: Path) -> None:
     """VehicleStatus v1.15 is 2 bytes longer than v1.16: the end padding CDR allows lets it fit both."""
     store, typename = _px4_store("v1.15", "VehicleStatus")

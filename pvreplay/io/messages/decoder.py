@@ -6,7 +6,8 @@ and the pixels are returned as ``numpy`` views of the message buffer, without co
 Such views are read-only whenever the reader handed out ``bytes``; callers that want to
 draw into an image must copy it first. Everything else, and images whose definition in
 the log is not the standard one, goes through the generic rosbags type store
-(``io.rosbags_types``), which decodes custom types from the log's own definitions.
+(``io.messages.typestore``), which decodes custom types from the log's own definitions, or
+from ``--msg-path``, a workspace or pvreplay's shipped ones where the log has none.
 
 Every per-message defect raises ``DecodeError`` (one line: topic, type, why): the
 synchroniser turns it into a frame status. ``MessageDefinitionError`` and
@@ -725,6 +726,22 @@ class MessageDecoder:
     def definition_source(self, topic: TopicInfo) -> DefinitionSource:
         """Where ``topic``'s definition comes from: log, --msg-path, workspace, shipped or missing (why)."""
         return self.types.source(topic.msgtype, topic.encoding)
+
+    def require(self, topic: TopicInfo) -> None:
+        """Raise unless ``topic`` has a definition to decode it by (any type; ``check`` adds the role).
+
+        Raises:
+            MessageDefinitionError: none found (the error names where it was looked for).
+            UnsupportedEncodingError: a serialization other than ros1/cdr.
+        """
+        self.types.require(topic, path=self.path)
+
+    def fields(self, topic: TopicInfo) -> list[tuple[str, Any]] | None:
+        """The field list ``topic`` is decoded by (rosbags' form), None while unknown.
+
+        A shipped type with several layouts is unknown until its first message chose one.
+        """
+        return self.types.fields(topic.msgtype, topic.encoding)
 
     def _fail(self, raw: RawMessage, why: object) -> DecodeError:
         text = " ".join(str(why).split()) or type(why).__name__

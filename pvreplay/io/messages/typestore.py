@@ -255,6 +255,8 @@ class TypeStore:
     _choices: dict[tuple[str, str], list[tuple[MsgFile, dict[str, Any]]]] = field(
         default_factory=dict, repr=False
     )
+    #: (encoding, type) of topics still to look up in a workspace and the shipped definitions (``_settle``).
+    _unsettled: set[tuple[str, str]] = field(default_factory=set, repr=False)
     #: Encodings whose default types are not merged into ``stores`` yet (``_with_defaults``).
     _pending: set[str] = field(default_factory=set, repr=False)
     #: (encoding, type) whose nested types are all in the store.
@@ -273,8 +275,17 @@ class TypeStore:
             store.types.update({name: default.types[name] for name in missing})
         return store
 
+    def _settle(self, name: str, encoding: str) -> None:
+        """Look a topic's type up in the workspace and the shipped definitions when first needed."""
+        key = (encoding, name)
+        if key in self._unsettled:
+            self._unsettled.discard(key)
+            self.sources[key] = _find_elsewhere(self, self.stores[encoding], name, encoding)
+
     def _entry(self, name: str, encoding: str) -> Any:
         """The store's definition of ``name`` (a normalised name), from the defaults if the log has none."""
+        if self._unsettled:
+            self._settle(name, encoding)
         store = self.stores.get(encoding)
         if store is None:
             return None
@@ -315,11 +326,13 @@ class TypeStore:
     def has_type(self, msgtype: str, encoding: str) -> bool:
         """True when ``msgtype`` can be decoded in ``encoding`` (a layout to choose by message included)."""
         name = normalize_msgtype(msgtype)
+        self._settle(name, encoding)
         return (encoding, name) in self._choices or self._entry(name, encoding) is not None
 
     def source(self, msgtype: str, encoding: str) -> DefinitionSource:
         """Where the definition of ``msgtype`` in ``encoding`` comes from (``missing``: why none does)."""
         name = normalize_msgtype(msgtype)
+        self._settle(name, encoding)
         known = self.sources.get((encoding, name))
         if known is not None:
             return known
@@ -350,7 +363,9 @@ class TypeStore:
 
     def pending_layout(self, msgtype: str, encoding: str) -> bool:
         """True while several shipped layouts of ``msgtype`` wait for a message to choose between."""
-        return (encoding, normalize_msgtype(msgtype)) in self._choices
+        name = normalize_msgtype(msgtype)
+        self._settle(name, encoding)
+        return (encoding, name) in self._choices
 
     def choose_layout(self, raw: RawMessage) -> DefinitionSource:
         """Settle which shipped layout ``raw``'s type has: the only one its bytes fit exactly.
@@ -364,6 +379,7 @@ class TypeStore:
                 must name the release's definitions).
         """
         key = (raw.encoding, normalize_msgtype(raw.msgtype))
+        self._settle(key[1], key[0])
         options = self._choices.get(key)
         if options is None:
             return self.source(raw.msgtype, raw.encoding)
@@ -467,6 +483,7 @@ class TypeStore:
                 "(expected ros1 or cdr)"
             )
         typename = normalize_msgtype(raw.msgtype)
+        self._settle(typename, raw.encoding)
         if (raw.encoding, typename) in self._choices:
             self.choose_layout(raw)
         if self._entry(typename, raw.encoding) is None:
@@ -522,17 +539,36 @@ def build_typestore(topics: list[TopicInfo], search: DefinitionSearch | None = N
         result._pending.add(encoding)  # the defaults join when a type is missing
         for typename in sorted({normalize_msgtype(t.msgtype) for t in topics if t.encoding == encoding}):
             if typename and (encoding, typename) not in result.from_log and typename not in result.problems:
-                result.sources[(encoding, typename)] = _find_elsewhere(result, store, typename, encoding)
+                source = _find_first(result, store, typename, encoding)
+                if source is None:
+                    result._unsettled.add((encoding, typename))
+                else:
+                    result.sources[(encoding, typename)] = source
     return result
 
 
-def _find_elsewhere(result: TypeStore, store: Typestore, typename: str, encoding: str) -> DefinitionSource:
-    """Find and register a type the log does not define; its source (``missing``: none found)."""
-    search = result.search
-    found = search.from_msg_path(typename)
-    if found is None and _default_has(encoding, typename):
+def _find_first(result: TypeStore, store: Typestore, typename: str, encoding: str) -> DefinitionSource | None:
+    """A type the log does not define, from ``--msg-path`` or the default store; None: look further later.
+
+    Done as the store is built, before the default types may be merged in, so that a
+    ``--msg-path`` definition of a standard type is the one registered.
+    """
+    found = result.search.from_msg_path(typename)
+    if found is not None:
+        return _register_file(result, store, found, encoding)
+    if _default_has(encoding, typename):
         return DefinitionSource("shipped", f"rosbags {DEFAULT_STORES[encoding].value} store")
-    found = found or search.from_workspace(typename, encoding)
+    return None
+
+
+def _find_elsewhere(result: TypeStore, store: Typestore, typename: str, encoding: str) -> DefinitionSource:
+    """A type neither the log, ``--msg-path`` nor the default store defines: the workspace, the shipped ones.
+
+    Done when the type is first needed (parsing a few shipped releases' layouts costs
+    ~10 ms each, and a run needs the few topics it decodes, not every topic of the log).
+    """
+    search = result.search
+    found = search.from_workspace(typename, encoding)
     if found is not None:
         return _register_file(result, store, found, encoding)
     layouts = _distinct_layouts(result, search.from_shipped(typename), encoding)
