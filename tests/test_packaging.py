@@ -97,3 +97,17 @@ def test_run_without_a_log_replays_the_packaged_sample(installed: Path, tmp_path
     assert sample.is_relative_to(installed) and sample.is_file() and not sample.is_symlink()
     summary = tmp_path / "out" / "inspection" / "summary.json"
     assert summary.is_file() and '"time_range"' in summary.read_text()
+
+
+def test_the_wheel_carries_the_shipped_message_definitions(installed: Path, tmp_path: Path) -> None:
+    code = (
+        "from pvreplay.io.messages import msgpath as m\n"
+        "print(m.shipped_root())\n"
+        "print(','.join(m.shipped_releases('px4_msgs/msg/VehicleOdometry')))\n"
+        "print(m.shipped_definition('mavros_msgs/msg/PositionTarget').origin)\n"
+        "print(len(list((m.shipped_root() / 'SOURCES.md').read_text().splitlines())) > 10)\n"
+    )
+    r = _run([str(installed / "bin" / "python"), "-c", code], tmp_path, _env())
+    root, releases, origin, sources = r.stdout.split()
+    assert Path(root).is_relative_to(installed) and Path(origin).is_relative_to(installed)
+    assert releases == "v1.16,v1.15,v1.14,v1.13" and sources == "True"
