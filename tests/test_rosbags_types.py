@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from pvreplay.io.messages.decoder import MessageDecoder
 from pvreplay.io.messages import typestore as rosbags_types
+from pvreplay.io.messages.decoder import MessageDecoder
 from pvreplay.records import RawMessage, TopicInfo
 
 ROS2 = get_typestore(Stores.ROS2_HUMBLE)
