@@ -379,3 +379,51 @@ def test_msg_path_that_is_not_a_definitions_folder_is_one_error_line(tmp_path: P
         assert result.code == 2, result.err
         assert result.err.count("error:") == 1 and "is not a folder" in result.err
         assert "Traceback" not in result.err
+
+
+def _mcap(path: Path, schemas: list[tuple[str, str, bytes, bytes]]) -> Path:
+    """An MCAP (ros2 profile) with one channel per ``(topic, type, schema text, message)``."""
+    from mcap.writer import Writer
+
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        for k, (topic, msgtype, text, data) in enumerate(schemas):
+            channel = w.register_channel(topic, "cdr", w.register_schema(msgtype, "ros2msg", text))
+            w.add_message(channel, log_time=1_000 + k, data=data, publish_time=1_000 + k, sequence=k)
+        w.finish()
+    return path
+
+
+def test_mcap_schemas_are_the_log_source_and_an_empty_one_is_looked_up(tmp_path: Path) -> None:
+    """rosbag2's MCAP storage writes an empty schema when the recorder lacked the package."""
+    v113 = (DEFS / "releases/px4-v1.13/px4_msgs/msg/VehicleOdometry.msg").read_bytes()
+    log = _mcap(
+        tmp_path / "px4.mcap",
+        [
+            ("/with_schema", ODOM, v113, _odometry_cdr("v1.13", 3.0)),
+            ("/empty_schema", "px4_msgs/msg/VehicleLocalPosition", b"", b"\x00\x01\x00\x00"),
+            ("/empty_unknown", "acme_msgs/msg/Nothing", b"", b"\x00\x01\x00\x00"),
+        ],
+    )
+    rows = {t.name: t for t in inspect_log(log).topics}
+    assert rows["/with_schema"].definition == "log"
+    empty = rows["/empty_schema"]
+    # its 4 bytes fit no shipped layout of VehicleLocalPosition: named, not decoded by guess
+    assert (
+        empty.definition == "missing" and "fit none of the layouts pvreplay ships" in empty.definition_detail
+    )
+    assert rows["/empty_unknown"].definition == "missing"  # the reader gives an empty schema as none
+
+
+def test_an_empty_definition_text_is_looked_up_elsewhere_and_kept_only_as_a_last_resort() -> None:
+    shipped = TopicInfo("/o", ODOM, "cdr", 1, "", "msg")
+    unknown = TopicInfo("/n", "acme_msgs/msg/Nothing", "ros1", 1, "", "msg")
+    decoder = MessageDecoder([shipped, unknown], search=DefinitionSearch())
+    assert decoder.definition_source(shipped).kind == "shipped"
+    assert decoder.definition_source(unknown).text() == (
+        "log (an empty definition, and nothing else defines the type)"
+    )
+    assert [name for name, _ in decoder.fields(unknown) or [("?", 0)]] == [
+        "structure_needs_at_least_one_member"
+    ]

@@ -255,6 +255,8 @@ class TypeStore:
     _choices: dict[tuple[str, str], list[tuple[MsgFile, dict[str, Any]]]] = field(
         default_factory=dict, repr=False
     )
+    #: (encoding, type) -> a topic whose log gives the type an empty definition (used if nothing else).
+    _empty: dict[tuple[str, str], TopicInfo] = field(default_factory=dict, repr=False)
     #: (encoding, type) of topics still to look up in a workspace and the shipped definitions (``_settle``).
     _unsettled: set[tuple[str, str]] = field(default_factory=set, repr=False)
     #: Encodings whose default types are not merged into ``stores`` yet (``_with_defaults``).
@@ -530,9 +532,12 @@ def build_typestore(topics: list[TopicInfo], search: DefinitionSearch | None = N
         for topic in topics:
             if topic.encoding != encoding or topic.definition is None or not topic.msgtype:
                 continue
-            if not topic.definition.strip() and _default_has(encoding, topic.msgtype):
-                # An empty text is how some writers say "no definition"; for a type the
-                # default store knows, trusting it would register an empty message.
+            if not topic.definition.strip():
+                # An empty text is how some writers say "no definition" (rosbag2's MCAP storage
+                # when the recording machine lacked the package): the type is looked up like
+                # one the log does not define, and taken as empty only when nothing defines it.
+                if not _default_has(encoding, topic.msgtype):
+                    result._empty.setdefault((encoding, normalize_msgtype(topic.msgtype)), topic)
                 continue
             _register_topic(result, store, topic, encoding)
         result.stores[encoding] = store
@@ -572,6 +577,10 @@ def _find_elsewhere(result: TypeStore, store: Typestore, typename: str, encoding
     if found is not None:
         return _register_file(result, store, found, encoding)
     layouts = _distinct_layouts(result, search.from_shipped(typename), encoding)
+    empty = result._empty.get((encoding, typename))
+    if not layouts and empty is not None:
+        _register_topic(result, store, empty, encoding)
+        return DefinitionSource("log", "an empty definition, and nothing else defines the type")
     if not layouts:
         return DefinitionSource("missing", result._nowhere(typename, encoding))
     if len(layouts) == 1:
