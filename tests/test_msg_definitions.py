@@ -427,3 +427,39 @@ def test_an_empty_definition_text_is_looked_up_elsewhere_and_kept_only_as_a_last
     assert [name for name, _ in decoder.fields(unknown) or [("?", 0)]] == [
         "structure_needs_at_least_one_member"
     ]
+
+
+def test_the_type_store_is_asked_once_per_topic_not_per_message(monkeypatch: pytest.MonkeyPatch) -> None:
+    from pvreplay.io.messages.typestore import TypeStore
+
+    asked: list[str] = []
+    for name in ("fields", "matches_default", "deserializer", "deserialize", "has_type", "pending_layout"):
+        real = getattr(TypeStore, name)
+        monkeypatch.setattr(
+            TypeStore, name, lambda self, *a, _r=real, _n=name, **k: asked.append(_n) or _r(self, *a, **k)
+        )
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    t, twist = store.types, "geometry_msgs/msg/TwistStamped"
+
+    def raw(topic: str, k: int) -> RawMessage:
+        msg = t[twist](
+            header=t["std_msgs/msg/Header"](
+                stamp=t["builtin_interfaces/msg/Time"](sec=k, nanosec=0), frame_id=""
+            ),
+            twist=t["geometry_msgs/msg/Twist"](
+                linear=t["geometry_msgs/msg/Vector3"](x=float(k), y=0.0, z=0.0),
+                angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+            ),
+        )
+        return RawMessage(topic, twist, "cdr", k, bytes(store.serialize_cdr(msg, twist)))
+
+    decoder = MessageDecoder([TopicInfo("/fast", twist, "cdr", 40), TopicInfo("/generic", twist, "cdr", 40)])
+    decoder._fast[("/generic", twist, "cdr")] = False  # the rosbags path, as for a custom layout
+    after_first = 0
+    for k in range(1, 41):
+        for topic in ("/fast", "/generic"):
+            message = raw(topic, k)
+            assert decoder.twist(message).vx == float(k) and decoder.stamp_ns(message) == k * 10**9
+        after_first = after_first or len(asked)
+    assert asked.count("deserializer") == 1 and "deserialize" not in asked  # the generic topic's, once
+    assert len(asked) == after_first, asked[after_first:]  # nothing asked after each topic's first message
