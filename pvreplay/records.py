@@ -30,6 +30,9 @@ class TopicInfo:
     definition: str | None = None
     definition_format: str | None = None
     md5sum: str | None = None
+    #: ROS 2's type hash (``RIHS01_<sha256>``) where the log records one (rosbag2 metadata
+    #: since Iron): it tells which layout of a type was recorded when no definition is stored.
+    type_hash: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -84,10 +84,14 @@ def test_px4_releases_are_shipped_newest_first() -> None:
 # -- a Humble-style bag without definitions -----------------------------------------------------
 
 
+def _px4_text(release: str, name: str) -> str:
+    folder = DEFS if release == "v1.16" else DEFS / f"releases/px4-{release}"
+    return (folder / f"px4_msgs/msg/{name}.msg").read_text()
+
+
 def _px4_store(release: str, name: str = "VehicleOdometry") -> tuple[object, str]:
     """A rosbags store holding one px4_msgs type as ``release`` defines it."""
-    folder = DEFS if release == "v1.16" else DEFS / f"releases/px4-{release}"
-    text = (folder / f"px4_msgs/msg/{name}.msg").read_text()
+    text = _px4_text(release, name)
     store = get_typestore(Stores.EMPTY)
     typename = f"px4_msgs/msg/{name}"
     store.register(get_types_from_msg(text, typename))
@@ -112,8 +116,14 @@ def _odometry_cdr(release: str, x: float) -> bytes:
     return bytes(store.serialize_cdr(msg, typename))
 
 
-def _humble_bag(path: Path, topics: list[tuple[str, str, list[bytes]]]) -> Path:
-    """A rosbag2 bag as Humble writes it: sqlite3, metadata version 5, no message definitions."""
+def _humble_bag(
+    path: Path, topics: list[tuple[str, str, list[bytes]]], hashes: dict[str, str] | None = None
+) -> Path:
+    """A rosbag2 bag as Humble writes it: sqlite3, metadata version 5, no message definitions.
+
+    ``hashes`` (topic -> ``RIHS01_...``): metadata version 8's ``type_description_hash``, as
+    a bag of a later distribution records it, still without definitions in the storage.
+    """
     path.mkdir()
     con = sqlite3.connect(path / "flight_0.db3")
     con.execute(
@@ -134,13 +144,18 @@ def _humble_bag(path: Path, topics: list[tuple[str, str, list[bytes]]]) -> Path:
     con.close()
     meta = {
         "rosbag2_bagfile_information": {
-            "version": 5,
+            "version": 8 if hashes else 5,
             "storage_identifier": "sqlite3",
             "relative_file_paths": ["flight_0.db3"],
             "message_count": row,
             "topics_with_message_count": [
                 {
-                    "topic_metadata": {"name": n, "type": t, "serialization_format": "cdr"},
+                    "topic_metadata": {
+                        "name": n,
+                        "type": t,
+                        "serialization_format": "cdr",
+                        "type_description_hash": (hashes or {}).get(n, ""),
+                    },
                     "message_count": len(p),
                 }
                 for n, t, p in topics
@@ -217,6 +232,32 @@ def test_two_releases_a_message_fits_alike_are_refused_not_guessed(tmp_path: Pat
     )
     assert known.deserialize(raw).nav_state == 0
     assert "v1.15" in known.definition_source(TopicInfo("/s", STATUS, "cdr", 1)).detail
+
+
+def test_the_log_type_hash_names_the_release_a_message_cannot(tmp_path: Path) -> None:
+    """The v1.15 VehicleStatus fits the v1.16 layout too; the metadata's RIHS01 hash tells them apart."""
+    store, typename = _px4_store("v1.15", "VehicleStatus")
+    fields = store.fielddefs[typename][1]
+    msg = store.types[typename](**{n: 0 if int(k) == 1 else None for n, (k, _) in fields})
+    data = bytes(store.serialize_cdr(msg, typename))
+    full = get_typestore(Stores.ROS2_HUMBLE)
+    full.register(get_types_from_msg(_px4_text("v1.15", "VehicleStatus"), typename))
+    recorded = full.hash_rihs01(typename)
+    topic = "/fmu/out/vehicle_status"
+    bag = _humble_bag(tmp_path / "px4", [(topic, STATUS, [data])], hashes={topic: recorded})
+    with Ros2BagReader(bag) as reader:
+        topics = reader.topics()
+        assert topics[0].type_hash == recorded and topics[0].definition is None
+        decoder = MessageDecoder(topics, search=DefinitionSearch())
+        source = decoder.definition_source(topics[0])
+        assert source.kind == "shipped" and "px4_msgs v1.15, by the log's type hash" in source.detail
+        assert not decoder.types.pending_layout(STATUS, "cdr")
+        assert decoder.deserialize(next(iter(reader.messages()))).nav_state == 0
+    other = _humble_bag(tmp_path / "px4b", [(topic, STATUS, [data])], hashes={topic: "RIHS01_" + "0" * 64})
+    with Ros2BagReader(other) as reader:  # a hash no shipped layout has: the message decides, or refuses
+        decoder = MessageDecoder(reader.topics(), search=DefinitionSearch())
+        with pytest.raises(MessageDefinitionError, match="alike"):
+            decoder.deserialize(next(iter(reader.messages())))
 
 
 def test_msg_path_overrides_the_shipped_definition(tmp_path: Path) -> None:

@@ -16,6 +16,7 @@ Also read: split bags (merged in time order with ``heapq.merge``), file-level zs
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import heapq
 import re
 import shutil
@@ -78,6 +79,8 @@ class BagMetadata:
     topic_formats: dict[str, str] = field(default_factory=dict)
     declared_counts: dict[str, int] = field(default_factory=dict)
     ros_distro: str | None = None
+    #: Version 8 on: the type hash (``RIHS01_...``) of each topic's type.
+    topic_hashes: dict[str, str] = field(default_factory=dict)
 
 
 def read_metadata(path: Path) -> BagMetadata:
@@ -115,6 +118,9 @@ def read_metadata(path: Path) -> BagMetadata:
             meta.topic_types[name] = topic["type"]
         if isinstance(topic.get("serialization_format"), str):
             meta.topic_formats[name] = topic["serialization_format"]
+        type_hash = topic.get("type_description_hash")
+        if isinstance(type_hash, str) and type_hash.startswith("RIHS01_"):
+            meta.topic_hashes[name] = type_hash
         count = entry.get("message_count")
         if isinstance(count, int):
             meta.declared_counts[name] = meta.declared_counts.get(name, 0) + count
@@ -758,7 +764,16 @@ class Ros2BagReader(LogReader):
                         definition = old.definition if old.definition is not None else t.definition
                         def_fmt = old.definition_format if old.definition is not None else t.definition_format
                         merged[key] = TopicInfo(*key, old.count + t.count, definition, def_fmt)
-            self._topics = sorted(merged.values(), key=lambda t: (t.name, t.msgtype, t.encoding))
+            hashes = self.metadata.topic_hashes
+            self._topics = sorted(
+                (
+                    dataclasses.replace(t, type_hash=hashes[t.name])
+                    if t.type_hash is None and t.name in hashes
+                    else t
+                    for t in merged.values()
+                ),
+                key=lambda t: (t.name, t.msgtype, t.encoding),
+            )
         return list(self._topics)
 
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:

@@ -255,6 +255,8 @@ class TypeStore:
     _choices: dict[tuple[str, str], list[tuple[MsgFile, dict[str, Any]]]] = field(
         default_factory=dict, repr=False
     )
+    #: (encoding, type) -> the type hash (``RIHS01_...``) the log records for it (``TopicInfo.type_hash``).
+    hashes: dict[tuple[str, str], str] = field(default_factory=dict)
     #: (encoding, type) -> a topic whose log gives the type an empty definition (used if nothing else).
     _empty: dict[tuple[str, str], TopicInfo] = field(default_factory=dict, repr=False)
     #: (encoding, type) of topics still to look up in a workspace and the shipped definitions (``_settle``).
@@ -542,6 +544,9 @@ def build_typestore(topics: list[TopicInfo], search: DefinitionSearch | None = N
             _register_topic(result, store, topic, encoding)
         result.stores[encoding] = store
         result._pending.add(encoding)  # the defaults join when a type is missing
+        for topic in topics:
+            if topic.encoding == encoding and topic.type_hash:
+                result.hashes.setdefault((encoding, normalize_msgtype(topic.msgtype)), topic.type_hash)
         for typename in sorted({normalize_msgtype(t.msgtype) for t in topics if t.encoding == encoding}):
             if typename and (encoding, typename) not in result.from_log and typename not in result.problems:
                 source = _find_first(result, store, typename, encoding)
@@ -583,6 +588,12 @@ def _find_elsewhere(result: TypeStore, store: Typestore, typename: str, encoding
         return DefinitionSource("log", "an empty definition, and nothing else defines the type")
     if not layouts:
         return DefinitionSource("missing", result._nowhere(typename, encoding))
+    recorded = result.hashes.get((encoding, typename))
+    if recorded is not None and len(layouts) > 1:
+        named = [(f, types) for f, types in layouts if _rihs01(typename, types, store) == recorded]
+        if len(named) == 1:  # the log's type hash names the release's layout
+            found = dataclasses.replace(named[0][0], release=f"{named[0][0].release}, by the log's type hash")
+            return _register_file(result, store, found, encoding)
     if len(layouts) == 1:
         return _register_file(result, store, layouts[0][0], encoding)
     result._choices[(encoding, typename)] = layouts
@@ -657,20 +668,36 @@ def _distinct_layouts(
     return out
 
 
-def _fits(raw: RawMessage, typename: str, types: dict[str, Any], store: Typestore) -> bool:
-    """True when ``raw`` decodes under ``types`` to its last byte (CDR's 3 bytes of padding allowed)."""
+def _scratch(types: dict[str, Any], store: Typestore, encoding: str) -> Typestore:
+    """A store of ``types`` and the types they refer to, from ``store`` or else ``encoding``'s default."""
     scratch = get_typestore(Stores.EMPTY)
-    nested = {n for entry in types.values() for n in _nested_names(list(entry[1]))}
     wanted = dict(types)
-    todo = [n for n in nested if n not in wanted]
+    todo = [n for entry in types.values() for n in _nested_names(list(entry[1])) if n not in wanted]
     while todo:
         name = todo.pop()
-        if name in wanted or name not in store.fielddefs:
+        entry = store.fielddefs.get(name)
+        if entry is None and encoding in DEFAULT_STORES:
+            entry = default_store(encoding).fielddefs.get(name)
+        if name in wanted or entry is None:
             continue
-        wanted[name] = store.fielddefs[name]
-        todo.extend(_nested_names(list(store.fielddefs[name][1])))
+        wanted[name] = entry
+        todo.extend(_nested_names(list(entry[1])))
+    scratch.register(wanted)
+    return scratch
+
+
+def _rihs01(typename: str, types: dict[str, Any], store: Typestore) -> str | None:
+    """ROS 2's type hash of ``typename`` as ``types`` define it (None when it cannot be computed)."""
     try:
-        scratch.register(wanted)
+        return str(_scratch(types, store, "cdr").hash_rihs01(typename))
+    except (TypesysError, ValueError, KeyError, TypeError, IndexError):
+        return None
+
+
+def _fits(raw: RawMessage, typename: str, types: dict[str, Any], store: Typestore) -> bool:
+    """True when ``raw`` decodes under ``types`` to its last byte (CDR's 3 bytes of padding allowed)."""
+    try:
+        scratch = _scratch(types, store, raw.encoding)
         if raw.encoding == "ros1":
             scratch.deserialize_ros1(raw.data, typename)
         else:
