@@ -504,3 +504,21 @@ def test_the_type_store_is_asked_once_per_topic_not_per_message(monkeypatch: pyt
         after_first = after_first or len(asked)
     assert asked.count("deserializer") == 1 and "deserialize" not in asked  # the generic topic's, once
     assert len(asked) == after_first, asked[after_first:]  # nothing asked after each topic's first message
+
+
+def test_the_type_hash_pvreplay_computes_is_the_one_rosbag2_records() -> None:
+    """rosbags' RIHS01 against the hashes real bags' metadata.yaml carry (the conformance corpus)."""
+    from tests.conftest import require_conformance
+
+    corpus = require_conformance()
+    compared = 0
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    for meta in sorted(corpus.glob("ros2/**/metadata.yaml")):
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        for entry in info.get("topics_with_message_count") or []:
+            topic = entry.get("topic_metadata") or {}
+            recorded, msgtype = topic.get("type_description_hash") or "", topic.get("type", "")
+            if recorded.startswith("RIHS01_") and msgtype in store.fielddefs:
+                assert store.hash_rihs01(msgtype) == recorded, (meta, msgtype)
+                compared += 1
+    assert compared > 0
