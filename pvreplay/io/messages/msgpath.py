@@ -12,8 +12,9 @@ look, in order (the log itself comes first, in ``typestore``):
    platforms it has profiles for, and rosbags' default stores for the standard packages.
 
 A package whose layout changed between releases (``px4_msgs``) ships one folder per
-layout; ``shipped_definitions`` returns them all and the type store picks the one the
-log's messages fit (or refuses when several do), never the newest by default.
+layout; ``shipped_definitions`` returns them all and the type store picks the one whose
+type hash the log records, else the one the log's messages fit (refusing when several
+do), never the newest by default.
 """
 
 from __future__ import annotations
