@@ -748,7 +748,12 @@ class MessageDecoder:
         prefix = f"{raw.topic}: {raw.msgtype}: "
         return DecodeError(text if text.startswith(prefix) else prefix + text)
 
-    def _expect(self, raw: RawMessage, typenames: tuple[str, ...], kind: str) -> _Route:
+    def _expect(self, raw: RawMessage, typenames: tuple[str, ...], kind: str) -> str:
+        """``raw``'s normalised type, which must be one of ``typenames`` (else a definition error)."""
+        return self._expect_route(raw, typenames, kind).typename
+
+    def _expect_route(self, raw: RawMessage, typenames: tuple[str, ...], kind: str) -> _Route:
+        """``raw``'s route, whose type must be one of ``typenames`` (else a definition error)."""
         route = self._route(raw)
         if route.typename not in typenames:
             raise MessageDefinitionError(
@@ -762,7 +767,10 @@ class MessageDecoder:
         """Any message as the type store's object (for topics without a typed decoder)."""
         return self._generic(raw, self._route(raw))
 
-    def _generic(self, raw: RawMessage, route: _Route) -> Any:
+    def _generic(self, raw: RawMessage, route: _Route | None = None) -> Any:
+        """``raw`` through the type store's decoding function of its topic (made on first use)."""
+        if route is None:
+            route = self._route(raw)
         decode = route.generic
         if decode is None:
             try:
@@ -850,7 +858,7 @@ class MessageDecoder:
         from_compressed: Callable[[_CompressedFields, str], tuple[np.ndarray, str]],
     ) -> tuple[np.ndarray, str, int, str]:
         """Pixels, source encoding, stamp and frame id of an Image or CompressedImage message."""
-        typename = self._expect(raw, KIND_TYPES[kind], kind).typename
+        typename = self._expect(raw, KIND_TYPES[kind], kind)
         try:
             if typename == IMAGE:
                 img = self.image_fields(raw)
@@ -872,7 +880,7 @@ class MessageDecoder:
         The standard definition is read by a hand-written parser (the simulator's truth and
         loop state come once per frame); another one by the log's own definition.
         """
-        route = self._expect(raw, (FLOAT64_ARRAY,), "a labelled float64 array")
+        route = self._expect_route(raw, (FLOAT64_ARRAY,), "a labelled float64 array")
         if route.fast:
             return self._parse_fast(raw, _parse_float64_array_ros1, _parse_float64_array_cdr)
         msg = self._generic(raw, route)
@@ -894,7 +902,7 @@ class MessageDecoder:
         Only the linear twist is rotated for a world-frame topic (the DJI SDK's convention);
         the angular rates are taken as published, about the body axes.
         """
-        route = self._expect(raw, KIND_TYPES["odom"], "odometry")
+        route = self._expect_route(raw, KIND_TYPES["odom"], "odometry")
         if route.fast:  # the standard definition: no generated deserializer
             f = self._parse_fast(raw, _parse_odometry_ros1, _parse_odometry_cdr)
             return self._odometry(raw, f.sec, f.nsec, f.frame_id, f.child_frame_id, f.pose, f.twist)
@@ -955,7 +963,7 @@ class MessageDecoder:
 
     def twist(self, raw: RawMessage) -> TwistCommand:
         """A logged command; an unstamped ``Twist`` takes the record time."""
-        route = self._expect(raw, KIND_TYPES["cmd"], "a command")
+        route = self._expect_route(raw, KIND_TYPES["cmd"], "a command")
         typename = route.typename
         if route.fast:  # the standard definition: no generated deserializer
             stamped = typename == TWIST_STAMPED
@@ -997,7 +1005,7 @@ class MessageDecoder:
         Raises:
             DecodeError: the message carries no calibration (K is zero or not finite).
         """
-        route = self._expect(raw, KIND_TYPES["camera_info"], "camera info")
+        route = self._expect_route(raw, KIND_TYPES["camera_info"], "camera info")
         if route.fast:  # the standard definition: no generated deserializer
             f = self._parse_fast(raw, _parse_camera_info_ros1, _parse_camera_info_cdr)
             return self._intrinsics(raw, f.width, f.height, f.k, f.d, f.distortion_model, f.frame_id)
