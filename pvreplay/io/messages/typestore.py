@@ -1,10 +1,17 @@
 """The one adapter to ``rosbags.typesys`` / ``rosbags.serde``: type stores and generic decoding.
 
-Logs carry their own message definitions (ROS 1 connection headers, rosbag2 metadata, MCAP
-schemas). Registering those first lets custom or modified types decode exactly as they were
-recorded; a default store (ROS1_NOETIC for ``ros1``, ROS2_HUMBLE for ``cdr``) fills in what
-the log does not define. A definition that fails to parse is recorded per type and skipped
-so one odd schema (a service event with ``---``) cannot stop the rest of the log.
+Logs carry their own message definitions (ROS 1 connection headers, the Jazzy sqlite3
+``message_definitions`` table, MCAP schemas). Registering those first lets custom or
+modified types decode exactly as they were recorded. A type the log does not define is
+looked up once, when the store is built, in this order (``io.messages.msgpath``):
+``--msg-path`` folders, then, for the standard packages, a default store (ROS1_NOETIC for
+``ros1``, ROS2_HUMBLE for ``cdr``), then a sourced ROS workspace, then the definitions
+pvreplay ships for its platforms. Where each topic's definition came from is kept
+(``source``: log, --msg-path, workspace, shipped or missing, with the file or the reason),
+for ``pvreplay info`` and for the error that names a needed topic nothing defines; a topic
+without a definition is never decoded by guess. A definition that fails to parse is
+recorded per type and skipped so one odd schema (a service event with ``---``) cannot stop
+the rest of the log.
 An upstream API change in rosbags should only ever touch this file.
 
 The default stores are large (building ROS2_HUMBLE's classes was a third of a second of
@@ -18,9 +25,11 @@ does not build a default store either.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
-from collections.abc import Iterable
+import struct
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,6 +39,7 @@ from rosbags.typesys.msg import normalize_msgtype as _rosbags_normalize
 from rosbags.typesys.store import Typestore
 
 from pvreplay.errors import DecodeError, MessageDefinitionError, UnsupportedEncodingError
+from pvreplay.io.messages.msgpath import DefinitionSearch, MsgFile
 from pvreplay.records import RawMessage, TopicInfo
 
 log = logging.getLogger(__name__)
@@ -198,6 +208,25 @@ def _parse_cached(text: str, fmt: str, msgtype: str) -> dict[str, Any]:
     return dict(get_types_from_msg(text, normalize_msgtype(msgtype)))
 
 
+@dataclass(frozen=True, slots=True)
+class DefinitionSource:
+    """Where one type's definition came from: ``kind`` (``msgpath.SOURCES``) and what exactly.
+
+    ``detail`` is the file or store it was read from, or, for ``missing``, why none was found.
+    """
+
+    kind: str
+    detail: str = ""
+
+    def text(self) -> str:
+        """``shipped (px4_msgs v1.15: .../VehicleOdometry.msg)``, as ``pvreplay info`` prints it."""
+        return f"{self.kind} ({self.detail})" if self.detail else self.kind
+
+
+#: Why a shipped type with several layouts has none chosen yet.
+_CHOSEN_BY_MESSAGE = "the layout its first message fits"
+
+
 def _field_key(fields: Fields) -> list[tuple[str, Any]]:
     """Field names compared case-insensitively, as rosbags does when it detects conflicts."""
     return [(name.lower(), desc) for name, desc in fields]
@@ -218,6 +247,20 @@ class TypeStore:
     defaults: dict[str, str] = field(default_factory=dict)
     problems: dict[str, str] = field(default_factory=dict)
     from_log: set[tuple[str, str]] = field(default_factory=set)
+    #: Where definitions the log lacks are looked for (``io.messages.msgpath``).
+    search: DefinitionSearch = field(default_factory=DefinitionSearch)
+    #: (encoding, type name) -> where its definition came from (``source``).
+    sources: dict[tuple[str, str], DefinitionSource] = field(default_factory=dict)
+    #: (encoding, type) -> shipped layouts still to choose from by the first message (``choose_layout``).
+    _choices: dict[tuple[str, str], list[tuple[MsgFile, dict[str, Any]]]] = field(
+        default_factory=dict, repr=False
+    )
+    #: (encoding, type) -> the type hash (``RIHS01_...``) the log records for it (``TopicInfo.type_hash``).
+    hashes: dict[tuple[str, str], str] = field(default_factory=dict)
+    #: (encoding, type) -> a topic whose log gives the type an empty definition (used if nothing else).
+    _empty: dict[tuple[str, str], TopicInfo] = field(default_factory=dict, repr=False)
+    #: (encoding, type) of topics still to look up in a workspace and the shipped definitions (``_settle``).
+    _unsettled: set[tuple[str, str]] = field(default_factory=set, repr=False)
     #: Encodings whose default types are not merged into ``stores`` yet (``_with_defaults``).
     _pending: set[str] = field(default_factory=set, repr=False)
     #: (encoding, type) whose nested types are all in the store.
@@ -236,8 +279,17 @@ class TypeStore:
             store.types.update({name: default.types[name] for name in missing})
         return store
 
+    def _settle(self, name: str, encoding: str) -> None:
+        """Look a topic's type up in the workspace and the shipped definitions when first needed."""
+        key = (encoding, name)
+        if key in self._unsettled:
+            self._unsettled.discard(key)
+            self.sources[key] = _find_elsewhere(self, self.stores[encoding], name, encoding)
+
     def _entry(self, name: str, encoding: str) -> Any:
         """The store's definition of ``name`` (a normalised name), from the defaults if the log has none."""
+        if self._unsettled:
+            self._settle(name, encoding)
         store = self.stores.get(encoding)
         if store is None:
             return None
@@ -276,8 +328,89 @@ class TypeStore:
     # -- queries --------------------------------------------------------------------------
 
     def has_type(self, msgtype: str, encoding: str) -> bool:
-        """True when ``msgtype`` can be decoded in ``encoding`` (log or default definition)."""
-        return self._entry(normalize_msgtype(msgtype), encoding) is not None
+        """True when ``msgtype`` can be decoded in ``encoding`` (a layout to choose by message included)."""
+        name = normalize_msgtype(msgtype)
+        self._settle(name, encoding)
+        return (encoding, name) in self._choices or self._entry(name, encoding) is not None
+
+    def source(self, msgtype: str, encoding: str) -> DefinitionSource:
+        """Where the definition of ``msgtype`` in ``encoding`` comes from (``missing``: why none does)."""
+        name = normalize_msgtype(msgtype)
+        self._settle(name, encoding)
+        known = self.sources.get((encoding, name))
+        if known is not None:
+            return known
+        if encoding not in DEFAULT_STORES:
+            return DefinitionSource("missing", f"pvreplay does not decode the serialization {encoding!r}")
+        if (encoding, name) in self.from_log:
+            return DefinitionSource("log")
+        if self._entry(name, encoding) is not None:
+            return DefinitionSource("shipped", f"rosbags {self.defaults.get(encoding, '')} store")
+        return DefinitionSource("missing", self._nowhere(name, encoding))
+
+    def _nowhere(self, name: str, encoding: str) -> str:
+        """Why ``name`` has no definition (the places looked in), for a ``missing`` source and its error."""
+        known = self.sources.get((encoding, name))
+        if known is not None and known.kind == "missing" and known.detail:
+            return known.detail
+        why = self.problems.get(name)
+        if why:
+            return f"the log stores no definition for it (its definition could not be parsed: {why})"
+        paths = ", ".join(str(p) for p in self.search.msg_paths)
+        sourced = self.search.ament or self.search.ros_package_path
+        return (
+            "the log stores no definition for it, "
+            + (f"none is under --msg-path {paths}, " if paths else "no --msg-path is given, ")
+            + ("none is in the sourced ROS workspace" if sourced else "no ROS workspace is sourced")
+            + ", and pvreplay ships none"
+        )
+
+    def pending_layout(self, msgtype: str, encoding: str) -> bool:
+        """True while several shipped layouts of ``msgtype`` wait for a message to choose between."""
+        name = normalize_msgtype(msgtype)
+        self._settle(name, encoding)
+        return (encoding, name) in self._choices
+
+    def choose_layout(self, raw: RawMessage) -> DefinitionSource:
+        """Settle which shipped layout ``raw``'s type has: the only one its bytes fit exactly.
+
+        Layouts of one type differ between a platform's releases (``px4_msgs`` v1.13 to
+        v1.16) while the name stays; a log without definitions does not say which it
+        used, but a message decodes, field for field and to its last byte, under one.
+
+        Raises:
+            MessageDefinitionError: no shipped layout fits, or several do (then ``--msg-path``
+                must name the release's definitions).
+        """
+        key = (raw.encoding, normalize_msgtype(raw.msgtype))
+        self._settle(key[1], key[0])
+        options = self._choices.get(key)
+        if options is None:
+            return self.source(raw.msgtype, raw.encoding)
+        store = self._with_defaults(raw.encoding)
+        assert store is not None
+        fits = [(f, types) for f, types in options if _fits(raw, key[1], types, store)]
+        releases = ", ".join(f.release or f.origin for f, _ in options)
+        if len(fits) != 1:
+            found = ", ".join(f.release or f.origin for f, _ in fits)
+            why = (
+                f"its {len(raw.data)} bytes fit none of the layouts pvreplay ships ({releases})"
+                if not fits
+                else f"its {len(raw.data)} bytes fit the layouts of {found} alike"
+            )
+            raise MessageDefinitionError(
+                f"topic {raw.topic}: type {raw.msgtype}: the log stores no definition and {why}; "
+                "give the platform's own with --msg-path DIR (a folder of <package>/msg/*.msg)"
+            )
+        chosen, types = fits[0]
+        del self._choices[key]
+        store.register({name: entry for name, entry in types.items() if name not in store.fielddefs})
+        self._closed.discard(key)
+        package = key[1].split("/", 1)[0]
+        where = f"{package} {chosen.release}, {_CHOSEN_BY_MESSAGE}: {chosen.origin}"
+        source = DefinitionSource(chosen.source, where)
+        self.sources[key] = source
+        return source
 
     def fields(self, msgtype: str, encoding: str) -> Fields | None:
         """The field list the store will decode ``msgtype`` with, or None when unknown."""
@@ -319,12 +452,11 @@ class TypeStore:
                 path=path,
             )
         if not self.has_type(topic.msgtype, topic.encoding):
-            why = self.problems.get(normalize_msgtype(topic.msgtype))
-            detail = f" (its definition could not be parsed: {why})" if why else ""
             raise MessageDefinitionError(
-                f"topic {topic.name}: type {topic.msgtype} is unknown: the log stores no definition for "
-                f"it{detail} and the default {self.defaults.get(topic.encoding, '')} store has none",
+                f"topic {topic.name}: type {topic.msgtype} has no definition: "
+                f"{self._nowhere(normalize_msgtype(topic.msgtype), topic.encoding)}",
                 path=path,
+                hint="give it with --msg-path DIR, a folder of <package>/msg/*.msg",
             )
 
     # -- decoding -------------------------------------------------------------------------
@@ -333,8 +465,20 @@ class TypeStore:
         """Decode ``raw`` into a rosbags message object (numpy arrays for numeric sequences).
 
         Raises:
-            MessageDefinitionError: the type is unknown to the log and the default store.
+            MessageDefinitionError: no definition of the type was found (``source`` says where
+                it was looked for), or no shipped layout fits it.
             DecodeError: anything else (unknown serialization, corrupt or short data).
+        """
+        return self.deserializer(raw)(raw)
+
+    def deserializer(self, raw: RawMessage) -> Callable[[RawMessage], object]:
+        """The decoding function of ``raw``'s topic, resolved once: call it on each of its messages.
+
+        Settles a shipped layout by this message when several wait (``choose_layout``) and
+        merges the default types it refers to, so the function only deserializes.
+
+        Raises:
+            MessageDefinitionError, DecodeError: as ``deserialize``.
         """
         store = self.stores.get(raw.encoding)
         if store is None:
@@ -343,21 +487,23 @@ class TypeStore:
                 "(expected ros1 or cdr)"
             )
         typename = normalize_msgtype(raw.msgtype)
+        self._settle(typename, raw.encoding)
+        if (raw.encoding, typename) in self._choices:
+            self.choose_layout(raw)
         if self._entry(typename, raw.encoding) is None:
-            why = self.problems.get(typename)
-            detail = f" (its definition could not be parsed: {why})" if why else ""
-            raise MessageDefinitionError(
-                f"topic {raw.topic}: type {raw.msgtype} is unknown: "
-                f"the log stores no definition for it{detail}"
-            )
+            why = self._nowhere(typename, raw.encoding)
+            raise MessageDefinitionError(f"topic {raw.topic}: type {raw.msgtype} has no definition: {why}")
         self._close(typename, raw.encoding)
-        try:
-            if raw.encoding == "ros1":
-                return store.deserialize_ros1(raw.data, typename)
-            return store.deserialize_cdr(raw.data, typename)
-        except (SerdeError, TypesysError, ValueError, TypeError, IndexError, KeyError) as exc:
-            why = " ".join(str(exc).split()) or type(exc).__name__
-            raise DecodeError(f"{raw.topic}: {raw.msgtype}: {why}") from exc
+        decode = store.deserialize_ros1 if raw.encoding == "ros1" else store.deserialize_cdr
+
+        def run(message: RawMessage) -> object:
+            try:
+                return decode(message.data, typename)
+            except (SerdeError, TypesysError, ValueError, TypeError, IndexError, KeyError) as exc:
+                why = " ".join(str(exc).split()) or type(exc).__name__
+                raise DecodeError(f"{message.topic}: {message.msgtype}: {why}") from exc
+
+        return run
 
 
 def _nested_names(fields: Fields) -> Iterable[str]:
@@ -372,29 +518,193 @@ def _nested_names(fields: Fields) -> Iterable[str]:
                 yield inner
 
 
-def build_typestore(topics: list[TopicInfo]) -> TypeStore:
-    """Register every type defined by the log, on top of a default store per serialization.
+def build_typestore(topics: list[TopicInfo], search: DefinitionSearch | None = None) -> TypeStore:
+    """Register every type defined by the log, then find each other topic's type once.
 
-    The log's definitions take precedence over the defaults (they say how the bytes were
-    written); types the log does not define come from ROS1_NOETIC (``ros1``) or ROS2_HUMBLE
-    (``cdr``). A definition that fails to parse, or that conflicts with one registered from
-    another topic, is recorded in ``problems`` and skipped.
+    The log's definitions take precedence (they say how the bytes were written); a topic's
+    type the log does not define is looked up in ``search`` (``--msg-path``, the default
+    store for standard types, a workspace, pvreplay's shipped definitions; see the module
+    docstring) and its source recorded. A definition that fails to parse, or that
+    conflicts with one registered from another topic, is recorded in ``problems`` and skipped.
     """
-    result = TypeStore()
+    result = TypeStore(search=search or DefinitionSearch())
     for encoding in sorted({t.encoding for t in topics if t.encoding in DEFAULT_STORES}):
         result.defaults[encoding] = DEFAULT_STORES[encoding].value
         store = get_typestore(Stores.EMPTY)
         for topic in topics:
             if topic.encoding != encoding or topic.definition is None or not topic.msgtype:
                 continue
-            if not topic.definition.strip() and _default_has(encoding, topic.msgtype):
-                # An empty text is how some writers say "no definition"; for a type the
-                # default store knows, trusting it would register an empty message.
+            if not topic.definition.strip():
+                # An empty text is how some writers say "no definition" (rosbag2's MCAP storage
+                # when the recording machine lacked the package): the type is looked up like
+                # one the log does not define, and taken as empty only when nothing defines it.
+                if not _default_has(encoding, topic.msgtype):
+                    result._empty.setdefault((encoding, normalize_msgtype(topic.msgtype)), topic)
                 continue
             _register_topic(result, store, topic, encoding)
         result.stores[encoding] = store
         result._pending.add(encoding)  # the defaults join when a type is missing
+        for topic in topics:
+            if topic.encoding == encoding and topic.type_hash:
+                result.hashes.setdefault((encoding, normalize_msgtype(topic.msgtype)), topic.type_hash)
+        for typename in sorted({normalize_msgtype(t.msgtype) for t in topics if t.encoding == encoding}):
+            if typename and (encoding, typename) not in result.from_log and typename not in result.problems:
+                source = _find_first(result, store, typename, encoding)
+                if source is None:
+                    result._unsettled.add((encoding, typename))
+                else:
+                    result.sources[(encoding, typename)] = source
     return result
+
+
+def _find_first(result: TypeStore, store: Typestore, typename: str, encoding: str) -> DefinitionSource | None:
+    """A type the log does not define, from ``--msg-path`` or the default store; None: look further later.
+
+    Done as the store is built, before the default types may be merged in, so that a
+    ``--msg-path`` definition of a standard type is the one registered.
+    """
+    found = result.search.from_msg_path(typename)
+    if found is not None:
+        return _register_file(result, store, found, encoding)
+    if _default_has(encoding, typename):
+        return DefinitionSource("shipped", f"rosbags {DEFAULT_STORES[encoding].value} store")
+    return None
+
+
+def _find_elsewhere(result: TypeStore, store: Typestore, typename: str, encoding: str) -> DefinitionSource:
+    """A type neither the log, ``--msg-path`` nor the default store defines: the workspace, the shipped ones.
+
+    Done when the type is first needed (parsing a few shipped releases' layouts costs
+    ~10 ms each, and a run needs the few topics it decodes, not every topic of the log).
+    """
+    search = result.search
+    found = search.from_workspace(typename, encoding)
+    if found is not None:
+        return _register_file(result, store, found, encoding)
+    layouts = _distinct_layouts(result, search.from_shipped(typename), encoding)
+    empty = result._empty.get((encoding, typename))
+    if not layouts and empty is not None:
+        _register_topic(result, store, empty, encoding)
+        return DefinitionSource("log", "an empty definition, and nothing else defines the type")
+    if not layouts:
+        return DefinitionSource("missing", result._nowhere(typename, encoding))
+    recorded = result.hashes.get((encoding, typename))
+    if recorded is not None and len(layouts) > 1:
+        named = [(f, types) for f, types in layouts if _rihs01(typename, types, store) == recorded]
+        if len(named) == 1:  # the log's type hash names the release's layout
+            found = dataclasses.replace(named[0][0], release=f"{named[0][0].release}, by the log's type hash")
+            return _register_file(result, store, found, encoding)
+    if len(layouts) == 1:
+        return _register_file(result, store, layouts[0][0], encoding)
+    result._choices[(encoding, typename)] = layouts
+    releases = ", ".join(f.release or f.origin for f, _ in layouts)
+    return DefinitionSource("shipped", f"{typename.split('/', 1)[0]} {releases}: {_CHOSEN_BY_MESSAGE}")
+
+
+def _file_types(result: TypeStore, found: MsgFile, encoding: str, seen: set[str]) -> dict[str, Any]:
+    """The types of one ``.msg`` file and of every type it refers to that nothing else defines.
+
+    Raises:
+        MessageDefinitionError: a type it refers to is defined nowhere.
+    """
+    types = dict(_parse_cached(found.text, "msg", found.msgtype))
+    seen.add(found.msgtype)
+    store = result.stores.get(encoding)
+    for nested in sorted({n for entry in types.values() for n in _nested_names(list(entry[1]))}):
+        if nested in seen or nested in types or (store is not None and nested in store.fielddefs):
+            continue
+        inner = result.search.from_msg_path(nested)
+        if inner is None and _default_has(encoding, nested):
+            continue
+        inner = inner or result.search.from_workspace(nested, encoding)
+        if inner is None:
+            shipped = result.search.from_shipped(nested)
+            inner = shipped[0] if len(shipped) == 1 else None
+        if inner is None:
+            raise MessageDefinitionError(f"{found.origin} refers to {nested}, which is defined nowhere")
+        types.update({k: v for k, v in _file_types(result, inner, encoding, seen).items() if k not in types})
+    return types
+
+
+def _register_file(result: TypeStore, store: Typestore, found: MsgFile, encoding: str) -> DefinitionSource:
+    """Register a definition found outside the log; its source, or ``missing`` with the parse error."""
+    try:
+        types = _file_types(result, found, encoding, set())
+        store.register({name: entry for name, entry in types.items() if name not in store.fielddefs})
+    except MessageDefinitionError as exc:
+        return DefinitionSource("missing", exc.message)
+    except (TypesysError, ValueError, KeyError, IndexError, SyntaxError) as exc:
+        why = " ".join(str(exc).split())[:160] or type(exc).__name__
+        return DefinitionSource("missing", f"{found.origin} could not be parsed: {why}")
+    package = found.msgtype.split("/", 1)[0]
+    where = f"{package} {found.release}: {found.origin}" if found.release else found.origin
+    return DefinitionSource(found.source, where)
+
+
+def _distinct_layouts(
+    result: TypeStore, candidates: Iterable[MsgFile], encoding: str
+) -> list[tuple[MsgFile, dict[str, Any]]]:
+    """One candidate per layout, its ``release`` naming every release that has it (``v1.16/v1.15``).
+
+    Releases that changed only comments or constants share a layout, and a message cannot
+    tell them apart: the source names them all rather than one of them.
+    """
+    out: list[tuple[MsgFile, dict[str, Any]]] = []
+    keys: list[Any] = []
+    for candidate in candidates:
+        try:
+            types = _file_types(result, candidate, encoding, set())
+        except (MessageDefinitionError, TypesysError, ValueError, KeyError, IndexError):
+            continue
+        key = {name: _field_key(list(entry[1])) for name, entry in types.items()}
+        if key in keys:
+            first, first_types = out[keys.index(key)]
+            if first.release and candidate.release:
+                release = f"{first.release}/{candidate.release}"
+                out[keys.index(key)] = (dataclasses.replace(first, release=release), first_types)
+            continue
+        keys.append(key)
+        out.append((candidate, types))
+    return out
+
+
+def _scratch(types: dict[str, Any], store: Typestore, encoding: str) -> Typestore:
+    """A store of ``types`` and the types they refer to, from ``store`` or else ``encoding``'s default."""
+    scratch = get_typestore(Stores.EMPTY)
+    wanted = dict(types)
+    todo = [n for entry in types.values() for n in _nested_names(list(entry[1])) if n not in wanted]
+    while todo:
+        name = todo.pop()
+        entry = store.fielddefs.get(name)
+        if entry is None and encoding in DEFAULT_STORES:
+            entry = default_store(encoding).fielddefs.get(name)
+        if name in wanted or entry is None:
+            continue
+        wanted[name] = entry
+        todo.extend(_nested_names(list(entry[1])))
+    scratch.register(wanted)
+    return scratch
+
+
+def _rihs01(typename: str, types: dict[str, Any], store: Typestore) -> str | None:
+    """ROS 2's type hash of ``typename`` as ``types`` define it (None when it cannot be computed)."""
+    try:
+        return str(_scratch(types, store, "cdr").hash_rihs01(typename))
+    except (TypesysError, ValueError, KeyError, TypeError, IndexError):
+        return None
+
+
+def _fits(raw: RawMessage, typename: str, types: dict[str, Any], store: Typestore) -> bool:
+    """True when ``raw`` decodes under ``types`` to its last byte (CDR's 3 bytes of padding allowed)."""
+    try:
+        scratch = _scratch(types, store, raw.encoding)
+        if raw.encoding == "ros1":
+            scratch.deserialize_ros1(raw.data, typename)
+        else:
+            scratch.deserialize_cdr(raw.data, typename)
+    except (SerdeError, TypesysError, ValueError, TypeError, IndexError, KeyError, struct.error):
+        return False
+    return True
 
 
 def _default_has(encoding: str, msgtype: str) -> bool:
