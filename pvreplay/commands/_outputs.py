@@ -12,12 +12,16 @@ a manifest (``.pvreplay-manifest.json``) listing the files written, the only fil
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import os
+import re
+import secrets
 import shutil
+import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -148,6 +152,38 @@ def _merge(src: Path, dst: Path) -> None:
             entry.replace(dest)
 
 
+def open_lock_file(path: Path) -> int:
+    """Open (or create) the lock file ``path`` without following a link planted in its place.
+
+    Why: the lock file sits in ``--out``, which others may be able to write; opened through a
+    symbolic link, our PID would be written into whatever file the link names (or a new file
+    created wherever it points). ``O_NOFOLLOW`` refuses a link as the last component, and a
+    file that is not a plain file of one name (a FIFO, a device, a hard link to another
+    file) is refused too: a lock file is only ever one pvreplay created.
+    """
+    flags = os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW | os.O_NONBLOCK
+    try:
+        fd = os.open(path, flags, 0o666)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP or path.is_symlink():
+            raise InputError(
+                "the lock file is a symbolic link; pvreplay never writes through a link",
+                path=path,
+                hint="remove the link (it is not pvreplay's), or choose another --out",
+            ) from None
+        raise InputError(f"cannot create the lock file: {exc.strerror}", path=path) from exc
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
+        os.close(fd)
+        what = "not a plain file" if not stat.S_ISREG(st.st_mode) else "a hard link to another file"
+        raise InputError(
+            f"the lock file is {what}; pvreplay does not write into it",
+            path=path,
+            hint="remove it (it is not pvreplay's), or choose another --out",
+        )
+    return fd
+
+
 class OutputClaim:
     """The exclusive right to write ``target`` (``OUT/<stem>``) until ``release``.
 
@@ -155,11 +191,17 @@ class OutputClaim:
     per process: the worker would collide with its own parent).
     """
 
-    def __init__(self, target: Path, *, force: bool, command: str = "run", lock: bool = True) -> None:
+    def __init__(
+        self, target: Path, *, force: bool, command: str = "run", lock: bool = True, token: str | None = None
+    ) -> None:
         self.target = target
         self.force = force
         self.command = command
         self.lock = lock
+        #: Names this claim's temporary folders (``temp_dir``): a worker given its parent's
+        #: token makes folders the parent's ``discard_temps`` finds, and no one else's.
+        self.token = token or secrets.token_hex(8)
+        self._temps: list[Path] = []
         self._fd: int | None = None
         self._created: list[Path] = []
         self._committed = False
@@ -182,10 +224,7 @@ class OutputClaim:
 
     def _lock(self) -> None:
         while True:
-            try:
-                fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
-            except OSError as exc:
-                raise InputError(f"cannot create the lock file: {exc.strerror}", path=self.lock_path) from exc
+            fd = open_lock_file(self.lock_path)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -196,23 +235,39 @@ class OutputClaim:
                     hint="wait for it to finish, or choose another --out",
                 ) from None
             try:  # the holder before us may have removed the file after we opened it: retry
-                same = os.fstat(fd).st_ino == self.lock_path.stat().st_ino
+                same = os.fstat(fd).st_ino == self.lock_path.lstat().st_ino
             except FileNotFoundError:
                 same = False
             if same:
+                os.ftruncate(fd, 0)
                 os.write(fd, f"{os.getpid()}\n".encode())
                 self._fd = fd
                 return
             os.close(fd)
 
     def temp_dir(self) -> Path:
-        """A fresh hidden sibling ``.<stem>.XXXX.tmp`` to build the folder in."""
-        return Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", suffix=".tmp", dir=self.target.parent))
+        """A fresh hidden sibling ``.<stem>.pvreplay-<token>-XXXXXXXX.tmp`` to build the folder in."""
+        tmp = Path(tempfile.mkdtemp(prefix=self._temp_prefix, suffix=".tmp", dir=self.target.parent))
+        self._temps.append(tmp)
+        return tmp
+
+    @property
+    def _temp_prefix(self) -> str:
+        return f".{self.target.name}.pvreplay-{self.token}-"
 
     def discard_temps(self) -> None:
-        """Remove temporary siblings of ``target`` (only call while holding the claim: they are ours)."""
-        for p in self.target.parent.glob(f".{self.target.name}.*.tmp"):
-            shutil.rmtree(p, ignore_errors=True)
+        """Remove this claim's temporary folders: those it made, and those its workers made.
+
+        Why not a glob on the stem: ``.x.*.tmp`` also matches the temporaries of another
+        run's ``OUT/x.y``. A folder counts as ours only with this claim's random token right
+        after the stem and nothing but ``mkdtemp``'s 8 random characters after it.
+        """
+        ours = re.compile(re.escape(self._temp_prefix) + r"[A-Za-z0-9_]{8}\.tmp")
+        found = [p for p in self.target.parent.iterdir() if ours.fullmatch(p.name)]
+        for p in {*self._temps, *found}:
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+        self._temps.clear()
 
     def commit(self, tmp: Path) -> None:
         """Write the manifest into ``tmp`` and put it in place of ``target`` (only pvreplay's files go)."""
@@ -247,6 +302,11 @@ class OutputClaim:
         self.release()
 
 
+def claimed_token(claimed: bool | str) -> str | None:
+    """The holder's token of ``run_log(claimed=...)``: a string is one, ``True``/``False`` none."""
+    return claimed if isinstance(claimed, str) and claimed else None
+
+
 @contextlib.contextmanager
 def claim_all(targets: list[Path], force: bool, command: str = "run") -> Iterator[list[OutputClaim]]:
     """Claim every target before any work starts (all or none), release them all at the end."""
@@ -258,3 +318,38 @@ def claim_all(targets: list[Path], force: bool, command: str = "run") -> Iterato
     finally:
         for c in reversed(claims):
             c.release()
+
+
+def check_mcap_out(mcap_out: Path | None, logs: Sequence[Path], targets: Sequence[Path]) -> None:
+    """Refuse an annotated-MCAP path that is an input log or lies where a run folder will stand.
+
+    Why: ``--mcap-out`` naming the input (a link or hard link to it included) would, with
+    ``--force``, replace the recording being replayed; one inside ``OUT/<stem>/`` is written
+    before that folder is put in place, so the finished replay would then find a folder it
+    did not write and be thrown away. Both are refused up front, before any work, even with
+    ``--force``.
+    """
+    if mcap_out is None:
+        return
+    where = Path(os.path.realpath(mcap_out))
+    for log in logs:
+        real = Path(os.path.realpath(log))
+        same = where == real
+        with contextlib.suppress(OSError):
+            same = same or (mcap_out.exists() and os.path.samefile(mcap_out, log))
+        if same or real in where.parents:
+            raise InputError(
+                "--mcap-out names the input log" + ("" if same else "'s folder") + f" {log}; "
+                "pvreplay never writes over or into its input",
+                path=mcap_out,
+                hint="choose another --mcap-out",
+            )
+    for target in targets:
+        real = Path(os.path.realpath(target))
+        if where == real or real in where.parents:
+            raise InputError(
+                f"--mcap-out lies inside the run's output folder {target}, which pvreplay "
+                "replaces whole with the finished replay",
+                path=mcap_out,
+                hint=f"write it beside that folder, e.g. {target.parent / (target.name + '.mcap')}",
+            )

@@ -30,7 +30,7 @@ from typing import Any
 from pvreplay import __version__
 from pvreplay.commands._files import DigestInBackground
 from pvreplay.commands._once import OncePerMessage
-from pvreplay.commands._outputs import OutputClaim, claim_all
+from pvreplay.commands._outputs import OutputClaim, check_mcap_out, claim_all, claimed_token
 from pvreplay.commands._signals import init_worker, stop_pool, worker_job
 from pvreplay.csvsafe import csv_cell
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
@@ -128,7 +128,7 @@ def run_log(
     force: bool = False,
     progress: bool = False,
     mcap_options: Mapping[str, Any] | None = None,
-    claimed: bool = False,
+    claimed: bool | str = False,
     time_range: Any = None,
 ) -> RunResult:
     """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
@@ -143,8 +143,9 @@ def run_log(
         progress: show a progress bar (the CLI passes True on a terminal).
         mcap_options: keyword arguments of ``io.annotate.AnnotatedWriter`` (``full``,
             ``ros2_distro``) for ``mcap_out``.
-        claimed: the caller holds the ``OutputClaim`` on ``out_dir`` (``run_logs`` does);
-            otherwise ``run_log`` takes it (see ``commands._outputs``).
+        claimed: the caller holds the ``OutputClaim`` on ``out_dir`` (``run_logs`` does;
+            a string is that claim's token, so its ``discard_temps`` finds this run's
+            temporary folder); otherwise ``run_log`` takes it (see ``commands._outputs``).
         time_range: replay only part of the log: a ``io.timerange.TimeRange`` or a
             ``(start, end)`` pair of bounds (``--start``/``--end``); recorded in ``summary.json``.
 
@@ -157,11 +158,12 @@ def run_log(
 
     t_start = time.perf_counter()
     log_path, out_dir = Path(log_path), Path(out_dir)
+    check_mcap_out(None if mcap_out is None else Path(mcap_out), [log_path], [out_dir])
     if mcap_out is not None and Path(mcap_out).exists() and not force:
         raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
     camera = config.camera.intrinsics()
     with (
-        OutputClaim(out_dir, force=force, lock=not claimed) as claim,
+        OutputClaim(out_dir, force=force, lock=not claimed, token=claimed_token(claimed)) as claim,
         FrameSource(log_path, read_options(config, topics, time_range), camera) as source,
     ):
         from pvreplay.io.stream.timing import frame_interval_s
@@ -448,7 +450,7 @@ def _plain(value: Any) -> Any:
 
 def _run_one(args: tuple[Any, ...]) -> RunResult:
     """Worker entry point (module level so it pickles)."""
-    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range = args
+    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range, token = args
     _quiet_worker_logging()
     with worker_job():
         return run_log(
@@ -460,7 +462,7 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
             force=force,
             progress=False,
             mcap_options=mcap_options,
-            claimed=True,
+            claimed=token,
             time_range=time_range,
         )
 
@@ -526,6 +528,8 @@ def run_logs(
         from pvreplay.commands._scheduler import checked_scheduler  # asyncio: only for a cluster
 
         scheduler = checked_scheduler(scheduler)
+    for p in paths:
+        check_mcap_out(mcap_out_for(None if mcap_out is None else Path(mcap_out), p, len(paths) > 1), paths, targets)
     with claim_all(targets, force) as claims:
         return _run_claimed(
             paths,
@@ -573,8 +577,9 @@ def _run_claimed(
             force,
             dict(mcap_options or {}),
             time_range,
+            c.token,
         )
-        for p, t in zip(paths, targets, strict=True)
+        for p, t, c in zip(paths, targets, claims, strict=True)
     ]
     results: list[RunResult] = []
     failures: list[tuple[Path, BaseException]] = []
