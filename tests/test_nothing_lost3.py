@@ -104,3 +104,58 @@ def test_mcap_out_inside_the_run_folder_is_refused_up_front(tmp_path: Path) -> N
     r = run_cli("run", str(log), "--out", str(out), "--mcap-out", str(out / "flight" / "a.mcap"), "--force")
     assert r.code == 2 and "inside the run's output folder" in r.err, r.err
     assert not (out / "flight").exists()
+
+
+# -- 2. simulate --force replaces only a bag folder pvreplay wrote ---------------------------------
+
+
+def _tiny_bag(path: Path, fmt: str, text: str, *, overwrite: bool = False) -> None:
+    from pvreplay.io.write.logs import open_writer
+
+    with open_writer(path, fmt, overwrite=overwrite) as w:
+        w.add_message("/a", "std_msgs/msg/String", 1_000, {"data": text})
+
+
+@pytest.mark.parametrize("fmt", ["ros2", "ros2-mcap"])
+def test_force_never_deletes_a_folder_of_recordings_or_configs(tmp_path: Path, fmt: str) -> None:
+    from pvreplay.io.write.logs import open_writer
+
+    recordings = tmp_path / "recordings"
+    recordings.mkdir()
+    write_log(recordings / "a.mcap", 2, broken=False)
+    write_log(recordings / "b.mcap", 2, broken=False)
+    configs = tmp_path / "configs"
+    configs.mkdir()
+    (configs / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    (configs / "grid.yaml").write_text("a: 1\n")
+    for folder in (recordings, configs):
+        before = {p.name: _digest(p) for p in folder.iterdir()}
+        with pytest.raises(InputError, match="not a ROS 2 bag pvreplay wrote"):
+            open_writer(folder, fmt, overwrite=True)
+        assert {p.name: _digest(p) for p in folder.iterdir()} == before
+
+
+@pytest.mark.parametrize("fmt", ["ros2", "ros2-mcap"])
+def test_force_replaces_its_own_bag_but_not_one_with_a_stranger_inside(tmp_path: Path, fmt: str) -> None:
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.write.logs import open_writer
+
+    bag = tmp_path / "bag"
+    _tiny_bag(bag, fmt, "old")
+    _tiny_bag(bag, fmt, "new", overwrite=True)  # its own bag: replaced
+    with open_log(bag) as reader:
+        assert [bytes(m.data)[-4:-1] for m in reader.messages()] == [b"new"]
+    (bag / "notes.txt").write_text("mine\n")
+    with pytest.raises(InputError, match="not a ROS 2 bag pvreplay wrote"):
+        open_writer(bag, fmt, overwrite=True)
+    assert (bag / "notes.txt").read_text() == "mine\n" and (bag / "metadata.yaml").is_file()
+
+
+def test_simulate_force_refuses_a_folder_of_mcap_files(tmp_path: Path) -> None:
+    folder = tmp_path / "flights"
+    folder.mkdir()
+    write_log(folder / "a.mcap", 2, broken=False)
+    before = _digest(folder / "a.mcap")
+    r = run_cli("simulate", "--out", str(folder), "--format", "ros2", "--force", "--duration", "0.2")
+    assert r.code == 2 and "not a ROS 2 bag pvreplay wrote" in r.err, (r.code, r.err)
+    assert _digest(folder / "a.mcap") == before

@@ -7,14 +7,15 @@ pre-sized buffer (``write_formats.image_buffer``): at 640x480, 30 Hz, colour plu
 the serializer must not be the bottleneck. The record time of every message is its
 header stamp, so readers that use either see the same time.
 
-Outputs are never overwritten unless asked (``overwrite=True``, the CLI's ``--force``).
+Outputs are never overwritten unless asked (``overwrite=True``, the CLI's ``--force``), and a
+ROS 2 bag folder only when pvreplay wrote it (``BAG_MANIFEST`` names every file in it).
 Single-file logs are written under a hidden temporary name and renamed on ``close()``, so a
 failed run leaves the previous output (if any) intact and no half-written file behind.
 """
 
 from __future__ import annotations
 
-import shutil
+import json
 import struct
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -38,6 +39,8 @@ from pvreplay.io.write.backends import (
 )
 
 FORMATS = ("ros1", "ros2", "ros2-mcap", "mcap")
+#: The file that marks a ROS 2 bag folder as written by pvreplay (``--force`` replaces only such).
+BAG_MANIFEST = ".pvreplay-manifest.json"
 
 #: A vector argument of the ``add_*`` methods: a sequence of floats or a 1-D array.
 FloatVector = Sequence[float] | np.ndarray
@@ -190,6 +193,8 @@ class LogWriter:
                 raise
             if self._final is not None:
                 backend.path.replace(self._final)
+            elif backend.path.is_dir():
+                _write_bag_manifest(backend.path)
 
     def abort(self) -> None:
         """Stop writing and remove the partial output (an existing old output is kept)."""
@@ -617,12 +622,7 @@ def _prepare_output(path: Path, fmt: str, overwrite: bool) -> Path:
         if path.is_dir() and not path.is_symlink():
             if not bag_dir:
                 raise InputError(f"output is a directory, a {fmt} log is a single file", path=path)
-            if not _looks_like_bag_dir(path):
-                raise InputError(
-                    "output is a directory that is not a ROS 2 bag; refusing to delete it", path=path
-                )
-            with _os_errors(path):
-                shutil.rmtree(path)
+            _remove_own_bag(path)
         elif bag_dir:
             with _os_errors(path):
                 path.unlink()
@@ -635,10 +635,49 @@ def _prepare_output(path: Path, fmt: str, overwrite: bool) -> Path:
     return partial
 
 
-def _looks_like_bag_dir(path: Path) -> bool:
-    entries = list(path.iterdir())
-    bag_suffixes = (".db3", ".mcap", ".zstd", ".yaml", ".db3-shm", ".db3-wal")
-    return all(e.is_file() and e.name.endswith(bag_suffixes) for e in entries)
+def _write_bag_manifest(folder: Path) -> None:
+    """Mark a finished ROS 2 bag folder as pvreplay's: ``BAG_MANIFEST`` lists its files.
+
+    Why: ``--force`` must delete only what pvreplay wrote. A folder holding ``.mcap`` or
+    ``.yaml`` files may be two recordings or a folder of configurations; only one whose
+    every file this manifest names (and which has its ``metadata.yaml``) is replaced.
+    """
+    files = sorted(p.name for p in folder.iterdir() if p.name != BAG_MANIFEST)
+    data = {"tool": "pvreplay", "version": __version__, "command": "write", "files": files}
+    (folder / BAG_MANIFEST).write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+
+
+def _own_bag_files(folder: Path) -> list[Path] | None:
+    """The files of a bag folder pvreplay wrote, or None when it is not one (or holds more)."""
+    try:
+        data = json.loads((folder / BAG_MANIFEST).read_text(encoding="utf-8"))
+        listed = set(data["files"]) if isinstance(data, dict) and data.get("tool") == "pvreplay" else None
+        entries = list(folder.iterdir())
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if listed is None or "metadata.yaml" not in listed or not (folder / "metadata.yaml").is_file():
+        return None
+    files = [e for e in entries if e.name != BAG_MANIFEST]
+    if any(e.name not in listed or e.is_symlink() or not e.is_file() for e in files):
+        return None
+    return files
+
+
+def _remove_own_bag(path: Path) -> None:
+    """Delete a ROS 2 bag folder pvreplay wrote (``_own_bag_files``); refuse any other folder whole."""
+    files = _own_bag_files(path)
+    if files is None:
+        raise InputError(
+            "output is a folder that is not a ROS 2 bag pvreplay wrote (its metadata.yaml and a "
+            f"{BAG_MANIFEST} naming every file in it); refusing to delete it",
+            path=path,
+            hint="remove or rename it yourself, or choose another --out",
+        )
+    with _os_errors(path):
+        for f in files:
+            f.unlink()
+        (path / BAG_MANIFEST).unlink(missing_ok=True)
+        path.rmdir()
 
 
 def _color_input(bgr: np.ndarray) -> np.ndarray:
