@@ -159,3 +159,90 @@ def test_simulate_force_refuses_a_folder_of_mcap_files(tmp_path: Path) -> None:
     r = run_cli("simulate", "--out", str(folder), "--format", "ros2", "--force", "--duration", "0.2")
     assert r.code == 2 and "not a ROS 2 bag pvreplay wrote" in r.err, (r.code, r.err)
     assert _digest(folder / "a.mcap") == before
+
+
+# -- 4. a LOG folder without metadata.yaml is one bag only when it holds one ----------------------
+
+
+def test_folder_of_two_flights_is_refused_not_interleaved(tmp_path: Path) -> None:
+    from pvreplay.errors import LogFormatError
+    from pvreplay.io.formats.open import open_log
+
+    other = tmp_path / "other"
+    other.mkdir()
+    write_log(other / "a.mcap", 3, broken=False)
+    write_log(other / "b.mcap", 3, broken=False)
+    with pytest.raises(LogFormatError, match=r"holds 2 recordings \(a.mcap, b.mcap\)"):
+        open_log(other)
+    r = run_cli("run", str(other), "--out", str(tmp_path / "out"))
+    assert r.code == 2 and "pass each file as its own LOG" in r.err, r.err
+    assert not (tmp_path / "out" / "other").exists()
+
+
+def test_a_bag_beside_a_storage_file_is_not_skipped(tmp_path: Path) -> None:
+    from pvreplay.errors import LogFormatError
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.write.logs import open_writer
+
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    write_log(folder / "a.mcap", 3, broken=False)
+    with open_writer(folder / "b.bag", "ros1") as w:
+        w.add_message("/a", "std_msgs/msg/String", 1_000, {"data": "x"})
+    with pytest.raises(LogFormatError, match=r"a.mcap, b.bag"):
+        open_log(folder)
+    (folder / "a.mcap").unlink()
+    with pytest.raises(LogFormatError, match=r"holds 1 recordings \(b.bag\)"):
+        open_log(folder)
+
+
+def test_one_storage_file_or_a_numbered_split_bag_is_one_bag(tmp_path: Path) -> None:
+    from pvreplay.io.formats.open import open_log
+
+    one = tmp_path / "one"
+    one.mkdir()
+    write_log(one / "flight.mcap", 3, broken=False)
+    with open_log(one) as reader:
+        single = reader.message_count
+        assert single > 0 and any("no metadata.yaml" in w for w in reader.warnings)
+    split = tmp_path / "split"
+    split.mkdir()
+    write_log(split / "split_0.mcap", 3, broken=False)
+    write_log(split / "split_1.mcap", 3, broken=False)
+    with open_log(split) as reader:
+        assert reader.message_count == 2 * single
+
+
+# -- 6. a storage file listed twice is read once ---------------------------------------------------
+
+
+def test_metadata_listing_one_db3_twice_replays_it_once(tmp_path: Path) -> None:
+    import yaml
+
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.write.logs import open_writer
+
+    bag = tmp_path / "bag"
+    with open_writer(bag, "ros2") as w:
+        for i in range(5):
+            w.add_message("/a", "std_msgs/msg/String", 1_000 + i, {"data": str(i)})
+    meta_path = bag / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    info = meta["rosbag2_bagfile_information"]
+    info["relative_file_paths"] = info["relative_file_paths"] * 2
+    meta_path.write_text(yaml.safe_dump(meta))
+    with open_log(bag) as reader:
+        assert [m.log_time_ns for m in reader.messages()] == [1_000, 1_001, 1_002, 1_003, 1_004]
+        assert any("more than once" in w for w in reader.warnings)
+
+
+def test_metadata_names_a_recording_it_does_not_list(tmp_path: Path) -> None:
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.write.logs import open_writer
+
+    bag = tmp_path / "bag"
+    with open_writer(bag, "ros2") as w:
+        w.add_message("/a", "std_msgs/msg/String", 1_000, {"data": "x"})
+    write_log(bag / "stray.mcap", 2, broken=False)
+    with open_log(bag) as reader:
+        assert any("stray.mcap" in w and "does not list" in w for w in reader.warnings)

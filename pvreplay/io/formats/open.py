@@ -1,6 +1,7 @@
 """``open_log(path)``: pick the reader from the file's content, not only its name.
 
-Detection order: a directory is a rosbag2 bag (with or without metadata.yaml); a file is
+Detection order: a directory is a rosbag2 bag (with metadata.yaml, or without it by the rule of
+``io.formats.folder``: several unrelated recordings are refused); a file is
 recognised by its magic bytes (``#ROSBAG V``, ``\\x89MCAP``, ``SQLite format 3``) and only
 then by its extension, so a renamed file still opens and a wrong extension does not
 mislead. Readers are registered in ``READERS`` and imported lazily.
@@ -13,6 +14,7 @@ from pathlib import Path
 
 from pvreplay.errors import InputError, LogFormatError
 from pvreplay.io.formats.base import LogReader
+from pvreplay.io.formats.folder import OTHER_LOG_SUFFIXES, STORAGE_SUFFIXES
 
 ROS1_MAGIC = b"#ROSBAG V"
 MCAP_MAGIC = b"\x89MCAP"
@@ -26,12 +28,11 @@ READERS: dict[str, str] = {
     "mcap": "pvreplay.io.formats.mcapfile:McapFileReader",
 }
 
-_STORAGE_SUFFIXES = (".db3", ".mcap", ".db3.zstd", ".mcap.zstd")
-
 
 def _looks_like_bag_dir(path: Path) -> bool:
+    """A folder with metadata.yaml or recordings; the reader applies ``io.formats.folder``'s rule."""
     return (path / "metadata.yaml").is_file() or any(
-        p.is_file() and p.name.endswith(_STORAGE_SUFFIXES) for p in path.iterdir()
+        p.is_file() and p.name.endswith(STORAGE_SUFFIXES + OTHER_LOG_SUFFIXES) for p in path.iterdir()
     )
 
 

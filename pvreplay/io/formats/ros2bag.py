@@ -10,14 +10,14 @@ says so.
 
 Also read: split bags (merged in time order with ``heapq.merge``), file-level zstd
 (decompressed into a temporary directory removed on close), message-level zstd, a bare
-``.db3``/``.mcap`` file, and a directory of storage files without metadata.yaml.
+``.db3``/``.mcap`` file, and a directory without metadata.yaml that is one bag by the rule of
+``io.formats.folder`` (one storage file, or the numbered files of one split bag).
 """
 
 from __future__ import annotations
 
 import contextlib
 import heapq
-import re
 import shutil
 import sqlite3
 import struct
@@ -35,12 +35,12 @@ import zstandard
 
 from pvreplay.errors import LogFormatError, PvreplayError
 from pvreplay.io.formats.base import LogReader
+from pvreplay.io.formats.folder import storage_files_without_metadata, unlisted_recordings
 from pvreplay.io.formats.mcapfile import McapFileReader
 from pvreplay.records import RawMessage, TopicInfo
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 MCAP_MAGIC = b"\x89MCAP"
-_STORAGE_SUFFIXES = (".db3", ".mcap", ".db3.zstd", ".mcap.zstd")
 #: rosbag2 message-definition encodings and pvreplay's name for their format.
 DEFINITION_FORMATS = {"ros2msg": "msg", "ros2idl": "idl"}
 _log_time = attrgetter("log_time_ns")
@@ -53,11 +53,6 @@ _YAML_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoad
 def _one_line(exc: BaseException) -> str:
     lines = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {lines[0] if lines else ''}".rstrip(": ")
-
-
-def _natural_key(path: Path) -> list[object]:
-    """Sort ``bag_2.db3`` before ``bag_10.db3``."""
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
 
 
 # -- metadata.yaml ----------------------------------------------------------------------------
@@ -662,19 +657,30 @@ class Ros2BagReader(LogReader):
                 self.warn(f"metadata.yaml version {self.metadata.version} is newer than pvreplay knows (1-9)")
             if not self.metadata.files:
                 raise LogFormatError("metadata.yaml lists no storage files (relative_file_paths)", path=path)
-            return [self._resolve(name) for name in self.metadata.files]
-        files = sorted(
-            (p for p in path.iterdir() if p.is_file() and p.name.endswith(_STORAGE_SUFFIXES)),
-            key=_natural_key,
-        )
-        if not files:
-            raise LogFormatError(
-                "directory holds no metadata.yaml, .db3 or .mcap files",
-                path=path,
-                hint="pass a ROS 2 bag directory, a .bag, .db3 or .mcap file",
-            )
+            files = self._listed_once([self._resolve(name) for name in self.metadata.files])
+            stray = unlisted_recordings(path, files)
+            if stray:
+                self.warn(
+                    f"the bag folder also holds {len(stray)} recording(s) its metadata.yaml does not list "
+                    f"({', '.join(p.name for p in stray[:6])}); not read: pass them as LOGs of their own"
+                )
+            return files
+        files = storage_files_without_metadata(path)
         self.warn(f"no metadata.yaml; reading the {len(files)} storage files of the directory")
         return files
+
+    def _listed_once(self, files: list[Path]) -> list[Path]:
+        """The storage files metadata.yaml lists, each once: a file listed twice is read once."""
+        seen: dict[Path, Path] = {}
+        for f in files:
+            seen.setdefault(f.resolve(), f)
+        if len(seen) < len(files):
+            twice = sorted({f.name for f in files if files.count(f) > 1} or {f.name for f in files})
+            self.warn(
+                f"metadata.yaml lists {len(files) - len(seen)} storage file(s) more than once "
+                f"({', '.join(twice[:6])}); each is read once"
+            )
+        return list(seen.values())
 
     def _resolve(self, name: str) -> Path:
         file = self.path / name
