@@ -71,12 +71,13 @@ def test_sweep_refuses_a_planted_lock_link(tmp_path: Path) -> None:
 
 
 def test_discard_temps_leaves_another_outputs_temporaries(tmp_path: Path) -> None:
-    with OutputClaim(tmp_path / "x", force=False) as mine, OutputClaim(tmp_path / "x.y", force=False) as other:
+    x, xy = tmp_path / "x", tmp_path / "x.y"
+    with OutputClaim(x, force=False) as mine, OutputClaim(xy, force=False) as other:
         theirs = other.temp_dir()
         (theirs / "frames.csv").write_text("t_ns\n1\n")
         own = mine.temp_dir()
-        worker = OutputClaim(tmp_path / "x", force=False, lock=False, token=mine.token).temp_dir()
-        stranger = OutputClaim(tmp_path / "x", force=False, lock=False).temp_dir()  # another holder's
+        worker = OutputClaim(x, force=False, lock=False, token=mine.token).temp_dir()
+        stranger = OutputClaim(x, force=False, lock=False).temp_dir()  # another holder's
         mine.discard_temps()
         assert not own.exists() and not worker.exists()
         assert (theirs / "frames.csv").read_text() == "t_ns\n1\n"

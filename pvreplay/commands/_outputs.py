@@ -336,7 +336,7 @@ def check_mcap_out(mcap_out: Path | None, logs: Sequence[Path], targets: Sequenc
         real = Path(os.path.realpath(log))
         same = where == real
         with contextlib.suppress(OSError):
-            same = same or (mcap_out.exists() and os.path.samefile(mcap_out, log))
+            same = same or (mcap_out.exists() and mcap_out.samefile(log))
         if same or real in where.parents:
             raise InputError(
                 "--mcap-out names the input log" + ("" if same else "'s folder") + f" {log}; "

@@ -528,8 +528,9 @@ def run_logs(
         from pvreplay.commands._scheduler import checked_scheduler  # asyncio: only for a cluster
 
         scheduler = checked_scheduler(scheduler)
+    annotated = None if mcap_out is None else Path(mcap_out)
     for p in paths:
-        check_mcap_out(mcap_out_for(None if mcap_out is None else Path(mcap_out), p, len(paths) > 1), paths, targets)
+        check_mcap_out(mcap_out_for(annotated, p, len(paths) > 1), paths, targets)
     with claim_all(targets, force) as claims:
         return _run_claimed(
             paths,

@@ -78,8 +78,7 @@ def storage_files_without_metadata(folder: Path) -> list[Path]:
         return storage
     logs = storage + others
     raise LogFormatError(
-        f"folder has no metadata.yaml and holds {len(logs)} recordings ({_names(logs)}), "
-        "not one ROS 2 bag",
+        f"folder has no metadata.yaml and holds {len(logs)} recordings ({_names(logs)}), not one ROS 2 bag",
         path=folder,
         hint=f"pass each file as its own LOG, e.g. {folder}/{logs[0].name}",
     )
