@@ -193,8 +193,8 @@ def test_a_bag_beside_a_storage_file_is_not_skipped(tmp_path: Path) -> None:
     with pytest.raises(LogFormatError, match=r"a.mcap, b.bag"):
         open_log(folder)
     (folder / "a.mcap").unlink()
-    with pytest.raises(LogFormatError, match=r"holds 1 recordings \(b.bag\)"):
-        open_log(folder)
+    with open_log(folder) as reader:  # a folder holding one ROS 1 bag and nothing else is that bag
+        assert reader.format == "ros1 bag" and reader.message_count == 1
 
 
 def test_one_storage_file_or_a_numbered_split_bag_is_one_bag(tmp_path: Path) -> None:
@@ -247,3 +247,108 @@ def test_metadata_names_a_recording_it_does_not_list(tmp_path: Path) -> None:
     write_log(bag / "stray.mcap", 2, broken=False)
     with open_log(bag) as reader:
         assert any("stray.mcap" in w and "does not list" in w for w in reader.warnings)
+
+
+# -- 6. ROS 1 chunk infos that repeat a position or lie about their time span ---------------------
+
+
+def _ros1_bag(path: Path, n: int = 24) -> Path:
+    from pvreplay.io.write.logs import open_writer
+
+    with open_writer(path, "ros1", chunk_size=200, compress_chunks=False) as w:
+        for i in range(n):
+            w.add_message("/a", "std_msgs/msg/String", 1_000_000_000 * (i + 1), {"data": f"m{i:03d}" * 8})
+    return path
+
+
+def _chunk_infos(blob: bytes) -> list[int]:
+    """Offsets of the ``chunk_pos=`` fields (only chunk info records carry one)."""
+    out, at = [], blob.find(b"chunk_pos=")
+    while at >= 0:
+        out.append(at + len(b"chunk_pos="))
+        at = blob.find(b"chunk_pos=", at + 1)
+    return out
+
+
+def _field(blob: bytes, start: int, name: bytes) -> int:
+    """Offset of the value of ``name=`` in the record header that holds ``start``."""
+    head = blob.rfind(b"op=\x06", 0, start)
+    at = blob.find(name + b"=", head - 64 if head > 64 else 0)
+    while at < head - 64 or at > start + 64:
+        at = blob.find(name + b"=", at + 1)
+    return at + len(name) + 1
+
+
+def _times(reader: object, start: int | None = None, end: int | None = None) -> list[int]:
+    return [m.log_time_ns for m in reader.messages_between(None, start, end)]  # type: ignore[attr-defined]
+
+
+def test_chunk_info_repeating_a_position_reads_every_chunk_once(tmp_path: Path) -> None:
+    from pvreplay.io.formats.ros1bag import Ros1BagReader
+
+    bag = _ros1_bag(tmp_path / "dup.bag")
+    with Ros1BagReader(bag) as reader:
+        expected = _times(reader)
+    blob = bytearray(bag.read_bytes())
+    infos = _chunk_infos(bytes(blob))
+    assert len(infos) >= 4
+    blob[infos[2] : infos[2] + 8] = blob[infos[1] : infos[1] + 8]  # chunk 2's info names chunk 1
+    bag.write_bytes(bytes(blob))
+    with Ros1BagReader(bag) as reader:
+        assert _times(reader) == expected  # none lost, none twice
+        assert any("repeat another's position" in w for w in reader.warnings)
+
+
+def test_a_lying_chunk_time_span_does_not_empty_the_range(tmp_path: Path) -> None:
+    import struct
+
+    from pvreplay.io.formats.ros1bag import Ros1BagReader
+
+    bag = _ros1_bag(tmp_path / "lie.bag")
+    with Ros1BagReader(bag) as reader:
+        expected = _times(reader)
+        lo, hi = reader.time_range()
+    blob = bytearray(bag.read_bytes())
+    infos = _chunk_infos(bytes(blob))
+    for at in infos[1:]:  # every chunk but the first claims the first second of the log
+        for name in (b"start_time", b"end_time"):
+            f = _field(bytes(blob), at, name)
+            blob[f : f + 8] = struct.pack("<II", 1, 0)
+    bag.write_bytes(bytes(blob))
+    with Ros1BagReader(bag) as reader:
+        assert reader.time_range() == (lo, hi)
+        start, end = expected[10], expected[15]
+        assert _times(reader, start, end) == [t for t in expected if start <= t <= end]
+        assert any("time span its messages do not have" in w for w in reader.warnings)
+
+
+def test_a_chunk_the_index_lost_is_read_by_scanning(tmp_path: Path) -> None:
+    """A chunk info removed from the index (and chunk_count lowered): the chunk is still read."""
+    import struct
+
+    from pvreplay.io.formats.ros1bag import MAGIC, Ros1BagReader, parse_header
+
+    bag = _ros1_bag(tmp_path / "lost.bag")
+    with Ros1BagReader(bag) as reader:
+        expected = _times(reader)
+    blob = bytearray(bag.read_bytes())
+    (hlen,) = struct.unpack_from("<I", blob, len(MAGIC))
+    head = parse_header(bytes(blob), len(MAGIC) + 4, len(MAGIC) + 4 + hlen)
+    (index_pos,) = struct.unpack("<Q", head["index_pos"])
+    records, pos = [], index_pos
+    while pos < len(blob):  # (start, end, op) of each index record
+        (h,) = struct.unpack_from("<I", blob, pos)
+        fields = parse_header(bytes(blob), pos + 4, pos + 4 + h)
+        (d,) = struct.unpack_from("<I", blob, pos + 4 + h)
+        records.append((pos, pos + 8 + h + d, fields["op"]))
+        pos += 8 + h + d
+    chunk_infos = [(a, b) for a, b, op in records if op == b"\x06"]
+    a, b = chunk_infos[2]
+    del blob[a:b]
+    count_at = blob.find(b"chunk_count=") + len(b"chunk_count=")
+    (count,) = struct.unpack_from("<I", blob, count_at)
+    struct.pack_into("<I", blob, count_at, count - 1)
+    bag.write_bytes(bytes(blob))
+    with Ros1BagReader(bag) as reader:
+        assert _times(reader) == expected
+        assert any("belong to no chunk the index names" in w for w in reader.warnings)

@@ -8,7 +8,8 @@ was skipped without a word). The rule, the same for every command that takes a L
   named in a warning, never read);
 - without it, a folder is one bag only when it holds exactly one storage file (``.db3``,
   ``.mcap``, their ``.zstd``), or several named as rosbag2 names the files of a split bag
-  (``<folder>_0.db3``, ``<folder>_1.db3``, ... numbered from 0 without a gap);
+  (``<folder>_0.db3``, ``<folder>_1.db3``, ... numbered from 0 without a gap); a folder
+  whose one recording is a ROS 1 ``.bag`` is that bag;
 - any other folder of recordings (several unrelated files, or a ROS 1 ``.bag`` among them)
   is refused with an error naming them: pass each file as its own LOG, as ``run`` takes
   several LOGs (each its own ``OUT/<stem>``).
@@ -82,6 +83,19 @@ def storage_files_without_metadata(folder: Path) -> list[Path]:
         path=folder,
         hint=f"pass each file as its own LOG, e.g. {folder}/{logs[0].name}",
     )
+
+
+def lone_ros1_bag(folder: Path) -> Path | None:
+    """The one ``.bag`` of a folder without metadata.yaml that holds nothing else to read, else None.
+
+    A folder holding exactly one recording is that recording, a ROS 1 bag included.
+    """
+    if (folder / "metadata.yaml").is_file():
+        return None
+    files = [
+        p for p in folder.iterdir() if p.is_file() and p.name.endswith(STORAGE_SUFFIXES + OTHER_LOG_SUFFIXES)
+    ]
+    return files[0] if len(files) == 1 and files[0].name.endswith(OTHER_LOG_SUFFIXES) else None
 
 
 def unlisted_recordings(folder: Path, listed: list[Path]) -> list[Path]:

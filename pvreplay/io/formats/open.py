@@ -14,7 +14,7 @@ from pathlib import Path
 
 from pvreplay.errors import InputError, LogFormatError
 from pvreplay.io.formats.base import LogReader
-from pvreplay.io.formats.folder import OTHER_LOG_SUFFIXES, STORAGE_SUFFIXES
+from pvreplay.io.formats.folder import OTHER_LOG_SUFFIXES, STORAGE_SUFFIXES, lone_ros1_bag
 
 ROS1_MAGIC = b"#ROSBAG V"
 MCAP_MAGIC = b"\x89MCAP"
@@ -90,6 +90,8 @@ def open_log(path: str | Path, *, validate_crcs: bool = True, check_db: bool = T
     ``check_db`` runs sqlite's ``PRAGMA quick_check`` on ROS 2 sqlite3 storage as it opens.
     """
     p = Path(path)
+    if p.is_dir():
+        p = lone_ros1_bag(p) or p  # a folder holding one ROS 1 bag and nothing else is that bag
     kind = detect_kind(p)
     extra = {"check_db": check_db} if kind == "ros2" else {}
     return reader_class(kind)(p, validate_crcs=validate_crcs, **extra)  # type: ignore[call-arg]

@@ -23,12 +23,14 @@ from __future__ import annotations
 import bz2
 import heapq
 import struct
+from collections import Counter
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
 import lz4.frame
+import numpy as np
 
 from pvreplay.errors import LogFormatError
 from pvreplay.io.formats.base import LogReader, in_range
@@ -187,6 +189,9 @@ class _Chunk:
     index_data_pos: int = 0
     index_data_end: int = 0
     entries: list[tuple[int, int, int, int]] | None = None
+    #: Whether ``start_ns``/``end_ns`` are the messages' own times (index data or a scan):
+    #: only a checked span lets ``messages_between`` skip the chunk unread.
+    span_checked: bool = True
 
 
 @dataclass(slots=True)
@@ -261,6 +266,31 @@ def _chunk_info(fields: dict[str, bytes], data: bytes) -> tuple[int, int, int, d
     for conn_id, n in struct.iter_unpack("<II", data):
         counts[conn_id] = counts.get(conn_id, 0) + n
     return _u64(fields, "chunk_pos"), _time(fields, "start_time"), _time(fields, "end_time"), counts
+
+
+_INDEX_ENTRIES = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
+
+
+def _index_data_span(stream: BinaryIO, chunk: _Chunk) -> tuple[int | None, int | None, int]:
+    """Earliest and latest message time in a chunk's index data records, and where they end."""
+    pos, end = chunk.index_data_pos, chunk.index_data_end
+    lo: int | None = None
+    hi: int | None = None
+    for _ in range(len(chunk.counts)):
+        fields, dpos, dlen = _read_record_head(stream, pos, end)
+        if _op(fields) != OP_INDEX_DATA or _u32(fields, "ver") != 1:
+            raise _DamageError("expected an index data record, version 1")
+        count = _u32(fields, "count")
+        if dlen != 12 * count or dlen > end - dpos or chunk.counts.get(_u32(fields, "conn")) != count:
+            raise _DamageError("index data disagrees with the chunk info")
+        if count:
+            e = np.frombuffer(_read_exact(stream, dpos, dlen), _INDEX_ENTRIES)
+            t = e["sec"].astype(np.int64) * _NS + e["nsec"].astype(np.int64)
+            t_lo, t_hi = int(t.min()), int(t.max())
+            lo = t_lo if lo is None else min(lo, t_lo)
+            hi = t_hi if hi is None else max(hi, t_hi)
+        pos = dpos + dlen
+    return lo, hi, pos
 
 
 def _read_exact(stream: BinaryIO, pos: int, size: int) -> bytes:
@@ -409,6 +439,11 @@ class Ros1BagReader(LogReader):
             pos = dstart + dlen
         skipped: list[str] = []  # reported only once the whole index has proved intact
         positions = sorted({info[0] for info in infos})
+        if len(positions) < len(infos):  # one chunk read twice, another never: the index lies
+            twice = min(p for p, n in Counter(info[0] for info in infos).items() if n > 1)
+            raise _DamageError(
+                f"{len(infos) - len(positions)} chunk info(s) repeat another's position (byte {twice})"
+            )
         next_pos = dict(zip(positions, [*positions[1:], index_pos], strict=False))
         for chunk_pos, start_ns, end_ns, counts in infos:
             unknown = set(counts) - set(layout.connections)
@@ -442,9 +477,42 @@ class Ros1BagReader(LogReader):
                     index_data_end=next_pos[chunk_pos],
                 )
             )
+        self._check_spans(stream, layout.chunks)
         for note in skipped:
             self.mark_truncated(note)
         return layout
+
+    def _check_spans(self, stream: BinaryIO, chunks: list[_Chunk]) -> None:
+        """Check each chunk's time span and extent against its index data records.
+
+        Why: ``--start``/``--end`` skip a chunk by its chunk info's span without reading it,
+        so one lying span would empty the range without a word. The index data records (12
+        bytes per message, no decompression) give the messages' own times: a span that
+        differs is replaced with them (one warning). They also end where the next chunk
+        begins; anything left between is a record no chunk info names (an intact chunk
+        the index lost), so the index is not trusted and the file is scanned instead.
+        A chunk whose index data is damaged keeps its span, unchecked: it is always read.
+        """
+        lied: list[int] = []
+        for chunk in chunks:
+            try:
+                lo, hi, end = _index_data_span(stream, chunk)
+            except _PARSE_ERRORS:
+                chunk.span_checked = False
+                continue
+            if end != chunk.index_data_end:
+                raise _DamageError(
+                    f"bytes {end}..{chunk.index_data_end} after the chunk at byte {chunk.pos} "
+                    "belong to no chunk the index names"
+                )
+            if lo is not None and hi is not None and (lo, hi) != (chunk.start_ns, chunk.end_ns):
+                lied.append(chunk.pos)
+                chunk.start_ns, chunk.end_ns = lo, hi
+        if lied:
+            self.warn(
+                f"the chunk info of {len(lied)} chunk(s) gives a time span its messages do not have "
+                f"(first: the chunk at byte {lied[0]}); used the messages' own times"
+            )
 
     def _scan(self, stream: BinaryIO, data_start: int) -> _Layout:
         """Walk the file record by record from the data section to the end or the first damage.
@@ -668,8 +736,8 @@ class Ros1BagReader(LogReader):
             c
             for c in self._layout.chunks
             if any(cid in wanted for cid in c.counts)
-            and (start_ns is None or c.end_ns >= start_ns)
-            and (end_ns is None or c.start_ns <= end_ns)
+            and (not c.span_checked or start_ns is None or c.end_ns >= start_ns)
+            and (not c.span_checked or end_ns is None or c.start_ns <= end_ns)
         ]
         chunks.sort(key=lambda c: (c.start_ns, c.pos))
         if not chunks:
