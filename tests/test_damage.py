@@ -311,10 +311,18 @@ def test_huge_declared_sizes_stay_under_the_memory_ceiling(logs: dict[str, Log],
 # -- a single damaged chunk costs that chunk only ---------------------------------------------------
 
 
-def _frames(path: Path) -> list[int]:
-    """Times of the frames ``iter_frames`` gives, each checked to carry no issue."""
+def _frames(path: Path, lost: list[int] | None = None) -> list[int]:
+    """Times of the frames ``iter_frames`` gives, each checked to carry no issue.
+
+    A frame lost in a damaged chunk (its row kept, where the chunk's index says when it
+    was: issue 19) goes to ``lost`` instead, checked to carry no image and that issue alone.
+    """
     out = []
     for frame in iter_frames(path):
+        issue = frame.issues[0] if len(frame.issues) == 1 else ""
+        if lost is not None and frame.color is None and issue.startswith("decode_error:message lost with"):
+            lost.append(frame.t_ns)
+            continue
         assert frame.color is not None and frame.issues == (), (frame.t_ns, frame.issues)
         out.append(frame.t_ns)
     return out
@@ -351,13 +359,16 @@ def test_one_damaged_chunk_costs_only_its_frames(
         root = tmp_path / f"{k}"
         root.mkdir()
         path = _victim(log, root, bytes(blob))
+        lost: list[int] = []
         with _no_hang():
-            got = _frames(path)
+            got = _frames(path, lost)
         outside = set(log.color_times) - part.color_times
         assert len(got) == len(set(got)) and set(got) <= set(log.color_times)
         assert outside <= set(got), f"chunk {k}: lost frames {sorted(outside - set(got))}"
-        if fmt != "ros1" and field == 3:  # the CRC catches it: exactly the chunk is lost
+        assert set(lost) <= part.color_times and not set(lost) & set(got)
+        if fmt != "ros1" and field == 3:  # the CRC catches it: exactly the chunk is lost, each frame a row
             assert set(got) == outside
+            assert sorted(got + lost) == sorted(log.color_times)
 
 
 def test_one_damaged_sqlite_page_costs_only_its_rows(logs: dict[str, Log], tmp_path: Path) -> None:

@@ -29,7 +29,10 @@ def test_run_no_crc_reads_what_the_crc_would_skip(damaged: dict[str, Path], tmp_
     assert fast.code == 0, fast.err
     assert "CRC" not in fast.err
     a, b = json.loads(checked.out), json.loads(fast.out)
-    assert a["frames"] < b["frames"] == FRAMES  # the damaged chunk's frame is read, unnoticed
+    # both give every frame a row: with the CRC the damaged chunk's frame is a decode_error
+    # (its time from the chunk's message index, issue 19); without, it is read, unnoticed
+    assert a["frames"] == b["frames"] == FRAMES
+    assert a["counts"]["decode_error"] >= 1
     assert a["input"]["damaged_chunks"] == 1 and b["input"]["damaged_chunks"] == 0
     assert a["config"]["sync"]["validate_crcs"] is True and b["config"]["sync"]["validate_crcs"] is False
 

@@ -352,3 +352,124 @@ def test_a_chunk_the_index_lost_is_read_by_scanning(tmp_path: Path) -> None:
     with Ros1BagReader(bag) as reader:
         assert _times(reader) == expected
         assert any("belong to no chunk the index names" in w for w in reader.warnings)
+
+
+# -- 7. the colour frames of a damaged MCAP chunk still get their rows -----------------------------
+
+
+def _mcap_chunks(blob: bytes) -> list[tuple[int, int, int, int]]:
+    """(offset, body length, start time, end time) of every Chunk record of an MCAP file."""
+    import struct
+
+    out, pos = [], 8
+    while pos + 9 <= len(blob):
+        op, length = struct.unpack_from("<BQ", blob, pos)
+        if op == 0x06:
+            start, end = struct.unpack_from("<QQ", blob, pos + 9)
+            out.append((pos, length, start, end))
+        if op == 0x02 and length == 0:  # Footer
+            break
+        pos += 9 + length
+    return out
+
+
+def _damage_chunk_holding(log: Path, t_ns: int) -> int:
+    """Flip bytes inside the shortest chunk that holds time ``t_ns``; returns the colour frames it took."""
+    from pvreplay.io.formats.mcapfile import McapFileReader
+
+    color = ["/camera/color/image_raw"]
+    with McapFileReader(log) as reader:
+        before = sum(1 for _ in reader.messages(color))
+    blob = bytearray(log.read_bytes())
+    chunks = [c for c in _mcap_chunks(bytes(blob)) if c[2] <= t_ns <= c[3]]
+    pos, length, _start, _end = min(chunks, key=lambda c: c[3] - c[2])
+    middle = pos + 9 + length // 2
+    blob[middle : middle + 16] = bytes(b ^ 0x5A for b in blob[middle : middle + 16])
+    log.write_bytes(bytes(blob))
+    with McapFileReader(log) as reader:  # without report_lost: the frames the chunk took are gone
+        return before - sum(1 for _ in reader.messages(color))
+
+
+def _drop_summary(log: Path) -> None:
+    """Point the Footer at no summary: the reader must stream the file (MessageIndex after each chunk)."""
+    import struct
+
+    blob = bytearray(log.read_bytes())
+    footer = len(blob) - 8 - 29
+    assert blob[footer] == 0x02
+    struct.pack_into("<QQI", blob, footer + 9, 0, 0, 0)
+    log.write_bytes(bytes(blob))
+
+
+@pytest.mark.parametrize("summary", [True, False], ids=["indexed", "streamed"])
+def test_frames_of_a_damaged_mcap_chunk_get_rows(tmp_path: Path, summary: bool) -> None:
+    from pvreplay.io.stream.frames import FrameSource
+    from pvreplay.settings.pipeline import load_config
+    from tests.test_runner import FRAME_NS, T0
+
+    n = 10
+    log = write_log(tmp_path / "flight.mcap", n, broken=False)
+    if not summary:
+        _drop_summary(log)
+    held = _damage_chunk_holding(log, T0 + 5 * FRAME_NS)
+    assert held >= 1
+    config = load_config()
+    with FrameSource(log, config.read_options(None), config.camera.intrinsics()) as source:
+        frames = list(source)
+        damaged = source.reader.damaged_chunks
+    assert damaged == 1
+    assert len(frames) == n  # every colour frame: a row
+    lost = [f for f in frames if any("message lost with the damaged chunk" in i for i in f.issues)]
+    assert len(lost) == held and all(f.color is None for f in lost)
+    assert T0 + 5 * FRAME_NS in {f.t_ns for f in lost}
+    assert [f.t_ns for f in frames] == [T0 + i * FRAME_NS for i in range(n)]
+
+
+def test_run_writes_a_row_for_each_frame_of_a_damaged_chunk(tmp_path: Path) -> None:
+    import csv
+
+    from tests.test_runner import FRAME_NS, T0
+
+    n = 8
+    log = write_log(tmp_path / "flight.mcap", n, broken=False)
+    held = _damage_chunk_holding(log, T0 + 4 * FRAME_NS)
+    r = run_cli("run", str(log), "--out", str(tmp_path / "out"))
+    assert r.code == 0, r.err
+    with (tmp_path / "out" / "flight" / "frames.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == n
+    lost = [row for row in rows if "message lost with the damaged chunk" in row["flags"]]
+    assert len(lost) == held and {row["status"] for row in lost} == {"decode_error"}
+    assert "damaged chunk" in r.err
+
+
+def test_frames_of_a_damaged_ros1_chunk_get_rows(tmp_path: Path) -> None:
+    """ROS 1 keeps each message's time in index data records after its chunk: the rows survive too."""
+    import numpy as np
+
+    from pvreplay.io.formats.ros1bag import Ros1BagReader
+    from pvreplay.io.stream.frames import FrameSource
+    from pvreplay.io.write.logs import open_writer
+    from pvreplay.settings.pipeline import load_config
+
+    n, frame_ns = 8, 66_666_667
+    bag = tmp_path / "flight.bag"
+    rng = np.random.default_rng(3)
+    with open_writer(bag, "ros1", chunk_size=1024, chunk_compression="bz2") as w:
+        for i in range(n):
+            w.add_color(
+                "/camera/color/image_raw", 10**18 + i * frame_ns, rng.integers(0, 255, (48, 64, 3), np.uint8)
+            )
+    blob = bytearray(bag.read_bytes())
+    with Ros1BagReader(bag) as reader:
+        chunk = sorted(reader._layout.chunks, key=lambda c: c.pos)[3]
+    middle = chunk.data_pos + chunk.data_size // 2
+    blob[middle : middle + 8] = bytes(b ^ 0x5A for b in blob[middle : middle + 8])
+    bag.write_bytes(bytes(blob))
+    config = load_config()
+    with FrameSource(bag, config.read_options(None), config.camera.intrinsics()) as source:
+        frames = list(source)
+        assert source.reader.damaged_chunks == 1
+    assert [f.t_ns for f in frames] == [10**18 + i * frame_ns for i in range(n)]
+    lost = [f for f in frames if f.color is None]
+    assert lost and all("message lost with the damaged chunk" in f.issues[0] for f in lost)

@@ -19,12 +19,28 @@ from __future__ import annotations
 import logging
 from abc import ABC, abstractmethod
 from collections.abc import Collection, Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
 from pvreplay.records import RawMessage, TopicInfo
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class LostMessage(RawMessage):
+    """A message the log's index places at ``log_time_ns``, in a chunk too damaged to read.
+
+    Why: DESIGN promises a row for every colour frame. When a chunk fails its CRC or does
+    not decompress, its messages are gone but the format's own index (MCAP MessageIndex
+    records, ROS 1 index data) still says which topic had one when. A reader yields these
+    (``data`` empty, ``why`` naming the chunk) only when ``LogReader.report_lost`` is set,
+    so that the synchroniser can give each lost colour frame its row (``decode_error``)
+    while every other consumer sees the stream as before.
+    """
+
+    why: str = ""
 
 
 class LogReader(ABC):
@@ -35,6 +51,9 @@ class LogReader(ABC):
     #: False for a reader nested in another (a bag's storage file): the outer reader logs
     #: the warnings it takes over, so each one is printed once.
     log_warnings: bool = True
+    #: Yield a ``LostMessage`` for each message of a damaged chunk whose time the format's
+    #: index still gives (the frame source sets it: every colour frame gets a row).
+    report_lost: bool = False
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)

@@ -61,6 +61,11 @@ _OP_HEADER = int(Opcode.HEADER)
 _OP_STATISTICS = int(Opcode.STATISTICS)
 _OP_CHUNK_INDEX = int(Opcode.CHUNK_INDEX)
 _OP_DATA_END = int(Opcode.DATA_END)
+_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
+_INDEX_HEAD = struct.Struct("<HI")  # MessageIndex: channel id, byte length of its records
+_INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset inside the uncompressed chunk
+#: Largest MessageIndex record read after a damaged chunk (16 bytes a message).
+_MAX_INDEX_BYTES = 1 << 26
 
 #: Largest uncompressed chunk pvreplay accepts: a sane limit on an allocation sized by a
 #: field of the file (the MCAP writers' default chunk is 4 MiB; ours 1 MiB).
@@ -77,6 +82,13 @@ DamageHook = Callable[[int, int, str], None]
 
 class McapDamageError(Exception):
     """Damage found while reading (truncation, bad chunk); ``str`` is one line."""
+
+
+@dataclass(frozen=True, slots=True)
+class LostAt:
+    """The payload of a message lost with the damaged chunk at ``offset`` (``McapFile.keep_lost``)."""
+
+    offset: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -401,6 +413,9 @@ class McapFile:
         self.data_crc_checked = False
         self._data_crc_todo = validate_crcs
         self._stored_crc: int | None = None  # DataEnd's CRC as the footer locates it; -1: not found
+        #: After a damaged chunk, yield ``(log_time, channel, LostAt)`` for each wanted message
+        #: its MessageIndex records list (``LogReader.report_lost``): its frames get rows.
+        self.keep_lost = False
 
     def _check_magic(self, head: bytes) -> None:
         if not head:
@@ -623,7 +638,10 @@ class McapFile:
                             on_damage(pos, 9 + length, str(exc))
                             crc = None
                             self._drop_data_crc()
-                            items = []
+                            items = self.lost_messages(f, pos, state) if want_data else []  # type: ignore[assignment]
+                            if index is not None:  # a later pass in time order finds it (and its lost frames)
+                                self._index_damaged(f, pos, length, index)
+                            f.seek(pos + 9 + length)
                         if items:
                             if items[0][0] < last:
                                 state.out_of_order = True
@@ -648,6 +666,13 @@ class McapFile:
                 else:
                     f.seek(length, io.SEEK_CUR)
                 pos += 9 + length
+
+    def _index_damaged(self, f: BinaryIO, pos: int, length: int, index: list[ChunkRef]) -> None:
+        """A ``ChunkRef`` for the damaged chunk at ``pos``, with the times its MessageIndex gives."""
+        entries = self.message_index(f, pos)
+        if entries:
+            times = [t for t, _ in entries]
+            index.append(ChunkRef(pos, length, min(times), max(times), frozenset(c for _, c in entries)))
 
     def _resync(self, f: BinaryIO, start: int) -> int | None:
         """Offset of the first record at or after ``start`` that parses as a Chunk or DataEnd.
@@ -770,7 +795,52 @@ class McapFile:
             if on_damage is None:
                 raise
             on_damage(ref.offset, ref.length, str(exc))
+            return self.lost_messages(f, ref.offset, state)  # type: ignore[return-value]
+
+    def lost_messages(self, f: BinaryIO, offset: int, state: StreamState) -> list[tuple[int, int, LostAt]]:
+        """``(log_time, channel, LostAt)`` of the wanted messages of the damaged chunk at ``offset``.
+
+        Why: a chunk that fails its CRC is unreadable, but the MessageIndex records that
+        follow it (one per channel: each message's log time) are records of their own, so
+        the frames it held can still get their rows. Empty unless ``keep_lost``, or when no
+        well-formed MessageIndex follows the chunk; ``f``'s position is left anywhere.
+        """
+        if not self.keep_lost:
             return []
+        lost = LostAt(offset)
+        out = [(t, cid, lost) for t, cid in self.message_index(f, offset) if cid in state.wanted]
+        out.sort(key=_time_key)
+        return out
+
+    def message_index(self, f: BinaryIO, offset: int) -> list[tuple[int, int]]:
+        """``(log_time, channel)`` of each message listed by the MessageIndex records after a chunk."""
+        out: list[tuple[int, int]] = []
+        try:
+            f.seek(offset)
+            head = f.read(9)
+            if len(head) < 9:
+                return []
+            _op, length = _REC.unpack_from(head)
+            pos = offset + 9 + length
+            while pos + 9 <= self.size:
+                f.seek(pos)
+                head = f.read(9)
+                op, length = _REC.unpack_from(head)
+                if (
+                    op != _OP_MESSAGE_INDEX
+                    or not 6 <= length <= _MAX_INDEX_BYTES
+                    or pos + 9 + length > self.size
+                ):
+                    break
+                body = f.read(length)
+                cid, rlen = _INDEX_HEAD.unpack_from(body)
+                if 6 + rlen > length or rlen % _INDEX_ENTRY.size:
+                    break
+                out.extend((t, cid) for t, _off in _INDEX_ENTRY.iter_unpack(body[6 : 6 + rlen]))
+                pos += 9 + length
+        except (OSError, struct.error):
+            return []
+        return out
 
     def _load(
         self, f: BinaryIO, ref: ChunkRef, state: StreamState

@@ -26,10 +26,11 @@ from __future__ import annotations
 from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
 
-from pvreplay.io.formats.base import LogReader, in_range
+from pvreplay.io.formats.base import LogReader, LostMessage, in_range
 from pvreplay.io.formats.mcap_adapter import (
     ChannelRec,
     ChunkRef,
+    LostAt,
     McapDamageError,
     McapFile,
     SchemaRec,
@@ -59,6 +60,15 @@ def _definition(schema: SchemaRec | None) -> tuple[str | None, str | None]:
 def _error_line(exc: BaseException) -> str:
     lines = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {lines[0] if lines else ''}"
+
+
+def _message(topic: str, msgtype: str, encoding: str, log_time: int, data: object) -> RawMessage:
+    """The message as read, or a ``LostMessage`` where its chunk was damaged (``LostAt``)."""
+    if isinstance(data, LostAt):
+        return LostMessage(
+            topic, msgtype, encoding, log_time, b"", why=f"with the damaged chunk at offset {data.offset}"
+        )
+    return RawMessage(topic, msgtype, encoding, log_time, data)  # type: ignore[arg-type]
 
 
 class McapFileReader(LogReader):
@@ -189,13 +199,14 @@ class McapFileReader(LogReader):
         summary = self._complete_summary()
         damaged_before = self._damaged
         state: StreamState | None = None
+        self._file.keep_lost = self.report_lost
         try:
             if summary is not None and summary.chunks:
                 meta = {c.id: self._meta(c, summary.schemas) for c in summary.channels.values()}
                 chunks = self._file.iter_indexed(summary, wanted, self._skip, (start_ns, end_ns))
                 for log_time, cid, data in chunks:
                     topic, msgtype, encoding = meta[cid]
-                    yield RawMessage(topic, msgtype, encoding, log_time, data)  # type: ignore[arg-type]
+                    yield _message(topic, msgtype, encoding, log_time, data)
             elif self._scan_order() is not None:
                 scan = self._scan_state
                 assert scan is not None and self._scan_refs is not None
@@ -204,7 +215,7 @@ class McapFileReader(LogReader):
                     self._scan_refs, scan.channels, scan.schemas, wanted, self._skip
                 ):
                     topic, msgtype, encoding = meta[cid]
-                    yield RawMessage(topic, msgtype, encoding, log_time, data)  # type: ignore[arg-type]
+                    yield _message(topic, msgtype, encoding, log_time, data)
             else:
                 state = StreamState(topics=wanted)
                 meta = {}
@@ -212,7 +223,7 @@ class McapFileReader(LogReader):
                     info = meta.get(cid)
                     if info is None:
                         info = meta[cid] = self._meta(state.channels[cid], state.schemas)
-                    yield RawMessage(info[0], info[1], info[2], log_time, data)  # type: ignore[arg-type]
+                    yield _message(info[0], info[1], info[2], log_time, data)
         except McapDamageError as exc:
             self._damage(str(exc))
         except Exception as exc:  # never crash on a damaged file

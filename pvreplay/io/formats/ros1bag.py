@@ -33,7 +33,7 @@ import lz4.frame
 import numpy as np
 
 from pvreplay.errors import LogFormatError
-from pvreplay.io.formats.base import LogReader, in_range
+from pvreplay.io.formats.base import LogReader, LostMessage, in_range
 from pvreplay.records import RawMessage, TopicInfo
 
 MAGIC = b"#ROSBAG V2.0\n"
@@ -291,6 +291,34 @@ def _index_data_span(stream: BinaryIO, chunk: _Chunk) -> tuple[int | None, int |
             hi = t_hi if hi is None else max(hi, t_hi)
         pos = dpos + dlen
     return lo, hi, pos
+
+
+def _lost_entries(stream: BinaryIO, chunk: _Chunk, wanted: set[int]) -> list[tuple[int, int, int, int]]:
+    """``(time, 0, 0, conn)`` of the wanted messages of a damaged chunk, from its index data records.
+
+    Why: the chunk's bytes are gone but its index data records (after it, records of their
+    own) still say which connection had a message when, so its colour frames get rows.
+    Empty when the chunk came from a scan or its index data is damaged too.
+    """
+    if chunk.entries is not None:
+        return []
+    out: list[tuple[int, int, int, int]] = []
+    pos, end = chunk.index_data_pos, chunk.index_data_end
+    try:
+        for _ in range(len(chunk.counts)):
+            fields, dpos, dlen = _read_record_head(stream, pos, end)
+            if _op(fields) != OP_INDEX_DATA or _u32(fields, "ver") != 1 or dlen != 12 * _u32(fields, "count"):
+                return []
+            cid = _u32(fields, "conn")
+            if cid in wanted:
+                e = np.frombuffer(_read_exact(stream, dpos, dlen), _INDEX_ENTRIES)
+                t = e["sec"].astype(np.int64) * _NS + e["nsec"].astype(np.int64)
+                out.extend((int(x), 0, 0, cid) for x in t)
+            pos = dpos + dlen
+    except _PARSE_ERRORS:
+        return []
+    out.sort()
+    return out
 
 
 def _read_exact(stream: BinaryIO, pos: int, size: int) -> bytes:
@@ -756,11 +784,15 @@ class Ros1BagReader(LogReader):
         labels: dict[int, tuple[str, str]],
     ) -> Iterator[RawMessage]:
         """Merge chunks by time, opening a chunk only once the stream has reached its start time."""
-        heap: list[tuple[int, int, int, list[tuple[int, int, int, int]], memoryview]] = []
+        heap: list[tuple[int, int, int, list[tuple[int, int, int, int]], memoryview | None]] = []
         nxt = 0
         while True:
             while nxt < len(chunks) and (not heap or chunks[nxt].start_ns <= heap[0][0]):
+                loaded: tuple[list[tuple[int, int, int, int]], memoryview | None] | None
                 loaded = self._load(stream, chunks[nxt], wanted)
+                if loaded is None and self.report_lost:  # damaged: its messages' times, if indexed
+                    lost = _lost_entries(stream, chunks[nxt], wanted)
+                    loaded = (lost, None) if lost else None
                 if loaded is not None:  # None: damaged and skipped; the next chunk is read
                     entries, view = loaded
                     if entries:
@@ -768,19 +800,26 @@ class Ros1BagReader(LogReader):
                 nxt += 1
             if not heap:
                 return
-            _, seq, i, entries, view = heap[0]
-            if len(heap) == 1 and (nxt == len(chunks) or chunks[nxt].start_ns > entries[-1][0]):
+            _, seq, i, entries, held = heap[0]
+            if held is None:  # a damaged chunk's messages: LostMessage, one at a time
+                t, _ds, _de, cid = entries[i]
+                topic, msgtype = labels[cid]
+                why = f"with the damaged chunk at offset {chunks[seq].pos}"
+                yield LostMessage(topic, msgtype, "ros1", t, b"", why=why)
+            elif len(heap) == 1 and (nxt == len(chunks) or chunks[nxt].start_ns > entries[-1][0]):
                 # The common case, chunks in time order: no other chunk can interleave.
+                view = held
                 heapq.heappop(heap)
                 for t, ds, de, cid in entries[i:] if i else entries:
                     topic, msgtype = labels[cid]
                     yield RawMessage(topic, msgtype, "ros1", t, view[ds:de])
                 continue
-            t, ds, de, cid = entries[i]
-            topic, msgtype = labels[cid]
-            yield RawMessage(topic, msgtype, "ros1", t, view[ds:de])
+            else:
+                t, ds, de, cid = entries[i]
+                topic, msgtype = labels[cid]
+                yield RawMessage(topic, msgtype, "ros1", t, held[ds:de])
             if i + 1 < len(entries):
-                heapq.heapreplace(heap, (entries[i + 1][0], seq, i + 1, entries, view))
+                heapq.heapreplace(heap, (entries[i + 1][0], seq, i + 1, entries, held))
             else:
                 heapq.heappop(heap)
 

@@ -17,6 +17,7 @@ Also read: split bags (merged in time order with ``heapq.merge``), file-level zs
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import heapq
 import shutil
 import sqlite3
@@ -490,12 +491,13 @@ class _McapStorage:
         fill = self._fill
         lo, hi = between
         ranged = lo is not None or hi is not None
+        self._reader.report_lost = self._owner.report_lost
         try:
             for msg in (
                 self._reader.messages_between(topics, lo, hi) if ranged else self._reader.messages(topics)
             ):
                 if fill and not msg.msgtype and msg.topic in fill:
-                    msg = RawMessage(msg.topic, fill[msg.topic], msg.encoding, msg.log_time_ns, msg.data)
+                    msg = dataclasses.replace(msg, msgtype=fill[msg.topic])  # a LostMessage stays one
                 yield msg
         finally:
             self._forward()

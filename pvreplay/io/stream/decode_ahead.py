@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
+from pvreplay.io.formats.base import LostMessage
 from pvreplay.io.messages.decoder import COMPRESSED  # the one type whose images are worth decoding ahead
 from pvreplay.io.messages.typestore import normalize_msgtype
 from pvreplay.records import RawMessage
@@ -63,8 +64,10 @@ class DecodeAhead:
         try:
             for raw in messages:
                 decode = self._roles.get(raw.topic)
-                if decode is not None and not self._is_compressed(raw.msgtype):
-                    decode = None
+                if decode is not None and (
+                    isinstance(raw, LostMessage) or not self._is_compressed(raw.msgtype)
+                ):
+                    decode = None  # raw images decode in place; a lost one has nothing to decode
                 if decode is not None:
                     self._submit(raw, decode)
                     queued += 1

@@ -105,6 +105,9 @@ class FrameSource:
         except BaseException:
             self.reader.close()
             raise
+        # From here on, a colour frame lost in a damaged chunk still comes as a LostMessage
+        # (where the format's index says when it was), so that it gets its row.
+        self.reader.report_lost = True
         self.truth: TruthCollector | None = None
         if self.options.collect_truth and any(t.name == TRUTH_FEATURES_TOPIC for t in topics):
             self.truth = TruthCollector(self.decoder)

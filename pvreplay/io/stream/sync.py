@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pvreplay.errors import DecodeError, UnsupportedEncodingError
+from pvreplay.io.formats.base import LostMessage
 from pvreplay.io.messages.decoder import MessageDecoder
 from pvreplay.numeric import median
 from pvreplay.records import (
@@ -327,6 +328,10 @@ class Synchronised:
                 handler = handlers.get(raw.topic)
                 if handler is None:
                     continue
+                if isinstance(raw, LostMessage):  # in a damaged chunk: only a colour frame needs it
+                    if raw.topic != topics["color"]:
+                        continue
+                    handler = self._on_lost_color
                 now = raw.log_time_ns if now is None else max(now, raw.log_time_ns)
                 handler(raw)
                 while self._pending and self._ready(self._pending[0], now):
@@ -395,6 +400,20 @@ class Synchronised:
             self._cmd.prune(far if low is None else low, keep_one=True, cap=self._max_odom)
 
     # -- arrivals -------------------------------------------------------------------------
+
+    def _on_lost_color(self, raw: RawMessage) -> None:
+        """A colour frame lost in a damaged chunk (``LostMessage``): its row, ``decode_error``.
+
+        Its time is the record time the chunk's index gives (the header stamp went with
+        the chunk); it does not count for ``time_backwards``, which compares header stamps.
+        """
+        why = raw.why if isinstance(raw, LostMessage) else "in a damaged chunk"
+        t_ns = raw.log_time_ns
+        self.stats.color_decode_errors += 1
+        self._problem("color", DecodeError(f"message lost {why}"))
+        self.stats._seen("color", t_ns)
+        self._pending.append(_Pending(t_ns, t_ns, None, [f"decode_error:message lost {why}"]))
+        self._track_peak()
 
     def _on_color(self, raw: RawMessage) -> None:
         issues: list[str] = []
