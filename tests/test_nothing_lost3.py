@@ -473,3 +473,11 @@ def test_frames_of_a_damaged_ros1_chunk_get_rows(tmp_path: Path) -> None:
     assert [f.t_ns for f in frames] == [10**18 + i * frame_ns for i in range(n)]
     lost = [f for f in frames if f.color is None]
     assert lost and all("message lost with the damaged chunk" in f.issues[0] for f in lost)
+
+
+def test_lock_that_is_a_fifo_is_refused_without_blocking(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    os.mkfifo(out / ".flight.lock")
+    with pytest.raises(InputError, match="not a plain file"):
+        OutputClaim(out / "flight", force=False).acquire()

@@ -162,6 +162,18 @@ def open_lock_file(path: Path) -> int:
     file) is refused too: a lock file is only ever one pvreplay created.
     """
     flags = os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW | os.O_NONBLOCK
+    try:  # a device is not even opened (opening one can act: a tape rewinds)
+        mode = path.lstat().st_mode
+    except FileNotFoundError:
+        mode = stat.S_IFREG
+    except OSError as exc:
+        raise InputError(f"cannot create the lock file: {exc.strerror}", path=path) from exc
+    if not (stat.S_ISREG(mode) or stat.S_ISLNK(mode)):
+        raise InputError(
+            "the lock file is not a plain file; pvreplay does not write into it",
+            path=path,
+            hint="remove it (it is not pvreplay's), or choose another --out",
+        )
     try:
         fd = os.open(path, flags, 0o666)
     except OSError as exc:
