@@ -481,3 +481,51 @@ def test_lock_that_is_a_fifo_is_refused_without_blocking(tmp_path: Path) -> None
     os.mkfifo(out / ".flight.lock")
     with pytest.raises(InputError, match="not a plain file"):
         OutputClaim(out / "flight", force=False).acquire()
+
+
+# -- found by the round's own hostile variants ----------------------------------------------------
+
+
+def test_mcap_out_naming_the_lock_file_is_refused(tmp_path: Path) -> None:
+    log = write_log(tmp_path / "flight.mcap", 3, broken=False)
+    out = tmp_path / "out"
+    r = run_cli("run", str(log), "--out", str(out), "--mcap-out", str(out / ".flight.lock"), "--force")
+    assert r.code == 2 and "lock file" in r.err, r.err
+
+
+def test_identify_never_writes_through_a_planted_link(tmp_path: Path) -> None:
+    log = write_log(tmp_path / "flight.mcap", 3, broken=False)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "identify_report.json").symlink_to(victim)
+    r = run_cli("identify", str(log), "--out", str(out), "--force")
+    assert r.code == 2 and "symbolic link" in r.err, r.err
+    assert victim.read_text() == "precious\n"
+
+
+def test_a_lying_mcap_chunk_index_span_does_not_empty_the_range(tmp_path: Path) -> None:
+    import struct
+
+    from pvreplay.io.formats.mcapfile import McapFileReader
+
+    color = ["/camera/color/image_raw"]
+    log = write_log(tmp_path / "flight.mcap", 10, broken=False)
+    with McapFileReader(log) as reader:
+        want = [m.log_time_ns for m in reader.messages(color)]
+    blob = bytearray(log.read_bytes())
+    footer = len(blob) - 8 - 29
+    (p,) = struct.unpack_from("<Q", blob, footer + 9)  # summary start
+    while p < footer:  # every ChunkIndex claims the first two nanoseconds of 1970
+        op, length = struct.unpack_from("<BQ", blob, p)
+        if op == 0x08:
+            struct.pack_into("<QQ", blob, p + 9, 1, 2)
+        p += 9 + length
+    struct.pack_into("<I", blob, len(blob) - 8 - 4, 0)  # no summary CRC to trip over
+    log.write_bytes(bytes(blob))
+    lo, hi = want[3], want[6]
+    with McapFileReader(log) as reader:
+        got = [m.log_time_ns for m in reader.messages_between(color, lo, hi)]
+        assert any("time span their messages do not have" in w for w in reader.warnings)
+    assert got == want[3:7]

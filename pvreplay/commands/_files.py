@@ -107,6 +107,7 @@ def check_outputs(out_dir: Path, names: Sequence[str], force: bool, command: str
     """
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("--out is a file, not a folder", path=out_dir)
+    refuse_links(out_dir, names)
     existing = [n for n in names if (out_dir / n).exists()]
     if existing and not force:
         raise InputError(
@@ -114,3 +115,20 @@ def check_outputs(out_dir: Path, names: Sequence[str], force: bool, command: str
             path=out_dir,
             hint="use --force to replace it, or another --out",
         )
+
+
+def refuse_links(out_dir: Path, names: Sequence[str]) -> None:
+    """Refuse, ``--force`` or not, an output name in ``out_dir`` that is a symbolic link.
+
+    Why: a file written by name follows a link planted in its place, so ``--force`` would
+    overwrite whatever file the link names (and a linked folder would receive the plots).
+    pvreplay never writes through a link; the link is the user's to remove.
+    """
+    for name in names:
+        path = out_dir / name
+        if path.is_symlink():
+            raise InputError(
+                "output is a symbolic link; pvreplay never writes through a link, --force or not",
+                path=path,
+                hint="remove the link, or choose another --out",
+            )

@@ -358,6 +358,11 @@ def check_mcap_out(mcap_out: Path | None, logs: Sequence[Path], targets: Sequenc
             )
     for target in targets:
         real = Path(os.path.realpath(target))
+        lock = Path(os.path.realpath(target.parent)) / f".{target.name}.lock"
+        if where == lock:
+            raise InputError(
+                f"--mcap-out names the lock file of {target}", path=mcap_out, hint="choose another --mcap-out"
+            )
         if where == real or real in where.parents:
             raise InputError(
                 f"--mcap-out lies inside the run's output folder {target}, which pvreplay "

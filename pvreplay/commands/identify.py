@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from pvreplay import __version__
-from pvreplay.commands._files import check_outputs, input_digest
+from pvreplay.commands._files import check_outputs, input_digest, refuse_links
 from pvreplay.commands._filter import measured_frames
 from pvreplay.errors import InputError, TopicError
 from pvreplay.pipeline.identify import IllPosedError
@@ -854,6 +854,7 @@ def identify(
     )
     file_names = [*model_names, "identify_report.json"] + (["dynamics.json"] if dynamics_file else [])
     check_outputs(out, file_names, force, "identify")
+    refuse_links(out, ["plots"])  # its files are written by name: a linked folder would get them
 
     report: dict[str, Any] = {
         "pvreplay_version": __version__,

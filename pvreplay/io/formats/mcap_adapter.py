@@ -416,6 +416,8 @@ class McapFile:
         #: After a damaged chunk, yield ``(log_time, channel, LostAt)`` for each wanted message
         #: its MessageIndex records list (``LogReader.report_lost``): its frames get rows.
         self.keep_lost = False
+        #: Set when a chunk index time span proved false (``iter_indexed``): a warning.
+        self.span_problem: str | None = None
 
     def _check_magic(self, head: bytes) -> None:
         if not head:
@@ -744,7 +746,53 @@ class McapFile:
         """
         lo, hi = between
         refs = [r for r in summary.chunks if (lo is None or r.end >= lo) and (hi is None or r.start <= hi)]
+        if len(refs) < len(summary.chunks):
+            refs = self._checked_spans(summary.chunks, lo, hi)
         return self.iter_refs(refs, summary.channels, summary.schemas, topics, on_damage)
+
+    def _checked_spans(self, chunks: list[ChunkRef], lo: int | None, hi: int | None) -> list[ChunkRef]:
+        """The chunks that meet ``[lo, hi]``, a chunk left out only once its own records agree.
+
+        Why: the chunk index's time spans decide which chunks a ``--start``/``--end`` reads;
+        one lying span would drop its frames without a word. A chunk the index puts outside
+        the range is checked against the MessageIndex records after it (its messages' log
+        times; nothing is decompressed), or failing those its Chunk header's times: where
+        they differ it is kept by its real span and ``span_problem`` says so.
+        """
+        out: list[ChunkRef] = []
+        lied = 0
+        with self.path.open("rb") as f:
+            for r in chunks:
+                if (lo is None or r.end >= lo) and (hi is None or r.start <= hi):
+                    out.append(r)
+                    continue
+                start, end = self._own_span(f, r)
+                if (start, end) == (r.start, r.end):
+                    continue
+                lied += 1
+                if (lo is None or end >= lo) and (hi is None or start <= hi):
+                    out.append(ChunkRef(r.offset, r.length, start, end, r.channel_ids))
+        if lied:
+            self.span_problem = (
+                f"the chunk index gives {lied} chunk(s) a time span their messages do not have; "
+                "used the messages' own times"
+            )
+        return out
+
+    def _own_span(self, f: BinaryIO, ref: ChunkRef) -> tuple[int, int]:
+        """A chunk's message time span by its MessageIndex records, else its header (else the index's)."""
+        times = [t for t, _ in self.message_index(f, ref.offset)]
+        if times:
+            return min(times), max(times)
+        try:
+            f.seek(ref.offset)
+            head = f.read(9 + 16)
+            if len(head) == 25 and head[0] == _OP_CHUNK:
+                start, end = struct.unpack_from("<QQ", head, 9)
+                return int(start), int(end)
+        except OSError:
+            pass
+        return ref.start, ref.end
 
     def iter_refs(
         self,
