@@ -529,3 +529,53 @@ def test_a_lying_mcap_chunk_index_span_does_not_empty_the_range(tmp_path: Path) 
         got = [m.log_time_ns for m in reader.messages_between(color, lo, hi)]
         assert any("time span their messages do not have" in w for w in reader.warnings)
     assert got == want[3:7]
+
+
+def test_an_mcap_chunk_index_leaving_out_the_colour_channel_loses_no_frame(tmp_path: Path) -> None:
+    import struct
+
+    from pvreplay.io.formats.mcap_adapter import McapFile
+    from pvreplay.io.formats.mcapfile import McapFileReader
+
+    color = "/camera/color/image_raw"
+    log = write_log(tmp_path / "flight.mcap", 10, broken=False)
+    with McapFileReader(log) as reader:
+        want = [m.log_time_ns for m in reader.messages([color])]
+    summary = McapFile(log).summary()
+    assert summary is not None
+    ids = {c.topic: c.id for c in summary.channels.values()}
+    blob = bytearray(log.read_bytes())
+    footer = len(blob) - 8 - 29
+    (p,) = struct.unpack_from("<Q", blob, footer + 9)
+    while p < footer:  # each ChunkIndex names the odometry channel where it named the colour one
+        op, length = struct.unpack_from("<BQ", blob, p)
+        if op == 0x08:
+            q = p + 9 + 32
+            (size,) = struct.unpack_from("<I", blob, q)
+            for k in range(size // 10):
+                if struct.unpack_from("<H", blob, q + 4 + 10 * k)[0] == ids[color]:
+                    struct.pack_into("<H", blob, q + 4 + 10 * k, ids["/dji_sdk/odometry"])
+        p += 9 + length
+    struct.pack_into("<I", blob, len(blob) - 8 - 4, 0)
+    log.write_bytes(bytes(blob))
+    with McapFileReader(log) as reader:
+        assert [m.log_time_ns for m in reader.messages([color])] == want
+        assert any("leaves channels out" in w for w in reader.warnings)
+
+
+def test_metadata_naming_a_file_outside_the_bag_is_refused(tmp_path: Path) -> None:
+    import yaml
+
+    from pvreplay.errors import LogFormatError
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.write.logs import open_writer
+
+    for name in ("elsewhere", "bag"):
+        with open_writer(tmp_path / name, "ros2") as w:
+            w.add_message("/a", "std_msgs/msg/String", 1_000, {"data": name})
+    meta_path = tmp_path / "bag" / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    meta["rosbag2_bagfile_information"]["relative_file_paths"].append("../elsewhere/elsewhere_0.db3")
+    meta_path.write_text(yaml.safe_dump(meta))
+    with pytest.raises(LogFormatError, match="outside the bag folder"):
+        open_log(tmp_path / "bag")

@@ -64,8 +64,11 @@ _OP_DATA_END = int(Opcode.DATA_END)
 _OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
 _INDEX_HEAD = struct.Struct("<HI")  # MessageIndex: channel id, byte length of its records
 _INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset inside the uncompressed chunk
-#: Largest MessageIndex record read after a damaged chunk (16 bytes a message).
-_MAX_INDEX_BYTES = 1 << 26
+#: Largest MessageIndex record read after a chunk (16 bytes a message).
+_MAX_INDEX_BYTES = 1 << 24
+#: Most messages the MessageIndex of one chunk may list (a 1 MiB chunk of the smallest
+#: messages holds 34 000); more is damage.
+MAX_INDEXED_MESSAGES = 1 << 18
 
 #: Largest uncompressed chunk pvreplay accepts: a sane limit on an allocation sized by a
 #: field of the file (the MCAP writers' default chunk is 4 MiB; ours 1 MiB).
@@ -418,6 +421,8 @@ class McapFile:
         self.keep_lost = False
         #: Set when a chunk index time span proved false (``iter_indexed``): a warning.
         self.span_problem: str | None = None
+        #: Set when a chunk index left out a channel a chunk holds (``iter_indexed``): a warning.
+        self.channel_problem: str | None = None
 
     def _check_magic(self, head: bytes) -> None:
         if not head:
@@ -748,7 +753,38 @@ class McapFile:
         refs = [r for r in summary.chunks if (lo is None or r.end >= lo) and (hi is None or r.start <= hi)]
         if len(refs) < len(summary.chunks):
             refs = self._checked_spans(summary.chunks, lo, hi)
+        if topics is not None:
+            wanted = frozenset(c.id for c in summary.channels.values() if c.topic in set(topics))
+            refs = self._checked_channels(refs, wanted)
         return self.iter_refs(refs, summary.channels, summary.schemas, topics, on_damage)
+
+    def _checked_channels(self, refs: list[ChunkRef], wanted: frozenset[int]) -> list[ChunkRef]:
+        """The chunks with their channels checked where the index says they hold none wanted.
+
+        Why: ``iter_refs`` leaves out, unread, a chunk whose index entry names none of the
+        wanted channels; an index that left the colour channel out would drop its frames
+        without a word. Such a chunk's MessageIndex records (after it; nothing decompressed)
+        say which channels it really holds; where they name a wanted one, or cannot be
+        read, the chunk is read after all (``channel_problem`` says so).
+        """
+        out: list[ChunkRef] = []
+        lied = 0
+        with self.path.open("rb") as f:
+            for r in refs:
+                if r.channel_ids is None or r.channel_ids & wanted:
+                    out.append(r)
+                    continue
+                held = frozenset(cid for _, cid in self.message_index(f, r.offset))
+                if held and not held & wanted:
+                    out.append(r)  # truly none wanted: left out as before
+                    continue
+                lied += 1
+                out.append(ChunkRef(r.offset, r.length, r.start, r.end, None))
+        if lied:
+            self.channel_problem = (
+                f"the chunk index leaves channels out of {lied} chunk(s) that hold them; read those chunks"
+            )
+        return out
 
     def _checked_spans(self, chunks: list[ChunkRef], lo: int | None, hi: int | None) -> list[ChunkRef]:
         """The chunks that meet ``[lo, hi]``, a chunk left out only once its own records agree.
@@ -861,14 +897,22 @@ class McapFile:
         return out
 
     def message_index(self, f: BinaryIO, offset: int) -> list[tuple[int, int]]:
-        """``(log_time, channel)`` of each message listed by the MessageIndex records after a chunk."""
+        """``(log_time, channel)`` of each message listed by the MessageIndex records after a chunk.
+
+        Bounded: a chunk holds at most ``uncompressed size / 31`` messages (the smallest
+        Message record), and at most ``MAX_INDEXED_MESSAGES``; an index listing more is
+        damage, not data, and gives nothing.
+        """
         out: list[tuple[int, int]] = []
         try:
             f.seek(offset)
-            head = f.read(9)
+            head = f.read(9 + 24)
             if len(head) < 9:
                 return []
             _op, length = _REC.unpack_from(head)
+            most = MAX_INDEXED_MESSAGES
+            if _op == _OP_CHUNK and len(head) == 33:
+                most = min(most, _U64.unpack_from(head, 25)[0] // (9 + _MSG_HEAD))
             pos = offset + 9 + length
             while pos + 9 <= self.size:
                 f.seek(pos)
@@ -884,6 +928,8 @@ class McapFile:
                 cid, rlen = _INDEX_HEAD.unpack_from(body)
                 if 6 + rlen > length or rlen % _INDEX_ENTRY.size:
                     break
+                if len(out) + rlen // _INDEX_ENTRY.size > most:
+                    return []
                 out.extend((t, cid) for t, _off in _INDEX_ENTRY.iter_unpack(body[6 : 6 + rlen]))
                 pos += 9 + length
         except (OSError, struct.error):

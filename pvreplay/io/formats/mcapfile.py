@@ -204,8 +204,9 @@ class McapFileReader(LogReader):
             if summary is not None and summary.chunks:
                 meta = {c.id: self._meta(c, summary.schemas) for c in summary.channels.values()}
                 chunks = self._file.iter_indexed(summary, wanted, self._skip, (start_ns, end_ns))
-                if self._file.span_problem:
-                    self.warn(self._file.span_problem)
+                for problem in (self._file.span_problem, self._file.channel_problem):
+                    if problem:
+                        self.warn(problem)
                 for log_time, cid, data in chunks:
                     topic, msgtype, encoding = meta[cid]
                     yield _message(topic, msgtype, encoding, log_time, data)

@@ -685,6 +685,12 @@ class Ros2BagReader(LogReader):
         return list(seen.values())
 
     def _resolve(self, name: str) -> Path:
+        if Path(name).is_absolute() or ".." in Path(name).parts:
+            raise LogFormatError(
+                f"metadata.yaml names storage file {name!r} outside the bag folder; not read",
+                path=self.path,
+                hint="a bag's storage files lie in its folder: pass that file as a LOG of its own",
+            )
         file = self.path / name
         for candidate in (
             file,
