@@ -579,3 +579,14 @@ def test_metadata_naming_a_file_outside_the_bag_is_refused(tmp_path: Path) -> No
     meta_path.write_text(yaml.safe_dump(meta))
     with pytest.raises(LogFormatError, match="outside the bag folder"):
         open_log(tmp_path / "bag")
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "mcap", "ros2"])
+def test_force_never_replaces_a_file_that_is_not_such_a_log(tmp_path: Path, fmt: str) -> None:
+    from pvreplay.io.write.logs import open_writer
+
+    thesis = tmp_path / "thesis.tex"
+    thesis.write_text("\\\\chapter{one}\n")
+    with pytest.raises(InputError, match="--force does not replace it"):
+        open_writer(thesis, fmt, overwrite=True)
+    assert thesis.read_text() == "\\\\chapter{one}\n"

@@ -623,7 +623,9 @@ def _prepare_output(path: Path, fmt: str, overwrite: bool) -> Path:
             if not bag_dir:
                 raise InputError(f"output is a directory, a {fmt} log is a single file", path=path)
             _remove_own_bag(path)
-        elif bag_dir:
+        elif path.is_file() and not path.is_symlink():
+            _check_replaceable_file(path, fmt)
+        elif bag_dir:  # a link: the link goes, never the file it names
             with _os_errors(path):
                 path.unlink()
     with _os_errors(path):
@@ -633,6 +635,31 @@ def _prepare_output(path: Path, fmt: str, overwrite: bool) -> Path:
     partial = path.with_name(f".{path.name}.partial")
     partial.unlink(missing_ok=True)
     return partial
+
+
+#: The first bytes of a log of each single-file format (``--force`` replaces only such a file).
+_MAGIC = {"ros1": b"#ROSBAG V", "mcap": b"\x89MCAP"}
+
+
+def _check_replaceable_file(path: Path, fmt: str) -> None:
+    """Refuse to replace an existing file that is not a log of ``fmt`` (a ROS 2 bag is a folder).
+
+    Why: ``--force`` replaces an output pvreplay would write, not any file a mistyped
+    ``--out`` names (a thesis, a config); a log of the same format is such an output.
+    """
+    magic = _MAGIC.get(fmt)
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(16)
+    except OSError as exc:
+        raise InputError(f"cannot read the existing output: {exc.strerror or exc}", path=path) from exc
+    if magic is None or not head.startswith(magic):
+        what = "a ROS 2 bag is a folder" if magic is None else f"it is not a {fmt} log"
+        raise InputError(
+            f"output is an existing file and {what}; --force does not replace it",
+            path=path,
+            hint="remove or rename it yourself, or choose another --out",
+        )
 
 
 def _write_bag_manifest(folder: Path) -> None:
