@@ -590,3 +590,27 @@ def test_force_never_replaces_a_file_that_is_not_such_a_log(tmp_path: Path, fmt:
     with pytest.raises(InputError, match="--force does not replace it"):
         open_writer(thesis, fmt, overwrite=True)
     assert thesis.read_text() == "\\\\chapter{one}\n"
+
+
+def test_a_lying_mcap_statistics_range_does_not_move_a_relative_range(tmp_path: Path) -> None:
+    import struct
+
+    from pvreplay.io.formats.mcapfile import McapFileReader
+    from tests.test_runner import T0
+
+    log = write_log(tmp_path / "flight.mcap", 10, broken=False)
+    blob = bytearray(log.read_bytes())
+    footer = len(blob) - 8 - 29
+    (p,) = struct.unpack_from("<Q", blob, footer + 9)
+    while p < footer:  # Statistics: count u64, 5 counts (u16 + 4 x u32), then start and end times
+        op, length = struct.unpack_from("<BQ", blob, p)
+        if op == 0x0B:
+            struct.pack_into("<QQ", blob, p + 9 + 8 + 2 + 16, 1, 2)
+        p += 9 + length
+    struct.pack_into("<I", blob, len(blob) - 8 - 4, 0)
+    log.write_bytes(bytes(blob))
+    with McapFileReader(log) as reader:
+        assert reader.time_range()[0] == T0
+        assert any("time range its chunks' messages do not have" in w for w in reader.warnings)
+    r = run_cli("info", str(log), "--json", "--start", "0.2", "--end", "0.5")
+    assert r.code == 0 and r.json()["time_range"]["log_start_ns"] == T0

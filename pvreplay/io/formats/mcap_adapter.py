@@ -815,6 +815,28 @@ class McapFile:
             )
         return out
 
+    def checked_range(self, summary: Summary, start: int, end: int) -> tuple[int, int] | None:
+        """The log's message time range by the chunks' own records, where the summary's is false.
+
+        Why: a relative ``--start``/``--end`` counts from the log's start, which comes from
+        the Statistics record; a false one would move the range off the log. The first and
+        last chunks (by the chunk index) are checked against their MessageIndex records;
+        where either disagrees, every chunk is, and their span is returned. None: it held.
+        """
+        chunks = summary.chunks
+        if not chunks:
+            return None
+        first = min(chunks, key=lambda r: r.start)
+        last = max(chunks, key=lambda r: r.end)
+        with self.path.open("rb") as f:
+            held = self._own_span(f, first) == (first.start, first.end)
+            held = held and self._own_span(f, last) == (last.start, last.end)
+            if held and (first.start, last.end) == (start, end):
+                return None
+            spans = [self._own_span(f, r) for r in chunks]
+        lo, hi = min(a for a, _ in spans), max(b for _, b in spans)
+        return None if (lo, hi) == (start, end) else (lo, hi)
+
     def _own_span(self, f: BinaryIO, ref: ChunkRef) -> tuple[int, int]:
         """A chunk's message time span by its MessageIndex records, else its header (else the index's)."""
         times = [t for t, _ in self.message_index(f, ref.offset)]

@@ -112,6 +112,13 @@ class McapFileReader(LogReader):
                 self._topics = self._merge(summary.channels, summary.schemas, counts)
                 if stats.message_count:
                     self._range = (stats.message_start_time, stats.message_end_time)
+                    checked = self._file.checked_range(summary, *self._range)
+                    if checked is not None:
+                        self.warn(
+                            "the summary gives the log a time range its chunks' messages do not have; "
+                            "used the messages' own times"
+                        )
+                        self._range = checked
                 else:
                     self._range = (None, None)
             else:
