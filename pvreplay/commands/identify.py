@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from pvreplay.commands._files import check_outputs, input_digest
+from pvreplay.commands._files import check_outputs, input_digest, refuse_links
 from pvreplay.errors import InputError
 from pvreplay.identification.dynamics import fit_dynamics
 from pvreplay.identification.inputs import (
@@ -142,6 +142,7 @@ def identify(
     )
     file_names = [*model_names, "identify_report.json"] + (["dynamics.json"] if dynamics_file else [])
     check_outputs(out, file_names, force, "identify")
+    refuse_links(out, ["plots"])  # its files are written by name: a linked folder would get them
 
     report: dict[str, Any] = {
         "pvreplay_version": __version__,

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay.commands._outputs import OutputClaim, claim_all
+from pvreplay.commands._outputs import OutputClaim, check_mcap_out, claim_all, claimed_token
 from pvreplay.commands.run_frames import ERROR_SIGNALS, UNPROCESSED, _replay, frame_columns, replay_rows
 from pvreplay.commands.run_pool import _run_claimed, mcap_out_for
 from pvreplay.errors import InputError, WorkFailedError
@@ -106,7 +106,7 @@ def run_log(
     force: bool = False,
     progress: bool = False,
     mcap_options: Mapping[str, Any] | None = None,
-    claimed: bool = False,
+    claimed: bool | str = False,
     time_range: Any = None,
 ) -> RunResult:
     """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
@@ -121,8 +121,9 @@ def run_log(
         progress: show a progress bar (the CLI passes True on a terminal).
         mcap_options: keyword arguments of ``io.annotate.AnnotatedWriter`` (``full``,
             ``ros2_distro``) for ``mcap_out``.
-        claimed: the caller holds the ``OutputClaim`` on ``out_dir`` (``run_logs`` does);
-            otherwise ``run_log`` takes it (see ``commands._outputs``).
+        claimed: the caller holds the ``OutputClaim`` on ``out_dir`` (``run_logs`` does;
+            a string is that claim's token, so its ``discard_temps`` finds this run's
+            temporary folder); otherwise ``run_log`` takes it (see ``commands._outputs``).
         time_range: replay only part of the log: a ``io.timerange.TimeRange`` or a
             ``(start, end)`` pair of bounds (``--start``/``--end``); recorded in ``summary.json``.
 
@@ -135,11 +136,12 @@ def run_log(
 
     t_start = time.perf_counter()
     log_path, out_dir = Path(log_path), Path(out_dir)
+    check_mcap_out(None if mcap_out is None else Path(mcap_out), [log_path], [out_dir])
     if mcap_out is not None and Path(mcap_out).exists() and not force:
         raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
     camera = config.camera.intrinsics()
     with (
-        OutputClaim(out_dir, force=force, lock=not claimed) as claim,
+        OutputClaim(out_dir, force=force, lock=not claimed, token=claimed_token(claimed)) as claim,
         FrameSource(log_path, read_options(config, topics, time_range), camera) as source,
     ):
         from pvreplay.io.stream.timing import frame_interval_s
@@ -232,6 +234,9 @@ def run_logs(
         from pvreplay.commands._scheduler import checked_scheduler  # asyncio: only for a cluster
 
         scheduler = checked_scheduler(scheduler)
+    annotated = None if mcap_out is None else Path(mcap_out)
+    for p in paths:
+        check_mcap_out(mcap_out_for(annotated, p, len(paths) > 1), paths, targets)
     with claim_all(targets, force) as claims:
         return _run_claimed(
             paths,

@@ -31,7 +31,7 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
     """Worker entry point (module level so it pickles)."""
     from pvreplay.commands.run import run_log
 
-    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range = args
+    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range, token = args
     _quiet_worker_logging()
     with worker_job():
         return run_log(
@@ -43,7 +43,7 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
             force=force,
             progress=False,
             mcap_options=mcap_options,
-            claimed=True,
+            claimed=token,
             time_range=time_range,
         )
 
@@ -96,8 +96,9 @@ def _run_claimed(
             force,
             dict(mcap_options or {}),
             time_range,
+            c.token,
         )
-        for p, t in zip(paths, targets, strict=True)
+        for p, t, c in zip(paths, targets, claims, strict=True)
     ]
     results: list[RunResult] = []
     failures: list[tuple[Path, BaseException]] = []

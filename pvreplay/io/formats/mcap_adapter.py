@@ -61,6 +61,14 @@ _OP_HEADER = int(Opcode.HEADER)
 _OP_STATISTICS = int(Opcode.STATISTICS)
 _OP_CHUNK_INDEX = int(Opcode.CHUNK_INDEX)
 _OP_DATA_END = int(Opcode.DATA_END)
+_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
+_INDEX_HEAD = struct.Struct("<HI")  # MessageIndex: channel id, byte length of its records
+_INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset inside the uncompressed chunk
+#: Largest MessageIndex record read after a chunk (16 bytes a message).
+_MAX_INDEX_BYTES = 1 << 24
+#: Most messages the MessageIndex of one chunk may list (a 1 MiB chunk of the smallest
+#: messages holds 34 000); more is damage.
+MAX_INDEXED_MESSAGES = 1 << 18
 
 #: Largest uncompressed chunk pvreplay accepts: a sane limit on an allocation sized by a
 #: field of the file (the MCAP writers' default chunk is 4 MiB; ours 1 MiB).
@@ -77,6 +85,13 @@ DamageHook = Callable[[int, int, str], None]
 
 class McapDamageError(Exception):
     """Damage found while reading (truncation, bad chunk); ``str`` is one line."""
+
+
+@dataclass(frozen=True, slots=True)
+class LostAt:
+    """The payload of a message lost with the damaged chunk at ``offset`` (``McapFile.keep_lost``)."""
+
+    offset: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -401,6 +416,13 @@ class McapFile:
         self.data_crc_checked = False
         self._data_crc_todo = validate_crcs
         self._stored_crc: int | None = None  # DataEnd's CRC as the footer locates it; -1: not found
+        #: After a damaged chunk, yield ``(log_time, channel, LostAt)`` for each wanted message
+        #: its MessageIndex records list (``LogReader.report_lost``): its frames get rows.
+        self.keep_lost = False
+        #: Set when a chunk index time span proved false (``iter_indexed``): a warning.
+        self.span_problem: str | None = None
+        #: Set when a chunk index left out a channel a chunk holds (``iter_indexed``): a warning.
+        self.channel_problem: str | None = None
 
     def _check_magic(self, head: bytes) -> None:
         if not head:
@@ -623,7 +645,10 @@ class McapFile:
                             on_damage(pos, 9 + length, str(exc))
                             crc = None
                             self._drop_data_crc()
-                            items = []
+                            items = self.lost_messages(f, pos, state) if want_data else []  # type: ignore[assignment]
+                            if index is not None:  # a later pass in time order finds it (and its lost frames)
+                                self._index_damaged(f, pos, length, index)
+                            f.seek(pos + 9 + length)
                         if items:
                             if items[0][0] < last:
                                 state.out_of_order = True
@@ -648,6 +673,13 @@ class McapFile:
                 else:
                     f.seek(length, io.SEEK_CUR)
                 pos += 9 + length
+
+    def _index_damaged(self, f: BinaryIO, pos: int, length: int, index: list[ChunkRef]) -> None:
+        """A ``ChunkRef`` for the damaged chunk at ``pos``, with the times its MessageIndex gives."""
+        entries = self.message_index(f, pos)
+        if entries:
+            times = [t for t, _ in entries]
+            index.append(ChunkRef(pos, length, min(times), max(times), frozenset(c for _, c in entries)))
 
     def _resync(self, f: BinaryIO, start: int) -> int | None:
         """Offset of the first record at or after ``start`` that parses as a Chunk or DataEnd.
@@ -719,7 +751,106 @@ class McapFile:
         """
         lo, hi = between
         refs = [r for r in summary.chunks if (lo is None or r.end >= lo) and (hi is None or r.start <= hi)]
+        if len(refs) < len(summary.chunks):
+            refs = self._checked_spans(summary.chunks, lo, hi)
+        if topics is not None:
+            wanted = frozenset(c.id for c in summary.channels.values() if c.topic in set(topics))
+            refs = self._checked_channels(refs, wanted)
         return self.iter_refs(refs, summary.channels, summary.schemas, topics, on_damage)
+
+    def _checked_channels(self, refs: list[ChunkRef], wanted: frozenset[int]) -> list[ChunkRef]:
+        """The chunks with their channels checked where the index says they hold none wanted.
+
+        Why: ``iter_refs`` leaves out, unread, a chunk whose index entry names none of the
+        wanted channels; an index that left the colour channel out would drop its frames
+        without a word. Such a chunk's MessageIndex records (after it; nothing decompressed)
+        say which channels it really holds; where they name a wanted one, or cannot be
+        read, the chunk is read after all (``channel_problem`` says so).
+        """
+        out: list[ChunkRef] = []
+        lied = 0
+        with self.path.open("rb") as f:
+            for r in refs:
+                if r.channel_ids is None or r.channel_ids & wanted:
+                    out.append(r)
+                    continue
+                held = frozenset(cid for _, cid in self.message_index(f, r.offset))
+                if held and not held & wanted:
+                    out.append(r)  # truly none wanted: left out as before
+                    continue
+                lied += 1
+                out.append(ChunkRef(r.offset, r.length, r.start, r.end, None))
+        if lied:
+            self.channel_problem = (
+                f"the chunk index leaves channels out of {lied} chunk(s) that hold them; read those chunks"
+            )
+        return out
+
+    def _checked_spans(self, chunks: list[ChunkRef], lo: int | None, hi: int | None) -> list[ChunkRef]:
+        """The chunks that meet ``[lo, hi]``, a chunk left out only once its own records agree.
+
+        Why: the chunk index's time spans decide which chunks a ``--start``/``--end`` reads;
+        one lying span would drop its frames without a word. A chunk the index puts outside
+        the range is checked against the MessageIndex records after it (its messages' log
+        times; nothing is decompressed), or failing those its Chunk header's times: where
+        they differ it is kept by its real span and ``span_problem`` says so.
+        """
+        out: list[ChunkRef] = []
+        lied = 0
+        with self.path.open("rb") as f:
+            for r in chunks:
+                if (lo is None or r.end >= lo) and (hi is None or r.start <= hi):
+                    out.append(r)
+                    continue
+                start, end = self._own_span(f, r)
+                if (start, end) == (r.start, r.end):
+                    continue
+                lied += 1
+                if (lo is None or end >= lo) and (hi is None or start <= hi):
+                    out.append(ChunkRef(r.offset, r.length, start, end, r.channel_ids))
+        if lied:
+            self.span_problem = (
+                f"the chunk index gives {lied} chunk(s) a time span their messages do not have; "
+                "used the messages' own times"
+            )
+        return out
+
+    def checked_range(self, summary: Summary, start: int, end: int) -> tuple[int, int] | None:
+        """The log's message time range by the chunks' own records, where the summary's is false.
+
+        Why: a relative ``--start``/``--end`` counts from the log's start, which comes from
+        the Statistics record; a false one would move the range off the log. The first and
+        last chunks (by the chunk index) are checked against their MessageIndex records;
+        where either disagrees, every chunk is, and their span is returned. None: it held.
+        """
+        chunks = summary.chunks
+        if not chunks:
+            return None
+        first = min(chunks, key=lambda r: r.start)
+        last = max(chunks, key=lambda r: r.end)
+        with self.path.open("rb") as f:
+            held = self._own_span(f, first) == (first.start, first.end)
+            held = held and self._own_span(f, last) == (last.start, last.end)
+            if held and (first.start, last.end) == (start, end):
+                return None
+            spans = [self._own_span(f, r) for r in chunks]
+        lo, hi = min(a for a, _ in spans), max(b for _, b in spans)
+        return None if (lo, hi) == (start, end) else (lo, hi)
+
+    def _own_span(self, f: BinaryIO, ref: ChunkRef) -> tuple[int, int]:
+        """A chunk's message time span by its MessageIndex records, else its header (else the index's)."""
+        times = [t for t, _ in self.message_index(f, ref.offset)]
+        if times:
+            return min(times), max(times)
+        try:
+            f.seek(ref.offset)
+            head = f.read(9 + 16)
+            if len(head) == 25 and head[0] == _OP_CHUNK:
+                start, end = struct.unpack_from("<QQ", head, 9)
+                return int(start), int(end)
+        except OSError:
+            pass
+        return ref.start, ref.end
 
     def iter_refs(
         self,
@@ -770,7 +901,62 @@ class McapFile:
             if on_damage is None:
                 raise
             on_damage(ref.offset, ref.length, str(exc))
+            return self.lost_messages(f, ref.offset, state)  # type: ignore[return-value]
+
+    def lost_messages(self, f: BinaryIO, offset: int, state: StreamState) -> list[tuple[int, int, LostAt]]:
+        """``(log_time, channel, LostAt)`` of the wanted messages of the damaged chunk at ``offset``.
+
+        Why: a chunk that fails its CRC is unreadable, but the MessageIndex records that
+        follow it (one per channel: each message's log time) are records of their own, so
+        the frames it held can still get their rows. Empty unless ``keep_lost``, or when no
+        well-formed MessageIndex follows the chunk; ``f``'s position is left anywhere.
+        """
+        if not self.keep_lost:
             return []
+        lost = LostAt(offset)
+        out = [(t, cid, lost) for t, cid in self.message_index(f, offset) if cid in state.wanted]
+        out.sort(key=_time_key)
+        return out
+
+    def message_index(self, f: BinaryIO, offset: int) -> list[tuple[int, int]]:
+        """``(log_time, channel)`` of each message listed by the MessageIndex records after a chunk.
+
+        Bounded: a chunk holds at most ``uncompressed size / 31`` messages (the smallest
+        Message record), and at most ``MAX_INDEXED_MESSAGES``; an index listing more is
+        damage, not data, and gives nothing.
+        """
+        out: list[tuple[int, int]] = []
+        try:
+            f.seek(offset)
+            head = f.read(9 + 24)
+            if len(head) < 9:
+                return []
+            _op, length = _REC.unpack_from(head)
+            most = MAX_INDEXED_MESSAGES
+            if _op == _OP_CHUNK and len(head) == 33:
+                most = min(most, _U64.unpack_from(head, 25)[0] // (9 + _MSG_HEAD))
+            pos = offset + 9 + length
+            while pos + 9 <= self.size:
+                f.seek(pos)
+                head = f.read(9)
+                op, length = _REC.unpack_from(head)
+                if (
+                    op != _OP_MESSAGE_INDEX
+                    or not 6 <= length <= _MAX_INDEX_BYTES
+                    or pos + 9 + length > self.size
+                ):
+                    break
+                body = f.read(length)
+                cid, rlen = _INDEX_HEAD.unpack_from(body)
+                if 6 + rlen > length or rlen % _INDEX_ENTRY.size:
+                    break
+                if len(out) + rlen // _INDEX_ENTRY.size > most:
+                    return []
+                out.extend((t, cid) for t, _off in _INDEX_ENTRY.iter_unpack(body[6 : 6 + rlen]))
+                pos += 9 + length
+        except (OSError, struct.error):
+            return []
+        return out
 
     def _load(
         self, f: BinaryIO, ref: ChunkRef, state: StreamState
