@@ -457,8 +457,9 @@ def identify(
     msg_path: MsgPathOption = None,
 ) -> None:
     """DMD with control for the Kalman model A, B; --dynamics fits the UAV parameters X1..X19."""
-    from pvreplay.commands.identify import IdentifyOptions, format_result
+    from pvreplay.commands.identify import IdentifyOptions
     from pvreplay.commands.identify import identify as run_identify
+    from pvreplay.commands.identify_text import format_result
     from pvreplay.settings.pipeline import load_config
 
     options = IdentifyOptions(

@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay.commands._outputs import OutputClaim, check_mcap_out, claim_all, claimed_token
+from pvreplay.commands._output_paths import check_mcap_out
+from pvreplay.commands._outputs import OutputClaim, claim_all, claimed_token
 from pvreplay.commands.run_frames import ERROR_SIGNALS, UNPROCESSED, _replay, frame_columns, replay_rows
 from pvreplay.commands.run_pool import _run_claimed, mcap_out_for
 from pvreplay.errors import InputError, WorkFailedError
