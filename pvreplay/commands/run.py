@@ -365,14 +365,18 @@ def _replay(
                 "input_frame": pipeline.model.input_frame,
                 "dt": pipeline.model.dt,
                 "noise": pipeline.noise_source,
+                "prediction": pipeline.prediction,
             },
-            "filter": filter_summary(
-                log_path,
-                df,
-                None if camera_used is None else camera_used.cy,
-                validate_crcs=config.sync.validate_crcs,
-                decoder=source.decoder,
-                truth=None if source.truth is None else source.truth.result(),
+            "filter": _with_prediction(
+                filter_summary(
+                    log_path,
+                    df,
+                    None if camera_used is None else camera_used.cy,
+                    validate_crcs=config.sync.validate_crcs,
+                    decoder=source.decoder,
+                    truth=None if source.truth is None else source.truth.result(),
+                ),
+                pipeline.prediction,
             ),
             "nmpc": {
                 "solver": config.nmpc.solver,
@@ -408,6 +412,11 @@ def _replay(
         plots=plots,
         mcap_out=None if mcap_out is None else Path(mcap_out),
     )
+
+
+def _with_prediction(block: dict[str, Any] | None, prediction: str) -> dict[str, Any] | None:
+    """The ``filter`` block (None without truth) naming the Kalman prediction that ran first."""
+    return None if block is None else {"prediction": prediction, **block}
 
 
 def _camera_dict(c: Any) -> dict[str, Any]:

@@ -32,7 +32,7 @@ from pvreplay.pipeline.lines import Line
 InputFrame = Literal["camera", "body"]
 INPUT_FRAMES: tuple[str, ...] = ("camera", "body")
 MODEL_KEYS: frozenset[str] = frozenset(
-    {"A", "B", "input_frame", "dt", "Q", "R", "rank", "dynamics", "provenance"}
+    {"A", "B", "input_frame", "dt", "Q", "R", "Q_interaction", "rank", "dynamics", "provenance"}
 )
 #: Covariance steps a filter remembers (see ``LineKalmanFilter``); a settled filter needs a few.
 _MEMO_SIZE = 64
@@ -70,7 +70,9 @@ class LinearModel:
     """``s_k+1 = A s_k + B nu_k`` for a line state, with the frame of ``nu`` and optional noise.
 
     ``dt`` is the sampling period the model was fitted at (None: unknown). ``Q``/``R``, when
-    present, replace the filter's defaults. ``dynamics`` is the UAV dynamic-parameter block
+    present, replace the filter's defaults; ``Q_interaction`` is the process noise of the
+    camera-motion prediction (``kalman.prediction = interaction``), identified beside them.
+    ``dynamics`` is the UAV dynamic-parameter block
     ``pvreplay identify --dynamics`` writes next to ``A``, ``B``; kept as read, not used here.
     """
 
@@ -83,11 +85,12 @@ class LinearModel:
     provenance: dict[str, Any] = field(default_factory=dict)
     rank: int | None = None
     dynamics: dict[str, Any] | None = None
+    Q_interaction: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "A", _matrix("A", self.A, (4, 4), None))
         object.__setattr__(self, "B", _matrix("B", self.B, (4, 6), None))
-        for key in ("Q", "R"):
+        for key in ("Q", "R", "Q_interaction"):
             if getattr(self, key) is not None:
                 object.__setattr__(self, key, _matrix(key, getattr(self, key), (4, 4), None, diag_ok=True))
         if self.input_frame not in INPUT_FRAMES:
@@ -111,8 +114,8 @@ class LinearModel:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``model.json`` content (plain JSON types)."""
-        return {
+        """The ``model.json`` content (plain JSON types); ``Q_interaction`` only when there is one."""
+        out: dict[str, Any] = {
             "A": self.A.tolist(),
             "B": self.B.tolist(),
             "input_frame": self.input_frame,
@@ -123,6 +126,9 @@ class LinearModel:
             "dynamics": self.dynamics,
             "provenance": self.provenance,
         }
+        if self.Q_interaction is not None:
+            out["Q_interaction"] = self.Q_interaction.tolist()
+        return out
 
 
 def model_from_dict(data: Any, path: str | Path | None = None) -> LinearModel:
@@ -142,6 +148,8 @@ def model_from_dict(data: Any, path: str | Path | None = None) -> LinearModel:
     B = _matrix("B", data["B"], (4, 6), where)
     Q = None if data.get("Q") is None else _matrix("Q", data["Q"], (4, 4), where, diag_ok=True)
     R = None if data.get("R") is None else _matrix("R", data["R"], (4, 4), where, diag_ok=True)
+    qi = data.get("Q_interaction")
+    Q_int = None if qi is None else _matrix("Q_interaction", qi, (4, 4), where, diag_ok=True)
     frame = data["input_frame"]
     if frame not in INPUT_FRAMES:
         raise ConfigError(f"model key 'input_frame': must be 'camera' or 'body', got {frame!r}", path=where)
@@ -171,6 +179,7 @@ def model_from_dict(data: Any, path: str | Path | None = None) -> LinearModel:
         provenance=provenance,
         rank=rank,
         dynamics=dynamics,
+        Q_interaction=Q_int,
     )
 
 
@@ -294,6 +303,7 @@ def convert_dt(model: LinearModel, dt: float) -> LinearModel:
         provenance={**model.provenance, "converted_from_dt": model.dt},
         rank=model.rank,
         dynamics=model.dynamics,
+        Q_interaction=None if model.Q_interaction is None else model.Q_interaction * ratio,
     )
 
 

@@ -48,6 +48,7 @@ from pvreplay.pipeline.kalman import (
     model_for_interval,
     twist_in_model_frame,
 )
+from pvreplay.pipeline.kalman_interaction import InteractionTwinFilter, interaction_noise
 from pvreplay.pipeline.lines import Line
 from pvreplay.pipeline.servo import servo_law
 from pvreplay.pipeline.servo_realised import task_for_realised_vz
@@ -261,13 +262,20 @@ class ReplayPipeline:
         if dt_warning is not None:  # named by its log (``log_name``) when one is replayed
             log.warning("%s", dt_warning if log_name is None else f"{log_name}: {dt_warning}")
         k = config.kalman
-        Q, R, self.noise_source = filter_noise(
+        self.prediction: str = getattr(k, "prediction", "dmd")
+        noise = interaction_noise if self.prediction == "interaction" else filter_noise
+        Q, R, self.noise_source = noise(
             self.model,
             k.noise,
             None if k.Q is None else np.diag(k.Q),
             None if k.R is None else np.diag(k.R),
         )
         self.filters = TwinLineFilter(self.model, Q=Q, R=R, P0=np.diag(k.P0), max_coast=k.max_coast)
+        # kalman.prediction = interaction: the camera-motion EKF, fed the depth of the last frame
+        self.motion_filters: InteractionTwinFilter | None = None
+        if self.prediction == "interaction":
+            self.motion_filters = InteractionTwinFilter(Q, R, np.diag(k.P0), max_coast=k.max_coast)
+        self._pred_depth: float | None = None
         self.servo = config.servo.params()
         self.xi_d_dot = np.array(config.servo.xi_d_dot, dtype=np.float64)
         self.vz_feedback = config.servo.vz_feedback == "measured"
@@ -369,13 +377,21 @@ class ReplayPipeline:
         twist = None
         if odom_ok and odom is not None:
             nu_body = np.array([odom.u, odom.v, odom.w, odom.p, odom.q, odom.r])
-            twist = twist_in_model_frame(nu_body, self.model, self.ext)
+            if self.motion_filters is None:
+                twist = twist_in_model_frame(nu_body, self.model, self.ext)
+            else:  # the camera's own motion, whatever frame the DMD model takes
+                twist = self.ext.T_inv @ nu_body
             out.update(
                 zip(("tw_vx", "tw_vy", "tw_vz", "tw_wx", "tw_wy", "tw_wz"), twist.tolist(), strict=True)
             )
         meas_l = extraction.left if lines_ok and extraction is not None else None
         meas_r = extraction.right if lines_ok and extraction is not None else None
-        left_f, right_f = self.filters.step(meas_l, meas_r, twist)
+        if self.motion_filters is None:
+            left_f, right_f = self.filters.step(meas_l, meas_r, twist)
+        else:
+            left_f, right_f = self.motion_filters.step(
+                meas_l, meas_r, twist, frame.t_ns, self._pred_depth, intr
+            )
         out.update(_line_cols("lf", left_f), **_line_cols("rf", right_f))
 
         # 3-6. features, depth and height, J and the servo law
@@ -401,6 +417,8 @@ class ReplayPipeline:
         eta_z, height_src = self._height(measured, odom.z if odom_ok and odom is not None else None)
         depth_m, depth_src = self._depth(measured, eta_z)
         out.update(eta_z=eta_z, depth_m=depth_m, depth_src=depth_src, height_src=height_src)
+        if self.motion_filters is not None:  # the depth the next prediction back-projects at
+            self._pred_depth = self._prediction_depth(measured, eta_z)
         controls = odom_ok and decoded
         if controls:
             if feats is not None:
@@ -518,6 +536,17 @@ class ReplayPipeline:
         if odom_z is not None and math.isfinite(odom_z):
             return odom_z - f.array_z_m, "odometry"
         return self.servo.eta_zd, "desired"
+
+    def _prediction_depth(self, measured: float | None, eta_z: float) -> float | None:
+        """The lines' depth for the camera-motion prediction: measured, else implied by the height.
+
+        Unlike ``J_f``'s depth it ignores ``depth_mode = constant`` (1 m would move the lines
+        three times too far at 3 m) and never reuses a stale measurement over a fresh height.
+        """
+        if measured is not None and math.isfinite(measured) and measured > 0.0:
+            return measured
+        implied = eta_z + float(self.ext.t_bc[2])
+        return implied if math.isfinite(implied) and implied > 0.0 else None
 
     def _depth(self, measured: float | None, eta_z: float) -> tuple[float, str]:
         """Depth ``z`` of ``J_f``: measured (with fallbacks) or the configured constant."""
