@@ -79,10 +79,10 @@ def one_step(
         t = seg.t_ns.tolist()
         for k in range(len(t) - 1):
             z = depths.get((seg.source, int(t[k])))
-            if z is None or t[k + 1] <= t[k]:
+            if z is None or t[k + 1] <= t[k] or not np.isfinite(seg.states[k : k + 2]).all():
                 continue
             motion = camera_motion(tuple(nu[k].tolist()), tuple(nu[k + 1].tolist()), (t[k + 1] - t[k]) / 1e9)
-            out = predict_line(tuple(seg.states[k].tolist()), motion, z, intr)  # type: ignore[arg-type]
+            out = predict_line(tuple(seg.states[k].tolist()), motion, z, intr)
             if out is None:
                 continue
             preds.append(out[0])
