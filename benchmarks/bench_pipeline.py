@@ -6,9 +6,12 @@ are decoded once and held in memory, so no stage is timed with decoding in it:
 
 * ``extract_ms``: the ``fast`` and the ``reference`` extractor on the same frames, alternately,
   and ``fit_ms``: each ``extract.line_fit`` option (both edges) on the fast extractor's points;
-* ``kalman_ms``, ``servo_ms``, ``total_ms``: the stage columns of ``ReplayPipeline`` (fast + RTI)
-  over the frames with lines (``servo`` = features, depth along the centre line, ``J`` and the
-  law; ``servo_law_ms`` is the law alone on the same inputs);
+* ``kalman_ms``, ``servo_ms``, ``total_ms``: the stage columns of ``ReplayPipeline`` (fast + RTI,
+  the default ``kalman.prediction``) over the frames with lines (``servo`` = features, depth
+  along the centre line, ``J`` and the law; ``servo_law_ms`` is the law alone on the same inputs);
+* ``kalman_ms_by_prediction``: the filter stage for both lines under each ``kalman.prediction``
+  (``dmd``, ``interaction``), two pipelines fed the same extraction of each frame, alternately
+  in blocks;
 * ``nmpc_ms``: the RTI and the IPOPT solver fed the same sequence of (x0, nu_c) the pipeline
   produced, alternately, each with its own warm start shifted by the frame interval the
   pipeline passed (``dt_since_last``), as in a replay;
@@ -188,6 +191,29 @@ def bench_pipeline(
     return out | {"statuses": statuses}, rec.calls  # type: ignore[return-value]
 
 
+def bench_kalman(frames: list[Any], warmup: int, block: int = 10) -> dict[str, float]:
+    """``t_kalman_ms`` medians per ``kalman.prediction``, on the same extraction of every frame."""
+    from pvreplay.pipeline.nmpc import RtiNmpc
+    from pvreplay.pipeline.replay import ReplayPipeline
+    from pvreplay.settings.pipeline import load_config
+
+    pipes = {}
+    for name in ("dmd", "interaction"):
+        cfg = load_config(overrides={"kalman.prediction": name})
+        pipes[name] = ReplayPipeline(cfg, cfg.camera.intrinsics(), solver=RtiNmpc(cfg.nmpc.params()))
+    first = next(iter(pipes.values()))
+    times: dict[str, list[float]] = {name: [] for name in pipes}
+    for ks in _blocks(len(frames), block):
+        shared = {k: first.extract(frames[k]) for k in ks}
+        for name, pipe in pipes.items():
+            for k in ks:
+                row, detail = pipe.step_detailed(frames[k], extracted=shared[k])
+                if k >= warmup and detail.features is not None:
+                    times[name].append(row.t_kalman_ms)
+                del detail
+    return {name: _median(v) for name, v in times.items()}
+
+
 def bench_nmpc(calls: list[Any], cfg: Any, warmup: int, block: int = 10) -> dict[str, float]:
     from pvreplay.pipeline.nmpc import NMPC_SOLVERS
 
@@ -240,11 +266,14 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     extract = bench_extract(frames, cfg, args.warmup, args.block)
     pipe, calls = bench_pipeline(frames, cfg, args.warmup, args.block)
+    kalman = bench_kalman(frames, args.warmup, args.block)
     nmpc = bench_nmpc(calls, cfg, args.warmup, args.block)
     baseline = pipe["baseline"]
     result = {
         "extract_ms": extract,
         "kalman_ms": pipe["kalman"],
+        "kalman_prediction": cfg.kalman.prediction,
+        "kalman_ms_by_prediction": kalman,
         "servo_ms": pipe["servo"],
         "servo_law_ms": pipe["servo_law"],
         "nmpc_ms": {"rti": nmpc["rti"], "ipopt": nmpc["ipopt"], "ratio": nmpc["ratio"]},
@@ -267,7 +296,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"extract  fast {e['fast']:.3f} ms  reference {e['reference']:.3f} ms  ratio {e['ratio']:.1f}x")
         fit = "  ".join(f"{k} {v:.3f} ms" for k, v in e["fit_ms"].items())
         print(f"  fits (both edges, fast uses {e['line_fit']}): {fit}")
-        print(f"kalman   {result['kalman_ms']:.3f} ms")
+        by = "  ".join(f"{k} {v:.3f} ms" for k, v in kalman.items())
+        print(f"kalman   {result['kalman_ms']:.3f} ms ({cfg.kalman.prediction}; both lines: {by})")
         print(f"servo    {result['servo_ms']:.3f} ms  (law alone {result['servo_law_ms']:.4f} ms)")
         n = result["nmpc_ms"]
         print(f"nmpc     rti {n['rti']:.3f} ms  ipopt {n['ipopt']:.3f} ms  ratio {n['ratio']:.1f}x")

@@ -44,11 +44,13 @@ def replays(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pd.DataFrame]
         ("reference", "reference", None),
     ):
         root = tmp_path_factory.mktemp(name)
+        # the fits themselves: the Kalman prediction that passes them through (dmd, gain ~1;
+        # the default camera-motion filter smooths them over frames, see test_kalman_interaction)
+        config = root / "config.toml"
+        fit = "" if line_fit is None else f'[extract]\nline_fit = "{line_fit}"\n'
+        config.write_text(f'{fit}[kalman]\nprediction = "dmd"\n', encoding="utf-8")
         args = ["run", str(SAMPLE), "--out", str(root), "--preset", "sim", "--extractor", impl]
-        if line_fit is not None:
-            config = root / "config.toml"
-            config.write_text(f'[extract]\nline_fit = "{line_fit}"\n', encoding="utf-8")
-            args += ["--config", str(config)]
+        args += ["--config", str(config)]
         result = run_cli(*args)
         assert result.code == 0, result.err
         out[name] = pd.read_csv(root / "inspection" / "frames.csv")

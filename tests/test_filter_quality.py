@@ -240,7 +240,9 @@ def _sim_config():
 
 def test_run_reports_the_filter_against_truth(simulated: dict) -> None:
     s = simulated["summary"]
-    assert s["model"]["noise"] == "model"  # the default model carries identified Q and R
+    # the default model carries identified Q and R, and Q_interaction for the default prediction
+    assert s["model"]["noise"] == "model (Q_interaction)"
+    assert s["model"]["prediction"] == s["filter"]["prediction"] == "interaction"
     block = s["filter"]
     for side in ("left", "right"):
         q = block[side]
@@ -251,15 +253,10 @@ def test_run_reports_the_filter_against_truth(simulated: dict) -> None:
         assert 0.0 < q["jitter_ratio"] <= 1.05, q
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "no linear filter of the line state meets it on the simulator: the identified model's one-step "
-        "error of the true edges (about 0.4-1 px) dwarfs the extractor's white noise (about 0.06 px), the "
-        "steady gain is ~1 and the innovations are not white (lag-1 autocorrelation ~0.97); see README"
-    ),
-)
 def test_filter_halves_the_jitter_on_a_simulated_flight(simulated: dict) -> None:
+    """DESIGN's target, met by the default camera-motion prediction (``dmd`` does not: see
+    docs/kalman-interaction.md; its one-step error of the true edges, 0.4-1 px, dwarfs the
+    extractor's white noise, so its gain stays ~1)."""
     for side in ("left", "right"):
         assert simulated["summary"]["filter"][side]["jitter_ratio"] <= 0.5
 

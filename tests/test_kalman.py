@@ -308,7 +308,7 @@ def test_pipeline_applies_kalman_noise_authors() -> None:
     model, Q, R, *_ = synthetic_system(n=1)
     with_noise = LinearModel(model.A, model.B, "camera", dt=1 / 15, Q=Q, R=R)
     for noise, q, r in (("model", Q, R), ("authors", DEFAULT_Q, DEFAULT_R)):
-        cfg = load_config(preset="sim", overrides={"kalman.noise": noise})
+        cfg = load_config(preset="sim", overrides={"kalman.noise": noise, "kalman.prediction": "dmd"})
         pipe = ReplayPipeline(cfg, model=with_noise, solver=object())
         for f in (pipe.filters.left, pipe.filters.right):
             np.testing.assert_array_equal(f._kf.Q, q)

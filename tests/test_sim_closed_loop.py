@@ -360,10 +360,16 @@ def test_pvreplay_run_on_the_log_reproduces_the_loop(tmp_path: Path) -> None:
 
     from pvreplay.cli import app
 
-    cfg = load_sim_config(None, {**BASE, **OFFSET, "flight.duration_s": 2.0, "output.compress": False})
+    # kalman.prediction = dmd in the loop and the replay: its gain ~1 passes the fits through,
+    # where the camera-motion prediction would carry the odometry difference below (the
+    # replay's interpolated twist against the loop's latest sample) into the lines as well
+    flags = {"flight.duration_s": 2.0, "output.compress": False, "pipeline.kalman.prediction": "dmd"}
+    cfg = load_sim_config(None, {**BASE, **OFFSET, **flags})
     log = tmp_path / "cl.mcap"
     simulate(cfg, log, "mcap")
-    result = CliRunner().invoke(app, ["run", str(log), "--preset", "sim", "--out", str(tmp_path / "out")])
+    (tmp_path / "dmd.toml").write_text('[kalman]\nprediction = "dmd"\n', encoding="utf-8")
+    args = ["run", str(log), "--preset", "sim", "--config", str(tmp_path / "dmd.toml")]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     rows = pd.read_csv(tmp_path / "out" / "cl" / "frames.csv")
     f = Flight(log)

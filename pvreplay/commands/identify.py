@@ -594,14 +594,20 @@ def interaction_noise(
     section: Mapping[str, Any],
     options: IdentifyOptions,
     config: Any,
+    both: Sequence[Seg],
 ) -> tuple[np.ndarray, dict[str, Any]]:
-    """``Q_interaction`` and its report: ``pipeline.kalman_interaction_identify`` with this fit's R, A, B."""
+    """``Q_interaction`` and its report: ``pipeline.kalman_interaction_identify`` with this fit's R, A, B.
+
+    ``both``: every line's segments (the depth comes from the two lines' distance).
+    """
     from pvreplay.pipeline.kalman_interaction_identify import identify_interaction
 
     to_camera = _twist_converter(options.input_frame, "camera", config.camera.extrinsics())
     args = (np.array(section["noise"]["R"]), np.array(section["A"]), np.array(section["B"]))
     intr, width = config.camera.intrinsics(), config.features.array_width_m
-    return identify_interaction(train, val, *args, intr=intr, to_camera=to_camera, array_width_m=width)
+    return identify_interaction(
+        train, val, *args, intr=intr, to_camera=to_camera, array_width_m=width, depth_segments=both
+    )
 
 
 # -- dynamics ------------------------------------------------------------------------------
@@ -948,8 +954,11 @@ def identify(
             va = [s for s in val if s.line in lines]
             model, section, plot = fit_line_model(name, tr, va, options)
             if isinstance(section["noise"].get("R"), list):  # kalman.prediction = interaction's Q
-                q_int, section["interaction"] = interaction_noise(tr, va, section, options, config)
-                model["Q_interaction"] = q_int.tolist() if options.estimate_noise else None
+                try:
+                    q_int, section["interaction"] = interaction_noise(tr, va, section, options, config, segs)
+                    model["Q_interaction"] = q_int.tolist() if options.estimate_noise else None
+                except InputError as exc:
+                    section["interaction"] = {"error": exc.message}
             model["dynamics"] = dyn_block
             model["provenance"] = {**provenance, "lines": "+".join(lines), "options": asdict(options)}
             report["lines"][name] = section

@@ -162,20 +162,24 @@ def identify_interaction(
     intr: CameraIntrinsics,
     to_camera: np.ndarray,
     array_width_m: float,
+    depth_segments: Sequence[Any] | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """``Q_interaction`` (4x4) from the training runs and the report of its one-step validation.
 
     ``R`` is the measurement noise already identified for DMD (it does not depend on the
     predictor); ``A``, ``B`` the DMD model, scored on the same validation pairs as the
     interaction prediction and persistence (one scale: the validation states' spread).
-    ``to_camera`` maps the segments' twists to the camera frame.
+    ``to_camera`` maps the segments' twists to the camera frame; ``depth_segments`` are the
+    segments of both lines the depths come from (default: ``train`` and ``val``, which then
+    need both lines).
 
     Raises:
         InputError: no training pair the prediction can make (no frame with both lines).
     """
     R = np.asarray(R, dtype=np.float64)
-    depths = width_depths([*train, *val], intr, array_width_m)
-    true_depths = width_depths([*train, *val], intr, array_width_m, truth=True)
+    both = [*train, *val] if depth_segments is None else list(depth_segments)
+    depths = width_depths(both, intr, array_width_m)
+    true_depths = width_depths(both, intr, array_width_m, truth=True)
     pred, meas, _, jacs, pairs = one_step(train, depths, intr, to_camera)
     if pred.shape[0] < 5:
         raise InputError(f"too few one-step pairs for the interaction model's noise: {pred.shape[0]}")

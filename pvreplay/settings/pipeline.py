@@ -102,7 +102,7 @@ class KalmanConfig:
     model: str = field(default="default", metadata=text())
     #: ``dmd``: the paper's ``A s + B nu``; ``interaction``: the lines moved by the camera's
     #: motion (point interaction matrix and depth, ``pipeline.kalman_interaction``).
-    prediction: str = field(default="dmd", metadata=choice("dmd", "interaction"))
+    prediction: str = field(default="interaction", metadata=choice("dmd", "interaction"))
     noise: str = field(default="model", metadata=choice("model", "authors"))
     Q: tuple[float, ...] | None = field(default=None, metadata=vec(4, "positive", bound=_GAIN, optional=True))
     R: tuple[float, ...] | None = field(default=None, metadata=vec(4, "positive", bound=_GAIN, optional=True))
