@@ -1,13 +1,13 @@
 """The camera-motion line filter (``kalman.prediction = interaction``), against independent truth.
 
-- the motion: the closed-form flow of static points against the matrix exponential of the
-  twist's generator (scipy), and the series branch against the closed form;
+- the motion: the flow of static points (its closed form and its small-angle series) against
+  the matrix exponential of the twist's generator (scipy);
 - the prediction: against the simulator's own projection of the array's edges
   (``sim.truth.project_line``), the camera moved by the twist (finite differences of the
   projection for the rate, an exact constant-twist arc for a whole frame interval);
 - the Jacobian against central finite differences of the prediction, the float EKF step
   against the textbook equations in numpy;
-- a simulated flight with field noise (glare, brightness changes, 3x the D435i depth noise,
+- a simulated 12 s flight with field noise (glare, brightness changes, 3x the D435i depth noise,
   colour noise sigma 6; its own seed): jitter ratio <= 0.6 and RMS ratio <= 1 against truth,
   no worse than ``dmd``, and a one-step prediction error at most half of persistence's.
 """
@@ -300,7 +300,7 @@ def test_the_prediction_is_a_checked_choice() -> None:
 
 @pytest.fixture(scope="module")
 def field_flight(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """An 8 s manual flight with field noise and its own seed, replayed with each prediction."""
+    """A 12 s manual flight with field noise and its own seed, replayed with each prediction."""
     from pvreplay.commands.simulate import simulate
     from pvreplay.settings.simulate import load_sim_config
 
@@ -313,7 +313,7 @@ def field_flight(tmp_path_factory: pytest.TempPathFactory) -> dict:
             "scene.brightness_changes": True,
             "noise.depth_sigma_at_3m_m": 0.03,
             "noise.color_sigma": 6.0,
-            "flight.duration_s": 8.0,
+            "flight.duration_s": 12.0,
             "flight.start_along_m": 4.0,
         },
     )
