@@ -374,13 +374,12 @@ class ReplayPipeline:
         # 2. Kalman filter, input twist in the model's frame
         t2 = time.perf_counter_ns()
         t1 = t2 - pre.ns  # the extractor's time, as if it had run here
-        twist = None
+        twist = nu_camera = None
         if odom_ok and odom is not None:
             nu_body = np.array([odom.u, odom.v, odom.w, odom.p, odom.q, odom.r])
-            if self.motion_filters is None:
-                twist = twist_in_model_frame(nu_body, self.model, self.ext)
-            else:  # the camera's own motion, whatever frame the DMD model takes
-                twist = self.ext.T_inv @ nu_body
+            twist = twist_in_model_frame(nu_body, self.model, self.ext)
+            if self.motion_filters is not None:  # the camera's own motion, whatever the model's frame
+                nu_camera = twist if self.model.input_frame == "camera" else self.ext.T_inv @ nu_body
             out.update(
                 zip(("tw_vx", "tw_vy", "tw_vz", "tw_wx", "tw_wy", "tw_wz"), twist.tolist(), strict=True)
             )
@@ -390,7 +389,7 @@ class ReplayPipeline:
             left_f, right_f = self.filters.step(meas_l, meas_r, twist)
         else:
             left_f, right_f = self.motion_filters.step(
-                meas_l, meas_r, twist, frame.t_ns, self._pred_depth, intr
+                meas_l, meas_r, nu_camera, frame.t_ns, self._pred_depth, intr
             )
         out.update(_line_cols("lf", left_f), **_line_cols("rf", right_f))
 
