@@ -27,7 +27,7 @@ from pvreplay.identification.inputs import (
     read_dynamics_log,
     read_log_streams,
 )
-from pvreplay.identification.lines import fit_line_model
+from pvreplay.identification.lines import add_interaction_noise, fit_line_model
 from pvreplay.identification.options import STATE_NAMES, IdentifyOptions
 from pvreplay.identification.segments import Stream, median_interval_ns, segment_stream, split_segments
 from pvreplay.pipeline.identify import IllPosedError
@@ -220,6 +220,7 @@ def identify(
             tr = [s for s in train if s.line in lines]
             va = [s for s in val if s.line in lines]
             model, section, plot = fit_line_model(name, tr, va, options)
+            add_interaction_noise(model, section, tr, va, options, config, segs)
             model["dynamics"] = dyn_block
             model["provenance"] = {**provenance, "lines": "+".join(lines), "options": asdict(options)}
             report["lines"][name] = section

@@ -29,6 +29,7 @@ READINGS: dict[str, dict[str, Any]] = {
         "pipeline.kalman.model": "authors",
         "pipeline.kalman.noise": "authors",
         "pipeline.kalman.twist_rotation": "authors",
+        "pipeline.kalman.prediction": "dmd",
         "pipeline.features.depth_mode": "constant",
         "pipeline.features.depth_constant_m": 1.0,
         "pipeline.servo.law": "authors",

@@ -199,3 +199,45 @@ def kalman_noise(
         "filter_quality": quality or None,
     }
     return Q, R, section
+
+
+def interaction_noise(
+    train: Sequence[Seg],
+    val: Sequence[Seg],
+    section: dict[str, Any],
+    options: IdentifyOptions,
+    config: Any,
+    both: Sequence[Seg],
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """``Q_interaction`` and its report: ``pipeline.kalman_interaction_identify`` with this fit's R, A, B.
+
+    ``both``: every line's segments (the depth comes from the two lines' distance).
+    """
+    from pvreplay.identification.segments import _twist_converter
+    from pvreplay.pipeline.kalman_interaction_identify import identify_interaction
+
+    to_camera = _twist_converter(options.input_frame, "camera", config.camera.extrinsics())
+    args = (np.array(section["noise"]["R"]), np.array(section["A"]), np.array(section["B"]))
+    intr, width = config.camera.intrinsics(), config.features.array_width_m
+    return identify_interaction(
+        train, val, *args, intr=intr, to_camera=to_camera, array_width_m=width, depth_segments=both
+    )
+
+
+def add_interaction_noise(
+    model: dict[str, Any],
+    section: dict[str, Any],
+    train: Sequence[Seg],
+    val: Sequence[Seg],
+    options: IdentifyOptions,
+    config: Any,
+    both: Sequence[Seg],
+) -> None:
+    """``kalman.prediction = interaction``'s ``Q`` beside DMD's, where the DMD fit has an ``R``."""
+    if not isinstance(section["noise"].get("R"), list):
+        return
+    try:
+        q_int, section["interaction"] = interaction_noise(train, val, section, options, config, both)
+        model["Q_interaction"] = q_int.tolist() if options.estimate_noise else None
+    except InputError as exc:
+        section["interaction"] = {"error": exc.message}

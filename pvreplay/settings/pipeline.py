@@ -100,6 +100,9 @@ class KalmanConfig:
     """
 
     model: str = field(default="default", metadata=text())
+    #: ``dmd``: the paper's ``A s + B nu``; ``interaction``: the lines moved by the camera's
+    #: motion (point interaction matrix and depth, ``pipeline.kalman_interaction``).
+    prediction: str = field(default="interaction", metadata=choice("dmd", "interaction"))
     noise: str = field(default="model", metadata=choice("model", "authors"))
     Q: tuple[float, ...] | None = field(default=None, metadata=vec(4, "positive", bound=_GAIN, optional=True))
     R: tuple[float, ...] | None = field(default=None, metadata=vec(4, "positive", bound=_GAIN, optional=True))
@@ -316,7 +319,7 @@ PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
     # real thresholds and speed, their servo node, Kalman node and NMPC node.
     "authors": {
         "extract": {"v_min": 250, "s_max": 100, "area_min": 800.0},
-        "kalman": {"model": "authors", "noise": "authors", "twist_rotation": "authors"},
+        "kalman": {"model": "authors", "noise": "authors", "twist_rotation": "authors", "prediction": "dmd"},
         "features": {"depth_mode": "constant", "depth_constant_m": 1.0, "d_desired_px": 300.0},
         "servo": {
             "vx_max": 0.5,
