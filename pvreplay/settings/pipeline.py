@@ -225,6 +225,10 @@ class SyncConfig:
     #: sqlite's PRAGMA quick_check on ROS 2 .db3 storage: reads every page at ~2 GB/s, no measurable
     #: cost on a read (``benchmarks/bench_read.py --checks``).
     check_db: bool = field(default=True, metadata=BOOL)
+    #: The largest image decoded, in megapixels (width x height from the PNG/JPEG header or the
+    #: Image fields, before decoding): a larger one is a ``decode_error``, so a small PNG
+    #: claiming 30000 x 30000 pixels cannot take gigabytes.
+    max_image_mpx: float = field(default=50.0, metadata=num(0, 1000, lo_open=True))
 
 
 @dataclass(frozen=True, slots=True)
@@ -312,6 +316,7 @@ class Config:
             odom_twist_frame=s.odom_twist_frame,
             validate_crcs=s.validate_crcs,
             check_db=s.check_db,
+            max_image_px=round(s.max_image_mpx * 1e6),
             overrides={k: v for k, v in (overrides or {}).items() if v},
         )
 

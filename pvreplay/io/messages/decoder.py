@@ -16,6 +16,7 @@ synchroniser turns it into a frame status. ``MessageDefinitionError`` and
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import struct
 import sys
@@ -26,6 +27,13 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 
 from pvreplay.errors import ConfigError, DecodeError, MessageDefinitionError, UnsupportedEncodingError
+from pvreplay.io.messages.image_guard import (
+    DEFAULT_MAX_IMAGE_PX,
+    LIBJPEG_DAMAGE,
+    check_size,
+    codec_messages,
+    header_size,
+)
 from pvreplay.io.messages.typestore import TypeStore, build_typestore, normalize_msgtype
 from pvreplay.records import (
     CameraIntrinsics,
@@ -38,6 +46,7 @@ from pvreplay.records import (
 )
 
 _T = TypeVar("_T")
+log = logging.getLogger(__name__)
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -533,18 +542,35 @@ def _sniff(data: Any) -> str | None:
     return None
 
 
-def _imdecode(data: Any, flags: int) -> np.ndarray:
+def _imdecode(data: Any, flags: int, max_px: int = DEFAULT_MAX_IMAGE_PX) -> np.ndarray:
+    """``cv2.imdecode`` after the size check of the header; libjpeg's complaints become errors.
+
+    libjpeg decodes a damaged JPEG as far as it can and only prints "Corrupt JPEG data: ..."
+    on the process's stderr (OpenCV keeps libjpeg's default message handler), so those
+    lines are caught (``codec_messages``) and turned into a ``DecodeError``: a partly
+    decoded frame must not pass as ``ok``. Any other codec text becomes a logged warning.
+    """
     cv2 = _cv2()
+    check_size(header_size(data), max_px)
     try:
-        img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
+        with codec_messages() as said:
+            img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
     except cv2.error as exc:
         raise DecodeError(f"compressed image payload could not be decoded: {exc}") from None
+    damage = [line for line in said if line.startswith(LIBJPEG_DAMAGE)]
+    for line in said:
+        if line not in damage:
+            log.warning("image codec: %s", line)
+    if damage:
+        raise DecodeError(f"damaged JPEG data, decoded only in part (libjpeg: {damage[0]})")
     if img is None:
         raise DecodeError("compressed image payload could not be decoded")
     return img
 
 
-def _color_from_compressed(msg: _CompressedFields, topic: str) -> tuple[np.ndarray, str]:
+def _color_from_compressed(
+    msg: _CompressedFields, topic: str, max_px: int = DEFAULT_MAX_IMAGE_PX
+) -> tuple[np.ndarray, str]:
     kind = _sniff(msg.data)
     if kind is None:
         fmt = msg.format.lower()
@@ -554,10 +580,12 @@ def _color_from_compressed(msg: _CompressedFields, topic: str) -> tuple[np.ndarr
                 "supported: jpeg, png"
             )
         raise DecodeError(f"compressed payload ({msg.format!r}) has no JPEG or PNG signature")
-    return _imdecode(msg.data, _cv2().IMREAD_COLOR), kind
+    return _imdecode(msg.data, _cv2().IMREAD_COLOR, max_px), kind
 
 
-def _depth_from_compressed(msg: _CompressedFields, topic: str) -> tuple[np.ndarray, str]:
+def _depth_from_compressed(
+    msg: _CompressedFields, topic: str, max_px: int = DEFAULT_MAX_IMAGE_PX
+) -> tuple[np.ndarray, str]:
     """Decode ``compressedDepth`` (image_transport_plugins' convention) or a plain 16-bit PNG.
 
     The 12-byte ConfigHeader's format enum differs between ROS distributions, so the PNG
@@ -579,7 +607,7 @@ def _depth_from_compressed(msg: _CompressedFields, topic: str) -> tuple[np.ndarr
         )
     else:
         raise DecodeError(f"compressedDepth payload ({msg.format!r}) has no PNG signature")
-    img = _imdecode(payload, _cv2().IMREAD_UNCHANGED)
+    img = _imdecode(payload, _cv2().IMREAD_UNCHANGED, max_px)
     if img.ndim != 2 or img.dtype != np.uint16:
         raise DecodeError(f"depth PNG is {img.dtype} with shape {img.shape}, expected one 16-bit channel")
     if fmt.split(";")[0].strip() == "32fc1":
@@ -611,10 +639,17 @@ class MessageDecoder:
         path: the log, named in fatal errors.
         odom_twist_frame: ``auto`` (world-frame linear twist on ``/dji_sdk/odometry``, body
             elsewhere, per REP 105), ``world`` or ``body``.
+        max_image_px: the largest image (width x height) decoded; a larger one, read from the
+            PNG/JPEG header or the Image fields before decoding, is a ``DecodeError``.
     """
 
     def __init__(
-        self, topics: Sequence[TopicInfo], *, path: str | Path | None = None, odom_twist_frame: str = "auto"
+        self,
+        topics: Sequence[TopicInfo],
+        *,
+        path: str | Path | None = None,
+        odom_twist_frame: str = "auto",
+        max_image_px: int = DEFAULT_MAX_IMAGE_PX,
     ) -> None:
         if odom_twist_frame not in TWIST_FRAMES:
             raise ConfigError(
@@ -623,6 +658,8 @@ class MessageDecoder:
         self.topics = {t.name: t for t in topics}
         self.path = None if path is None else str(path)
         self.odom_twist_frame = odom_twist_frame
+        #: Images above this many pixels are a ``DecodeError`` (``sync.max_image_mpx``).
+        self.max_image_px = max_image_px
         self.types: TypeStore = build_typestore(list(topics))
         self._fast: dict[tuple[str, str, str], bool] = {}
         self._header: dict[tuple[str, str], str] = {}
@@ -751,18 +788,23 @@ class MessageDecoder:
         raw: RawMessage,
         kind: str,
         from_image: Callable[[_ImageFields, str], np.ndarray],
-        from_compressed: Callable[[_CompressedFields, str], tuple[np.ndarray, str]],
+        from_compressed: Callable[[_CompressedFields, str, int], tuple[np.ndarray, str]],
     ) -> tuple[np.ndarray, str, int, str]:
-        """Pixels, source encoding, stamp and frame id of an Image or CompressedImage message."""
+        """Pixels, source encoding, stamp and frame id of an Image or CompressedImage message.
+
+        The image's size is checked against ``max_image_px`` before any pixel is decoded or
+        converted (the header's width x height): a decompression bomb is a ``DecodeError``.
+        """
         typename = self._expect(raw, KIND_TYPES[kind], kind)
         try:
             if typename == IMAGE:
                 img = self.image_fields(raw)
+                check_size((int(img.width), int(img.height)), self.max_image_px)
                 pixels, enc = from_image(img, raw.topic), img.encoding
                 sec, nsec, frame_id = img.sec, img.nsec, img.frame_id
             else:
                 cmp = self.compressed_fields(raw)
-                pixels, enc = from_compressed(cmp, raw.topic)
+                pixels, enc = from_compressed(cmp, raw.topic, self.max_image_px)
                 sec, nsec, frame_id = cmp.sec, cmp.nsec, cmp.frame_id
         except UnsupportedEncodingError as exc:
             raise UnsupportedEncodingError(exc.message, path=self.path) from None

@@ -53,6 +53,8 @@ class ReadOptions:
     #: Run ``PRAGMA quick_check`` on ROS 2 sqlite3 storage as it opens (reads every page).
     check_db: bool = True
     time_range: TimeRange | None = None
+    #: The largest image decoded (pixels, ``sync.max_image_mpx``); a larger one is a ``decode_error``.
+    max_image_px: int = 50_000_000
     #: Decode the simulator's truth topic in the same pass (``FrameSource.truth``), when the log has it.
     collect_truth: bool = True
 
@@ -81,7 +83,10 @@ class FrameSource:
         try:
             topics = self.reader.topics()
             self.decoder = MessageDecoder(
-                topics, path=self.path, odom_twist_frame=self.options.odom_twist_frame
+                topics,
+                path=self.path,
+                odom_twist_frame=self.options.odom_twist_frame,
+                max_image_px=self.options.max_image_px,
             )
             self.selection: Selection = select_topics(
                 topics,
