@@ -17,12 +17,13 @@ given before or after the command: ``main`` moves them in front of it before par
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NoReturn
 
 import typer
 import typer.core
@@ -60,6 +61,7 @@ app = typer.Typer(
     help="Replay UAV flights over PV arrays through the visual-servoing + NMPC pipeline, without ROS.",
     no_args_is_help=True,
     add_completion=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
     pretty_exceptions_enable=False,
 )
 
@@ -87,24 +89,83 @@ typer.core.TyperOption.display_type_rich = _flag_type(  # type: ignore[method-as
 
 
 class _WarningHandler(logging.Handler):
-    """Print library warnings as one ``warning:`` line each on stderr."""
+    """Print library warnings as one ``warning:`` line each on stderr (control bytes escaped)."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        print(f"warning: {printable(record.getMessage())}", file=sys.stderr)
+        text = record.getMessage()
+        if not record.name.startswith("pvreplay"):  # matplotlib's and other libraries' own loggers
+            text = f"{record.name}: {text}"
+        print(f"warning: {printable(text)}", file=sys.stderr)
 
 
 class _LevelHandler(logging.Handler):
-    """``info:``/``debug:`` lines for ``-v``/``-vv`` (warnings keep their own handler)."""
+    """``info:``/``debug:`` lines for ``-v``/``-vv`` (warnings keep their own handler).
+
+    A record logged with ``extra={"notice": True}`` (the NMPC's first compilation: 40 s of
+    silence otherwise) is shown without ``-v`` too, unless ``-q``.
+    """
+
+    def __init__(self, level: int, quiet: bool) -> None:
+        super().__init__(logging.DEBUG)
+        self.shown, self.quiet = level, quiet
 
     def emit(self, record: logging.LogRecord) -> None:
-        if record.levelno < logging.WARNING:
-            print(f"{record.levelname.lower()}: {record.getMessage()}", file=sys.stderr)
+        if record.levelno >= logging.WARNING:
+            return
+        notice = getattr(record, "notice", False) and not self.quiet
+        if record.levelno >= self.shown or notice:
+            print(f"{record.levelname.lower()}: {printable(record.getMessage())}", file=sys.stderr)
+
+
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: Any = None,
+) -> None:
+    """Python warnings (numpy's, matplotlib's) as one ``warning:`` line each, through logging."""
+    logging.getLogger("pvreplay.warnings").warning("%s (%s)", message, category.__name__)
+
+
+class _LogFile(logging.FileHandler):
+    """``--log-file``: a write that fails (a full disk, ``/dev/full``) is one warning, then no more."""
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        if getattr(self, "_failed", False):
+            return
+        self._failed = True
+        why = sys.exc_info()[1]
+        detail = getattr(why, "strerror", None) or why
+        print(
+            f"warning: {printable(f'{self.baseFilename}: cannot write the log file: {detail}')}",
+            file=sys.stderr,
+        )
+        self.setLevel(logging.CRITICAL + 1)
+
+
+def _open_log_file(log_file: Path) -> logging.FileHandler:
+    try:
+        return _LogFile(log_file, encoding="utf-8")
+    except OSError as exc:
+        what = "it is a folder" if log_file.is_dir() else exc.strerror or str(exc)
+        raise InputError(
+            f"cannot write the log file: {what}", path=log_file, hint="give --log-file a file"
+        ) from None
 
 
 def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file: Path | None = None) -> None:
-    """Console: warnings (``-q``: errors only; ``-v`` info, ``-vv``/``--debug`` debug); file: everything."""
+    """Console: warnings (``-q``: errors only; ``-v`` info, ``-vv``/``--debug`` debug); file: everything.
+
+    Other libraries' warnings (the root logger) and Python warnings get the same
+    ``warning:`` lines, so no raw library text reaches the terminal.
+    """
+    import warnings
+
     root = logging.getLogger("pvreplay")
-    for h in root.handlers:
+    top = logging.getLogger()
+    for h in [*root.handlers, *top.handlers]:
         if isinstance(h, logging.FileHandler):
             h.close()
     level = logging.DEBUG if debug or verbose >= 2 else logging.INFO if verbose == 1 else logging.WARNING
@@ -112,13 +173,9 @@ def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file:
         level = logging.ERROR
     console_warn = _WarningHandler()
     console_warn.setLevel(max(level, logging.WARNING))
-    handlers: list[logging.Handler] = [console_warn]
-    if level < logging.WARNING:
-        chatty = _LevelHandler()
-        chatty.setLevel(level)
-        handlers.append(chatty)
+    handlers: list[logging.Handler] = [console_warn, _LevelHandler(level, quiet)]
     if log_file is not None:
-        file_handler = logging.FileHandler(log_file, encoding="utf-8")
+        file_handler = _open_log_file(log_file)
         file_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         file_handler.setLevel(logging.DEBUG)
         handlers.append(file_handler)
@@ -126,8 +183,11 @@ def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file:
     for handler in handlers:
         handler.addFilter(once)
     root.handlers[:] = handlers
-    root.setLevel(logging.DEBUG if log_file is not None else level)
+    root.setLevel(logging.DEBUG if log_file is not None or level < logging.INFO else logging.INFO)
     root.propagate = False
+    top.handlers[:] = [h for h in handlers if not isinstance(h, _LevelHandler)]
+    top.setLevel(logging.WARNING)
+    warnings.showwarning = _show_warning
 
 
 def _version(value: bool) -> None:
@@ -148,7 +208,7 @@ def _main(
         typer.Option("--log-file", help="Also write every message (debug included) to this file."),
     ] = None,
     version: Annotated[
-        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+        bool, typer.Option("--version", "-V", callback=_version, is_eager=True, help="Print the version.")
     ] = False,
 ) -> None:
     """pvreplay: offline replay, identification, reports and simulation for PV-array inspection flights.
@@ -724,15 +784,86 @@ def _wants_json(args: Sequence[str]) -> bool:
     return "--json" in (args[: args.index("--")] if "--" in args else args)
 
 
+def _not_utf8(args: Sequence[str]) -> str | None:
+    """The first argument that is not valid UTF-8 (a file name in another encoding), if any."""
+    for arg in args:
+        try:
+            arg.encode("utf-8")
+        except UnicodeEncodeError:
+            return arg
+    return None
+
+
+def _out_of_room(exc: OSError, args: Sequence[str]) -> str | None:
+    """The error line for a full disk or quota (ENOSPC, EDQUOT), naming the path; None otherwise."""
+    import errno
+
+    if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+        return None
+    where = exc.filename
+    if where is None:
+        flags = [a for a in args if a == "--out" or a.startswith("--out=") or a == "-o"]
+        if flags and flags[-1] in ("--out", "-o") and args.index(flags[-1]) + 1 < len(args):
+            where = f"under {args[args.index(flags[-1]) + 1]}"
+        elif flags:
+            where = f"under {flags[-1].split('=', 1)[1]}"
+        else:
+            where = "under the output folder"
+    why = exc.strerror or "no space left on device"
+    return f"{where}: {why} (free some space, or write elsewhere with --out)"
+
+
+def _fail(
+    message: str, exit_code: int, as_json: bool, *, debug: bool, file: Any = None, hint: Any = None
+) -> NoReturn:
+    """Print the one error line (or JSON object), log it to ``--log-file``, and exit."""
+    if debug:  # the traceback in addition: the exit code stays what it would be without --debug
+        import traceback
+
+        traceback.print_exc()
+    record = logging.LogRecord("pvreplay", logging.ERROR, __file__, 0, "%s", (message,), None)
+    for handler in logging.getLogger("pvreplay").handlers:  # the --log-file has the failure too
+        if isinstance(handler, logging.FileHandler):
+            handler.handle(record)
+    if as_json:
+        _error_json(message, exit_code, file, hint)
+    else:
+        line = message if file is None or str(message).startswith(str(file)) else f"{file}: {message}"
+        if hint and not as_json and f"({hint})" not in line:
+            line += f" ({hint})"
+        print(f"error: {printable(line)}", file=sys.stderr)
+    sys.exit(exit_code)
+
+
+def _quiet_broken_pipe() -> NoReturn:
+    """The reader of stdout went away (``pvreplay info LOG | head``): stop quietly, exit 0."""
+    import os
+
+    with contextlib.suppress(OSError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the flush at exit must not fail again
+    sys.exit(0)
+
+
 def main(argv: list[str] | None = None) -> Any:
     """Console-script entry point with the one place that maps errors to exit codes."""
     args = hoist_global_options(list(sys.argv[1:] if argv is None else argv))
     from pvreplay.commands import _early
 
-    if _early.replays_in_this_process(args, GLOBAL_VALUED):
-        _early.start_plot_helper()  # matplotlib's import overlaps the parsing and ours
     debug = "--debug" in args
     as_json = _wants_json(args)
+    bad = _not_utf8(args)
+    if bad is not None:
+        _fail(
+            "the argument is not valid UTF-8 (a file name in another encoding?)",
+            2,
+            as_json,
+            debug=False,
+            file=bad.encode("utf-8", "surrogateescape").decode("ascii", "backslashreplace"),
+            hint="rename the file to a UTF-8 name",
+        )
+    if _early.replays_in_this_process(args, GLOBAL_VALUED):
+        _early.start_plot_helper()  # matplotlib's import overlaps the parsing and ours
     from pvreplay.commands._signals import exit_now, interruptible
 
     try:
@@ -746,20 +877,27 @@ def main(argv: list[str] | None = None) -> Any:
             if argv is None:  # the process itself (not a caller of main): gone without teardown
                 exit_now(caught.exit_code)
             sys.exit(caught.exit_code)
+        if argv is None:
+            sys.stdout.flush()  # a closed pipe shows here, inside the handlers below
         return result
     except PvreplayError as exc:
-        if debug:
-            raise
-        if as_json:
-            _error_json(exc.message, exc.exit_code, exc.path, exc.hint)
-        else:
-            print(f"error: {printable(exc.line())}", file=sys.stderr)
-        sys.exit(exc.exit_code)
+        _fail(exc.message, exc.exit_code, as_json, debug=debug, file=exc.path, hint=exc.hint)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except typer.Abort:
         print("error: aborted", file=sys.stderr)
         sys.exit(130)
+    except BrokenPipeError:
+        _quiet_broken_pipe()
+    except RecursionError:  # an input nested deeper than any reader of it expects
+        _fail(
+            "an input is nested too deeply to be read (a TOML, JSON or grid file?)", 2, as_json, debug=debug
+        )
+    except OSError as exc:
+        line = _out_of_room(exc, args)
+        if line is None:
+            _internal(exc, as_json, debug)
+        _fail(line, 1, as_json, debug=debug)
     except Exception as exc:  # usage errors (typer's vendored click) and pvreplay bugs
         if _is_usage_error(exc):
             bad_value = type(exc).__name__ == "BadParameter"
@@ -772,19 +910,21 @@ def main(argv: list[str] | None = None) -> Any:
             else:
                 exc.show()  # type: ignore[attr-defined]
             sys.exit(exc.exit_code)  # type: ignore[attr-defined]
-        if debug:
-            raise
-        if as_json:
-            _error_json(f"internal error: {type(exc).__name__}: {exc}", 1, hint="run with --debug")
-            sys.exit(1)
-        print(
-            f"error: internal error: {type(exc).__name__}: {printable(str(exc))}"
-            " (run with --debug for the traceback)",
-            file=sys.stderr,
-        )
-        sys.exit(1)
+        _internal(exc, as_json, debug)
     finally:
         _early.stop_plot_helper()  # one no replay took (the command failed before its first log)
+
+
+def _internal(exc: BaseException, as_json: bool, debug: bool) -> NoReturn:
+    """A pvreplay bug: one line (the traceback with ``--debug``), exit 1."""
+    if as_json:
+        _fail(f"internal error: {type(exc).__name__}: {exc}", 1, True, debug=debug, hint="run with --debug")
+    _fail(
+        f"internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+        1,
+        False,
+        debug=debug,
+    )
 
 
 if __name__ == "__main__":

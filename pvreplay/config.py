@@ -266,6 +266,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"not valid TOML: {exc}", path=p) from None
     except UnicodeDecodeError:
         raise ConfigError("not a UTF-8 text file", path=p) from None
+    except RecursionError:  # tomllib recurses per nesting level
+        raise ConfigError("not a configuration: arrays or tables nested too deeply", path=p) from None
 
 
 def merge(base: dict[str, Any], extra: Mapping[str, Any]) -> None:

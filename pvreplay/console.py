@@ -35,11 +35,27 @@ def _lit(value: object) -> Text:
 PIPE_WIDTH = 500
 
 
+class _PipeConsole(Console):
+    """rich's console, but a closed pipe (``pvreplay info LOG | head``) raises ``BrokenPipeError``.
+
+    rich's own answer is ``SystemExit(1)``; the CLI ends quietly with 0 instead (``cli.main``).
+    """
+
+    def on_broken_pipe(self) -> None:
+        self.quiet = True
+        raise BrokenPipeError
+
+
 def _console() -> Console:
-    """A console for stdout: the terminal's width there, ``PIPE_WIDTH`` into a pipe or file."""
+    """A console for stdout: the terminal's width there, ``PIPE_WIDTH`` into a pipe or file.
+
+    Colours and styles only on a terminal: no escape bytes in a file or a pipe.
+    """
     import sys
 
-    return Console() if sys.stdout.isatty() else Console(width=PIPE_WIDTH)
+    if sys.stdout.isatty():
+        return _PipeConsole()
+    return _PipeConsole(width=PIPE_WIDTH, no_color=True, highlight=False, color_system=None)
 
 
 def print_log_info(info: LogInfo, console: Console | None = None) -> None:

@@ -18,12 +18,21 @@ from typing import Any
 
 
 def cache_dir() -> Path:
-    """``$PVREPLAY_CACHE_DIR``, else ``$XDG_CACHE_HOME/pvreplay`` (``~/.cache/pvreplay``)."""
+    """``$PVREPLAY_CACHE_DIR``, else ``$XDG_CACHE_HOME/pvreplay`` (``~/.cache/pvreplay``).
+
+    Without a home (``HOME`` unset and a uid with no passwd entry, as in some containers)
+    it is ``<temp>/pvreplay-<uid>``: used only if this user made it (``unsafe`` decides).
+    """
     env = os.environ.get("PVREPLAY_CACHE_DIR")
     if env:
         return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "pvreplay"
+    base = os.environ.get("XDG_CACHE_HOME")
+    if base:
+        return Path(base) / "pvreplay"
+    try:
+        return Path.home() / ".cache" / "pvreplay"
+    except (RuntimeError, KeyError, OSError):  # no home directory to be found
+        return Path(tempfile.gettempdir()) / f"pvreplay-{os.getuid()}"
 
 
 def unsafe(folder: Path) -> str | None:
@@ -58,7 +67,7 @@ def load_json(entry: Path) -> Any:
     """The JSON value stored in ``entry``; None when it is missing or cannot be read."""
     try:
         return json.loads(entry.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
 
 

@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from pvreplay import cli
-from pvreplay.errors import InputError
 from tests.conftest import run_cli
 from tests.test_runner import write_log
 
@@ -85,8 +84,8 @@ def test_global_options_after_the_command(tmp_path: Path) -> None:
     loud = run_cli("info", str(damaged), "--json")
     quiet = run_cli("info", str(damaged), "--json", "-q")
     assert "warning:" in loud.err and "warning:" not in quiet.err
-    with pytest.raises(InputError):  # --debug after the command still shows the traceback
-        run_cli("info", "missing.mcap", "--debug")
+    debug = run_cli("info", "missing.mcap", "--debug")  # after the command: still the traceback
+    assert debug.code == 2 and "Traceback" in debug.err and "InputError" in debug.err
 
 
 def test_json_errors_are_one_object_on_stdout(tmp_path: Path) -> None:

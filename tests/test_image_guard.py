@@ -32,7 +32,9 @@ def png_bomb(width: int, height: int, *, bit_depth: int = 8, color_type: int = 0
     parts = [z.compress(row) for _ in range(height)]
     parts.append(z.flush())
     ihdr = struct.pack(">IIBBBBB", width, height, bit_depth, color_type, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", b"".join(parts)) + _chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", b"".join(parts)) + _chunk(b"IEND", b"")
+    )
 
 
 @pytest.fixture(scope="module")
@@ -58,21 +60,21 @@ def test_depth_png_and_compressed_depth_bombs_are_bounded() -> None:
     bomb16 = png_bomb(8000, 8000, bit_depth=16)  # 64 MP: above the default 50
     dec = decoder_for("cdr", ("/depth", COMPRESSED))
     before = _peak_mb()
-    with pytest.raises(DecodeError, match="64.0 megapixels"):
+    with pytest.raises(DecodeError, match=r"64\.0 megapixels"):
         dec.depth(compressed_raw("cdr", "png", bomb16, topic="/depth"))
     quant = struct.pack("<iff", 0, 0.0, 0.0)
-    with pytest.raises(DecodeError, match="exceeds sync.max_image_mpx"):
+    with pytest.raises(DecodeError, match=r"exceeds sync\.max_image_mpx"):
         dec.depth(compressed_raw("cdr", "16UC1; compressedDepth png", quant + bomb16, topic="/depth"))
     assert _peak_mb() - before < 100
 
 
 def test_the_bound_is_the_decoders_setting_and_raw_images_obey_it() -> None:
-    ok, jpg = cv2.imencode(".jpg", np.zeros((1000, 1200, 3), np.uint8))
+    _ok, jpg = cv2.imencode(".jpg", np.zeros((1000, 1200, 3), np.uint8))
     dec = decoder_for("cdr", ("/cam/compressed", COMPRESSED), ("/cam/image", IMAGE), max_image_px=1_000_000)
     with pytest.raises(DecodeError, match=r"1200x1000 = 1.2 megapixels exceeds sync.max_image_mpx = 1"):
         dec.color(compressed_raw("cdr", "jpeg", jpg.tobytes()))
     raw = image_raw("cdr", "mono8", bytes(1200 * 1000), 1000, 1200, 1200)
-    with pytest.raises(DecodeError, match="exceeds sync.max_image_mpx"):
+    with pytest.raises(DecodeError, match=r"exceeds sync\.max_image_mpx"):
         dec.color(raw)
     small = decoder_for("cdr", ("/cam/image", IMAGE), max_image_px=1_200_000)
     assert small.color(raw).image.shape == (1000, 1200, 3)  # at the bound: decoded
@@ -90,14 +92,16 @@ def _damaged_jpeg() -> tuple[bytes, bytes]:
     """An intact JPEG and one whose entropy data has 15 bytes overwritten (libjpeg: corrupt)."""
     rng = np.random.default_rng(0)
     img = cv2.GaussianBlur((rng.random((480, 640, 3)) * 255).astype(np.uint8), (9, 9), 3)
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    _ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
     good = buf.tobytes()
     bad = bytearray(good)
     bad[21310 : 21310 + 15] = rng.integers(0, 256, 15, dtype=np.uint8).tobytes()
     return good, bytes(bad)
 
 
-def test_damaged_jpeg_is_a_decode_error_and_libjpeg_says_nothing_raw(capfd: pytest.CaptureFixture[str]) -> None:
+def test_damaged_jpeg_is_a_decode_error_and_libjpeg_says_nothing_raw(
+    capfd: pytest.CaptureFixture[str],
+) -> None:
     good, bad = _damaged_jpeg()
     assert cv2.imdecode(np.frombuffer(bad, np.uint8), cv2.IMREAD_COLOR) is not None  # decodes in part
     capfd.readouterr()

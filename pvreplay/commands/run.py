@@ -160,6 +160,10 @@ def run_log(
     if mcap_out is not None and Path(mcap_out).exists() and not force:
         raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
     camera = config.camera.intrinsics()
+    log.info(
+        "%s: preset %s, extractor %s, NMPC %s, model %s, into %s",
+        log_path, config.preset, config.extract.impl, config.nmpc.solver, config.kalman.model, out_dir,
+    )  # fmt: skip
     with (
         OutputClaim(out_dir, force=force, lock=not claimed) as claim,
         FrameSource(log_path, read_options(config, topics, time_range), camera) as source,
@@ -182,6 +186,7 @@ def run_log(
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     result = _finish(result, out_dir, time.perf_counter() - t_start)
+    log.info("%s: %d frames in %.2f s", log_path, result.frames, time.perf_counter() - t_start)
     processed = result.frames - sum(result.counts.get(s, 0) for s in UNPROCESSED)
     if processed == 0:
         raise WorkFailedError(

@@ -185,6 +185,8 @@ def load_model(path: str | Path) -> LinearModel:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"model: not valid JSON ({exc.msg} at line {exc.lineno})", path=p) from None
+    except RecursionError:
+        raise ConfigError("model: not a model (JSON nested too deeply)", path=p) from None
     return model_from_dict(data, p)
 
 

@@ -37,6 +37,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -60,6 +61,7 @@ _CALL_LOCK = threading.Lock()
 
 
 _private: list[Path] = []  # this process's fallback cache, made once
+_announced: list[bool] = []  # the first compilation of this process was announced
 
 
 def _file_sha256(fd: int) -> str:
@@ -241,16 +243,22 @@ def _generate(f: casadi.Function, folder: str) -> Path:
 def _build(name: str, source: Path, target: Path, compiler: str, link: list[str]) -> bool:
     """Compile ``source`` into ``target`` (with its recorded sha256); False (logged) on failure."""
     _, include = _casadi_paths()
+    if not _announced:  # tens of seconds of silence otherwise: shown without -v (cli: "notice")
+        _announced.append(True)
+        log.info("compiling the NMPC (first run, cached after) ...", extra={"notice": True})
     try:
         log.info("compiling %s once (a few seconds), cached as %s", name, target)
+        t0 = time.perf_counter()
         partial = target.with_suffix(f".{os.getpid()}.tmp")
         cmd = [compiler, *_CFLAGS, f"-I{include}", str(source), "-o", str(partial), *link]
+        log.debug("running %s", " ".join(cmd))
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S, check=False)
         if proc.returncode != 0:
             log.warning("compiling %s failed; running interpreted: %s", name, proc.stderr[-500:])
             partial.unlink(missing_ok=True)
             return False
         _install(partial, target)
+        log.info("compiled %s in %.1f s", name, time.perf_counter() - t0)
     except (OSError, subprocess.SubprocessError) as exc:
         log.warning("compiling %s failed; running interpreted: %s", name, exc)
         return False
@@ -318,6 +326,7 @@ def compile_cached(
         return None
     target = usable_cache_dir() / f"{name}_g{key}.so"
     if _verified(target):
+        log.debug("%s: compiled code from the cache (%s)", name, target)
         native = _load(target, name)
         if native is None:  # this process has it loaded (once per path): the next one rebuilds
             for stale in (target, _digest_path(target)):

@@ -664,6 +664,8 @@ class MessageDecoder:
         self._fast: dict[tuple[str, str, str], bool] = {}
         self._header: dict[tuple[str, str], str] = {}
         self._names: dict[str, str] = {}
+        #: Topics ``check`` accepted: a message of another type on one is a per-message defect.
+        self._checked: set[str] = set()
 
     # -- helpers --------------------------------------------------------------------------
 
@@ -697,6 +699,10 @@ class MessageDecoder:
     def _expect(self, raw: RawMessage, typenames: tuple[str, ...], kind: str) -> str:
         typename = self._type(raw.msgtype)
         if typename not in typenames:
+            if raw.topic in self._checked:  # a usable topic that also carries another type
+                raise self._fail(
+                    raw, f"a {raw.msgtype} message on the {kind} topic, not {' or '.join(typenames)}"
+                )
             raise MessageDefinitionError(
                 f"topic {raw.topic} has type {raw.msgtype}, which cannot be decoded as {kind} "
                 f"(expected {' or '.join(typenames)})",
@@ -964,6 +970,8 @@ class MessageDecoder:
         fx, fy, cx, cy = float(k[0]), float(k[4]), float(k[2]), float(k[5])
         if not all(math.isfinite(x) for x in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
             raise self._fail(raw, f"camera info is not calibrated (fx={fx}, fy={fy})")
+        if width <= 0 or height <= 0:  # the pipeline scales by the image size: not a calibration
+            raise self._fail(raw, f"camera info has no image size ({width}x{height})")
         return CameraIntrinsics(
             width=width,
             height=height,
@@ -1054,3 +1062,4 @@ class MessageDecoder:
                 f"{', '.join(missing)}",
                 path=self.path,
             )
+        self._checked.add(topic.name)

@@ -14,13 +14,14 @@ partners; the first camera info is always read (it is often published once, at t
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Generator, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from pvreplay.errors import InputError, TopicError
+from pvreplay.errors import InputError, MessageDefinitionError, TopicError
 from pvreplay.io.formats.base import LogReader
 from pvreplay.io.formats.inspect import make_probe
 from pvreplay.io.formats.open import open_log
@@ -28,11 +29,13 @@ from pvreplay.io.stream.select import Selection, select_topics
 from pvreplay.io.stream.timerange import TimeRange, contains
 from pvreplay.io.stream.truth import TRUTH_FEATURES_TOPIC, TruthCollector
 from pvreplay.machine import usable_cpus
-from pvreplay.records import CameraIntrinsics, Frame, RawMessage
+from pvreplay.records import CameraIntrinsics, Frame, RawMessage, TopicInfo
 
 if TYPE_CHECKING:
     from pvreplay.io.stream.decode_ahead import DecodeAhead
     from pvreplay.io.stream.sync import Synchronised, SyncStats
+
+log = logging.getLogger(__name__)
 
 #: Messages read on each side of a time range besides the range itself (ns): the partners of
 #: the first and last frames (depth within the slop, odometry to interpolate between).
@@ -101,11 +104,14 @@ class FrameSource:
                     path=self.path,
                     hint="name one with --color-topic",
                 )
-            by_name = {t.name: t for t in topics}
             for role in ("color", "depth", "odom", "cmd", "camera_info"):
                 name = getattr(self.selection, role)
                 if name is not None:
-                    self.decoder.check(by_name[name], role)
+                    self._check(topics, name, role)
+                reason = self.selection.reasons.get(role, "")
+                log.info(
+                    "%s: %s topic %s%s", self.path, role, name or "none", f" ({reason})" if reason else ""
+                )
             self.bounds = self._resolve_range()
         except BaseException:
             self.reader.close()
@@ -117,16 +123,50 @@ class FrameSource:
         self._prefetch: Generator[tuple[Frame, int], None, None] | None = None
         self._ahead: DecodeAhead | None = None
 
+    def _check(self, topics: list[TopicInfo], name: str, role: str) -> None:
+        """The chosen topic is usable if one of its connections is (several may share a name).
+
+        Messages of the other types on it are then per-message defects (a status, a warning),
+        not the end of the whole log.
+        """
+        same = [t for t in topics if t.name == name]
+        for i, topic in enumerate(same):
+            try:
+                self.decoder.check(topic, role)
+            except MessageDefinitionError:
+                if i == len(same) - 1:
+                    raise
+                continue
+            others = sorted({t.msgtype for t in same if t.msgtype != topic.msgtype})
+            if others:
+                log.warning(
+                    "%s: topic %s also carries %s; only its %s messages are used as %s",
+                    self.path, name, ", ".join(others), topic.msgtype, role,
+                )  # fmt: skip
+            return
+
     def _resolve_range(self) -> tuple[int | None, int | None]:
         """The range in log time (ns), checked against the log; ``(None, None)`` without one."""
         rng = self.options.time_range
         if rng is None:
             return None, None
         relative = any(b is not None and b.relative for b in (rng.start, rng.end))
-        self.log_start_ns = self.reader.time_range()[0] if relative else None
+        first, last = self.reader.time_range() if relative else (None, None)
+        self.log_start_ns = first
         lo, hi = rng.resolve(self.log_start_ns)
         if lo is not None and hi is not None and hi < lo:
             raise InputError(f"the time range ends ({hi} ns) before it starts ({lo} ns)", path=self.path)
+        outside = (lo is not None and last is not None and lo > last) or (
+            hi is not None and first is not None and hi < first
+        )
+        if outside and first is not None and last is not None:  # an intact log asked for a time it lacks
+            given = rng.as_dict(first)
+            raise InputError(
+                f"the time range (start {given['start']}, end {given['end']}) lies outside the log,"
+                f" which spans {(last - first) / 1e9:.3f} s",
+                path=self.path,
+                hint="see pvreplay info for its start and duration",
+            )
         return lo, hi
 
     def range_summary(self) -> dict[str, object] | None:
