@@ -258,6 +258,8 @@ def check_instance(obj: Any) -> None:
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file; unreadable or invalid text is a ``ConfigError`` naming the file."""
     p = Path(path)
+    if p.exists() and not p.is_file() and not p.is_dir():  # a FIFO would block the read for ever
+        raise ConfigError("not a regular file (a FIFO, socket or device)", path=p)
     try:
         return tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as exc:

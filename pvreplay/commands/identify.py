@@ -841,6 +841,8 @@ def identify(
     for p in paths:
         if not p.exists():
             raise InputError("no such file or directory", path=p)
+        if not p.is_file() and not p.is_dir():  # its digest would wait on a FIFO for ever
+            raise InputError("is not a regular file (a FIFO, socket or device)", path=p)
     out = Path(out_dir)
     camera_less = _without_camera(paths, options)
     fit_lines = options.fit_lines and len(camera_less) < len(paths)

@@ -86,9 +86,21 @@ def default_sample() -> Path:
     )
 
 
+def run_name(log_path: Path) -> str:
+    """The log's run folder name: its stem, a bag directory's own name (``.`` resolved).
+
+    A name that would step out of ``OUT`` or be ``OUT`` itself (``..mcap`` has the stem
+    ``.``; a directory ``..``) becomes ``log``.
+    """
+    name = log_path.name if log_path.is_dir() else log_path.stem
+    if name in ("", ".", "..") and log_path.is_dir():
+        name = log_path.resolve().name
+    return "log" if name in ("", ".", "..") else name
+
+
 def output_dir_for(log_path: Path, out_root: Path) -> Path:
     """``OUT/<stem>``: a ``.mcap``/``.bag``/``.db3`` suffix is dropped, a bag directory keeps its name."""
-    return out_root / (log_path.name if log_path.is_dir() else log_path.stem)
+    return out_root / run_name(log_path)
 
 
 def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
@@ -486,7 +498,7 @@ def mcap_out_for(mcap_out: Path | None, log_path: Path, several: bool) -> Path |
     """With several logs, ``--mcap-out x.mcap`` becomes ``x_<stem>.mcap`` per log."""
     if mcap_out is None or not several:
         return mcap_out
-    stem = log_path.name if log_path.is_dir() else log_path.stem
+    stem = run_name(log_path)
     return mcap_out.with_name(f"{mcap_out.stem}_{stem}{mcap_out.suffix or '.mcap'}")
 
 

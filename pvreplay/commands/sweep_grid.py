@@ -19,7 +19,11 @@ stage's work among combinations that agree on everything it depends on: the read
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import logging
+import math
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +35,14 @@ from pvreplay.settings.pipeline import Config, from_mapping
 
 #: The table of explicit combinations in a grid file.
 COMBINATION_TABLE = "combination"
+#: The grid file's own key for the most combinations it may make (each one replays every log).
+LIMIT_KEY = "max_combinations"
+#: Its default: a grid over this is refused before any work (a typo can make a million).
+MAX_COMBINATIONS = 10_000
+#: From this many combinations on, checking them says so (and how far it got) on stderr.
+ANNOUNCE_FROM = 500
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,10 +77,14 @@ def read_grid(path: str | Path) -> tuple[dict[str, list[Any]], list[dict[str, An
     """The swept keys with their value lists, and the explicit combinations, of a grid file.
 
     Raises:
-        ConfigError: unreadable file, a key without a non-empty list, an empty grid.
+        ConfigError: unreadable file, a key without a non-empty list, an empty grid, more
+            combinations than ``max_combinations`` (default ``MAX_COMBINATIONS``).
     """
     where = str(Path(path))
     data = mechanism.read_toml(path)
+    limit = data.pop(LIMIT_KEY, MAX_COMBINATIONS)
+    if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+        raise ConfigError(f"{LIMIT_KEY}: expected a whole number >= 1, got {limit!r}", path=where)
     explicit = data.pop(COMBINATION_TABLE, [])
     if not isinstance(explicit, list) or not all(isinstance(c, Mapping) for c in explicit):
         raise ConfigError(f"{COMBINATION_TABLE}: expected tables ([[{COMBINATION_TABLE}]])", path=where)
@@ -85,6 +101,13 @@ def read_grid(path: str | Path) -> tuple[dict[str, list[Any]], list[dict[str, An
     combos = [_dotted(c, where) for c in explicit]
     if not grid and not combos:
         raise ConfigError("the grid names no key and no combination", path=where)
+    count = max(1, len(combos)) * math.prod(len(v) for v in grid.values())
+    if count > limit:
+        raise ConfigError(
+            f"the grid makes {count:,} combinations, more than {LIMIT_KEY} = {limit:,}",
+            path=where,
+            hint=f"sweep fewer values, or raise the bound with a top-level {LIMIT_KEY} = N in the grid",
+        )
     return grid, combos
 
 
@@ -112,9 +135,14 @@ def combinations(
     points = [{**e, **p} for e in (explicit or [{}]) for p in product]
     out: list[Combination] = []
     seen: dict[str, int] = {}
+    loud = len(points) >= ANNOUNCE_FROM
+    step = max(1, len(points) // 10)
+    t0 = time.perf_counter()
     for i, values in enumerate(points):
+        if loud and i % step == 0:
+            log.info("checking the grid's configurations: %d of %d", i, len(points), extra={"notice": True})
         cfg = _config(base_data, values, preset, where)
-        text = cfg.to_toml()
+        text = hashlib.sha256(cfg.to_toml().encode()).hexdigest()  # a digest: 10,000 texts add up
         if text in seen:
             raise ConfigError(
                 f"combinations {seen[text]} and {i} are the same configuration ({_describe(values)})",
@@ -122,6 +150,7 @@ def combinations(
             )
         seen[text] = i
         out.append(Combination(index=i, values=values, config=cfg))
+    log.info("%d combinations checked in %.1f s", len(out), time.perf_counter() - t0)
     return out
 
 

@@ -177,6 +177,8 @@ def model_from_dict(data: Any, path: str | Path | None = None) -> LinearModel:
 def load_model(path: str | Path) -> LinearModel:
     """Read and validate a ``model.json`` (as written by ``pvreplay identify`` or :func:`save_model`)."""
     p = Path(path)
+    if p.exists() and not p.is_file() and not p.is_dir():  # a FIFO would block the read for ever
+        raise ConfigError("model: not a regular file (a FIFO, socket or device)", path=p)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:

@@ -47,6 +47,12 @@ def detect_kind(path: Path) -> str:
             path=path,
             hint="pass a ROS 2 bag directory, a .bag, .db3 or .mcap file",
         )
+    if not path.is_file():  # opening a FIFO waits for a writer for ever; a device never ends
+        raise LogFormatError(
+            "is not a regular file (a FIFO, socket or device)",
+            path=path,
+            hint="pvreplay reads logs from files; save the stream to a file first",
+        )
     try:
         with path.open("rb") as stream:
             head = stream.read(16)

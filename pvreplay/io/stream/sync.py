@@ -302,6 +302,7 @@ class Synchronised:
         self._depth_seen = False
         #: (stream, kind of problem) -> [count, first message]: one warning per kind at the end.
         self._problems: dict[tuple[str, str], list[int | str]] = {}
+        self._repeats = 0  # color frames whose header stamp did not advance (counted in time_backwards)
         self._offsets: dict[str, deque[int]] = {"depth": deque(maxlen=255), "odom": deque(maxlen=255)}
 
     def __iter__(self) -> Iterator[Frame]:
@@ -357,6 +358,13 @@ class Synchronised:
         for (stream, _kind), (count, first) in self._problems.items():
             log.warning("%d %s messages could not be decoded (%s); %s", count, stream, first, effect[stream])
         self._problems.clear()
+        if self._repeats:
+            log.warning(
+                "%d color frames repeat the previous frame's header stamp, so their odometry is"
+                " unknown; they have status time_backwards (the camera driver's stamps do not advance)",
+                self._repeats,
+            )
+            self._repeats = 0
 
     def _ready(self, head: _Pending, now: int) -> bool:
         waited = now - head.record_ns
@@ -414,6 +422,12 @@ class Synchronised:
         if self._last_color is not None and t_ns < self._last_color:
             issues.append("time_backwards")
             self.stats.time_backwards += 1
+        elif self._last_color is not None and t_ns == self._last_color and image is not None:
+            # A stamp that does not advance (a driver that stamps every image alike) would pair
+            # the frame with the previous frame's odometry: the time is unknown, not "ok".
+            issues.append("time_backwards:header stamp repeats the previous frame's")
+            self.stats.time_backwards += 1
+            self._repeats += 1
         self._last_color = t_ns
         self.stats._seen("color", t_ns)
         self._pending.append(_Pending(t_ns, raw.log_time_ns, image, issues))
