@@ -8,26 +8,52 @@ The Python API (see the README's "Python API" section)::
     tables = pvreplay.report(["out/flight"])                    # tables.across, .per_run, .runtime
 
 Everything heavy is imported when a function is called, so ``import pvreplay`` stays fast.
+
+``pvreplay.report`` is always the API function. The subpackage ``pvreplay/report/``
+(statistics and plots) shares the name: importing it would normally rebind
+``pvreplay.report`` to the module (Python sets a submodule as an attribute of its parent),
+so this package keeps that one attribute (``_Package``). The subpackage stays reachable
+as ``sys.modules["pvreplay.report"]`` and by ``from pvreplay.report import stats``; only
+``import pvreplay.report as x`` gives the function (it reads the attribute).
 """
 
+import sys
+import types
 from importlib.metadata import PackageNotFoundError, version
 
-import pvreplay.report as _report_package
 from pvreplay.api import (
     Model,
-    ReportPackage,
     ReportTables,
     identify,
     load_config,
     read_frames,
     replay,
+    report,
     sample,
 )
-from pvreplay.errors import PvreplayError
+from pvreplay.errors import (
+    ConfigError,
+    DecodeError,
+    InputError,
+    LogFormatError,
+    MessageDefinitionError,
+    PvreplayError,
+    TopicError,
+    UnsupportedEncodingError,
+    WorkFailedError,
+)
 
-# ``pvreplay.report`` is the subpackage of that name, which calls ``api.report`` (see ReportPackage).
-_report_package.__class__ = ReportPackage
-report = _report_package
+
+class _Package(types.ModuleType):
+    """This package's module: ``pvreplay.report`` stays the function when the subpackage loads."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name == "report" and isinstance(value, types.ModuleType):
+            return  # the import system's binding of the subpackage: sys.modules has it
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 try:
     #: The installed distribution's version: ``pyproject.toml`` is its one source.
@@ -36,9 +62,17 @@ except PackageNotFoundError:  # a source tree on sys.path without an install
     __version__ = "0+unknown"
 
 __all__ = [
+    "ConfigError",
+    "DecodeError",
+    "InputError",
+    "LogFormatError",
+    "MessageDefinitionError",
     "Model",
     "PvreplayError",
     "ReportTables",
+    "TopicError",
+    "UnsupportedEncodingError",
+    "WorkFailedError",
     "__version__",
     "identify",
     "load_config",

@@ -8,12 +8,14 @@ where an ``out`` argument asks for them (``replay(..., out=...)``, ``Model.save`
 
 from __future__ import annotations
 
+import functools
+import re
 import tempfile
-import types
 from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 if TYPE_CHECKING:
     import numpy as np
@@ -27,8 +29,62 @@ if TYPE_CHECKING:
 #: A time bound: seconds from the log's start (``12.5``), or absolute (``"@1700000012.5"``,
 #: ISO 8601 text such as ``"2023-11-14T22:13:32.5Z"``, a ``datetime``); see ``io.timerange``.
 TimeBound = float | int | str | Any
+_F = TypeVar("_F", bound=Any)
+
+#: CLI flags whose API keyword is not the flag's own name with ``_`` for ``-``.
+_KEYWORDS = {
+    "grid": "grid_s",
+    "grid-s": "grid_s",
+    "final-window": "final_window_s",
+    "valid": "valid_statuses",
+    "model": "kalman__model",
+    "nmpc": "nmpc__solver",
+    "extractor": "extract__impl",
+    "no-crc": "sync__validate_crcs=False",
+    **{f"{role}-topic": f"topics['{role}']" for role in ("color", "depth", "odom", "cmd")},
+    "info-topic": "topics['camera_info']",
+}
 
 
+def _keyword(match: re.Match[str]) -> str:
+    flag, values = match.group(1), match.group(2)
+    name = _KEYWORDS.get(flag, flag.replace("-", "_"))
+    if values:  # "--inputs vx,vy" -> inputs=("vx", "vy")
+        items = [repr(v) for v in values.strip().split(",")]
+        return f"{name}=({', '.join(items)}{',' if len(items) == 1 else ''})"
+    return name if name.endswith(("]", "False")) else f"{name}="
+
+
+@contextmanager
+def _api_errors() -> Iterator[None]:
+    """Errors in the API's words: a CLI flag (``--preset``) becomes its keyword (``preset=``).
+
+    The commands' checks are shared with the CLI and name its flags; a notebook has none.
+    """
+    from pvreplay.errors import PvreplayError
+
+    try:
+        yield
+    except PvreplayError as exc:
+        pattern = re.compile(r"(?<![\w-])--([a-z][a-z0-9-]*)((?:\s[a-z]+(?:,[a-z]+)+))?")
+        exc.message = pattern.sub(_keyword, exc.message)
+        exc.hint = None if exc.hint is None else pattern.sub(_keyword, exc.hint)
+        exc.args = (exc.line(),)
+        raise
+
+
+def _in_api_words(function: _F) -> _F:
+    """``function`` with its errors in the API's words (``_api_errors``)."""
+
+    @functools.wraps(function)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with _api_errors():
+            return function(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
+
+
+@_in_api_words
 def load_config(
     config: str | Path | Config | None = None,
     *,
@@ -79,11 +135,13 @@ def read_frames(
     """
     from pvreplay.io.stream.frames import FrameSource
 
-    cfg = load_config(config)
-    with FrameSource(log, _range_options(cfg, topics, start, end), cfg.camera.intrinsics()) as source:
-        yield from source
+    with _api_errors():
+        cfg = load_config(config)
+        with FrameSource(log, _range_options(cfg, topics, start, end), cfg.camera.intrinsics()) as source:
+            yield from source
 
 
+@_in_api_words
 def replay(
     log: str | Path,
     config: str | Path | Config | None = None,
@@ -104,9 +162,11 @@ def replay(
         preset: ``real`` or ``sim``, as ``--preset``.
         start, end: the time range (see ``read_frames``).
         topics: topic overrides per role.
-        out: when given, also write the ``pvreplay run`` folder there (``frames.csv``,
-            ``summary.json``, ``plots/``); nothing is written otherwise.
-        force: replace an existing ``out``.
+        out: when given, also write the ``pvreplay run`` folder, as ``--out`` does: ``out`` is
+            the output root and the run folder is ``out/<log stem>/`` (``frames.csv``,
+            ``summary.json``, ``plots/``; its path is ``df.attrs["run_dir"]``); nothing is
+            written otherwise.
+        force: replace an existing run folder.
         **overrides: configuration keys, ``nmpc__solver="ipopt"`` or ``**{"nmpc.solver": "ipopt"}``.
 
     Raises:
@@ -118,8 +178,11 @@ def replay(
 
     cfg = load_config(config, preset=preset, overrides=overrides)
     if out is not None:
-        result = runner.run_log(log, out, cfg, topics=topics, force=force, time_range=(start, end))
-        return pd.read_csv(result.frames_csv, keep_default_na=False, na_values=[""])
+        run_dir = runner.output_dir_for(Path(log), Path(out))  # --out's meaning: the parent
+        result = runner.run_log(log, run_dir, cfg, topics=topics, force=force, time_range=(start, end))
+        written = pd.read_csv(result.frames_csv, keep_default_na=False, na_values=[""])
+        written.attrs["run_dir"] = run_dir
+        return written
     from pvreplay.io.stream.frames import FrameSource
     from pvreplay.pipeline.replay import ReplayPipeline
 
@@ -176,6 +239,7 @@ class Model:
         return save_model(self.linear, path)
 
 
+@_in_api_words
 def identify(
     logs_or_csvs: str | Path | Sequence[str | Path],
     config: str | Path | Config | None = None,
@@ -234,6 +298,7 @@ class ReportTables:
         return Path(out)
 
 
+@_in_api_words
 def report(
     run_dirs: str | Path | Sequence[str | Path],
     *,
@@ -280,29 +345,3 @@ def sample() -> Path:
     from pvreplay.commands.run import default_sample
 
     return default_sample()
-
-
-class ReportPackage(types.ModuleType):
-    """The class of the ``pvreplay.report`` subpackage, made callable as the API's ``report``.
-
-    The API function and the subpackage share the name; importing the subpackage (which
-    ``replay``, ``run`` and ``report`` do) rebinds ``pvreplay.report`` to it, so the
-    subpackage itself answers the call: ``pvreplay.report(run_dirs)`` is ``api.report``.
-    """
-
-    def __call__(
-        self,
-        run_dirs: str | Path | Sequence[str | Path],
-        *,
-        signals: Sequence[str] | None = None,
-        grid_s: float = 0.05,
-        final_window_s: float = 5.0,
-        valid_statuses: Sequence[str] | None = None,
-    ) -> ReportTables:
-        return report(
-            run_dirs,
-            signals=signals,
-            grid_s=grid_s,
-            final_window_s=final_window_s,
-            valid_statuses=valid_statuses,
-        )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -47,6 +48,17 @@ class RawMessage:
     log_time_ns: int
     data: bytes | memoryview
 
+    def __repr__(self) -> str:  # the payload's size, not its bytes (a frame's repr stays short)
+        return (
+            f"RawMessage(topic={self.topic!r}, msgtype={self.msgtype!r}, encoding={self.encoding!r}, "
+            f"log_time_ns={self.log_time_ns}, data=<{len(self.data)} bytes>)"
+        )
+
+
+def _array(a: Any) -> str:
+    shape = "x".join(str(n) for n in getattr(a, "shape", ()))
+    return f"<{shape} {getattr(a, 'dtype', type(a).__name__)}>"
+
 
 @dataclass(frozen=True, slots=True)
 class ColorImage:
@@ -65,6 +77,12 @@ class ColorImage:
     source_encoding: str
     raw: RawMessage | None = None
 
+    def __repr__(self) -> str:  # the image's shape, not its pixels
+        return (
+            f"ColorImage(t_ns={self.t_ns}, record_ns={self.record_ns}, frame_id={self.frame_id!r}, "
+            f"image={_array(self.image)}, source_encoding={self.source_encoding!r})"
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class DepthImage:
@@ -75,6 +93,12 @@ class DepthImage:
     frame_id: str
     depth_mm: np.ndarray
     source_encoding: str
+
+    def __repr__(self) -> str:  # the image's shape, not its pixels
+        return (
+            f"DepthImage(t_ns={self.t_ns}, record_ns={self.record_ns}, frame_id={self.frame_id!r}, "
+            f"depth_mm={_array(self.depth_mm)}, source_encoding={self.source_encoding!r})"
+        )
 
 
 @dataclass(frozen=True, slots=True)

@@ -78,8 +78,9 @@ def test_replay_overrides_config_keys_and_refuses_unknown_ones(flight: Path) -> 
 
 
 def test_replay_out_writes_the_run_folder(flight: Path, tmp_path: Path) -> None:
-    df = pvreplay.replay(flight, out=tmp_path / "run")
-    assert (tmp_path / "run" / "summary.json").is_file() and len(df) == 12
+    df = pvreplay.replay(flight, out=tmp_path / "run")  # as --out: the parent of OUT/<stem>
+    assert (tmp_path / "run" / flight.stem / "summary.json").is_file() and len(df) == 12
+    assert df.attrs["run_dir"] == tmp_path / "run" / flight.stem
 
 
 def test_read_frames_streams_synchronised_frames(flight: Path) -> None:
@@ -118,7 +119,7 @@ def test_report_tables_equal_the_report_csvs(flight: Path, tmp_path: Path) -> No
     before = _files(tmp_path)
     tables = pvreplay.report([tmp_path / "runs"])
     assert _files(tmp_path) == before
-    assert tables.runs == ("a", "b")
+    assert tables.runs == ("a/flight", "b/flight")  # replay(out=) writes out/<stem>/, as --out
     r = run_cli("report", str(tmp_path / "runs"), "--out", str(tmp_path / "report"))
     assert r.code == 0, r.err
     for name, got in (

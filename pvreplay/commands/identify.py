@@ -459,7 +459,11 @@ def fit_line_model(
     except IllPosedError as exc:
         hint = ""
         if "not excited" in exc.message:
-            hint = " (--inputs selects the excited components; the others get zero columns in B)"
+            still = [TWIST_NAMES[i] for i, n in zip(cols, names, strict=True) if n not in exc.message]
+            hint = (
+                f" (select the excited components with --inputs {','.join(still)}; the others get zero"
+                " columns in B)"
+            )
         raise IllPosedError(f"{name} model: {exc.message}{hint}", path=exc.path) from None
     A = est.A
     B = np.zeros((4, 6))
