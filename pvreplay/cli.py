@@ -88,6 +88,24 @@ typer.core.TyperOption.display_type_rich = _flag_type(  # type: ignore[method-as
 )
 
 
+def _no_argument_type(self: Any, ctx: Any) -> str | None:
+    """An argument's metavar (``LOG...``) says what it takes; typer's ``<list[Path]>`` adds only noise."""
+    return None
+
+
+typer.core.TyperArgument.display_type_rich = _no_argument_type  # type: ignore[method-assign,assignment]
+
+
+def _usage_name(self: Any) -> str:
+    """``LOG``, ``LOG...``, ``[LOG]...`` on the usage line (typer writes a required one ``{log}``)."""
+    name = self.display_name_raw
+    name = name if self.required else f"[{name}]"
+    return name + ("..." if self.nargs != 1 else "")
+
+
+typer.core.TyperArgument._usage_display_name = _usage_name  # type: ignore[method-assign,assignment]
+
+
 class _WarningHandler(logging.Handler):
     """Print library warnings as one ``warning:`` line each on stderr (control bytes escaped)."""
 
@@ -300,7 +318,10 @@ def _topics(
 
 @app.command()
 def info(
-    log: Annotated[Path, typer.Argument(help="A ROS 1 bag, ROS 2 bag directory/.db3/.mcap, or MCAP file.")],
+    log: Annotated[
+        Path,
+        typer.Argument(metavar="LOG", help="A ROS 1 bag, ROS 2 bag directory/.db3/.mcap, or MCAP file."),
+    ],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of tables.")] = False,
     color_topic: TopicOption = None,
     depth_topic: TopicOption = None,
@@ -329,7 +350,11 @@ def info(
 def run(
     logs: Annotated[
         list[Path] | None,
-        typer.Argument(help="Logs to replay (default: the bundled inspection sample).", show_default=False),
+        typer.Argument(
+            metavar="LOG",
+            help="Logs to replay (default: the bundled inspection sample).",
+            show_default=False,
+        ),
     ] = None,
     out: Annotated[Path, typer.Option("--out", help="Output root; each log writes OUT/<log stem>/.")] = Path(
         "out"
@@ -420,7 +445,10 @@ def run(
 @app.command()
 def identify(
     inputs: Annotated[
-        list[Path], typer.Argument(help="Logs and/or frames.csv files of `pvreplay run`.", show_default=False)
+        list[Path],
+        typer.Argument(
+            metavar="INPUT", help="Logs and/or frames.csv files of `pvreplay run`.", show_default=False
+        ),
     ],
     out: Annotated[
         Path, typer.Option("--out", "-o", help="Folder for model.json, identify_report.json, plots/.")
@@ -622,7 +650,8 @@ def simulate(
 @app.command()
 def sweep(
     logs: Annotated[
-        list[Path], typer.Argument(help="Logs to replay under every combination.", show_default=False)
+        list[Path],
+        typer.Argument(metavar="LOG", help="Logs to replay under every combination.", show_default=False),
     ],
     grid: Annotated[
         Path, typer.Option("--grid", help="TOML: keys with value lists, and/or explicit combination tables.")
@@ -661,12 +690,16 @@ def report(
     run_dirs: Annotated[
         list[Path],
         typer.Argument(
+            metavar="RUN_DIR",
             help="Folders written by `pvreplay run` (one per log), or parents holding several.",
             show_default=False,
         ),
     ],
     out: Annotated[Path, typer.Option("--out", help="Report folder.")] = Path("report"),
-    grid: Annotated[float, typer.Option("--grid", help="Common time grid step (s) across runs.")] = 0.05,
+    grid_s: Annotated[float, typer.Option("--grid-s", help="Common time grid step (s) across runs.")] = 0.05,
+    grid: Annotated[
+        float | None, typer.Option("--grid", hidden=True, help="Deprecated name of --grid-s.")
+    ] = None,
     signals: Annotated[
         str, typer.Option("--signals", help="Comma-separated frames.csv columns to summarise.")
     ] = "err_r,err_theta,err_vx",
@@ -682,8 +715,11 @@ def report(
     """Batch statistics over runs: mean/std of |error| over time across runs, per-run and run-time tables."""
     from pvreplay.commands.report import ReportOptions, format_result, write_report
 
+    if grid is not None:  # report's --grid (seconds) read like sweep's --grid (a file)
+        logging.getLogger("pvreplay.cli").warning("report --grid is deprecated: use --grid-s (seconds)")
+        grid_s = grid
     options = ReportOptions(
-        grid_s=grid,
+        grid_s=grid_s,
         signals=tuple(s.strip() for s in signals.split(",") if s.strip()),
         final_window_s=final_window,
         valid_statuses=tuple(s.strip() for s in valid.split(",") if s.strip()),
@@ -769,9 +805,26 @@ def _error_json(message: str, exit_code: int, file: Any = None, hint: Any = None
     )
 
 
+#: pydantic's wording of typer's number checks -> the sentence pvreplay's own errors use.
+_PYDANTIC = (
+    (r"Input should be greater than or equal to (\S+)", r"expected a number >= \1"),
+    (r"Input should be less than or equal to (\S+)", r"expected a number <= \1"),
+    (r"Input should be greater than (\S+)", r"expected a number > \1"),
+    (r"Input should be less than (\S+)", r"expected a number < \1"),
+    (r"Input should be a valid integer[^.']*", "expected a whole number"),
+    (r"Input should be a valid number[^.']*", "expected a number"),
+    (r"Input should be a valid boolean[^.']*", "expected true or false"),
+)
+
+
 def _bad_value_line(message: str) -> str:
     """click's "Invalid value for '--x': Value error, 'y' is not one of ..." as one plain sentence."""
-    return message.replace("Value error, ", "").replace("Invalid value", "invalid value").rstrip(".")
+    import re
+
+    text = message.replace("Value error, ", "").replace("Invalid value", "invalid value").rstrip(".")
+    for pattern, plain in _PYDANTIC:
+        text = re.sub(pattern, plain, text)
+    return text
 
 
 def _help_hint(args: Sequence[str]) -> str:

@@ -47,7 +47,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("pkg")
     src = root / "src"
     src.mkdir()
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(REPO / name, src / name)
     # A copy of the package (links resolved: the sample becomes a file), as an sdist would hold it.
     shutil.copytree(REPO / "pvreplay", src / "pvreplay", ignore=shutil.ignore_patterns("__pycache__"))
@@ -97,3 +97,15 @@ def test_run_without_a_log_replays_the_packaged_sample(installed: Path, tmp_path
     assert sample.is_relative_to(installed) and sample.is_file() and not sample.is_symlink()
     summary = tmp_path / "out" / "inspection" / "summary.json"
     assert summary.is_file() and '"time_range"' in summary.read_text()
+
+
+def test_the_wheel_carries_the_license(installed: Path) -> None:
+    import zipfile
+
+    wheel_file = next((installed.parent / "dist").glob("pvreplay-*.whl"))
+    with zipfile.ZipFile(wheel_file) as whl:
+        licenses = [n for n in whl.namelist() if n.endswith("/LICENSE") and ".dist-info/" in n]
+        assert licenses, whl.namelist()
+        assert whl.read(licenses[0]) == (REPO / "LICENSE").read_bytes()
+        metadata = whl.read(next(n for n in whl.namelist() if n.endswith(".dist-info/METADATA"))).decode()
+    assert "License-Expression: MIT" in metadata and "License-File: LICENSE" in metadata

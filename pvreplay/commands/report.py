@@ -52,7 +52,7 @@ class ReportOptions:
         if len(set(self.signals)) != len(self.signals):
             raise InputError(f"a signal is named twice in {','.join(self.signals)}")
         if not (math.isfinite(self.grid_s) and self.grid_s > 0):
-            raise InputError(f"--grid must be a positive number of seconds, not {self.grid_s}")
+            raise InputError(f"--grid-s must be a positive number of seconds, not {self.grid_s}")
         if not (math.isfinite(self.final_window_s) and self.final_window_s >= 0):
             raise InputError(f"--final-window must be >= 0 seconds, not {self.final_window_s}")
         if not self.valid_statuses:

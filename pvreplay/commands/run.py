@@ -310,7 +310,12 @@ def _replay(
             from pvreplay.io.write.annotate import AnnotatedWriter
 
             annot = AnnotatedWriter(
-                mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
+                mcap_out,
+                overwrite=force,
+                decoder=source.decoder,
+                extrinsics=pipeline.ext,
+                commands=source.commands,  # with full: every logged command, not only the matched ones
+                **mcap_options,
             )
         with (tmp / "frames.csv").open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)

@@ -21,7 +21,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from pvreplay.errors import InputError, MessageDefinitionError, TopicError
+from pvreplay.errors import DecodeError, InputError, MessageDefinitionError, TopicError
 from pvreplay.io.formats.base import LogReader
 from pvreplay.io.formats.inspect import make_probe
 from pvreplay.io.formats.open import open_log
@@ -29,7 +29,7 @@ from pvreplay.io.stream.select import Selection, select_topics
 from pvreplay.io.stream.timerange import TimeRange, contains
 from pvreplay.io.stream.truth import TRUTH_FEATURES_TOPIC, TruthCollector
 from pvreplay.machine import usable_cpus
-from pvreplay.records import CameraIntrinsics, Frame, RawMessage, TopicInfo
+from pvreplay.records import CameraIntrinsics, Frame, RawMessage, TopicInfo, TwistCommand
 
 if TYPE_CHECKING:
     from pvreplay.io.stream.decode_ahead import DecodeAhead
@@ -195,6 +195,23 @@ class FrameSource:
         yield from self.reader.messages_between(
             wanted, None if lo is None else lo - margin, None if hi is None else hi + margin
         )
+
+    def commands(self) -> Iterator[TwistCommand]:
+        """Every command logged on the chosen command topic inside the range, in log order.
+
+        A second pass over that one topic (``--mcap-out-full`` writes them all, where a frame
+        carries only the command in force at its stamp); one that does not decode is skipped
+        (the replay's pass already warned about it).
+        """
+        topic = self.selection.cmd
+        if topic is None:
+            return
+        lo, hi = self.bounds
+        for raw in self.reader.messages_between([topic], lo, hi):
+            try:
+                yield self.decoder.twist(raw)
+            except DecodeError:
+                continue
 
     @property
     def stats(self) -> SyncStats | None:

@@ -33,6 +33,7 @@ serialization of ``ros2_distro``; the custom types carry their full ``ros2msg`` 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -232,6 +233,9 @@ class AnnotatedWriter:
         decoder: the log's ``MessageDecoder``, to read the fields of the input color message
             that is passed through (None: the decoded image is written as ``bgr8``).
         extrinsics: the camera pose in the body frame (``R_bc``, ``t_bc``) for ``/tf``.
+        commands: with ``full``, every logged command of the replayed range
+            (``FrameSource.commands``), written at ``close`` where no frame carried it;
+            without it only the commands matched to frames are written.
     """
 
     def __init__(
@@ -243,8 +247,11 @@ class AnnotatedWriter:
         ros2_distro: str = "humble",
         decoder: Any = None,
         extrinsics: Any = None,
+        commands: Callable[[], Iterable[Any]] | None = None,
     ) -> None:
         self.path = Path(path)
+        self._commands = commands
+        self._cmd_written: set[int] = set()
         self.full = bool(full)
         self._decoder = decoder
         self._ext = extrinsics
@@ -390,13 +397,24 @@ class AnnotatedWriter:
                 child_frame_id=odom.child_frame_id or "base_link",
             )
         cmd = frame.cmd
-        if cmd is not None and cmd.t_ns != self._last_cmd and _finite(*cmd.as_array().tolist()):
+        if cmd is not None and cmd.t_ns != self._last_cmd:
             self._last_cmd = cmd.t_ns
-            self._w.add_twist(TOPICS["cmd"], cmd.t_ns, (cmd.vx, cmd.vy, cmd.vz), (cmd.wx, cmd.wy, cmd.wz))
+            self._command(cmd)
+
+    def _command(self, cmd: Any) -> None:
+        """One logged command on ``/pvreplay/input/cmd``, once per stamp."""
+        if cmd.t_ns in self._cmd_written or not _finite(*cmd.as_array().tolist()):
+            return
+        self._cmd_written.add(cmd.t_ns)
+        self._w.add_twist(TOPICS["cmd"], cmd.t_ns, (cmd.vx, cmd.vy, cmd.vz), (cmd.wx, cmd.wy, cmd.wz))
 
     # -- lifecycle -------------------------------------------------------------------------
 
     def close(self) -> None:
+        """Finish the file; with ``full``, first the logged commands no frame carried."""
+        if self.full and self._commands is not None:
+            for cmd in self._commands():
+                self._command(cmd)
         self._w.close()
 
     def abort(self) -> None:
