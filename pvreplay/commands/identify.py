@@ -663,12 +663,27 @@ def read_dynamics_log(
     }
 
 
+#: Speeds (m/s) and rates (rad/s) beyond any UAV's: such odometry or commands are not data.
+PLAUSIBLE_SPEED = 1e3
+
+
 def dynamics_segments(data: Mapping[str, Any], options: IdentifyOptions) -> list[tuple[np.ndarray, Any]]:
     """Split odometry into gap-free runs with a fresh held command; ``(t_ns, DynamicsSegment)`` each."""
     from pvreplay.pipeline.identify_dynamics import DynamicsSegment, zoh_interval_means
 
     t, nu, ct, cv = data["odom_t"], data["odom"], data["cmd_t"], data["cmd"]
-    keep = np.r_[True, np.diff(t) > 0] & np.isfinite(nu).all(axis=1)
+    # Finite but absurd (1e308 m/s) overflows the regression's products: treated as missing.
+    with np.errstate(invalid="ignore"):
+        wild = ~(np.abs(nu) <= PLAUSIBLE_SPEED).all(axis=1) & np.isfinite(nu).all(axis=1)
+        wild_cmd = ~(np.abs(cv) <= PLAUSIBLE_SPEED).all(axis=1)
+    if wild.any() or wild_cmd.any():
+        log.warning(
+            "%s, %s: %d odometry and %d command samples exceed %g m/s (or rad/s); left out of the dynamics",
+            data["topics"]["odom"], data["topics"]["cmd"],
+            int(wild.sum()), int(wild_cmd.sum()), PLAUSIBLE_SPEED,
+        )  # fmt: skip
+        cv = np.where(wild_cmd[:, None], np.nan, cv)
+    keep = np.r_[True, np.diff(t) > 0] & np.isfinite(nu).all(axis=1) & ~wild
     t, nu = t[keep], nu[keep]
     if t.size < 2:
         return []
