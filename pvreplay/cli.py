@@ -164,6 +164,15 @@ class _LogFile(logging.FileHandler):
 
 
 def _open_log_file(log_file: Path) -> logging.FileHandler:
+    import stat
+
+    with contextlib.suppress(OSError):
+        if stat.S_ISFIFO(log_file.stat().st_mode) or stat.S_ISSOCK(log_file.stat().st_mode):
+            raise InputError(  # opening a FIFO for writing waits for a reader for ever
+                "cannot write the log file: it is a FIFO or socket",
+                path=log_file,
+                hint="give --log-file a file",
+            )
     try:
         return _LogFile(log_file, encoding="utf-8")
     except OSError as exc:

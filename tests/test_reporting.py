@@ -145,7 +145,10 @@ def test_error_cases_are_one_line_exit_2(tmp_path: Path) -> None:
     assert r.code == 2 and "--grid-s" in r.err
     assert len(r.err.strip().splitlines()) == 1
     old = run_cli("report", str(bad), "--out", str(tmp_path / "o4"), "--signals", "err_r", "--grid", "0")
-    assert old.code == 2 and old.err.splitlines()[0] == "warning: report --grid is deprecated: use --grid-s (seconds)"
+    assert (
+        old.code == 2
+        and old.err.splitlines()[0] == "warning: report --grid is deprecated: use --grid-s (seconds)"
+    )
     assert not (tmp_path / "o1").exists() and not (tmp_path / "o2").exists()
 
 

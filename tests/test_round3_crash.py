@@ -127,7 +127,11 @@ def test_inputs_nested_500_deep_are_one_error_line(what: str, log: Path, tmp_pat
     deep = tmp_path / f"deep.{'json' if what == 'model' else 'toml'}"
     nest = "[" * 500 + "]" * 500  # tomllib recurses per level; json's C parser only far deeper
     deep.write_text(
-        "[" * 100_000 + "]" * 100_000 if what == "model" else f'["servo.K"]\nvalues = {nest}\n' if what == "grid" else f"x = {nest}\n"
+        "[" * 100_000 + "]" * 100_000
+        if what == "model"
+        else f'["servo.K"]\nvalues = {nest}\n'
+        if what == "grid"
+        else f"x = {nest}\n"
     )
     args = {
         "config": ("run", "--config", str(deep), "--print-config"),
@@ -193,7 +197,7 @@ def test_a_start_past_the_end_of_an_intact_log_says_so(log: Path, tmp_path: Path
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize("command", ["info", "run", "identify", "config", "model"])
+@pytest.mark.parametrize("command", ["info", "run", "identify", "config", "model", "log-file", "trajectory"])
 def test_a_fifo_is_an_error_not_a_hang(command: str, log: Path, tmp_path: Path) -> None:
     fifo = tmp_path / "stream.mcap"
     os.mkfifo(fifo)
@@ -203,9 +207,19 @@ def test_a_fifo_is_an_error_not_a_hang(command: str, log: Path, tmp_path: Path) 
         "identify": ("identify", str(fifo), "--out", str(tmp_path / "i")),
         "config": ("run", "--config", str(fifo), "--print-config"),
         "model": ("run", str(log), "--model", str(fifo), "--out", str(tmp_path / "o")),
+        "log-file": ("--log-file", str(fifo), "info", str(log)),
+        "trajectory": (
+            "simulate",
+            "--mode",
+            "scripted",
+            "--trajectory",
+            str(fifo),
+            "--out",
+            str(tmp_path / "t.mcap"),
+        ),
     }[command]
     r = run_cli(*args)
-    assert r.code == 2 and "not a regular file" in r.err, r.err
+    assert r.code == 2 and ("not a regular file" in r.err or "a FIFO or socket" in r.err), r.err
 
 
 def test_a_grid_over_the_bound_is_refused_before_any_work(log: Path, tmp_path: Path) -> None:

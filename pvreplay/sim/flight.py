@@ -115,6 +115,8 @@ class ScriptedPilot:
 
 def read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Parse and check a trajectory CSV; errors name the file and the line."""
+    if path.exists() and not path.is_file() and not path.is_dir():  # a FIFO would block for ever
+        raise ConfigError("trajectory CSV: not a regular file (a FIFO, socket or device)", path=path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
