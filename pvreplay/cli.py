@@ -93,7 +93,7 @@ def _no_argument_type(self: Any, ctx: Any) -> str | None:
     return None
 
 
-typer.core.TyperArgument.display_type_rich = _no_argument_type  # type: ignore[method-assign,assignment]
+typer.core.TyperArgument.display_type_rich = _no_argument_type  # type: ignore[method-assign]
 
 
 def _usage_name(self: Any) -> str:
@@ -103,7 +103,7 @@ def _usage_name(self: Any) -> str:
     return name + ("..." if self.nargs != 1 else "")
 
 
-typer.core.TyperArgument._usage_display_name = _usage_name  # type: ignore[method-assign,assignment]
+typer.core.TyperArgument._usage_display_name = _usage_name  # type: ignore[method-assign]
 
 
 class _WarningHandler(logging.Handler):
