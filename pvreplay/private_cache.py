@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import stat
 import tempfile
 from pathlib import Path
 from typing import Any
+
+log = logging.getLogger(__name__)
 
 
 def cache_dir() -> Path:
@@ -66,9 +69,15 @@ def private_folder(name: str) -> Path | None:
 def load_json(entry: Path) -> Any:
     """The JSON value stored in ``entry``; None when it is missing or cannot be read."""
     try:
-        return json.loads(entry.read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError):
+        value = json.loads(entry.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        log.debug("cache miss: %s", entry)
         return None
+    except (OSError, ValueError, RecursionError):
+        log.debug("cache entry unreadable, computed again: %s", entry)
+        return None
+    log.debug("cache hit: %s", entry)
+    return value
 
 
 def store_json(entry: Path, value: Any) -> None:

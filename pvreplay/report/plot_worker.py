@@ -191,8 +191,37 @@ def main(argv: list[str]) -> None:
     """
     reply_fd = os.dup(1)
     os.dup2(2, 1)
+    _one_line_warnings()
     channel = _Channel(sys.stdin.buffer, os.fdopen(reply_fd, "wb"))
     _serve(channel, tuple(argv) or None)
+
+
+def _one_line_warnings() -> None:
+    """matplotlib's warnings from this helper as the CLI prints them: one ``warning:`` line each.
+
+    The helper is a fresh interpreter without the CLI's logging setup, so Python warnings
+    and library log records would otherwise reach the terminal raw (several lines, source
+    quoted, control bytes as they are).
+    """
+    import logging
+    import warnings
+
+    def line(text: str) -> None:
+        safe = "".join(ch if ch.isprintable() else f"\\x{ord(ch):02x}" for ch in text)
+        print(f"warning: {safe}", file=sys.stderr, flush=True)
+
+    class _Lines(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            line(f"{record.name}: {record.getMessage()}")
+
+    def show(
+        message: Any, category: Any, filename: str, lineno: int, file: Any = None, src: Any = None
+    ) -> None:
+        line(f"{message} ({category.__name__})")
+
+    root = logging.getLogger()
+    root.handlers[:] = [_Lines(logging.WARNING)]
+    warnings.showwarning = show
 
 
 class PlotWorkers:
