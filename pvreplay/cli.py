@@ -856,11 +856,21 @@ def _not_utf8(args: Sequence[str]) -> str | None:
     return None
 
 
-def _out_of_room(exc: OSError, args: Sequence[str]) -> str | None:
-    """The error line for a full disk or quota (ENOSPC, EDQUOT), naming the path; None otherwise."""
+def _os_error_line(exc: OSError, args: Sequence[str]) -> tuple[str, int] | None:
+    """The error line and exit code for a file system refusal; None for other ``OSError`` s.
+
+    A full disk or quota (ENOSPC, EDQUOT: exit 1, the work failed) names the file, or the
+    ``--out`` folder it was writing under; a path that cannot be made or written (no such
+    folder, no permission, read-only, not a folder: exit 2) names the path.
+    """
     import errno
 
-    if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+    full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+    refused = exc.errno in (
+        errno.ENOENT, errno.EACCES, errno.EPERM, errno.EROFS, errno.EISDIR, errno.ENOTDIR,
+        errno.ENAMETOOLONG, errno.ELOOP,
+    )  # fmt: skip
+    if not full and not (refused and exc.filename is not None):
         return None
     where = exc.filename
     if where is None:
@@ -871,8 +881,10 @@ def _out_of_room(exc: OSError, args: Sequence[str]) -> str | None:
             where = f"under {flags[-1].split('=', 1)[1]}"
         else:
             where = "under the output folder"
-    why = exc.strerror or "no space left on device"
-    return f"{where}: {why} (free some space, or write elsewhere with --out)"
+    why = exc.strerror or str(exc)
+    if full:
+        return f"{where}: {why} (free some space, or write elsewhere with --out)", 1
+    return f"{where}: {why}", 2
 
 
 def _fail(
@@ -956,10 +968,10 @@ def main(argv: list[str] | None = None) -> Any:
             "an input is nested too deeply to be read (a TOML, JSON or grid file?)", 2, as_json, debug=debug
         )
     except OSError as exc:
-        line = _out_of_room(exc, args)
-        if line is None:
+        refusal = _os_error_line(exc, args)
+        if refusal is None:
             _internal(exc, as_json, debug)
-        _fail(line, 1, as_json, debug=debug)
+        _fail(refusal[0], refusal[1], as_json, debug=debug)
     except Exception as exc:  # usage errors (typer's vendored click) and pvreplay bugs
         if _is_usage_error(exc):
             bad_value = type(exc).__name__ == "BadParameter"

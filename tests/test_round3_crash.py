@@ -418,3 +418,14 @@ def test_mcap_out_full_writes_every_logged_command_once(log: Path, tmp_path: Pat
         )
     assert written == logged and len(written) == len(set(written)) > 6
     assert json.loads((tmp_path / "o" / "flight" / "summary.json").read_text())["frames"] == 6
+
+
+def test_an_output_path_that_cannot_be_made_is_one_line_naming_it(log: Path, tmp_path: Path) -> None:
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("a file, not a folder")
+    from tests.test_reporting import write_run
+
+    run = write_run(tmp_path / "run", [0, 1, 2], ["ok", "ok", "ok"], err_r=[0.0, 1.0, 2.0])
+    r = run_cli("report", str(run), "--signals", "err_r", "--out", str(blocker / "sub"))
+    assert r.code == 2 and "internal" not in r.err and str(blocker) in r.err, r.err
+    assert r.err.count("\n") == 1
