@@ -429,3 +429,11 @@ def test_an_output_path_that_cannot_be_made_is_one_line_naming_it(log: Path, tmp
     r = run_cli("report", str(run), "--signals", "err_r", "--out", str(blocker / "sub"))
     assert r.code == 2 and "internal" not in r.err and str(blocker) in r.err, r.err
     assert r.err.count("\n") == 1
+
+
+def test_identify_on_the_bundled_sample_says_which_inputs_to_pass() -> None:
+    with pytest.raises(pvreplay.InputError, match=r"inputs=\('vx', 'vy', 'vz', 'wz'\)") as info:
+        pvreplay.identify(pvreplay.sample(), preset="sim")
+    assert "--" not in str(info.value)
+    model = pvreplay.identify(pvreplay.sample(), preset="sim", inputs=("vx", "vy", "vz", "wz"), horizon=10)
+    assert model.A.shape == (4, 4)
