@@ -206,18 +206,18 @@ def _one_line_warnings() -> None:
     import logging
     import warnings
 
-    def line(text: str) -> None:
+    def say(text: str) -> None:
         safe = "".join(ch if ch.isprintable() else f"\\x{ord(ch):02x}" for ch in text)
         print(f"warning: {safe}", file=sys.stderr, flush=True)
 
     class _Lines(logging.Handler):
         def emit(self, record: logging.LogRecord) -> None:
-            line(f"{record.name}: {record.getMessage()}")
+            say(f"{record.name}: {record.getMessage()}")
 
     def show(
-        message: Any, category: Any, filename: str, lineno: int, file: Any = None, src: Any = None
+        message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None
     ) -> None:
-        line(f"{message} ({category.__name__})")
+        say(f"{message} ({category.__name__})")
 
     root = logging.getLogger()
     root.handlers[:] = [_Lines(logging.WARNING)]
