@@ -17,12 +17,13 @@ given before or after the command: ``main`` moves them in front of it before par
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NoReturn
 
 import typer
 import typer.core
@@ -60,6 +61,7 @@ app = typer.Typer(
     help="Replay UAV flights over PV arrays through the visual-servoing + NMPC pipeline, without ROS.",
     no_args_is_help=True,
     add_completion=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
     pretty_exceptions_enable=False,
 )
 
@@ -86,25 +88,111 @@ typer.core.TyperOption.display_type_rich = _flag_type(  # type: ignore[method-as
 )
 
 
+def _no_argument_type(self: Any, ctx: Any) -> str | None:
+    """An argument's metavar (``LOG...``) says what it takes; typer's ``<list[Path]>`` adds only noise."""
+    return None
+
+
+typer.core.TyperArgument.display_type_rich = _no_argument_type  # type: ignore[method-assign]
+
+
+def _usage_name(self: Any) -> str:
+    """``LOG``, ``LOG...``, ``[LOG]...`` on the usage line (typer writes a required one ``{log}``)."""
+    name = self.display_name_raw
+    name = name if self.required else f"[{name}]"
+    return name + ("..." if self.nargs != 1 else "")
+
+
+typer.core.TyperArgument._usage_display_name = _usage_name  # type: ignore[method-assign]
+
+
 class _WarningHandler(logging.Handler):
-    """Print library warnings as one ``warning:`` line each on stderr."""
+    """Print library warnings as one ``warning:`` line each on stderr (control bytes escaped)."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        print(f"warning: {printable(record.getMessage())}", file=sys.stderr)
+        text = record.getMessage()
+        if not record.name.startswith("pvreplay"):  # matplotlib's and other libraries' own loggers
+            text = f"{record.name}: {text}"
+        print(f"warning: {printable(text)}", file=sys.stderr)
 
 
 class _LevelHandler(logging.Handler):
-    """``info:``/``debug:`` lines for ``-v``/``-vv`` (warnings keep their own handler)."""
+    """``info:``/``debug:`` lines for ``-v``/``-vv`` (warnings keep their own handler).
+
+    A record logged with ``extra={"notice": True}`` (the NMPC's first compilation: 40 s of
+    silence otherwise) is shown without ``-v`` too, unless ``-q``.
+    """
+
+    def __init__(self, level: int, quiet: bool) -> None:
+        super().__init__(logging.DEBUG)
+        self.shown, self.quiet = level, quiet
 
     def emit(self, record: logging.LogRecord) -> None:
-        if record.levelno < logging.WARNING:
-            print(f"{record.levelname.lower()}: {record.getMessage()}", file=sys.stderr)
+        if record.levelno >= logging.WARNING:
+            return
+        notice = getattr(record, "notice", False) and not self.quiet
+        if record.levelno >= self.shown or notice:
+            print(f"{record.levelname.lower()}: {printable(record.getMessage())}", file=sys.stderr)
+
+
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: Any = None,
+) -> None:
+    """Python warnings (numpy's, matplotlib's) as one ``warning:`` line each, through logging."""
+    logging.getLogger("pvreplay.warnings").warning("%s (%s)", message, category.__name__)
+
+
+class _LogFile(logging.FileHandler):
+    """``--log-file``: a write that fails (a full disk, ``/dev/full``) is one warning, then no more."""
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        if getattr(self, "_failed", False):
+            return
+        self._failed = True
+        why = sys.exc_info()[1]
+        detail = getattr(why, "strerror", None) or why
+        print(
+            f"warning: {printable(f'{self.baseFilename}: cannot write the log file: {detail}')}",
+            file=sys.stderr,
+        )
+        self.setLevel(logging.CRITICAL + 1)
+
+
+def _open_log_file(log_file: Path) -> logging.FileHandler:
+    import stat
+
+    with contextlib.suppress(OSError):
+        if stat.S_ISFIFO(log_file.stat().st_mode) or stat.S_ISSOCK(log_file.stat().st_mode):
+            raise InputError(  # opening a FIFO for writing waits for a reader for ever
+                "cannot write the log file: it is a FIFO or socket",
+                path=log_file,
+                hint="give --log-file a file",
+            )
+    try:
+        return _LogFile(log_file, encoding="utf-8")
+    except OSError as exc:
+        what = "it is a folder" if log_file.is_dir() else exc.strerror or str(exc)
+        raise InputError(
+            f"cannot write the log file: {what}", path=log_file, hint="give --log-file a file"
+        ) from None
 
 
 def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file: Path | None = None) -> None:
-    """Console: warnings (``-q``: errors only; ``-v`` info, ``-vv``/``--debug`` debug); file: everything."""
+    """Console: warnings (``-q``: errors only; ``-v`` info, ``-vv``/``--debug`` debug); file: everything.
+
+    Other libraries' warnings (the root logger) and Python warnings get the same
+    ``warning:`` lines, so no raw library text reaches the terminal.
+    """
+    import warnings
+
     root = logging.getLogger("pvreplay")
-    for h in root.handlers:
+    top = logging.getLogger()
+    for h in [*root.handlers, *top.handlers]:
         if isinstance(h, logging.FileHandler):
             h.close()
     level = logging.DEBUG if debug or verbose >= 2 else logging.INFO if verbose == 1 else logging.WARNING
@@ -112,13 +200,9 @@ def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file:
         level = logging.ERROR
     console_warn = _WarningHandler()
     console_warn.setLevel(max(level, logging.WARNING))
-    handlers: list[logging.Handler] = [console_warn]
-    if level < logging.WARNING:
-        chatty = _LevelHandler()
-        chatty.setLevel(level)
-        handlers.append(chatty)
+    handlers: list[logging.Handler] = [console_warn, _LevelHandler(level, quiet)]
     if log_file is not None:
-        file_handler = logging.FileHandler(log_file, encoding="utf-8")
+        file_handler = _open_log_file(log_file)
         file_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         file_handler.setLevel(logging.DEBUG)
         handlers.append(file_handler)
@@ -126,8 +210,11 @@ def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file:
     for handler in handlers:
         handler.addFilter(once)
     root.handlers[:] = handlers
-    root.setLevel(logging.DEBUG if log_file is not None else level)
+    root.setLevel(logging.DEBUG if log_file is not None or level < logging.INFO else logging.INFO)
     root.propagate = False
+    top.handlers[:] = [h for h in handlers if not isinstance(h, _LevelHandler)]
+    top.setLevel(logging.WARNING)
+    warnings.showwarning = _show_warning
 
 
 def _version(value: bool) -> None:
@@ -148,7 +235,7 @@ def _main(
         typer.Option("--log-file", help="Also write every message (debug included) to this file."),
     ] = None,
     version: Annotated[
-        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+        bool, typer.Option("--version", "-V", callback=_version, is_eager=True, help="Print the version.")
     ] = False,
 ) -> None:
     """pvreplay: offline replay, identification, reports and simulation for PV-array inspection flights.
@@ -257,7 +344,10 @@ def _topics(
 
 @app.command()
 def info(
-    log: Annotated[Path, typer.Argument(help="A ROS 1 bag, ROS 2 bag directory/.db3/.mcap, or MCAP file.")],
+    log: Annotated[
+        Path,
+        typer.Argument(metavar="LOG", help="A ROS 1 bag, ROS 2 bag directory/.db3/.mcap, or MCAP file."),
+    ],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of tables.")] = False,
     color_topic: TopicOption = None,
     depth_topic: TopicOption = None,
@@ -290,7 +380,11 @@ def info(
 def run(
     logs: Annotated[
         list[Path] | None,
-        typer.Argument(help="Logs to replay (default: the bundled inspection sample).", show_default=False),
+        typer.Argument(
+            metavar="LOG",
+            help="Logs to replay (default: the bundled inspection sample).",
+            show_default=False,
+        ),
     ] = None,
     out: Annotated[Path, typer.Option("--out", help="Output root; each log writes OUT/<log stem>/.")] = Path(
         "out"
@@ -383,7 +477,10 @@ def run(
 @app.command()
 def identify(
     inputs: Annotated[
-        list[Path], typer.Argument(help="Logs and/or frames.csv files of `pvreplay run`.", show_default=False)
+        list[Path],
+        typer.Argument(
+            metavar="INPUT", help="Logs and/or frames.csv files of `pvreplay run`.", show_default=False
+        ),
     ],
     out: Annotated[
         Path, typer.Option("--out", "-o", help="Folder for model.json, identify_report.json, plots/.")
@@ -590,7 +687,8 @@ def simulate(
 @app.command()
 def sweep(
     logs: Annotated[
-        list[Path], typer.Argument(help="Logs to replay under every combination.", show_default=False)
+        list[Path],
+        typer.Argument(metavar="LOG", help="Logs to replay under every combination.", show_default=False),
     ],
     grid: Annotated[
         Path, typer.Option("--grid", help="TOML: keys with value lists, and/or explicit combination tables.")
@@ -631,12 +729,16 @@ def report(
     run_dirs: Annotated[
         list[Path],
         typer.Argument(
+            metavar="RUN_DIR",
             help="Folders written by `pvreplay run` (one per log), or parents holding several.",
             show_default=False,
         ),
     ],
     out: Annotated[Path, typer.Option("--out", help="Report folder.")] = Path("report"),
-    grid: Annotated[float, typer.Option("--grid", help="Common time grid step (s) across runs.")] = 0.05,
+    grid_s: Annotated[float, typer.Option("--grid-s", help="Common time grid step (s) across runs.")] = 0.05,
+    grid: Annotated[
+        float | None, typer.Option("--grid", hidden=True, help="Deprecated name of --grid-s.")
+    ] = None,
     signals: Annotated[
         str, typer.Option("--signals", help="Comma-separated frames.csv columns to summarise.")
     ] = "err_r,err_theta,err_vx",
@@ -652,8 +754,11 @@ def report(
     """Batch statistics over runs: mean/std of |error| over time across runs, per-run and run-time tables."""
     from pvreplay.commands.report import ReportOptions, format_result, write_report
 
+    if grid is not None:  # report's --grid (seconds) read like sweep's --grid (a file)
+        logging.getLogger("pvreplay.cli").warning("report --grid is deprecated: use --grid-s (seconds)")
+        grid_s = grid
     options = ReportOptions(
-        grid_s=grid,
+        grid_s=grid_s,
         signals=tuple(s.strip() for s in signals.split(",") if s.strip()),
         final_window_s=final_window,
         valid_statuses=tuple(s.strip() for s in valid.split(",") if s.strip()),
@@ -739,9 +844,26 @@ def _error_json(message: str, exit_code: int, file: Any = None, hint: Any = None
     )
 
 
+#: pydantic's wording of typer's number checks -> the sentence pvreplay's own errors use.
+_PYDANTIC = (
+    (r"Input should be greater than or equal to (\S+)", r"expected a number >= \1"),
+    (r"Input should be less than or equal to (\S+)", r"expected a number <= \1"),
+    (r"Input should be greater than (\S+)", r"expected a number > \1"),
+    (r"Input should be less than (\S+)", r"expected a number < \1"),
+    (r"Input should be a valid integer[^.']*", "expected a whole number"),
+    (r"Input should be a valid number[^.']*", "expected a number"),
+    (r"Input should be a valid boolean[^.']*", "expected true or false"),
+)
+
+
 def _bad_value_line(message: str) -> str:
     """click's "Invalid value for '--x': Value error, 'y' is not one of ..." as one plain sentence."""
-    return message.replace("Value error, ", "").replace("Invalid value", "invalid value").rstrip(".")
+    import re
+
+    text = message.replace("Value error, ", "").replace("Invalid value", "invalid value").rstrip(".")
+    for pattern, plain in _PYDANTIC:
+        text = re.sub(pattern, plain, text)
+    return text
 
 
 def _help_hint(args: Sequence[str]) -> str:
@@ -754,15 +876,98 @@ def _wants_json(args: Sequence[str]) -> bool:
     return "--json" in (args[: args.index("--")] if "--" in args else args)
 
 
+def _not_utf8(args: Sequence[str]) -> str | None:
+    """The first argument that is not valid UTF-8 (a file name in another encoding), if any."""
+    for arg in args:
+        try:
+            arg.encode("utf-8")
+        except UnicodeEncodeError:
+            return arg
+    return None
+
+
+def _os_error_line(exc: OSError, args: Sequence[str]) -> tuple[str, int] | None:
+    """The error line and exit code for a file system refusal; None for other ``OSError`` s.
+
+    A full disk or quota (ENOSPC, EDQUOT: exit 1, the work failed) names the file, or the
+    ``--out`` folder it was writing under; a path that cannot be made or written (no such
+    folder, no permission, read-only, not a folder: exit 2) names the path.
+    """
+    import errno
+
+    full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+    refused = exc.errno in (
+        errno.ENOENT, errno.EACCES, errno.EPERM, errno.EROFS, errno.EISDIR, errno.ENOTDIR,
+        errno.ENAMETOOLONG, errno.ELOOP,
+    )  # fmt: skip
+    if not full and not (refused and exc.filename is not None):
+        return None
+    where = exc.filename
+    if where is None:
+        flags = [a for a in args if a == "--out" or a.startswith("--out=") or a == "-o"]
+        if flags and flags[-1] in ("--out", "-o") and args.index(flags[-1]) + 1 < len(args):
+            where = f"under {args[args.index(flags[-1]) + 1]}"
+        elif flags:
+            where = f"under {flags[-1].split('=', 1)[1]}"
+        else:
+            where = "under the output folder"
+    why = exc.strerror or str(exc)
+    if full:
+        return f"{where}: {why} (free some space, or write elsewhere with --out)", 1
+    return f"{where}: {why}", 2
+
+
+def _fail(
+    message: str, exit_code: int, as_json: bool, *, debug: bool, file: Any = None, hint: Any = None
+) -> NoReturn:
+    """Print the one error line (or JSON object), log it to ``--log-file``, and exit."""
+    if debug:  # the traceback in addition: the exit code stays what it would be without --debug
+        import traceback
+
+        traceback.print_exc()
+    record = logging.LogRecord("pvreplay", logging.ERROR, __file__, 0, "%s", (message,), None)
+    for handler in logging.getLogger("pvreplay").handlers:  # the --log-file has the failure too
+        if isinstance(handler, logging.FileHandler):
+            handler.handle(record)
+    if as_json:
+        _error_json(message, exit_code, file, hint)
+    else:
+        line = message if file is None or str(message).startswith(str(file)) else f"{file}: {message}"
+        if hint and not as_json and f"({hint})" not in line:
+            line += f" ({hint})"
+        print(f"error: {printable(line)}", file=sys.stderr)
+    sys.exit(exit_code)
+
+
+def _quiet_broken_pipe() -> NoReturn:
+    """The reader of stdout went away (``pvreplay info LOG | head``): stop quietly, exit 0."""
+    import os
+
+    with contextlib.suppress(OSError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the flush at exit must not fail again
+    sys.exit(0)
+
+
 def main(argv: list[str] | None = None) -> Any:
     """Console-script entry point with the one place that maps errors to exit codes."""
     args = hoist_global_options(list(sys.argv[1:] if argv is None else argv))
     from pvreplay.commands import _early
 
-    if _early.replays_in_this_process(args, GLOBAL_VALUED):
-        _early.start_plot_helper()  # matplotlib's import overlaps the parsing and ours
     debug = "--debug" in args
     as_json = _wants_json(args)
+    bad = _not_utf8(args)
+    if bad is not None:
+        _fail(
+            "the argument is not valid UTF-8 (a file name in another encoding?)",
+            2,
+            as_json,
+            debug=False,
+            file=bad.encode("utf-8", "surrogateescape").decode("ascii", "backslashreplace"),
+            hint="rename the file to a UTF-8 name",
+        )
+    if _early.replays_in_this_process(args, GLOBAL_VALUED):
+        _early.start_plot_helper()  # matplotlib's import overlaps the parsing and ours
     from pvreplay.commands._signals import exit_now, interruptible
 
     try:
@@ -776,20 +981,27 @@ def main(argv: list[str] | None = None) -> Any:
             if argv is None:  # the process itself (not a caller of main): gone without teardown
                 exit_now(caught.exit_code)
             sys.exit(caught.exit_code)
+        if argv is None:
+            sys.stdout.flush()  # a closed pipe shows here, inside the handlers below
         return result
     except PvreplayError as exc:
-        if debug:
-            raise
-        if as_json:
-            _error_json(exc.message, exc.exit_code, exc.path, exc.hint)
-        else:
-            print(f"error: {printable(exc.line())}", file=sys.stderr)
-        sys.exit(exc.exit_code)
+        _fail(exc.message, exc.exit_code, as_json, debug=debug, file=exc.path, hint=exc.hint)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except typer.Abort:
         print("error: aborted", file=sys.stderr)
         sys.exit(130)
+    except BrokenPipeError:
+        _quiet_broken_pipe()
+    except RecursionError:  # an input nested deeper than any reader of it expects
+        _fail(
+            "an input is nested too deeply to be read (a TOML, JSON or grid file?)", 2, as_json, debug=debug
+        )
+    except OSError as exc:
+        refusal = _os_error_line(exc, args)
+        if refusal is None:
+            _internal(exc, as_json, debug)
+        _fail(refusal[0], refusal[1], as_json, debug=debug)
     except Exception as exc:  # usage errors (typer's vendored click) and pvreplay bugs
         if _is_usage_error(exc):
             bad_value = type(exc).__name__ == "BadParameter"
@@ -802,19 +1014,21 @@ def main(argv: list[str] | None = None) -> Any:
             else:
                 exc.show()  # type: ignore[attr-defined]
             sys.exit(exc.exit_code)  # type: ignore[attr-defined]
-        if debug:
-            raise
-        if as_json:
-            _error_json(f"internal error: {type(exc).__name__}: {exc}", 1, hint="run with --debug")
-            sys.exit(1)
-        print(
-            f"error: internal error: {type(exc).__name__}: {printable(str(exc))}"
-            " (run with --debug for the traceback)",
-            file=sys.stderr,
-        )
-        sys.exit(1)
+        _internal(exc, as_json, debug)
     finally:
         _early.stop_plot_helper()  # one no replay took (the command failed before its first log)
+
+
+def _internal(exc: BaseException, as_json: bool, debug: bool) -> NoReturn:
+    """A pvreplay bug: one line (the traceback with ``--debug``), exit 1."""
+    if as_json:
+        _fail(f"internal error: {type(exc).__name__}: {exc}", 1, True, debug=debug, hint="run with --debug")
+    _fail(
+        f"internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+        1,
+        False,
+        debug=debug,
+    )
 
 
 if __name__ == "__main__":

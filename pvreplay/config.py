@@ -258,6 +258,8 @@ def check_instance(obj: Any) -> None:
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file; unreadable or invalid text is a ``ConfigError`` naming the file."""
     p = Path(path)
+    if p.exists() and not p.is_file() and not p.is_dir():  # a FIFO would block the read for ever
+        raise ConfigError("not a regular file (a FIFO, socket or device)", path=p)
     try:
         return tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as exc:
@@ -266,6 +268,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"not valid TOML: {exc}", path=p) from None
     except UnicodeDecodeError:
         raise ConfigError("not a UTF-8 text file", path=p) from None
+    except RecursionError:  # tomllib recurses per nesting level
+        raise ConfigError("not a configuration: arrays or tables nested too deeply", path=p) from None
 
 
 def merge(base: dict[str, Any], extra: Mapping[str, Any]) -> None:

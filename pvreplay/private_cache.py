@@ -10,20 +10,32 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import stat
 import tempfile
 from pathlib import Path
 from typing import Any
 
+log = logging.getLogger(__name__)
+
 
 def cache_dir() -> Path:
-    """``$PVREPLAY_CACHE_DIR``, else ``$XDG_CACHE_HOME/pvreplay`` (``~/.cache/pvreplay``)."""
+    """``$PVREPLAY_CACHE_DIR``, else ``$XDG_CACHE_HOME/pvreplay`` (``~/.cache/pvreplay``).
+
+    Without a home (``HOME`` unset and a uid with no passwd entry, as in some containers)
+    it is ``<temp>/pvreplay-<uid>``: used only if this user made it (``unsafe`` decides).
+    """
     env = os.environ.get("PVREPLAY_CACHE_DIR")
     if env:
         return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "pvreplay"
+    base = os.environ.get("XDG_CACHE_HOME")
+    if base:
+        return Path(base) / "pvreplay"
+    try:
+        return Path.home() / ".cache" / "pvreplay"
+    except (RuntimeError, KeyError, OSError):  # no home directory to be found
+        return Path(tempfile.gettempdir()) / f"pvreplay-{os.getuid()}"
 
 
 def unsafe(folder: Path) -> str | None:
@@ -57,9 +69,15 @@ def private_folder(name: str) -> Path | None:
 def load_json(entry: Path) -> Any:
     """The JSON value stored in ``entry``; None when it is missing or cannot be read."""
     try:
-        return json.loads(entry.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        value = json.loads(entry.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        log.debug("cache miss: %s", entry)
         return None
+    except (OSError, ValueError, RecursionError):
+        log.debug("cache entry unreadable, computed again: %s", entry)
+        return None
+    log.debug("cache hit: %s", entry)
+    return value
 
 
 def store_json(entry: Path, value: Any) -> None:

@@ -47,7 +47,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("pkg")
     src = root / "src"
     src.mkdir()
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(REPO / name, src / name)
     # A copy of the package (links resolved: the sample becomes a file), as an sdist would hold it.
     shutil.copytree(REPO / "pvreplay", src / "pvreplay", ignore=shutil.ignore_patterns("__pycache__"))
@@ -111,3 +111,15 @@ def test_the_wheel_carries_the_shipped_message_definitions(installed: Path, tmp_
     root, releases, origin, sources = r.stdout.split()
     assert Path(root).is_relative_to(installed) and Path(origin).is_relative_to(installed)
     assert releases == "v1.16,v1.15,v1.14,v1.13" and sources == "True"
+
+
+def test_the_wheel_carries_the_license(installed: Path) -> None:
+    import zipfile
+
+    wheel_file = next((installed.parent / "dist").glob("pvreplay-*.whl"))
+    with zipfile.ZipFile(wheel_file) as whl:
+        licenses = [n for n in whl.namelist() if n.endswith("/LICENSE") and ".dist-info/" in n]
+        assert licenses, whl.namelist()
+        assert whl.read(licenses[0]) == (REPO / "LICENSE").read_bytes()
+        metadata = whl.read(next(n for n in whl.namelist() if n.endswith(".dist-info/METADATA"))).decode()
+    assert "License-Expression: MIT" in metadata and "License-File: LICENSE" in metadata

@@ -285,3 +285,15 @@ def claim_all(targets: list[Path], force: bool, command: str = "run") -> Iterato
     finally:
         for c in reversed(claims):
             c.release()
+
+
+def run_name(log_path: Path) -> str:
+    """The log's run folder name: its stem, a bag directory's own name (``.`` resolved).
+
+    A name that would step out of ``OUT`` or be ``OUT`` itself (``..mcap`` has the stem
+    ``.``; a directory ``..``) becomes ``log``.
+    """
+    name = log_path.name if log_path.is_dir() else log_path.stem
+    if name in ("", ".", "..") and log_path.is_dir():
+        name = log_path.resolve().name
+    return "log" if name in ("", ".", "..") else name

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from pvreplay.commands._output_paths import check_mcap_out
-from pvreplay.commands._outputs import OutputClaim, claim_all, claimed_token
+from pvreplay.commands._outputs import OutputClaim, claim_all, claimed_token, run_name
 from pvreplay.commands.run_frames import ERROR_SIGNALS, UNPROCESSED, _replay, frame_columns, replay_rows
 from pvreplay.commands.run_pool import _run_claimed, mcap_out_for
 from pvreplay.errors import InputError, WorkFailedError
@@ -94,7 +94,7 @@ def default_sample() -> Path:
 
 def output_dir_for(log_path: Path, out_root: Path) -> Path:
     """``OUT/<stem>``: a ``.mcap``/``.bag``/``.db3`` suffix is dropped, a bag directory keeps its name."""
-    return out_root / (log_path.name if log_path.is_dir() else log_path.stem)
+    return out_root / run_name(log_path)
 
 
 def run_log(
@@ -141,6 +141,10 @@ def run_log(
     if mcap_out is not None and Path(mcap_out).exists() and not force:
         raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
     camera = config.camera.intrinsics()
+    log.info(
+        "%s: preset %s, extractor %s, NMPC %s, model %s, into %s",
+        log_path, config.preset, config.extract.impl, config.nmpc.solver, config.kalman.model, out_dir,
+    )  # fmt: skip
     with (
         OutputClaim(out_dir, force=force, lock=not claimed, token=claimed_token(claimed)) as claim,
         FrameSource(log_path, read_options(config, topics, time_range), camera) as source,
@@ -163,6 +167,7 @@ def run_log(
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     result = _finish(result, out_dir, time.perf_counter() - t_start)
+    log.info("%s: %d frames in %.2f s", log_path, result.frames, time.perf_counter() - t_start)
     processed = result.frames - sum(result.counts.get(s, 0) for s in UNPROCESSED)
     if processed == 0:
         raise WorkFailedError(

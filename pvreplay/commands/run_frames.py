@@ -198,7 +198,12 @@ def _annotated_writer(
     from pvreplay.io.write.annotate import AnnotatedWriter
 
     return AnnotatedWriter(
-        mcap_out, overwrite=force, decoder=source.decoder, extrinsics=pipeline.ext, **mcap_options
+        mcap_out,
+        overwrite=force,
+        decoder=source.decoder,
+        extrinsics=pipeline.ext,
+        commands=source.commands,  # with full: every logged command, not only the matched ones
+        **mcap_options,
     )
 
 

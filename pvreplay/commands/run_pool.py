@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pvreplay.commands._once import OncePerMessage
-from pvreplay.commands._outputs import OutputClaim
+from pvreplay.commands._outputs import OutputClaim, run_name
 from pvreplay.commands._signals import stop_pool, worker_job
 from pvreplay.commands.run_frames import _init_pool_worker
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
@@ -64,7 +64,7 @@ def mcap_out_for(mcap_out: Path | None, log_path: Path, several: bool) -> Path |
     """With several logs, ``--mcap-out x.mcap`` becomes ``x_<stem>.mcap`` per log."""
     if mcap_out is None or not several:
         return mcap_out
-    stem = log_path.name if log_path.is_dir() else log_path.stem
+    stem = run_name(log_path)
     return mcap_out.with_name(f"{mcap_out.stem}_{stem}{mcap_out.suffix or '.mcap'}")
 
 

@@ -186,6 +186,8 @@ def model_from_dict(data: Any, path: str | Path | None = None) -> LinearModel:
 def load_model(path: str | Path) -> LinearModel:
     """Read and validate a ``model.json`` (as written by ``pvreplay identify`` or :func:`save_model`)."""
     p = Path(path)
+    if p.exists() and not p.is_file() and not p.is_dir():  # a FIFO would block the read for ever
+        raise ConfigError("model: not a regular file (a FIFO, socket or device)", path=p)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
@@ -194,6 +196,8 @@ def load_model(path: str | Path) -> LinearModel:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"model: not valid JSON ({exc.msg} at line {exc.lineno})", path=p) from None
+    except RecursionError:
+        raise ConfigError("model: not a model (JSON nested too deeply)", path=p) from None
     return model_from_dict(data, p)
 
 
