@@ -166,7 +166,8 @@ def test_a_full_disk_names_where_it_was_writing(
 
 
 def test_dynamics_on_odometry_of_1e308_leaves_those_samples_out(caplog: pytest.LogCaptureFixture) -> None:
-    from pvreplay.commands.identify import IdentifyOptions, dynamics_segments
+    from pvreplay.identification.dynamics import dynamics_segments
+    from pvreplay.identification.options import IdentifyOptions
 
     t = np.arange(0, 2_000_000_000, 20_000_000, dtype=np.int64)
     nu = np.full((t.size, 4), 0.3)
