@@ -132,14 +132,15 @@ def simulate(
                     counts["odom"] += 1
                     continue
                 recorded = ev.index % every == 0  # else seen by the loop only (output.frame_every)
-                if recorded:
-                    _write_frame(w, cfg, topics, t_ns, ev.bgr, ev.depth_mm, k)
+                if recorded:  # at the header stamp: the capture, on the camera's clock
+                    stamp = ev.stamp
+                    _write_frame(w, cfg, topics, stamp, ev.bgr, ev.depth_mm, k)
                     R, C = camera_pose(ev.state)
-                    w.add_pose(topics["truth_pose"], t_ns, C, quaternion_xyzw(R))
+                    w.add_pose(topics["truth_pose"], stamp, C, quaternion_xyzw(R))
                     w.add_float_array(
-                        topics["truth_features"], t_ns, features(sim.scene, ev.state, k), LABELS
+                        topics["truth_features"], stamp, features(sim.scene, ev.state, k), LABELS
                     )
-                if ev.step is not None:  # the loop's command and state at every frame it flew
+                if ev.step is not None:  # the loop's command and state when the frame reached it
                     nu_ref = ev.step.command
                     w.add_twist(topics["cmd"], t_ns, nu_ref[:3], (0.0, 0.0, nu_ref[3]))
                     w.add_float_array(topics["closed_loop"], t_ns, ev.step.state_values(), labels)

@@ -5,7 +5,7 @@ A new key is one ``field(default=..., metadata=<rule>)`` line in its section her
 The defaults describe the paper's field (80 panels of 2.0 m x 1.0 m, array 2.0 m wide,
 surface 1.3 m above ground) seen by a D435i from 3 m over the array. A TOML file has one
 table per section (``[scene]``, ``[camera]``, ``[noise]``, ``[flight]``, ``[output]``,
-``[pipeline]``) plus top-level ``seed``; unknown keys and wrong types are ``ConfigError``
+``[pipeline]``, ``[disturbance]``) plus top-level ``seed``; unknown keys and wrong types are ``ConfigError``
 so a typo never passes silently; every number has a range. Overrides use dotted keys (``flight.duration_s``,
 ``pipeline.servo.eta_zd``), the way CLI flags map onto the file.
 
@@ -170,6 +170,73 @@ class FlightConfig:
             raise ConfigError("flight.mode = scripted needs flight.trajectory (a CSV with t_s,u,v,w,r)")
 
 
+#: Turbulence settings: off, an intensity of MIL-HDBK-1797 (its wind at 6 m), or sigmas given.
+TURBULENCE = ("off", "light", "moderate", "severe", "sigmas")
+
+
+@dataclass(frozen=True, slots=True)
+class DisturbanceConfig:
+    """Field disturbances (``[disturbance]``): wind, latency, clock offset, frame drops, motion blur.
+
+    All off by default, so a configuration without this table flies as before, byte for byte.
+
+    Wind (``sim.wind``): ``wind_mps`` is the mean wind in the world frame (x, y, z); the
+    turbulence is Dryden's low-altitude form, its intensity ``light|moderate|severe`` (the
+    handbook's wind at 6 m: 15, 30, 45 kt, or ``turbulence_wind_6m_mps``) or ``sigmas``
+    (``turbulence_sigmas_mps`` along, across, up); its length scales come from
+    ``turbulence_height_m`` (unset: the flight's start height above ground) and its time
+    scale from ``turbulence_airspeed_mps`` (unset: the mean wind's speed, at least 1 m/s).
+    The wind enters the UAV model as air-relative velocity (``sim.uav``); the autopilot,
+    holding ground speed with integral action, cancels a steady wind with the time constant
+    ``autopilot_wind_tau_s`` (0: it does not, and the UAV drifts with the air).
+
+    Timing: the pipeline gets a camera frame ``camera_latency_s`` after its capture (rounded
+    to the 300 Hz grid) and pairs it with the odometry it has then; camera stamps run on a
+    clock ``camera_clock_offset_s`` ahead of the odometry's. Drops: a share ``*_drop_rate``
+    of the camera frames / odometry messages never arrives (nor is logged), independently
+    when ``*_drop_burst`` is 1, else in bursts of that mean length (Gilbert's two-state
+    chain). Blur: each colour image averages ``blur_samples`` renders over ``exposure_s``
+    centred on its stamp, along the UAV's motion.
+    """
+
+    wind_mps: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata=vec(3, "finite", bound=30.0))
+    turbulence: str = field(default="off", metadata=choice(*TURBULENCE))
+    turbulence_sigmas_mps: tuple[float, ...] | None = field(
+        default=None, metadata=vec(3, "nonneg", bound=20.0, optional=True)
+    )
+    turbulence_wind_6m_mps: float | None = field(default=None, metadata=num(0, 60, optional=True))
+    turbulence_height_m: float | None = field(default=None, metadata=num(0, 300, lo_open=True, optional=True))
+    turbulence_airspeed_mps: float | None = field(
+        default=None, metadata=num(0, 50, lo_open=True, optional=True)
+    )
+    autopilot_wind_tau_s: float = field(default=2.0, metadata=num(0, 1000))
+    camera_latency_s: float = field(default=0.0, metadata=num(0, 1))
+    camera_clock_offset_s: float = field(default=0.0, metadata=num(-10, 10))
+    camera_drop_rate: float = field(default=0.0, metadata=num(0, 0.9))
+    camera_drop_burst: float = field(default=1.0, metadata=num(1, 1000))
+    odom_drop_rate: float = field(default=0.0, metadata=num(0, 0.9))
+    odom_drop_burst: float = field(default=1.0, metadata=num(1, 1000))
+    exposure_s: float = field(default=0.0, metadata=num(0, 0.1))
+    blur_samples: int = field(default=5, metadata=num(2, 64, integer=True))
+
+    def cross_check(self) -> None:
+        """``sigmas`` needs its sigmas; a burst chain must be able to reach its drop rate."""
+        if self.turbulence == "sigmas" and self.turbulence_sigmas_mps is None:
+            raise ConfigError("disturbance.turbulence = sigmas needs disturbance.turbulence_sigmas_mps")
+        for what in ("camera", "odom"):
+            rate, burst = getattr(self, f"{what}_drop_rate"), getattr(self, f"{what}_drop_burst")
+            if burst > 1 and rate > burst / (burst + 1):
+                raise ConfigError(
+                    f"disturbance.{what}_drop_rate: bursts of mean length {burst:g} allow at most "
+                    f"{burst / (burst + 1):.3g}, got {rate:g}"
+                )
+
+    @property
+    def wind_on(self) -> bool:
+        """Whether the UAV flies in any wind (mean or turbulence)."""
+        return any(v != 0.0 for v in self.wind_mps) or self.turbulence != "off"
+
+
 @dataclass(frozen=True, slots=True)
 class OutputConfig:
     """Topic names (DESIGN reference names) and compression of the written log."""
@@ -249,6 +316,7 @@ class SimConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     flight: FlightConfig = field(default_factory=FlightConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
     def __post_init__(self) -> None:

@@ -12,6 +12,7 @@ the same order whatever the consumer does with the events.
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -21,6 +22,7 @@ import numpy as np
 from pvreplay.pipeline.dynamics import DynamicsParams
 from pvreplay.settings.simulate import SimConfig
 from pvreplay.sim.camera import SensorNoise, intrinsics
+from pvreplay.sim.field import FieldConditions
 from pvreplay.sim.flight import initial_state, make_pilot
 from pvreplay.sim.render import Renderer
 from pvreplay.sim.scene import Scene, build_scene
@@ -44,7 +46,13 @@ class OdomEvent:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class CameraEvent:
-    """A camera frame: the true state it was rendered from, the noisy images, the loop's step."""
+    """A camera frame: the true state it was rendered from, the noisy images, the loop's step.
+
+    ``tick`` is the capture's tick, ``t_ns`` the time the frame reaches the pipeline (the
+    capture plus ``disturbance.camera_latency_s``) and ``stamp_ns`` its header stamp (the
+    capture on the camera's clock, ``disturbance.camera_clock_offset_s`` ahead); without
+    field disturbances all three agree.
+    """
 
     tick: int
     t_ns: int
@@ -53,6 +61,12 @@ class CameraEvent:
     bgr: np.ndarray
     depth_mm: np.ndarray
     step: LoopStep | None  # closed loop only
+    stamp_ns: int = -1
+
+    @property
+    def stamp(self) -> int:
+        """The header stamp (``t_ns`` when none was set)."""
+        return self.t_ns if self.stamp_ns < 0 else self.stamp_ns
 
 
 def plant_dynamics(cfg: SimConfig) -> DynamicsParams:
@@ -88,7 +102,10 @@ class Simulation:
         self.params = plant_dynamics(cfg)
         self.loop = _closed_loop(cfg, self.camera)
         self.pilot = make_pilot(fl, self.scene, cfg.seed) if self.loop is None else None
-        self.uav = Uav(initial_state(fl, self.scene), self.params)
+        self.field = FieldConditions(cfg, self.scene, self.params)
+        self.uav = Uav(
+            initial_state(fl, self.scene), self.params, self.field.air, cfg.disturbance.autopilot_wind_tau_s
+        )
         self.n_ticks = round(fl.duration_s * GRID_HZ)
         self.odom_every, self.cam_every = GRID_HZ // fl.odom_hz, GRID_HZ // fl.fps
         self.n_frames = len(range(0, self.n_ticks, self.cam_every))
@@ -99,14 +116,24 @@ class Simulation:
         return self.n_ticks / GRID_HZ
 
     def events(self) -> Iterator[OdomEvent | CameraEvent]:
-        """Fly: odometry and camera events in time order (odometry first on a shared tick)."""
-        cfg, uav, noise = self.config, self.uav, self.noise
+        """Fly: odometry and camera events in time order (odometry first on a shared tick).
+
+        A camera frame is captured (rendered) at its tick and reaches the pipeline
+        ``field.latency_ticks`` later; dropped odometry and frames are drawn but never
+        yielded (the pipeline keeps its last odometry, the UAV its last command).
+        """
+        cfg, uav, noise, fc = self.config, self.uav, self.noise, self.field
         start_ns = cfg.output.start_time_ns
+        captures = range(0, self.n_ticks, self.cam_every)
+        arrivals = (t + fc.latency_ticks for t in captures)
         ticks = sorted(
-            set(range(0, self.n_ticks, self.odom_every)) | set(range(0, self.n_ticks, self.cam_every))
+            set(range(0, self.n_ticks, self.odom_every))
+            | set(captures)
+            | {t for t in arrivals if t < self.n_ticks}
         )
         nu_ref = np.zeros(4)
         odom = None  # the latest odometry the pipeline can have (closed loop)
+        pending: deque[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = deque()
         frames = 0
         last = 0
         for tick in ticks:
@@ -120,21 +147,26 @@ class Simulation:
                     nu_ref = np.asarray(self.pilot.reference(t_s, uav.x), dtype=np.float64)
                     command = nu_ref
                 meas = noise.odometry(uav.x)
-                if self.loop is not None:
-                    odom = self.loop.odometry(t_ns, meas)
-                yield OdomEvent(tick, t_ns, meas, command)
+                if not fc.odom_lost():
+                    if self.loop is not None:
+                        odom = self.loop.odometry(t_ns, meas)
+                    yield OdomEvent(tick, t_ns, meas, command)
             if tick % self.cam_every == 0:
                 t0 = time.perf_counter()
-                bgr, depth_m = self.renderer.render(uav.x, brightness=self.scene.brightness(t_s))
+                bgr, depth_m = fc.render(self.renderer, uav.x, self.scene.brightness(t_s))
                 bgr = noise.color(bgr)
                 depth_mm = noise.depth(depth_m)
                 self.render_s += time.perf_counter() - t0
-                state = uav.x.copy()
+                if not fc.camera_lost():
+                    pending.append((tick + fc.latency_ticks, tick, uav.x.copy(), bgr, depth_mm))
+            while pending and pending[0][0] == tick:
+                _, captured, state, bgr, depth_mm = pending.popleft()
+                stamp = tick_ns(captured, start_ns) + fc.clock_offset_ns
                 step = None
                 if self.loop is not None:
-                    step = self.loop.step(t_ns, frames, bgr, depth_mm, odom)
+                    step = self.loop.step(stamp, frames, bgr, depth_mm, odom)
                     nu_ref = step.command
-                yield CameraEvent(tick, t_ns, frames, state, bgr, depth_mm, step)
+                yield CameraEvent(captured, t_ns, frames, state, bgr, depth_mm, step, stamp)
                 frames += 1
 
 
