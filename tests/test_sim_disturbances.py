@@ -84,7 +84,7 @@ def test_disturbance_keys_are_checked() -> None:
         load_sim_config(overrides={"disturbance.turbulence": "sigmas"})
     with pytest.raises(ConfigError, match="camera_drop_rate"):
         load_sim_config(overrides={"disturbance.camera_drop_rate": 0.7, "disturbance.camera_drop_burst": 2.0})
-    with pytest.raises(ConfigError, match="disturbance.exposure_s"):
+    with pytest.raises(ConfigError, match=r"disturbance\.exposure_s"):
         load_sim_config(overrides={"disturbance.exposure_s": 1.0})
 
 

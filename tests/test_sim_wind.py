@@ -10,13 +10,23 @@ deterministic; the tolerances are 4 standard errors.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 
-from pvreplay.sim.wind import FT, KT, DrydenGusts, _discretise, _stationary, _state_space
-from pvreplay.sim.wind import low_altitude_scales, psd
+from pvreplay.sim.wind import (
+    FT,
+    KT,
+    DrydenGusts,
+    DrydenScales,
+    _discretise,
+    _state_space,
+    _stationary,
+    low_altitude_scales,
+    psd,
+)
 
 DT = 0.05
 N = 80_000  # 4000 s: about 170 times the longest correlation time (L_u / V = 2.3 s)
@@ -46,14 +56,14 @@ def test_psd_integrates_to_the_variance(axis: int) -> None:
     assert total == pytest.approx(s.sigma[axis] ** 2, rel=1e-6)
 
 
-def _gusts(seed: int) -> tuple[np.ndarray, object]:
+def _gusts(seed: int) -> tuple[np.ndarray, DrydenScales]:
     s = low_altitude_scales(3.0, intensity="light", airspeed_mps=10.0)
     return DrydenGusts(s, DT, np.random.default_rng(seed)).series(N), s
 
 
-def _variance_std(axis: int, s: object) -> float:
+def _variance_std(axis: int, s: DrydenScales) -> float:
     """Standard error of mean(x^2) over N samples, from the sampled process's exact autocovariance."""
-    A, B, C = _state_space(axis, s)  # type: ignore[arg-type]
+    A, B, C = _state_space(axis, s)
     Ad, _ = _discretise(A, B, DT)
     P = _stationary(A, B)
     lags = []
@@ -70,7 +80,7 @@ def _variance_std(axis: int, s: object) -> float:
 def test_variances_match_the_model() -> None:
     x, s = _gusts(7)
     for axis in range(3):
-        expected = s.sigma[axis] ** 2  # type: ignore[attr-defined]
+        expected = s.sigma[axis] ** 2
         err = _variance_std(axis, s)
         got = float(np.mean(x[:, axis] ** 2))
         assert abs(got - expected) < 4 * err, (axis, got, expected, err)
@@ -91,7 +101,7 @@ def test_welch_psd_matches_the_dryden_psd() -> None:
         fa = np.abs(f[:, None] + m[None, :] * fs)
         model = (2 * math.pi * psd(axis, 2 * math.pi * fa, s)).sum(axis=1)  # per Hz, one-sided
         edges = np.geomspace(0.1, 8.0, 9)
-        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        for lo, hi in itertools.pairwise(edges):
             band = (f >= lo) & (f < hi)
             ratio = float(np.mean(p[band] / model[band]))
             # one Welch bin has a relative error ~1/sqrt(0.95 segments); a band averages its bins

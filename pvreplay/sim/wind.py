@@ -136,7 +136,7 @@ class DrydenGusts:
         self.scales = scales
         self.dt = dt
         self._rng = rng
-        self._axes = []
+        self._axes: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = []
         for axis in range(3):
             if scales.sigma[axis] == 0.0:
                 self._axes.append(None)
@@ -162,7 +162,7 @@ class DrydenGusts:
         return np.array([self.next() for _ in range(n)]).reshape(n, 3)
 
 
-def wind_axes(mean_world: Sequence[float]) -> np.ndarray:
+def wind_axes(mean_world: Sequence[float] | np.ndarray) -> np.ndarray:
     """Rotation from the gust axes (along, across, up) to world: along the mean wind's heading."""
     wx, wy = float(mean_world[0]), float(mean_world[1])
     heading = math.atan2(wy, wx) if math.hypot(wx, wy) > 1e-9 else 0.0
