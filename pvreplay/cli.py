@@ -561,12 +561,13 @@ def simulate(
 
 @app.command()
 def sweep(
-    logs: Annotated[
-        list[Path], typer.Argument(help="Logs to replay under every combination.", show_default=False)
-    ],
     grid: Annotated[
         Path, typer.Option("--grid", help="TOML: keys with value lists, and/or explicit combination tables.")
     ],
+    logs: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Logs to replay under every combination.", show_default=False),
+    ] = None,
     out: Annotated[
         Path, typer.Option("--out", help="Output folder (sweep.csv, sweep.json, sweep.html, ...).")
     ] = Path("sweep"),
@@ -584,12 +585,25 @@ def sweep(
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out folder.")] = False,
     no_crc: NoCrcOption = False,
     check_db: CheckDbOption = None,
+    closed_loop: Annotated[
+        Path | None,
+        typer.Option("--closed-loop", help="Scenario TOML: fly every combination in closed loop instead."),
+    ] = None,
+    sim_config: Annotated[
+        Path | None, typer.Option("--sim-config", help="Closed loop: the simulate TOML scenarios start from.")
+    ] = None,
 ) -> None:
-    """Replay logs under every combination of a grid of settings; one table, plots and page."""
+    """Replay logs (or fly --closed-loop scenarios) under every combination of a grid of settings."""
     from pvreplay.commands import sweep as sweeper
 
+    if closed_loop is not None or sim_config is not None:
+        from pvreplay.commands.sweep_closed import closed_loop_command
+
+        typer.echo(closed_loop_command(logs or [], grid, out, closed_loop, config, preset, sim_config,
+                                       workers, scheduler, force, typer.echo))  # fmt: skip
+        return
     result = sweeper.sweep(
-        logs, grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
+        logs or [], grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
         keep_frames=frames, force=force, on_pair=lambda row: typer.echo(sweeper.format_row(row)),
         overrides=_integrity(no_crc, check_db),
     )  # fmt: skip

@@ -41,7 +41,14 @@ import numpy as np
 from pvreplay import __version__
 from pvreplay.commands._files import check_outputs
 from pvreplay.progress import ProgressBar
-from pvreplay.report.settling import final_window, max_abs, max_abs_step, settling_time
+from pvreplay.report.settling import (
+    BANDS,
+    FINAL_WINDOW_S,
+    final_window,
+    max_abs,
+    max_abs_step,
+    settling_time,
+)
 
 log = logging.getLogger(__name__)
 
@@ -56,11 +63,6 @@ OUTPUTS: tuple[str, ...] = (RESULTS_JSON, REPRODUCTION_MD, FIGURES, EIGHT_FLIGHT
 #: there the servo's height loop (Table 2's k2 = 10) under the NMPC's ``rate`` input cost
 #: limit-cycles by about +-0.17 m, while at 30 fps it decays (``tests/test_sim_closed_loop.py``).
 FPS = 30
-#: Settling bands (DESIGN has none; the paper quotes times only): ``r~`` is normalised by
-#: ``r_max`` = 320 px, so 0.02 is 6.4 px; ``theta~`` 0.02 rad (1.1 deg); ``vx~`` 5 % of 1 m/s.
-BANDS: dict[str, float] = {"r": 0.02, "theta": 0.02, "vx": 0.05}
-#: The "final" window of the paper's bounds, as ``pvreplay report``'s default.
-FINAL_WINDOW_S = 5.0
 #: Index of X10 (the forward-speed damping) in X1..X19.
 X10 = 9
 PLANT_SCALES: tuple[float, ...] = (0.8, 1.25)

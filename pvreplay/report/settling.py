@@ -15,6 +15,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+#: Settling bands (DESIGN has none; the paper quotes times only): ``r~`` is normalised by
+#: ``r_max`` = 320 px, so 0.02 is 6.4 px; ``theta~`` 0.02 rad (1.1 deg); ``vx~`` 5 % of 1 m/s.
+#: Shared by ``reproduce`` and the closed-loop sweep, so both time a flight alike.
+BANDS: dict[str, float] = {"r": 0.02, "theta": 0.02, "vx": 0.05}
+#: The "final" window of the paper's bounds, as ``pvreplay report``'s default.
+FINAL_WINDOW_S = 5.0
+
 
 def settling_time(
     t_s: Sequence[float] | np.ndarray, e: Sequence[float] | np.ndarray, band: float
