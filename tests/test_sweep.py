@@ -126,13 +126,18 @@ def test_outputs(swept: SimpleNamespace) -> None:
     assert {r["extract.line_fit"] for r in rows} == {"huber", "l1"}
     doc = json.loads((out / "sweep.json").read_text())
     assert doc["completed"] == doc["pairs"] == 8 and not doc["interrupted"]
-    assert set(doc["ranked"]) >= {"err_r_mean", "err_vx_mean"}
-    ranks = [r for r in doc["ranked"]["err_vx_mean"]]
+    # ranked by what the settings change (command divergence), never by the log's feature errors
+    assert set(doc["ranked"]) >= {"div_nu_ref_u_rms", "div_nu_ref_r_rms"}
+    assert not {"err_r_mean", "err_theta_mean", "err_vx_mean"} & set(doc["ranked"])
+    ranks = [r for r in doc["ranked"]["div_nu_ref_u_rms"]]
     assert [r["mean"] for r in ranks] == sorted(r["mean"] for r in ranks)
+    with (out / "ranked.csv").open(newline="") as fh:
+        assert {r["metric"] for r in csv.DictReader(fh)} == set(doc["ranked"])
     assert sorted(p.name for p in (out / "plots").iterdir()) == ["extract.line_fit.png", "servo.K.png"]
     page = (out / "sweep.html").read_text()
     assert all(src.startswith("data:image/png;base64,") for src in re.findall(r'src="([^"]*)"', page))
     assert page.count("<img") == 2
+    assert "are not ranked" in page and "sweep --closed-loop" in page
     assert not re.search(r"<(link|script)\b", page)
     assert not list(out.parent.glob(".out.*"))  # no temporary folder left
 

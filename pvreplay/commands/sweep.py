@@ -294,12 +294,12 @@ def _write_outputs(
     from pvreplay.report.divergence import NOTE as DIVERGENCE_NOTE
     from pvreplay.report.sweep_html import sweep_page
     from pvreplay.report.sweep_plots import write_sweep_plots
-    from pvreplay.report.sweep_table import METRICS, present_metrics, ranked
+    from pvreplay.report.sweep_table import METRICS, present_metrics, rankable, ranked
 
     columns = _columns(keys)
     rows_to_csv(rows, tmp / SWEEP_CSV, columns)
     metrics = present_metrics([r for r in rows if r["status"] == "ok"])
-    tables = {m.column: ranked(rows, m, keys) for m in metrics}
+    tables = {m.column: ranked(rows, m, keys) for m in rankable(metrics)}  # not the log's errors
     rows_to_csv(
         [r for t in tables.values() for r in t],
         tmp / RANKED_CSV,

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from pvreplay.report import html
+from pvreplay.report.sweep_table import OPEN_LOOP_NOTE
 
 #: Rows of the full table shown on the page (``sweep.csv`` has them all).
 HTML_ROWS = 200
@@ -34,6 +35,14 @@ def sweep_page(
             note="Every combination was replayed on every log; values not listed are the base configuration.",
         )
     ]
+    sections.append(
+        html.section(
+            "What is ranked",
+            note=OPEN_LOOP_NOTE
+            if ranked
+            else OPEN_LOOP_NOTE + " These logs carry no commands: nothing is ranked.",
+        )
+    )
     for metric, table in ranked.items():
         sections.append(
             html.section(

@@ -37,6 +37,25 @@ METRICS: tuple[Metric, ...] = (
     Metric("div_nu_ref_r_rms", "RMS nu_ref_r - cmd_wz [rad/s]"),
 )
 
+#: What an open-loop sweep ranks by: what its settings change in a replay. The UAV flew the
+#: log's flight whatever they are, so the feature errors are the recorded flight's (``extract.*``
+#: changes how they are measured, not the flight): they are shown and plotted, never ranked.
+RANKED: tuple[str, ...] = ("div_nu_ref_u_rms", "div_nu_ref_r_rms", "n_solver_fail")
+#: The page's explanation of ``RANKED``.
+OPEN_LOOP_NOTE = (
+    "In open loop the UAV flew the recorded flight whatever the settings: r~, theta~ and vx~ are the "
+    "log's errors (as each extractor setting measures them), so a setting cannot make them smaller and "
+    "they are not ranked. The ranking is by command divergence, how far the computed commands are "
+    "from those flown, and the solver's failures: what the settings change. To rank by what a "
+    "setting achieves in flight, fly it: pvreplay sweep --closed-loop SCENARIOS.toml."
+)
+
+
+def rankable(metrics: Sequence[Metric]) -> list[Metric]:
+    """The metrics of ``metrics`` an open-loop sweep ranks by (``RANKED``), in ``RANKED``'s order."""
+    by = {m.column: m for m in metrics}
+    return [by[c] for c in RANKED if c in by]
+
 
 def _number(v: Any) -> float:
     if isinstance(v, bool) or v is None:
