@@ -45,6 +45,12 @@ REQUIRED = (
     "eight_flights.final_abs_r_max",
     "eight_flights.final_abs_theta_max",
     "eight_flights.final_abs_vx_max",
+    "eight_flights_field.final_abs_r_max",
+    "eight_flights_field.final_abs_theta_max",
+    "eight_flights_field.final_abs_vx_max",
+    "eight_flights_field.filter.jitter_ratio",
+    "eight_flights_field.filter.rms_ratio",
+    "eight_flights_field.filter.clean.jitter_ratio",
     "runtime_ms.extract",
     "runtime_ms.servo",
     "runtime_ms.nmpc",
@@ -130,6 +136,7 @@ def test_outputs_and_document(quick: tuple[Path, dict[str, Any]]) -> None:
     out, r = quick
     doc = (out / "reproduction.md").read_text(encoding="utf-8")
     assert "| claim | paper | pvreplay | holds |" in doc
+    assert "## Eight flights in field conditions" in doc and "field conditions: final max abs r~" in doc
     for rel in ("figures/w_selection.png", "figures/workspace.png", "figures/eight_flights.png"):
         assert f"]({rel})" in doc
         assert (out / rel).stat().st_size > 0

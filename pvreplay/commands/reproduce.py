@@ -89,6 +89,15 @@ EIGHT_STARTS: tuple[tuple[float, float, float], ...] = (
     (0.2, -5.0, 3.5),
 )
 
+#: The eight flights again under field conditions (``[disturbance]`` of simulate): MIL-HDBK-1797's
+#: light Dryden turbulence over a mean wind of 2.8 m/s (across and along the array) and a
+#: colour frame 50 ms old when the pipeline gets it (the order of the D435i's colour latency).
+FIELD: dict[str, Any] = {
+    "disturbance.wind_mps": [2.0, 2.0, 0.0],
+    "disturbance.turbulence": "light",
+    "disturbance.camera_latency_s": 0.05,
+}
+
 #: The paper's numbers, claim by claim (Sec. III-B, III-C, Table 3).
 PAPER: dict[str, Any] = {
     "w_selection": {
@@ -195,6 +204,7 @@ def flight_specs(quick: bool = False, has_input_cost: bool = True) -> list[Fligh
             }
         )
         specs.append(_spec("eight_flights", str(n), values))
+        specs.append(_spec("eight_flights_field", str(n), {**values, **FIELD}))
     if has_input_cost:
         for cost in INPUT_COSTS:
             for scale in (1.0, *PLANT_SCALES):
@@ -433,6 +443,63 @@ def _eight_flights(m: Mapping[str, dict[str, Any]], report: Mapping[str, Any]) -
     return out
 
 
+def _filter_quality(flight: Any, spec: FlightSpec) -> dict[str, Any]:
+    """The Kalman filter's jitter and RMS ratios against the true edges over one flight (both sides)."""
+    from pvreplay.report.filter_quality import side_quality
+    from pvreplay.settings.simulate import load_sim_config
+    from pvreplay.sim.camera import intrinsics
+    from pvreplay.sim.truth import features
+
+    cfg = load_sim_config(None, dict(spec.overrides))
+    scene, k = _scene(cfg.scene, cfg.seed), intrinsics(cfg.camera)
+    truth = np.array([features(scene, x, k)[4:12] for x in flight.states]).reshape(-1, 8)
+    out = {}
+    for i, (side, raw_p, filt_p) in enumerate((("left", "l", "lf"), ("right", "r", "rf"))):
+        raw = np.array([[getattr(r, f"{raw_p}_{c}") for c in ("vx", "vy", "x0", "y0")] for r in flight.rows])
+        filt = np.array(
+            [[getattr(r, f"{filt_p}_{c}") for c in ("vx", "vy", "x0", "y0")] for r in flight.rows]
+        )
+        out[side] = side_quality(raw.reshape(-1, 4), filt.reshape(-1, 4), truth[:, 4 * i : 4 * i + 4], k.cy)
+    return out
+
+
+def _filter_summary(per: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """Means over flights and sides of the filter's ratios and the raw and filtered jitter."""
+    keys = (
+        "jitter_ratio",
+        "rms_ratio",
+        "raw_jitter_px",
+        "filtered_jitter_px",
+        "raw_rms_px",
+        "filtered_rms_px",
+    )
+    vals = {k: [q[side][k] for q in per.values() for side in ("left", "right")] for k in keys}
+    return {k: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for k, v in vals.items()}
+
+
+def _eight_flights_field(
+    m: Mapping[str, dict[str, Any]], quality: Mapping[str, Mapping[str, Any]], clean: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The eight flights under ``FIELD``: their final-window bounds beside the paper's, and the filter."""
+    names = sorted(m, key=int)
+    keys = ("final_abs_r_max", "final_abs_theta_max", "final_abs_vx_max", "max_z", "no_lines_share")
+    per = {n: {k: m[n][k] for k in keys} for n in names}
+    out: dict[str, Any] = {k: max(per[n][k] for n in names) for k in keys[:3]}
+    out.update(
+        flights=len(names),
+        conditions={k.split(".", 1)[1]: v for k, v in FIELD.items()},
+        per_flight=per,
+        paper=PAPER["eight_flights"],
+        filter={**_filter_summary(quality), "clean": clean, "per_flight": dict(quality)},
+    )
+    out["claims"] = {
+        "r_within_paper_bound": out["final_abs_r_max"] < PAPER["eight_flights"]["final_abs_r_max"],
+        "theta_within_paper_bound": out["final_abs_theta_max"]
+        < PAPER["eight_flights"]["final_abs_theta_max"],
+    }
+    return out
+
+
 def _input_cost(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for cost in INPUT_COSTS:
@@ -607,6 +674,21 @@ def reproduce(
         "w_selection": _w_selection(metrics["w_selection"]),
         "workspace": _workspace(metrics["workspace"]),
         "eight_flights": _eight_flights(metrics["eight_flights"], report_info),
+        "eight_flights_field": _eight_flights_field(
+            metrics["eight_flights_field"],
+            {
+                n: _filter_quality(f, by_spec[(e, n)])
+                for (e, n), f in flights.items()
+                if e == "eight_flights_field"
+            },
+            _filter_summary(
+                {
+                    n: _filter_quality(f, by_spec[(e, n)])
+                    for (e, n), f in flights.items()
+                    if e == "eight_flights"
+                }
+            ),
+        ),
         "runtime_ms": _runtime(list(flights.values())),
     }
     if has_cost:

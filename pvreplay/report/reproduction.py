@@ -121,6 +121,20 @@ def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
             "-",
         ),
     ]
+    f = r.get("eight_flights_field")
+    if f is not None:
+        rows += [
+            (
+                f"the {f['flights']} flights in field conditions: final max abs {label}",
+                f"< {bound:g} (real flights)",
+                _n(f[key]),
+                _holds(_lt(f[key], bound)),
+            )
+            for label, key, bound in (
+                ("r~", "final_abs_r_max", 0.18),
+                ("theta~ (rad)", "final_abs_theta_max", 0.05),
+            )
+        ]
     paper_rt = rt["paper"]
     for key, label in (
         ("extract", "feature extraction"),
@@ -175,6 +189,52 @@ def _input_cost_section(ic: Mapping[str, Any]) -> list[str]:
                 "max abs du",
             ),
             rows,
+        ),
+        "",
+    ]
+
+
+def _field_section(f: Mapping[str, Any] | None) -> list[str]:
+    """The eight flights under field conditions, and what the Kalman filter does there."""
+    if f is None:
+        return []
+    c, q = f["conditions"], f["filter"]
+    return [
+        "## Eight flights in field conditions",
+        "",
+        f"The same flights in wind {c['wind_mps']} m/s with {c['turbulence']} Dryden turbulence "
+        f"(MIL-HDBK-1797, low altitude) and a camera latency of {c['camera_latency_s'] * 1000:g} ms: "
+        f"final max abs r~ {_n(f['final_abs_r_max'])} (real flights < 0.18), theta~ "
+        f"{_n(f['final_abs_theta_max'])} rad (< 0.05), vx~ {_n(f['final_abs_vx_max'])} m/s.",
+        "",
+        *_table(
+            ("flight", "final max abs r~", "final max abs theta~", "final max abs vx~", "no_lines share"),
+            [
+                (
+                    n,
+                    _n(v["final_abs_r_max"]),
+                    _n(v["final_abs_theta_max"]),
+                    _n(v["final_abs_vx_max"]),
+                    _n(v["no_lines_share"]),
+                )
+                for n, v in f["per_flight"].items()
+            ],
+        ),
+        "",
+        "The Kalman filter against the true edges (means over flights and sides; filtered / raw):",
+        "",
+        *_table(
+            ("conditions", "raw jitter (px)", "filtered jitter (px)", "jitter ratio", "rms ratio"),
+            [
+                (
+                    name,
+                    _n(v["raw_jitter_px"]),
+                    _n(v["filtered_jitter_px"]),
+                    _n(v["jitter_ratio"]),
+                    _n(v["rms_ratio"]),
+                )
+                for name, v in (("clean simulator", q["clean"]), ("field conditions", q))
+            ],
         ),
         "",
     ]
@@ -316,6 +376,7 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
             ],
         ),
         "",
+        *_field_section(r.get("eight_flights_field")),
         "## Run time (paper Table 3)",
         "",
         *_table(
