@@ -195,3 +195,26 @@ def test_flights_equal_simulate_of_the_same_settings(
             "max_abs_input_rate",
         )
         assert swept_value == pytest.approx(from_log[key], rel=1e-7 if timed else 1e-12, nan_ok=True), key
+
+
+def _numbers(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+def test_workers_and_dask_fly_the_same_flights(
+    swept: tuple[Path, list[dict[str, str]]], tmp_path: Path
+) -> None:
+    from pvreplay.commands.sweep_closed import sweep_closed
+
+    _, serial = swept
+    args = (_write(tmp_path, "g.toml", GRID), _write(tmp_path, "s.toml", SCENARIOS))
+    sim = _write(tmp_path, "sim.toml", SIM)
+    sweep_closed(*args, tmp_path / "w", sim_config=sim, workers=2)
+    dask = pytest.importorskip("dask.distributed")
+    with dask.LocalCluster(
+        processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None
+    ) as cluster:
+        sweep_closed(*args, tmp_path / "d", sim_config=sim, scheduler=cluster.scheduler_address)
+    for name in ("w", "d"):
+        with (tmp_path / name / "sweep.csv").open(encoding="utf-8") as f:
+            assert _numbers(list(csv.DictReader(f))) == _numbers(serial), name
