@@ -592,15 +592,20 @@ def sweep(
     sim_config: Annotated[
         Path | None, typer.Option("--sim-config", help="Closed loop: the simulate TOML scenarios start from.")
     ] = None,
+    scenario_from: Annotated[
+        list[Path] | None,
+        typer.Option("--scenario-from", help="Closed loop: also fly the situation of this recorded flight."),
+    ] = None,
 ) -> None:
     """Replay logs (or fly --closed-loop scenarios) under every combination of a grid of settings."""
     from pvreplay.commands import sweep as sweeper
 
-    if closed_loop is not None or sim_config is not None:
+    if closed_loop is not None or sim_config is not None or scenario_from:
         from pvreplay.commands.sweep_closed import closed_loop_command
 
-        typer.echo(closed_loop_command(logs or [], grid, out, closed_loop, config, preset, sim_config,
-                                       workers, scheduler, force, typer.echo))  # fmt: skip
+        line = closed_loop_command(logs or [], grid, out, closed_loop, scenario_from or [], config,
+                                   preset, sim_config, workers, scheduler, force, typer.echo)  # fmt: skip
+        typer.echo(line)
         return
     result = sweeper.sweep(
         logs or [], grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,

@@ -12,7 +12,8 @@ Dask ``scheduler``. Outputs, built in a hidden folder and moved into place at th
 - ``sweep.csv`` / ``sweep.json``: one row per combination, scenario and seed;
 - ``ranked.csv``: per metric, the combinations best first (mean, worst, worst scenario);
 - ``sweep.html``: the Pareto view (final error against effort), the rankings, traces;
-- ``flights/<combination>/<scenario>-<seed>.toml``: the flight as ``pvreplay simulate --config`` takes it.
+- ``flights/<combination>/<scenario>-<seed>.toml``: the flight as ``pvreplay simulate --config`` takes it;
+- ``situations.json`` (with ``--scenario-from LOG``): each log's fitted situation and residuals.
 """
 
 from __future__ import annotations
@@ -128,9 +129,10 @@ def _on_dask(jobs: list[Flight], scheduler: str) -> Iterator[dict[str, Any]]:
 
 def sweep_closed(
     grid: str | Path,
-    scenarios: str | Path,
+    scenarios: str | Path | None,
     out_dir: str | Path,
     *,
+    scenario_from: Sequence[str | Path] = (),
     config: str | Path | None = None,
     preset: str | None = None,
     sim_config: str | Path | None = None,
@@ -143,7 +145,9 @@ def sweep_closed(
 
     Args:
         grid: the grid TOML (``sweep_grid``: ``pvreplay run`` keys with value lists).
-        scenarios: the scenario TOML (``sim.scenarios``).
+        scenarios: the scenario TOML (``sim.scenarios``), or None with ``scenario_from``.
+        scenario_from: logs whose situations are scenarios too (``commands.scenario_from``; the
+            fit and its residuals go to ``situations.json``).
         config, preset: the pipeline's base (a ``pvreplay run`` TOML; the preset, ``sim`` by default).
         sim_config: a ``pvreplay simulate`` TOML the scenarios start from (camera, noise, scene, ...).
 
@@ -163,7 +167,18 @@ def sweep_closed(
     combos = combinations(grid, base_run, preset=chosen, base_where=None if config is None else str(config))
     keys = swept_keys(combos)
     base_sim = mechanism.read_toml(sim_config) if sim_config is not None else {}
-    scens = load_scenarios(scenarios, base_sim)
+    scens = load_scenarios(scenarios, base_sim) if scenarios is not None else []
+    situations = []
+    for log in scenario_from:
+        from pvreplay.commands.scenario_from import scenario_from_log
+
+        scen, report = scenario_from_log(Path(log), preset=preset or "real")
+        scens.append(scen)
+        situations.append({"scenario": scen.name, **report})
+    if not scens:
+        raise InputError("no scenario: give --closed-loop SCENARIOS.toml or --scenario-from LOG")
+    if len({s.name for s in scens}) != len(scens):
+        raise InputError("two scenarios have one name", hint="rename the logs or the [[scenario]] tables")
     jobs = []
     for c in combos:
         pipeline: dict[str, Any] = {"preset": c.values.get("preset", chosen)}
@@ -180,6 +195,8 @@ def sweep_closed(
     rows: list[dict[str, Any]] = []
     traces: dict[str, list[dict[str, Any]]] = {}
     try:
+        if situations:
+            (tmp / "situations.json").write_text(json.dumps(situations, indent=1) + "\n", encoding="utf-8")
         for job in jobs:
             target = tmp / FLIGHTS_DIR / combos[job.combination].name / f"{job.scenario}-{job.seed}.toml"
             target.parent.mkdir(parents=True, exist_ok=True)
@@ -326,6 +343,7 @@ def closed_loop_command(
     grid: Path,
     out: Path,
     scenarios: Path | None,
+    scenario_from: Sequence[Path],
     config: Path | None,
     preset: str | None,
     sim_config: Path | None,
@@ -335,12 +353,13 @@ def closed_loop_command(
     echo: Callable[[str], None],
 ) -> str:
     """The CLI's ``sweep --closed-loop``: checks the options, flies, returns the closing lines."""
-    if scenarios is None:
-        raise InputError("--sim-config needs --closed-loop SCENARIOS.toml")
+    if scenarios is None and not scenario_from:
+        raise InputError("--sim-config needs --closed-loop SCENARIOS.toml or --scenario-from LOG")
     if logs:
-        raise InputError("--closed-loop flies scenarios: give no LOG", hint="drop the logs, or --closed-loop")
+        raise InputError("a closed-loop sweep flies scenarios: give no LOG", hint="or --scenario-from LOG")
     result = sweep_closed(
-        grid, scenarios, out, config=config, preset=preset, sim_config=sim_config, workers=workers,
-        scheduler=scheduler, force=force, on_flight=lambda row: echo(format_flight(row)),
+        grid, scenarios, out, scenario_from=scenario_from, config=config, preset=preset,
+        sim_config=sim_config, workers=workers, scheduler=scheduler, force=force,
+        on_flight=lambda row: echo(format_flight(row)),
     )  # fmt: skip
     return format_result(result)
