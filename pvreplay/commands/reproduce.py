@@ -464,7 +464,11 @@ def _filter_quality(flight: Any, spec: FlightSpec) -> dict[str, Any]:
 
 
 def _filter_summary(per: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """Means over flights and sides of the filter's ratios and the raw and filtered jitter."""
+    """The filter over flights and sides: the mean and median of its ratios, and the mean jitter and RMS.
+
+    Both are given because they differ where a few flights lose and regain the array: their raw
+    jitter is large and dominates the mean jitter, while each flight's ratio counts once.
+    """
     keys = (
         "jitter_ratio",
         "rms_ratio",
@@ -473,8 +477,14 @@ def _filter_summary(per: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
         "raw_rms_px",
         "filtered_rms_px",
     )
-    vals = {k: [q[side][k] for q in per.values() for side in ("left", "right")] for k in keys}
-    return {k: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for k, v in vals.items()}
+    vals = {
+        k: np.array([q[side][k] for q in per.values() for side in ("left", "right")], float) for k in keys
+    }
+    out = {k: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for k, v in vals.items()}
+    for k in keys[:2]:
+        v = vals[k]
+        out[f"{k}_median"] = float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan
+    return out
 
 
 def _eight_flights_field(
@@ -484,18 +494,24 @@ def _eight_flights_field(
     names = sorted(m, key=int)
     keys = ("final_abs_r_max", "final_abs_theta_max", "final_abs_vx_max", "max_z", "no_lines_share")
     per = {n: {k: m[n][k] for k in keys} for n in names}
-    out: dict[str, Any] = {k: max(per[n][k] for n in names) for k in keys[:3]}
+    # a flight with no valid frame in its final window lost the array: it has no final error and
+    # fails the bounds; the maxima are over the flights that kept it
+    lost = [n for n in names if not math.isfinite(per[n]["final_abs_r_max"])]
+    kept = [n for n in names if n not in lost] or names
+    out: dict[str, Any] = {k: float(np.nanmax([per[n][k] for n in kept])) for k in keys[:3]}
     out.update(
         flights=len(names),
+        lost_array=lost,
         conditions={k.split(".", 1)[1]: v for k, v in FIELD.items()},
         per_flight=per,
         paper=PAPER["eight_flights"],
         filter={**_filter_summary(quality), "clean": clean, "per_flight": dict(quality)},
     )
     out["claims"] = {
-        "r_within_paper_bound": out["final_abs_r_max"] < PAPER["eight_flights"]["final_abs_r_max"],
-        "theta_within_paper_bound": out["final_abs_theta_max"]
-        < PAPER["eight_flights"]["final_abs_theta_max"],
+        "r_within_paper_bound": not lost
+        and out["final_abs_r_max"] < PAPER["eight_flights"]["final_abs_r_max"],
+        "theta_within_paper_bound": not lost
+        and out["final_abs_theta_max"] < PAPER["eight_flights"]["final_abs_theta_max"],
     }
     return out
 

@@ -127,8 +127,8 @@ def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
             (
                 f"the {f['flights']} flights in field conditions: final max abs {label}",
                 f"< {bound:g} (real flights)",
-                _n(f[key]),
-                _holds(_lt(f[key], bound)),
+                _n(f[key]) + (f" ({len(f['lost_array'])} lost the array)" if f["lost_array"] else ""),
+                _holds(_lt(f[key], bound) and not f["lost_array"]),
             )
             for label, key, bound in (
                 ("r~", "final_abs_r_max", 0.18),
@@ -205,7 +205,9 @@ def _field_section(f: Mapping[str, Any] | None) -> list[str]:
         f"The same flights in wind {c['wind_mps']} m/s with {c['turbulence']} Dryden turbulence "
         f"(MIL-HDBK-1797, low altitude) and a camera latency of {c['camera_latency_s'] * 1000:g} ms: "
         f"final max abs r~ {_n(f['final_abs_r_max'])} (real flights < 0.18), theta~ "
-        f"{_n(f['final_abs_theta_max'])} rad (< 0.05), vx~ {_n(f['final_abs_vx_max'])} m/s.",
+        f"{_n(f['final_abs_theta_max'])} rad (< 0.05), vx~ {_n(f['final_abs_vx_max'])} m/s over the "
+        f"flights that kept the array; lost it (no valid frame in the final window): "
+        f"{', '.join(f['lost_array']) or 'none'}.",
         "",
         *_table(
             ("flight", "final max abs r~", "final max abs theta~", "final max abs vx~", "no_lines share"),
@@ -221,17 +223,26 @@ def _field_section(f: Mapping[str, Any] | None) -> list[str]:
             ],
         ),
         "",
-        "The Kalman filter against the true edges (means over flights and sides; filtered / raw):",
+        "The Kalman filter against the true edges, over flights and sides: mean jitter of the raw and "
+        "filtered edges, and the mean (median) of the per-flight ratios filtered / raw. On the clean "
+        "simulator the raw jitter is a fraction of a pixel and there is nothing to remove; in the "
+        "field a few flights that lose and regain the array dominate the mean jitter.",
         "",
         *_table(
-            ("conditions", "raw jitter (px)", "filtered jitter (px)", "jitter ratio", "rms ratio"),
+            (
+                "conditions",
+                "raw jitter (px)",
+                "filtered jitter (px)",
+                "jitter ratio (median)",
+                "rms ratio (median)",
+            ),
             [
                 (
                     name,
                     _n(v["raw_jitter_px"]),
                     _n(v["filtered_jitter_px"]),
-                    _n(v["jitter_ratio"]),
-                    _n(v["rms_ratio"]),
+                    f"{_n(v['jitter_ratio'])} ({_n(v['jitter_ratio_median'])})",
+                    f"{_n(v['rms_ratio'])} ({_n(v['rms_ratio_median'])})",
                 )
                 for name, v in (("clean simulator", q["clean"]), ("field conditions", q))
             ],
