@@ -20,31 +20,21 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import shutil
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from pvreplay import __version__
-from pvreplay.errors import InputError, PvreplayError, WorkFailedError
+from pvreplay.commands.sweep_closed_worker import Flight, execute
+from pvreplay.errors import InputError, WorkFailedError
 
 log = logging.getLogger(__name__)
 
 FLIGHTS_DIR = "flights"
 PLOTS_DIR = "plots"
-
-
-@dataclass(frozen=True, slots=True)
-class Flight:
-    """One flight's work: who it belongs to and the whole simulation."""
-
-    combination: int
-    scenario: str
-    seed: int
-    config: Any  # SimConfig
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,74 +47,6 @@ class ClosedSweepResult:
     ranked: dict[str, list[dict[str, Any]]]
     wall_s: float
     files: dict[str, Path] = field(default_factory=dict)
-
-
-def fly_flight(job: Flight) -> dict[str, Any]:
-    """Fly one job: its ``flight_outcomes`` row and a trace for the page (never raises a PvreplayError)."""
-    from pvreplay.commands.run import _quiet_worker_logging
-    from pvreplay.report.flight_outcomes import COLUMNS, outcomes
-    from pvreplay.sim.engine import fly
-
-    _quiet_worker_logging()
-    t0 = time.perf_counter()
-    head = {"combination": job.combination, "scenario": job.scenario, "seed": job.seed}
-    try:
-        flight = fly(job.config)
-    except PvreplayError as exc:
-        return {**head, "status": "failed", "error": exc.line(), **dict.fromkeys(COLUMNS, math.nan)}
-    pipe = job.config.pipeline.load()
-    row = outcomes(flight, pipe.servo.vx_max, pipe.nmpc.x_max[2])
-    trace = {
-        "t_s": [float(t - flight.t_s[0]) for t in flight.t_s],
-        "err_r": [float(r.err_r) for r in flight.rows],
-        "err_theta": [float(r.err_theta) for r in flight.rows],
-    }
-    return {**head, "status": "ok", "error": "", **row, "wall_s": time.perf_counter() - t0, "trace": trace}
-
-
-def _execute(jobs: list[Flight], workers: int, scheduler: str | None) -> Iterator[dict[str, Any]]:
-    if scheduler is not None:
-        yield from _on_dask(jobs, scheduler)
-    elif workers <= 1 or len(jobs) == 1:
-        yield from map(fly_flight, jobs)
-    else:
-        import multiprocessing
-
-        from pvreplay.commands.sweep import _ignore_sigint
-
-        ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
-        pool = ctx.Pool(min(workers, len(jobs)), initializer=_ignore_sigint)
-        try:
-            yield from pool.imap_unordered(fly_flight, jobs)
-            pool.close()
-        finally:
-            pool.terminate()
-            pool.join()
-
-
-def _on_dask(jobs: list[Flight], scheduler: str) -> Iterator[dict[str, Any]]:
-    from pvreplay.commands._scheduler import checked_scheduler
-
-    address = checked_scheduler(scheduler)
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError as exc:
-        raise InputError(
-            "--scheduler needs dask.distributed", hint="pip install 'pvreplay[cluster]'"
-        ) from exc
-    try:
-        client = Client(address, timeout=5)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
-    try:
-        futures = [client.submit(fly_flight, job, pure=False) for job in jobs]
-        try:
-            for fut in as_completed(futures):
-                yield fut.result()
-        finally:
-            client.cancel(futures)
-    finally:
-        client.close()
 
 
 def sweep_closed(
@@ -201,7 +123,7 @@ def sweep_closed(
             target = tmp / FLIGHTS_DIR / combos[job.combination].name / f"{job.scenario}-{job.seed}.toml"
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_text(to_toml(job.config), encoding="utf-8")
-        for res in _execute(jobs, workers, scheduler):
+        for res in execute(jobs, workers, scheduler):
             c = combos[res["combination"]]
             trace = res.pop("trace", None)
             row = {**res, "combination": c.name}
