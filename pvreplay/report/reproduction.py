@@ -7,6 +7,7 @@ definitions the numbers follow, and the figures.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -194,6 +195,18 @@ def _input_cost_section(ic: Mapping[str, Any]) -> list[str]:
     ]
 
 
+def _lost(value: Any) -> str:
+    """A final-window value, or ``lost`` for a flight without a valid frame there."""
+    return "lost" if value is None or (isinstance(value, float) and not math.isfinite(value)) else _n(value)
+
+
+def _span(q: Mapping[str, Any], key: str) -> str:
+    """``lo-hi`` of ``key`` over the flights and sides of a filter summary's ``per_flight``."""
+    vals = [v[side][key] for v in q.get("per_flight", {}).values() for side in ("left", "right")]
+    vals = [x for x in vals if isinstance(x, float) and math.isfinite(x)]
+    return f"{_n(min(vals))}-{_n(max(vals))}" if vals else "-"
+
+
 def _field_section(f: Mapping[str, Any] | None) -> list[str]:
     """The eight flights under field conditions, and what the Kalman filter does there."""
     if f is None:
@@ -214,8 +227,8 @@ def _field_section(f: Mapping[str, Any] | None) -> list[str]:
             [
                 (
                     n,
-                    _n(v["final_abs_r_max"]),
-                    _n(v["final_abs_theta_max"]),
+                    _lost(v["final_abs_r_max"]),
+                    _lost(v["final_abs_theta_max"]),
                     _n(v["final_abs_vx_max"]),
                     _n(v["no_lines_share"]),
                 )
@@ -224,9 +237,11 @@ def _field_section(f: Mapping[str, Any] | None) -> list[str]:
         ),
         "",
         "The Kalman filter against the true edges, over flights and sides: mean jitter of the raw and "
-        "filtered edges, and the mean (median) of the per-flight ratios filtered / raw. On the clean "
-        "simulator the raw jitter is a fraction of a pixel and there is nothing to remove; in the "
-        "field a few flights that lose and regain the array dominate the mean jitter.",
+        "filtered edges, and the mean (median) of the per-flight ratios filtered / raw. The median is "
+        "the typical flight; the means are dominated by any flight that loses and regains the array "
+        f"(per flight and side the raw jitter in the field spans {_span(q, 'raw_jitter_px')} px). "
+        "Wind moves the image, and the truth with it: the extraction's own error barely grows, so "
+        "the filter, tuned to smooth that error, has about as little to remove as on the clean simulator.",
         "",
         *_table(
             (
