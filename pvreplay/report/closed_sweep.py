@@ -4,7 +4,9 @@ A combination's value of a metric on a scenario is the mean over that scenario's
 the scenarios it is ranked by their ``mean`` and shown with its ``worst`` (the largest for a
 lower-is-better metric) beside it. A flight that failed, or a settling time of a flight
 that did not settle (NaN in ``sweep.csv``), counts as the flight's whole duration: not
-settling is worse than settling late, and leaving it out would reward it.
+settling is worse than settling late, and leaving it out would reward it. A flight with no
+valid frame in its final window (it lost the array) has no final error: its combination's
+mean over scenarios is then NaN and ranks last, with ``n_scenarios`` counting the others.
 """
 
 from __future__ import annotations
