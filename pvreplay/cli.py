@@ -686,13 +686,15 @@ def simulate(
 
 @app.command()
 def sweep(
-    logs: Annotated[
-        list[Path],
-        typer.Argument(metavar="LOG", help="Logs to replay under every combination.", show_default=False),
-    ],
     grid: Annotated[
         Path, typer.Option("--grid", help="TOML: keys with value lists, and/or explicit combination tables.")
     ],
+    logs: Annotated[
+        list[Path] | None,
+        typer.Argument(
+            metavar="[LOG]...", help="Logs to replay under every combination.", show_default=False
+        ),
+    ] = None,
     out: Annotated[
         Path, typer.Option("--out", help="Output folder (sweep.csv, sweep.json, sweep.html, ...).")
     ] = Path("sweep"),
@@ -711,13 +713,31 @@ def sweep(
     no_crc: NoCrcOption = False,
     check_db: CheckDbOption = None,
     msg_path: MsgPathOption = None,
+    closed_loop: Annotated[
+        Path | None,
+        typer.Option("--closed-loop", help="Scenario TOML: fly every combination in closed loop instead."),
+    ] = None,
+    sim_config: Annotated[
+        Path | None, typer.Option("--sim-config", help="Closed loop: the simulate TOML scenarios start from.")
+    ] = None,
+    scenario_from: Annotated[
+        list[Path] | None,
+        typer.Option("--scenario-from", help="Closed loop: also fly the situation of this recorded flight."),
+    ] = None,
 ) -> None:
-    """Replay logs under every combination of a grid of settings; one table, plots and page."""
+    """Replay logs (or fly --closed-loop scenarios) under every combination of a grid of settings."""
     from pvreplay.commands import sweep as sweeper
 
     with _msg_paths(msg_path):
+        if closed_loop is not None or sim_config is not None or scenario_from:
+            from pvreplay.commands.sweep_closed import closed_loop_command
+
+            line = closed_loop_command(logs or [], grid, out, closed_loop, scenario_from or [], config,
+                                       preset, sim_config, workers, scheduler, force, typer.echo)  # fmt: skip
+            typer.echo(line)
+            return
         result = sweeper.sweep(
-            logs, grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
+            logs or [], grid, out, config=config, preset=preset, workers=workers, scheduler=scheduler,
             keep_frames=frames, force=force, on_pair=lambda row: typer.echo(sweeper.format_row(row)),
             overrides=_integrity(no_crc, check_db),
         )  # fmt: skip

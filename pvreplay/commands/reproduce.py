@@ -42,6 +42,7 @@ from pvreplay.experiments.results import (
     _runtime,
     _w_selection,
     _workspace,
+    field_results,
     flight_metrics,
     series,
 )
@@ -245,6 +246,7 @@ def reproduce(
         "w_selection": _w_selection(metrics["w_selection"]),
         "workspace": _workspace(metrics["workspace"]),
         "eight_flights": _eight_flights(metrics["eight_flights"], report_info),
+        "eight_flights_field": field_results(metrics["eight_flights_field"], flights, by_spec),
         "runtime_ms": _runtime([f for (exp, _), f in flights.items() if "/" not in exp]),
     }
     summarise = {"w_selection": _w_selection, "workspace": _workspace, "eight_flights": _eight_flights}

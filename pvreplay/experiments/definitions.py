@@ -17,11 +17,6 @@ from pvreplay.experiments.readings import as_reading
 #: there the servo's height loop (Table 2's k2 = 10) under the NMPC's ``rate`` input cost
 #: limit-cycles by about +-0.17 m, while at 30 fps it decays (``tests/test_sim_closed_loop.py``).
 FPS = 30
-#: Settling bands (DESIGN has none; the paper quotes times only): ``r~`` is normalised by
-#: ``r_max`` = 320 px, so 0.02 is 6.4 px; ``theta~`` 0.02 rad (1.1 deg); ``vx~`` 5 % of 1 m/s.
-BANDS: dict[str, float] = {"r": 0.02, "theta": 0.02, "vx": 0.05}
-#: The "final" window of the paper's bounds, as ``pvreplay report``'s default.
-FINAL_WINDOW_S = 5.0
 #: Index of X10 (the forward-speed damping) in X1..X19.
 X10 = 9
 PLANT_SCALES: tuple[float, ...] = (0.8, 1.25)
@@ -48,6 +43,15 @@ EIGHT_STARTS: tuple[tuple[float, float, float], ...] = (
     (0.0, 20.0, 3.0),
     (0.2, -5.0, 3.5),
 )
+
+#: The eight flights again under field conditions (``[disturbance]`` of simulate): MIL-HDBK-1797's
+#: light Dryden turbulence over a mean wind of 2.8 m/s (across and along the array) and a
+#: colour frame 50 ms old when the pipeline gets it (the order of the D435i's colour latency).
+FIELD: dict[str, Any] = {
+    "disturbance.wind_mps": [2.0, 2.0, 0.0],
+    "disturbance.turbulence": "light",
+    "disturbance.camera_latency_s": 0.05,
+}
 
 #: The paper's numbers, claim by claim (Sec. III-B, III-C, Table 3).
 PAPER: dict[str, Any] = {
@@ -148,6 +152,7 @@ def flight_specs(
             }
         )
         specs.append(_spec("eight_flights", str(n), values))
+        specs.append(_spec("eight_flights_field", str(n), {**values, **FIELD}))
     if has_input_cost:
         for cost in INPUT_COSTS:
             for scale in (1.0, *PLANT_SCALES):

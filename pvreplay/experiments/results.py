@@ -11,11 +11,14 @@ import numpy as np
 from pvreplay.experiments.definitions import (
     BANDS,
     EIGHT_STARTS,
+    FIELD,
     FINAL_WINDOW_S,
     INPUT_COSTS,
     PAPER,
     PLANT_SCALES,
+    FlightSpec,
     _plant_name,
+    _scene,
 )
 from pvreplay.report.settling import final_window, max_abs, max_abs_step, settling_time
 
@@ -153,6 +156,92 @@ def _eight_flights(m: Mapping[str, dict[str, Any]], report: Mapping[str, Any]) -
         < PAPER["eight_flights"]["final_abs_theta_max"],
     }
     return out
+
+
+def _filter_quality(flight: Any, spec: FlightSpec) -> dict[str, Any]:
+    """The Kalman filter's jitter and RMS ratios against the true edges over one flight (both sides)."""
+    from pvreplay.pipeline.filter_quality import side_quality
+    from pvreplay.settings.simulate import load_sim_config
+    from pvreplay.sim.camera import intrinsics
+    from pvreplay.sim.truth import features
+
+    cfg = load_sim_config(None, dict(spec.overrides))
+    scene, k = _scene(cfg.scene, cfg.seed), intrinsics(cfg.camera)
+    truth = np.array([features(scene, x, k)[4:12] for x in flight.states]).reshape(-1, 8)
+    out = {}
+    for i, (side, raw_p, filt_p) in enumerate((("left", "l", "lf"), ("right", "r", "rf"))):
+        raw = np.array([[getattr(r, f"{raw_p}_{c}") for c in ("vx", "vy", "x0", "y0")] for r in flight.rows])
+        filt = np.array(
+            [[getattr(r, f"{filt_p}_{c}") for c in ("vx", "vy", "x0", "y0")] for r in flight.rows]
+        )
+        out[side] = side_quality(raw.reshape(-1, 4), filt.reshape(-1, 4), truth[:, 4 * i : 4 * i + 4], k.cy)
+    return out
+
+
+def _filter_summary(per: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The filter over flights and sides: the mean and median of its ratios, and the mean jitter and RMS.
+
+    Both are given because they differ where a few flights lose and regain the array: their raw
+    jitter is large and dominates the mean jitter, while each flight's ratio counts once.
+    """
+    keys = (
+        "jitter_ratio",
+        "rms_ratio",
+        "raw_jitter_px",
+        "filtered_jitter_px",
+        "raw_rms_px",
+        "filtered_rms_px",
+    )
+    vals = {
+        k: np.array([q[side][k] for q in per.values() for side in ("left", "right")], float) for k in keys
+    }
+    out = {k: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for k, v in vals.items()}
+    for k in keys[:2]:
+        v = vals[k]
+        out[f"{k}_median"] = float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan
+    return out
+
+
+def _eight_flights_field(
+    m: Mapping[str, dict[str, Any]], quality: Mapping[str, Mapping[str, Any]], clean: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The eight flights under ``FIELD``: their final-window bounds beside the paper's, and the filter."""
+    names = sorted(m, key=int)
+    keys = ("final_abs_r_max", "final_abs_theta_max", "final_abs_vx_max", "max_z", "no_lines_share")
+    per = {n: {k: m[n][k] for k in keys} for n in names}
+    # a flight with no valid frame in its final window lost the array: it has no final error and
+    # fails the bounds; the maxima are over the flights that kept it
+    lost = [n for n in names if not math.isfinite(per[n]["final_abs_r_max"])]
+    kept = [n for n in names if n not in lost] or names
+    out: dict[str, Any] = {k: float(np.nanmax([per[n][k] for n in kept])) for k in keys[:3]}
+    out.update(
+        flights=len(names),
+        lost_array=lost,
+        conditions={k.split(".", 1)[1]: v for k, v in FIELD.items()},
+        per_flight=per,
+        paper=PAPER["eight_flights"],
+        filter={**_filter_summary(quality), "clean": clean, "per_flight": dict(quality)},
+    )
+    out["claims"] = {
+        "r_within_paper_bound": not lost
+        and out["final_abs_r_max"] < PAPER["eight_flights"]["final_abs_r_max"],
+        "theta_within_paper_bound": not lost
+        and out["final_abs_theta_max"] < PAPER["eight_flights"]["final_abs_theta_max"],
+    }
+    return out
+
+
+def field_results(
+    m: Mapping[str, dict[str, Any]],
+    flights: Mapping[tuple[str, str], Any],
+    by_spec: Mapping[tuple[str, str], Any],
+) -> dict[str, Any]:
+    """``eight_flights_field``: the field flights' bounds and the filter there and on the clean flights."""
+
+    def quality(experiment: str) -> dict[str, Any]:
+        return {n: _filter_quality(f, by_spec[(e, n)]) for (e, n), f in flights.items() if e == experiment}
+
+    return _eight_flights_field(m, quality("eight_flights_field"), _filter_summary(quality("eight_flights")))
 
 
 def _input_cost(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:

@@ -7,6 +7,7 @@ definitions the numbers follow, and the figures.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -123,6 +124,20 @@ def claims(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
             "-",
         ),
     ]
+    f = r.get("eight_flights_field")
+    if f is not None:
+        rows += [
+            (
+                f"the {f['flights']} flights in field conditions: final max abs {label}",
+                f"< {bound:g} (real flights)",
+                _n(f[key]) + (f" ({len(f['lost_array'])} lost the array)" if f["lost_array"] else ""),
+                _holds(_lt(f[key], bound) and not f["lost_array"]),
+            )
+            for label, key, bound in (
+                ("r~", "final_abs_r_max", 0.18),
+                ("theta~ (rad)", "final_abs_theta_max", 0.05),
+            )
+        ]
     paper_rt = rt["paper"]
     for key, label in (
         ("extract", "feature extraction"),
@@ -177,6 +192,77 @@ def _input_cost_section(ic: Mapping[str, Any]) -> list[str]:
                 "max abs du",
             ),
             rows,
+        ),
+        "",
+    ]
+
+
+def _lost(value: Any) -> str:
+    """A final-window value, or ``lost`` for a flight without a valid frame there."""
+    return "lost" if value is None or (isinstance(value, float) and not math.isfinite(value)) else _n(value)
+
+
+def _span(q: Mapping[str, Any], key: str) -> str:
+    """``lo-hi`` of ``key`` over the flights and sides of a filter summary's ``per_flight``."""
+    vals = [v[side][key] for v in q.get("per_flight", {}).values() for side in ("left", "right")]
+    vals = [x for x in vals if isinstance(x, float) and math.isfinite(x)]
+    return f"{_n(min(vals))}-{_n(max(vals))}" if vals else "-"
+
+
+def _field_section(f: Mapping[str, Any] | None) -> list[str]:
+    """The eight flights under field conditions, and what the Kalman filter does there."""
+    if f is None:
+        return []
+    c, q = f["conditions"], f["filter"]
+    return [
+        "## Eight flights in field conditions",
+        "",
+        f"The same flights in wind {c['wind_mps']} m/s with {c['turbulence']} Dryden turbulence "
+        f"(MIL-HDBK-1797, low altitude) and a camera latency of {c['camera_latency_s'] * 1000:g} ms: "
+        f"final max abs r~ {_n(f['final_abs_r_max'])} (real flights < 0.18), theta~ "
+        f"{_n(f['final_abs_theta_max'])} rad (< 0.05), vx~ {_n(f['final_abs_vx_max'])} m/s over the "
+        f"flights that kept the array; lost it (no valid frame in the final window): "
+        f"{', '.join(f['lost_array']) or 'none'}.",
+        "",
+        *_table(
+            ("flight", "final max abs r~", "final max abs theta~", "final max abs vx~", "no_lines share"),
+            [
+                (
+                    n,
+                    _lost(v["final_abs_r_max"]),
+                    _lost(v["final_abs_theta_max"]),
+                    _n(v["final_abs_vx_max"]),
+                    _n(v["no_lines_share"]),
+                )
+                for n, v in f["per_flight"].items()
+            ],
+        ),
+        "",
+        "The Kalman filter against the true edges, over flights and sides: mean jitter of the raw and "
+        "filtered edges, and the mean (median) of the per-flight ratios filtered / raw. The median is "
+        "the typical flight; the means are dominated by any flight that loses and regains the array "
+        f"(per flight and side the raw jitter in the field spans {_span(q, 'raw_jitter_px')} px). "
+        "Wind moves the image, and the truth with it: the extraction's own error barely grows, so "
+        "the filter, tuned to smooth that error, has about as little to remove as on the clean simulator.",
+        "",
+        *_table(
+            (
+                "conditions",
+                "raw jitter (px)",
+                "filtered jitter (px)",
+                "jitter ratio (median)",
+                "rms ratio (median)",
+            ),
+            [
+                (
+                    name,
+                    _n(v["raw_jitter_px"]),
+                    _n(v["filtered_jitter_px"]),
+                    f"{_n(v['jitter_ratio'])} ({_n(v['jitter_ratio_median'])})",
+                    f"{_n(v['rms_ratio'])} ({_n(v['rms_ratio_median'])})",
+                )
+                for name, v in (("clean simulator", q["clean"]), ("field conditions", q))
+            ],
         ),
         "",
     ]
@@ -319,6 +405,7 @@ def document(r: Mapping[str, Any], figures: Mapping[str, str]) -> str:
             ],
         ),
         "",
+        *_field_section(r.get("eight_flights_field")),
         "## Run time (paper Table 3)",
         "",
         *_table(
