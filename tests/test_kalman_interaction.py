@@ -354,7 +354,7 @@ def test_the_interaction_prediction_halves_persistences_one_step_error(field_fli
     t = df["t_ns"].to_numpy(dtype=np.int64)
     tw = df[[f"tw_{k}" for k in ("vx", "vy", "vz", "wx", "wy", "wz")]].to_numpy()  # camera frame
     depths = {(0, int(ti)): float(d) for ti, d in zip(t, df["depth_m"], strict=True) if np.isfinite(d)}
-    from pvreplay.commands._filter import measured_frames
+    from pvreplay.pipeline.filter_quality import measured_frames
 
     both = measured_frames(df["flags"].tolist(), df["l_x0"], df["r_x0"])  # what the filter was given
     assert both.mean() > 0.9
