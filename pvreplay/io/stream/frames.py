@@ -24,6 +24,7 @@ from pvreplay.errors import InputError, TopicError
 from pvreplay.io.formats.base import LogReader
 from pvreplay.io.formats.inspect import make_probe
 from pvreplay.io.formats.open import open_log
+from pvreplay.io.messages.platforms.base import Clock
 from pvreplay.io.stream.select import Selection, select_topics
 from pvreplay.io.stream.timerange import TimeRange, contains
 from pvreplay.io.stream.truth import TRUTH_FEATURES_TOPIC, TruthCollector
@@ -97,14 +98,24 @@ class FrameSource:
                     hint="name one with --color-topic",
                 )
             by_name = {t.name: t for t in topics}
+            sel = self.selection
             for role in ("color", "depth", "odom", "cmd", "camera_info"):
-                name = getattr(self.selection, role)
-                if name is not None:
+                name = getattr(sel, role)
+                if name is None:
+                    continue
+                if (role == "odom" and sel.recognition is not None) or (
+                    role == "cmd" and sel.command is not None
+                ):
+                    for part in sel.odom_topics if role == "odom" else (name,):
+                        self.decoder.types.require(by_name[part], path=str(self.path))
+                else:
                     self.decoder.check(by_name[name], role)
             self.bounds = self._resolve_range()
         except BaseException:
             self.reader.close()
             raise
+        #: the platform's clock (PX4: us since boot) mapped to log time, shared by odometry and command
+        self.clock = Clock()
         self.truth: TruthCollector | None = None
         if self.options.collect_truth and any(t.name == TRUTH_FEATURES_TOPIC for t in topics):
             self.truth = TruthCollector(self.decoder)
@@ -164,7 +175,7 @@ class FrameSource:
         from pvreplay.io.stream.sync import synchronise
 
         sel = self.selection
-        wanted = [name for name in (sel.color, sel.depth, sel.odom, sel.cmd, sel.camera_info) if name]
+        wanted = [name for name in (sel.color, sel.depth, *sel.odom_topics, sel.cmd, sel.camera_info) if name]
         if self.truth is not None and self.truth.topic not in wanted:
             messages = self._diverted(self._messages([*wanted, self.truth.topic]), self.truth)
         else:
@@ -187,6 +198,7 @@ class FrameSource:
             depth_slop_ns=self.options.depth_slop_ns,
             odom_mode=self.options.odom_mode,
             odom_max_gap_ns=self.options.odom_max_gap_ns,
+            **platform_readers(sel, self.decoder, self.clock),
         )
         lo, hi = self.bounds
         if lo is None and hi is None:
@@ -242,6 +254,18 @@ class FrameSource:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+def platform_readers(sel: Selection, decoder: Any, clock: Clock) -> dict[str, Any]:
+    """The synchroniser's ``odom_source`` and ``cmd_convert`` for a platform profile (empty without one)."""
+    from pvreplay.io.stream.assemble import OdomAssembler, setpoint_reader
+
+    out: dict[str, Any] = {}
+    if sel.recognition is not None:
+        out["odom_source"] = OdomAssembler(sel.recognition, decoder.deserialize, clock)
+    if sel.command is not None and sel.cmd is not None:
+        out["cmd_convert"] = setpoint_reader(sel.command, decoder.deserialize, clock)
+    return out
 
 
 def iter_frames(

@@ -14,6 +14,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from pvreplay.errors import TopicError
+from pvreplay.io.messages.platforms import (
+    AFTER_ODOMETRY,
+    BEFORE_ODOMETRY,
+    PROFILES,
+    recognise,
+    recognise_with,
+)
+from pvreplay.io.messages.platforms.base import CommandSpec, Recognition, find_topic
 from pvreplay.records import TopicInfo
 
 ROLES = ("color", "depth", "odom", "camera_info", "cmd")
@@ -50,6 +58,12 @@ TYPES: dict[str, set[str]] = {
     "camera_info": {"sensor_msgs/CameraInfo"},
     "cmd": {"geometry_msgs/TwistStamped", "geometry_msgs/Twist"},
 }
+#: Command types read through a platform profile's setpoint converter.
+SETPOINT_TYPES = {"sensor_msgs/Joy", "px4_msgs/TrajectorySetpoint", "mavros_msgs/PositionTarget"}
+#: Telemetry names, never a command: MAVROS's local_position/*, velocities, odometry, the truth.
+_TELEMETRY = re.compile(r"(local_position|velocity_body|velocity_local|/velocity$|odom|/pose$|/pvreplay/)")
+#: A MAVROS log: its commands are its setpoint topics, whatever carries its odometry.
+_MAVROS = re.compile(r"(^|/)mavros/")
 
 COLOR_ENCODINGS = {"bgr8", "rgb8", "bgra8", "rgba8", "mono8", "8uc3", "8uc1", "8uc4"}
 DEPTH_ENCODINGS = {"16uc1", "mono16", "32fc1"}
@@ -74,6 +88,19 @@ class Selection:
     camera_info: str | None = None
     cmd: str | None = None
     reasons: dict[str, str] = field(default_factory=dict)
+    #: The platform profile recognised (``bridge``, ``odometry``, ``px4``, ``dji_osdk3``, ``mavros``, ...).
+    profile: str = ""
+    #: Odometry assembled from several topics (``odom`` is then the first of them), else None.
+    recognition: Recognition | None = None
+    #: The converter of the command topic when it is a platform setpoint, else None (a body-frame Twist).
+    command: CommandSpec | None = None
+
+    @property
+    def odom_topics(self) -> tuple[str, ...]:
+        """Every topic that makes the odometry."""
+        if self.recognition is not None:
+            return self.recognition.topics
+        return (self.odom,) if self.odom else ()
 
     def as_dict(self) -> dict[str, str | None]:
         return {role: getattr(self, role) for role in ROLES}
@@ -159,8 +186,12 @@ def select_topics(
     chosen: dict[str, str | None] = {}
     reasons: dict[str, str] = {}
     names = {t.name for t in topics}
+    platform = _Platform(topics, given.get("odom"), given.get("cmd"), path)
     for role in ROLES:
         taken = {v for v in chosen.values() if v}
+        if role in ("odom", "cmd") and platform.decides(role):
+            chosen[role], reasons[role] = platform.pick(role)
+            continue
         if role in given:
             topic = _existing(topics, given[role], path)
             if base_type(topic.msgtype) not in TYPES[role]:
@@ -192,11 +223,123 @@ def select_topics(
                 pick = _pick_by_type(role, topics, chosen.get("color"))
         chosen[role] = pick[0] if pick else None
         reasons[role] = pick[1] if pick else _missing_reason(role)
-    return Selection(**chosen, reasons=reasons)
+    profile = platform.profile
+    if not profile and chosen.get("odom"):
+        profile = "bridge" if chosen["odom"] == "/dji_sdk/odometry" else "odometry"
+    return Selection(
+        **chosen, reasons=reasons, profile=profile, recognition=platform.recognition, command=platform.command
+    )
+
+
+class _Platform:
+    """The odometry and command a platform profile decides, for ``select_topics``.
+
+    Order (DESIGN "Field platforms"): a topic named on the command line; the authors'
+    bridge ``/dji_sdk/odometry``; PX4's and DJI's native topics; any nav_msgs/Odometry
+    (REP 105); MAVROS's local_position pose and velocities; a PoseStamped beside a
+    TwistStamped. A profile with setpoint topics takes its command from them only (a
+    telemetry topic is never a command); the others leave the command to the generic rules.
+    """
+
+    def __init__(
+        self, topics: Sequence[TopicInfo], odom: str | None, cmd: str | None, path: str | None
+    ) -> None:
+        self.topics = topics
+        self.path = path
+        self.recognition: Recognition | None = None
+        self.profile = ""
+        self.command: CommandSpec | None = None
+        self._odom: tuple[str | None, str] | None = None
+        self._cmd: tuple[str | None, str] | None = None
+        by_name = {t.name: t for t in topics}
+        if odom is not None:
+            topic = _existing(topics, odom, path)
+            if base_type(topic.msgtype) not in TYPES["odom"]:
+                found = recognise_with(topics, odom)
+                if found is None:
+                    raise TopicError(
+                        f"topic {topic.name!r} has type {topic.msgtype}, not usable as odometry: pvreplay "
+                        "reads nav_msgs/Odometry, or a platform profile's parts ("
+                        + "; ".join(
+                            f"{p.title}: {', '.join(s.what for s in p.parts)}" for p in PROFILES.values()
+                        )
+                        + ") when the log has all of them",
+                        path=path,
+                    )
+                self._use(found, "named on the command line; " + found.describe_odom())
+        else:
+            reference = by_name.get("/dji_sdk/odometry")
+            if reference is None or base_type(reference.msgtype) not in TYPES["odom"]:
+                found = recognise(topics, BEFORE_ODOMETRY)
+                if found is None and not any(base_type(t.msgtype) in TYPES["odom"] for t in topics):
+                    found = recognise(topics, AFTER_ODOMETRY)
+                if found is not None:
+                    self._use(found, found.describe_odom())
+        if cmd is not None:
+            self._named_cmd(_existing(topics, cmd, path))
+        elif self.recognition is None and any(_MAVROS.search(t.name) for t in topics):
+            spec_topic = _first_command(topics, PROFILES["mavros"].commands)
+            self.profile = self.profile or "mavros"
+            if spec_topic is None:
+                self._cmd = (
+                    None,
+                    "MAVROS: no setpoint topic (setpoint_raw/local, setpoint_velocity/cmd_vel)",
+                )
+            else:
+                self.command = spec_topic[0]
+                self._cmd = (spec_topic[1], f"MAVROS setpoint {spec_topic[1]} ({spec_topic[0].note})")
+
+    def _use(self, found: Recognition, why: str) -> None:
+        self.recognition = found
+        self.profile = found.profile.key
+        self._odom = (found.topics[0], why)
+        if found.profile.commands and self._cmd is None:
+            self.command = None if found.command is None else found.command[0]
+            self._cmd = (None if found.command is None else found.command[1], found.describe_cmd())
+
+    def _named_cmd(self, topic: TopicInfo) -> None:
+        kind = base_type(topic.msgtype)
+        profiles = [self.recognition.profile] if self.recognition is not None else []
+        profiles += list(PROFILES.values())
+        for profile in profiles:
+            for spec in profile.commands:
+                if kind in spec.types and (
+                    kind in SETPOINT_TYPES or find_topic([topic], spec.names, spec.types)
+                ):
+                    self.command = spec
+                    self._cmd = (topic.name, f"named on the command line; {profile.title} {spec.note}")
+                    return
+        if kind not in TYPES["cmd"]:
+            raise TopicError(
+                f"topic {topic.name!r} has type {topic.msgtype}, not usable as cmd (expected "
+                f"{' or '.join(sorted(TYPES['cmd'] | SETPOINT_TYPES))})",
+                path=self.path,
+            )
+        self._cmd = (topic.name, "named on the command line")
+
+    def decides(self, role: str) -> bool:
+        return (self._odom if role == "odom" else self._cmd) is not None
+
+    def pick(self, role: str) -> tuple[str | None, str]:
+        got = self._odom if role == "odom" else self._cmd
+        assert got is not None
+        return got
+
+
+def _first_command(
+    topics: Sequence[TopicInfo], specs: Sequence[CommandSpec]
+) -> tuple[CommandSpec, str] | None:
+    for spec in specs:
+        name = find_topic(topics, spec.names, spec.types)
+        if name is not None:
+            return spec, name
+    return None
 
 
 def _pick_by_type(role: str, topics: Sequence[TopicInfo], color: str | None) -> tuple[str, str] | None:
     candidates = [t for t in topics if base_type(t.msgtype) in TYPES[role]]
+    if role == "cmd":  # a telemetry topic (MAVROS velocity_body, a pose's twist) is never a command
+        candidates = [t for t in candidates if not _TELEMETRY.search(t.name)]
     if not candidates:
         return None
     if role == "camera_info" and color:

@@ -32,6 +32,7 @@ import re
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -47,6 +48,10 @@ from pvreplay.records import (
     RawMessage,
     TwistCommand,
 )
+
+if TYPE_CHECKING:
+    from pvreplay.io.messages.platforms.base import Setpoint
+    from pvreplay.io.stream.assemble import OdomAssembler
 
 log = logging.getLogger(__name__)
 
@@ -266,6 +271,8 @@ class Synchronised:
         max_pending: int,
         max_depth_buffer: int,
         max_odom_buffer: int,
+        odom_source: OdomAssembler | None = None,
+        cmd_convert: Callable[[RawMessage], Setpoint] | None = None,
     ) -> None:
         if odom_mode not in ODOM_MODES:
             raise ValueError(f"odom_mode must be one of {', '.join(ODOM_MODES)}, not {odom_mode!r}")
@@ -303,6 +310,14 @@ class Synchronised:
         #: (stream, kind of problem) -> [count, first message]: one warning per kind at the end.
         self._problems: dict[tuple[str, str], list[int | str]] = {}
         self._offsets: dict[str, deque[int]] = {"depth": deque(maxlen=255), "odom": deque(maxlen=255)}
+        #: setpoints that are not (only) velocities, by what they command instead, with their counts
+        self.setpoint_kinds: dict[str, int] = {}
+        #: odometry assembled from a platform profile's parts (``io.stream.assemble``), else None
+        self._source = odom_source
+        #: a platform setpoint's converter (``platforms.base.Setpoint``), else the Twist decoder
+        self._cmd_convert = cmd_convert
+        if odom_source is not None:
+            self._topics["odom"] = odom_source.topics[0]
 
     def __iter__(self) -> Iterator[Frame]:
         if self._started:
@@ -317,7 +332,8 @@ class Synchronised:
         handlers: dict[str | None, Callable[[RawMessage], None]] = {
             topics["color"]: self._on_color,
             **({topics["depth"]: self._on_depth} if topics["depth"] else {}),
-            **({topics["odom"]: self._on_odom} if topics["odom"] else {}),
+            **({topics["odom"]: self._on_odom} if topics["odom"] and self._source is None else {}),
+            **({t: self._on_odom_part for t in self._source.topics} if self._source is not None else {}),
             **({topics["cmd"]: self._on_cmd} if topics["cmd"] else {}),
             **({topics["camera_info"]: self._on_camera_info} if topics["camera_info"] else {}),
         }
@@ -374,6 +390,24 @@ class Synchronised:
         self.stats.peak_buffered_images = max(self.stats.peak_buffered_images, images)
         self.stats.peak_buffered_odometry = max(self.stats.peak_buffered_odometry, len(self._odom))
 
+    def _on_odom_part(self, raw: RawMessage) -> None:
+        """A message of one part of an assembled odometry: converted and kept in its part's window."""
+        assert self._source is not None
+        try:
+            t_ns = self._source.add(raw)
+        except DecodeError as exc:
+            self.stats.odom_decode_errors += 1
+            self._problem("odometry", exc)
+            return
+        self.stats.odom_messages += 1
+        self.stats._seen("odom", t_ns)
+        latest = self._source.latest_ns()
+        if latest is not None:
+            self._latest["odom"] = latest
+            if self._last_color is not None and raw.topic == self._source.topics[0]:
+                self._offsets["odom"].append(t_ns - self._last_color)
+        self._prune(depth=False, cmd=False)
+
     def _lower_bound(self) -> int | None:
         """The lowest stamp a frame still to come is expected to have."""
         pending = self._pending
@@ -390,7 +424,10 @@ class Synchronised:
         if depth:
             self._depth.prune(far if low is None else low - self._slop, keep_one=False, cap=self._max_depth)
         if odom:
-            self._odom.prune(far if low is None else low - self._gap, keep_one=True, cap=self._max_odom)
+            if self._source is not None:
+                self._source.prune(far if low is None else low - self._gap, self._max_odom)
+            else:
+                self._odom.prune(far if low is None else low - self._gap, keep_one=True, cap=self._max_odom)
         if cmd:
             self._cmd.prune(far if low is None else low, keep_one=True, cap=self._max_odom)
 
@@ -449,6 +486,9 @@ class Synchronised:
         self._track_peak()
 
     def _on_cmd(self, raw: RawMessage) -> None:
+        if self._cmd_convert is not None:
+            self._on_setpoint(raw)
+            return
         try:
             cmd = self._decoder.twist(raw)
         except DecodeError as exc:
@@ -459,6 +499,52 @@ class Synchronised:
         self.stats._seen("cmd", cmd.t_ns)
         self._cmd.append(cmd.t_ns, cmd)
         self._prune(depth=False, odom=False)
+
+    def _on_setpoint(self, raw: RawMessage) -> None:
+        """A platform setpoint, kept as converted; it becomes a body-frame command when a frame takes it."""
+        assert self._cmd_convert is not None
+        try:
+            point = self._cmd_convert(raw)
+        except DecodeError as exc:
+            self.stats.cmd_decode_errors += 1
+            self._problem("command", exc)
+            return
+        self.stats.cmd_messages += 1
+        self.stats._seen("cmd", point.t_ns)
+        if point.kind != "velocity":
+            self.setpoint_kinds[point.kind] = self.setpoint_kinds.get(point.kind, 0) + 1
+        self._cmd.append(point.t_ns, point)
+        self._prune(depth=False, odom=False)
+
+    def _yaw_at(self, t_ns: int) -> float | None:
+        """The odometry's yaw at ``t_ns`` (within the gap), to turn a world-frame setpoint into the body."""
+        if self._source is not None:
+            return self._source.yaw_at(t_ns, self._gap)
+        if not len(self._odom):
+            return None
+        stamps, items = self._odom.sorted()
+        i = int(np.searchsorted(stamps, t_ns, side="left"))
+        if 0 < i < len(stamps) and t_ns - stamps[i - 1] <= self._gap and stamps[i] - t_ns <= self._gap:
+            a, b = items[i - 1], items[i]
+            assert isinstance(a, Odometry) and isinstance(b, Odometry)
+            return interpolate_odometry(a, b, t_ns).yaw
+        j = min(max(i, 0), len(stamps) - 1)
+        if i > 0 and (i == len(stamps) or t_ns - stamps[i - 1] <= stamps[i] - t_ns):
+            j = i - 1
+        item = items[j]
+        assert isinstance(item, Odometry)
+        return item.yaw if abs(int(stamps[j]) - t_ns) <= self._gap else None
+
+    def _body_command(self, point: Setpoint, odom: Odometry | None) -> TwistCommand:
+        """A setpoint as a body-frame command; a world-frame one rotated by the yaw of its time."""
+        vx, vy = point.vx, point.vy
+        if point.world:
+            yaw = self._yaw_at(point.t_ns)
+            if yaw is None:
+                yaw = odom.yaw if odom is not None else math.nan
+            c, s = math.cos(yaw), math.sin(yaw)
+            vx, vy = c * point.vx + s * point.vy, -s * point.vx + c * point.vy
+        return TwistCommand(point.t_ns, point.record_ns, vx, vy, point.vz, 0.0, 0.0, point.wz)
 
     def _on_camera_info(self, raw: RawMessage) -> None:
         try:
@@ -510,7 +596,23 @@ class Synchronised:
             return None, dt
         return entry.depth, dt
 
+    def _match_assembled(self, t_ns: int) -> tuple[Odometry | None, int | None]:
+        assert self._source is not None
+        odom, dt, interpolated = self._source.match(t_ns, self._gap, self._mode == "interpolate")
+        if odom is None or dt is None:
+            return None, None
+        closest = self.stats.odom_closest_ns
+        self.stats.odom_closest_ns = abs(dt) if closest is None else min(closest, abs(dt))
+        self.stats.odom_matched += 1
+        if interpolated:
+            self.stats.odom_interpolated += 1
+        else:
+            self.stats.odom_nearest += 1
+        return odom, dt
+
     def _match_odom(self, t_ns: int) -> tuple[Odometry | None, int | None]:
+        if self._source is not None:
+            return self._match_assembled(t_ns)
         if not self._topics["odom"] or not len(self._odom):
             return None, None
         stamps, items = self._odom.sorted()
@@ -549,7 +651,7 @@ class Synchronised:
         self.stats.odom_nearest += 1
         return odom, odom.t_ns - t_ns
 
-    def _match_cmd(self, t_ns: int) -> TwistCommand | None:
+    def _match_cmd(self, t_ns: int, odom: Odometry | None = None) -> TwistCommand | None:
         if not self._topics["cmd"] or not len(self._cmd):
             return None
         stamps, items = self._cmd.sorted()
@@ -557,6 +659,8 @@ class Synchronised:
         if i < 0:
             return None
         cmd = items[i]
+        if self._cmd_convert is not None:
+            return self._body_command(cmd, odom)  # type: ignore[arg-type]
         assert isinstance(cmd, TwistCommand)
         return cmd
 
@@ -573,7 +677,7 @@ class Synchronised:
             color=p.color,
             depth=depth,
             odom=odom,
-            cmd=self._match_cmd(p.t_ns),
+            cmd=self._match_cmd(p.t_ns, odom),
             camera=self._camera,
             record_ns=p.record_ns,
             depth_dt_ns=depth_dt,
@@ -604,6 +708,8 @@ def synchronise(
     max_pending: int = 32,
     max_depth_buffer: int = 64,
     max_odom_buffer: int = 1024,
+    odom_source: OdomAssembler | None = None,
+    cmd_convert: Callable[[RawMessage], Setpoint] | None = None,
 ) -> Synchronised:
     """Pair every color message of a merged log-time-ordered stream with its partners.
 
@@ -637,4 +743,6 @@ def synchronise(
         max_pending=max_pending,
         max_depth_buffer=max_depth_buffer,
         max_odom_buffer=max_odom_buffer,
+        odom_source=odom_source,
+        cmd_convert=cmd_convert,
     )

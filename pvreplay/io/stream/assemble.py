@@ -1,0 +1,213 @@
+"""Odometry assembled from several topics at their own rates (a platform profile's parts).
+
+DJI's node publishes the attitude at 100 Hz, the velocity and local position at 50 Hz and
+the height without a header; MAVROS splits pose and twist. Each part keeps a small window
+of its converted samples (ENU / FLU, ``platforms.base.GROUPS``); the odometry of a colour
+frame takes every part at the frame's stamp, interpolated between its neighbours as the
+single-topic path does (yaw unwrapped), each part within ``odom_max_gap_ns`` of the frame:
+a frame some part of which is further away has no odometry (``no_odom``), it is not filled
+with a stale value. The windows are pruned as the frames advance, so memory stays flat in
+the log's length. The linear velocity of a part in the world frame is turned into the body
+frame by the yaw assembled at the same stamp.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from pvreplay.errors import DecodeError
+from pvreplay.io.messages.platforms.base import GROUPS, SLOTS, Clock, CommandSpec, Recognition, Setpoint
+from pvreplay.io.messages.platforms.frames import world_to_body, wrap
+from pvreplay.records import Odometry, RawMessage
+
+_YAW = GROUPS["yaw"][0]
+_TWO_PI = 2.0 * math.pi
+
+
+class _Part:
+    """One part's samples in arrival order (stamps, record times, 13-slot value rows)."""
+
+    __slots__ = ("convert", "in_order", "latest", "records", "stamps", "topic", "values")
+
+    def __init__(self, topic: str, convert: Callable[[Any, RawMessage, Clock], Any]) -> None:
+        self.topic = topic
+        self.convert = convert
+        self.stamps: deque[int] = deque()
+        self.records: deque[int] = deque()
+        self.values: deque[np.ndarray] = deque()
+        self.in_order = True
+        self.latest: int | None = None
+
+    def append(self, t_ns: int, record_ns: int, row: np.ndarray) -> None:
+        if self.stamps and t_ns < self.stamps[-1]:
+            self.in_order = False
+        self.stamps.append(t_ns)
+        self.records.append(record_ns)
+        self.values.append(row)
+        self.latest = t_ns if self.latest is None else max(self.latest, t_ns)
+
+    def popleft(self) -> None:
+        self.stamps.popleft()
+        self.records.popleft()
+        self.values.popleft()
+        if not self.stamps:
+            self.in_order = True
+
+    def prune(self, before_ns: int, cap: int) -> None:
+        """Drop samples older than ``before_ns``, keeping the last one before it, and any over ``cap``."""
+        stamps = self.stamps
+        while len(stamps) >= 2 and stamps[1] <= before_ns:
+            self.popleft()
+        while len(stamps) > cap:
+            self.popleft()
+
+    def at(self, t_ns: int, gap_ns: int, interpolate: bool) -> tuple[np.ndarray, int, int, bool] | None:
+        """The part at ``t_ns``: (values, record time, signed offset of the nearest sample, interpolated)."""
+        n = len(self.stamps)
+        if n == 0:
+            return None
+        stamps = np.fromiter(self.stamps, dtype=np.int64, count=n)
+        values = list(self.values)
+        records = list(self.records)
+        if not self.in_order:
+            order = np.argsort(stamps, kind="stable")
+            stamps = stamps[order]
+            values = [values[i] for i in order]
+            records = [records[i] for i in order]
+        i = int(np.searchsorted(stamps, t_ns, side="left"))
+        if i < n and stamps[i] == t_ns:
+            return values[i], records[i], 0, False
+        before = t_ns - int(stamps[i - 1]) if i > 0 else None
+        after = int(stamps[i]) - t_ns if i < n else None
+        if interpolate and before is not None and after is not None and before <= gap_ns and after <= gap_ns:
+            a, b = values[i - 1], values[i]
+            alpha = before / (before + after)
+            row = a + (b - a) * alpha
+            row[_YAW] = wrap(a[_YAW] + alpha * wrap(b[_YAW] - a[_YAW])) if math.isfinite(a[_YAW]) else a[_YAW]
+            near = -before if before <= after else after
+            return row, records[i - 1] if before <= after else records[i], near, True
+        j = i - 1 if before is not None and (after is None or before <= after) else i
+        dt = int(stamps[j]) - t_ns
+        if abs(dt) > gap_ns:
+            return None
+        return values[j], records[j], dt, False
+
+
+class OdomAssembler:
+    """The odometry of a recognised profile's parts; the synchroniser feeds and queries it.
+
+    ``add`` converts one message of a part (``DecodeError`` on damage); ``match`` returns
+    the odometry at a stamp (None when a part is missing or too far), ``yaw_at`` the yaw
+    alone (to rotate a world-frame setpoint into the body).
+    """
+
+    def __init__(
+        self, recognition: Recognition, deserialize: Callable[[RawMessage], Any], clock: Clock
+    ) -> None:
+        self.recognition = recognition
+        self._deserialize = deserialize
+        self.clock = clock
+        self._parts = {topic: _Part(topic, spec.convert) for spec, topic in recognition.parts}
+        self.topics = tuple(self._parts)
+        providers = recognition.providers
+        self._xy = providers["xy"]
+        self._z = providers["z"]
+        self._yaw_topic = providers["yaw"]
+        self._lin = providers.get("lin_body") or providers["lin_world"]
+        self._ang = providers["ang_body"]
+        self._uses = {topic: tuple(g for g, t in providers.items() if t == topic) for topic in self._parts}
+        self.last_closest_ns: int | None = None
+
+    def add(self, raw: RawMessage) -> int:
+        part = self._parts[raw.topic]
+        try:
+            msg = self._deserialize(raw)
+            t_ns, values = part.convert(msg, raw, self.clock)
+        except DecodeError:
+            raise
+        except (AttributeError, TypeError, ValueError, IndexError, KeyError) as exc:
+            raise DecodeError(f"{raw.topic}: {raw.msgtype}: {' '.join(str(exc).split())}") from None
+        row = np.full(SLOTS, np.nan)
+        for group, numbers in values.items():
+            row[list(GROUPS[group])] = numbers
+        part.append(int(t_ns), raw.log_time_ns, row)
+        return int(t_ns)
+
+    def latest_ns(self) -> int | None:
+        """The stamp every part has reached (the earliest of their latest stamps)."""
+        latest = [p.latest for p in self._parts.values()]
+        return None if any(t is None for t in latest) else min(t for t in latest if t is not None)
+
+    def has_samples(self) -> bool:
+        return all(p.stamps for p in self._parts.values())
+
+    def prune(self, before_ns: int, cap: int) -> None:
+        for part in self._parts.values():
+            part.prune(before_ns, cap)
+
+    def yaw_at(self, t_ns: int, gap_ns: int) -> float | None:
+        got = self._parts[self._yaw_topic].at(t_ns, gap_ns, True)
+        return None if got is None else float(got[0][_YAW])
+
+    def match(self, t_ns: int, gap_ns: int, interpolate: bool) -> tuple[Odometry | None, int | None, bool]:
+        """(odometry, offset of the furthest part's nearest sample, whether any part was interpolated)."""
+        rows: dict[str, np.ndarray] = {}
+        worst = 0
+        interpolated = False
+        record = t_ns
+        for topic, part in self._parts.items():
+            got = part.at(t_ns, gap_ns, interpolate)
+            if got is None:
+                return None, None, False
+            rows[topic], rec, dt, interp = got
+            interpolated |= interp
+            if abs(dt) > abs(worst):
+                worst = dt
+            if topic == self._yaw_topic:
+                record = rec
+        xy, z, yaw_row = rows[self._xy], rows[self._z], rows[self._yaw_topic]
+        lin, ang = rows[self._lin], rows[self._ang]
+        yaw = float(yaw_row[_YAW])
+        if "lin_body" in self._uses[self._lin] and math.isfinite(lin[7]):
+            u, v, w, frame = float(lin[7]), float(lin[8]), float(lin[9]), "body"
+        else:
+            u, v = world_to_body(float(lin[4]), float(lin[5]), yaw)
+            w, frame = float(lin[6]), "world"
+        odom = Odometry(
+            t_ns=t_ns,
+            record_ns=int(record),
+            x=float(xy[0]),
+            y=float(xy[1]),
+            z=float(z[2]),
+            yaw=yaw,
+            u=u,
+            v=v,
+            w=w,
+            p=float(ang[10]),
+            q=float(ang[11]),
+            r=float(ang[12]),
+            twist_frame_in=frame,
+            frame_id=self.recognition.profile.key,
+        )
+        return odom, worst, interpolated
+
+
+def setpoint_reader(
+    spec: CommandSpec, deserialize: Callable[[RawMessage], Any], clock: Clock
+) -> Callable[[RawMessage], Setpoint]:
+    """A platform setpoint topic's converter for the synchroniser: raw message -> ``Setpoint``."""
+
+    def read(raw: RawMessage) -> Setpoint:
+        try:
+            return spec.convert(deserialize(raw), raw, clock)
+        except DecodeError:
+            raise
+        except (AttributeError, TypeError, ValueError, IndexError, KeyError) as exc:
+            raise DecodeError(f"{raw.topic}: {raw.msgtype}: {' '.join(str(exc).split())}") from None
+
+    return read

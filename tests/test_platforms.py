@@ -1,0 +1,277 @@
+"""Field platforms: DJI OSDK-ROS 3.x, PX4 ROS 2, MAVROS, PoseStamped + TwistStamped (issue "Field logs").
+
+Logs are built in the tests from the platforms' real message definitions (tests/data/platforms,
+SOURCES.md) with the frames their own sources document (tests/platform_logs.py, written apart
+from the code under test). A known flight (linear position, constant world velocity, yaw
+turning through +-pi at a constant rate) written in each platform's frames must read back as
+the same world pose and body twist within 1e-6, and its flown commands as the same body
+commands; the bundled inspection flight re-written in each layout must replay as its bridge
+layout does.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from pvreplay.errors import TopicError
+from pvreplay.io.messages.platforms.dji_osdk3 import decode_flag, joy_setpoint
+from pvreplay.io.messages.platforms.frames import ned_to_enu, yaw_frd_ned_quaternion
+from pvreplay.io.messages.platforms.mavros import position_target
+from pvreplay.io.stream.frames import FrameSource, ReadOptions
+from pvreplay.io.stream.select import select_topics
+from pvreplay.records import TopicInfo
+from tests.platform_logs import Flight, write_platform
+
+T0 = 1_700_000_000_000_000_000
+V_WORLD = np.array([0.5, 0.2, 0.1])
+RATES = np.array([0.01, -0.02, 0.05])
+CMD_BODY = np.array([0.3, -0.1, 0.05, 0.1])
+EXT = {"dji_osdk3": ".bag", "mavros1": ".bag", "bridge": ".bag", "mavros2": ""}
+SETPOINT = {
+    "dji_osdk3": "/dji_sdk/flight_control_setpoint_generic",
+    "px4": "/fmu/in/trajectory_setpoint",
+    "px4_v1_13": "/fmu/trajectory_setpoint/in",
+    "mavros1": "/mavros/setpoint_raw/local",
+    "mavros2": "/mavros/setpoint_raw/local",
+    "pose_twist": "/cmd_vel",
+    "bridge": "/m100/velocityControl",
+}
+
+
+def _truth(t_ns: int) -> tuple[np.ndarray, float]:
+    s = (t_ns - T0) / 1e9
+    pos = np.array([1.0, -0.5, 2.0]) + V_WORLD * s
+    yaw = math.remainder(math.pi - 0.04 + RATES[2] * s, 2 * math.pi)
+    return pos, yaw
+
+
+def _known_flight(seconds: float = 2.0) -> Flight:
+    """A flight whose every quantity is linear in time, so interpolation is exact."""
+    t = np.arange(T0, T0 + int(seconds * 1e9) + 1, 10_000_000, dtype=np.int64)
+    pos = np.array([_truth(int(x))[0] for x in t])
+    yaw = np.array([_truth(int(x))[1] for x in t])
+    ok, jpeg = cv2.imencode(".jpg", np.zeros((16, 16, 3), np.uint8))
+    assert ok
+    frames = np.arange(T0 + 200_000_000, t[-1] - 200_000_000, 66_666_667, dtype=np.int64)
+    images = [
+        ("/camera/color/image_raw/compressed", int(f), "bgr8; jpeg compressed bgr8", jpeg.tobytes())
+        for f in frames
+    ]
+    cmd_t = np.arange(T0 + 50_000_000, t[-1], 50_000_000, dtype=np.int64)
+    return Flight(
+        t,
+        pos,
+        yaw,
+        np.tile(V_WORLD, (t.size, 1)),
+        np.tile(RATES, (t.size, 1)),
+        cmd_t,
+        np.tile(CMD_BODY, (cmd_t.size, 1)),
+        images,
+        [],
+    )
+
+
+@pytest.fixture(scope="module")
+def known_logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("known")
+    flight = _known_flight()
+    return {p: write_platform(flight, p, out / (p + EXT.get(p, ".mcap"))) for p in SETPOINT}
+
+
+@pytest.mark.parametrize("platform", list(SETPOINT))
+def test_known_flight_round_trip(known_logs: dict[str, Path], platform: str) -> None:
+    """Pose and body twist, and the flown body command, read back within 1e-6 in pvreplay's frames."""
+    with FrameSource(known_logs[platform], ReadOptions()) as source:
+        assert source.selection.cmd == SETPOINT[platform]
+        frames = list(source)
+    assert len(frames) > 20
+    for f in frames:
+        assert f.odom is not None, (platform, f.index, f.issues)
+        pos, yaw = _truth(f.t_ns)
+        c, s = math.cos(yaw), math.sin(yaw)
+        body = (c * V_WORLD[0] + s * V_WORLD[1], -s * V_WORLD[0] + c * V_WORLD[1], V_WORLD[2])
+        got = f.odom
+        assert np.allclose((got.x, got.y, got.z), pos, atol=1e-6, rtol=0), platform
+        assert abs(math.remainder(got.yaw - yaw, 2 * math.pi)) < 1e-6, platform
+        assert np.allclose((got.u, got.v, got.w), body, atol=1e-6, rtol=0), platform
+        assert np.allclose((got.p, got.q, got.r), RATES, atol=1e-6, rtol=0), platform
+        assert f.cmd is not None
+        assert np.allclose((f.cmd.vx, f.cmd.vy, f.cmd.vz, f.cmd.wz), CMD_BODY, atol=1e-6, rtol=0), platform
+
+
+def test_each_platform_is_recognised(known_logs: dict[str, Path]) -> None:
+    expect = {
+        "dji_osdk3": "dji_osdk3",
+        "px4": "px4",
+        "px4_v1_13": "px4",
+        "mavros1": "mavros",
+        "mavros2": "mavros",
+        "pose_twist": "pose_twist",
+        "bridge": "bridge",
+    }
+    for platform, profile in expect.items():
+        with FrameSource(known_logs[platform]) as source:
+            assert source.selection.profile == profile, platform
+
+
+def test_a_part_further_than_the_gap_is_no_odom(tmp_path: Path) -> None:
+    """DJI velocity missing for 600 ms: the frames in the hole have no odometry, not a stale one."""
+    flight = _known_flight(3.0)
+    path = write_platform(flight, "dji_osdk3", tmp_path / "full.bag")
+    hole = (T0 + 1_200_000_000, T0 + 1_800_000_000)
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.write.logs import open_writer
+
+    cut = tmp_path / "hole.bag"
+    with open_log(path) as reader, open_writer(cut, "ros1") as w:
+        topics = {t.name: t for t in reader.topics()}
+        channels = {}
+        for raw in reader.messages(list(topics)):
+            if raw.topic == "/dji_sdk/velocity" and hole[0] <= raw.log_time_ns <= hole[1]:
+                continue
+            info = topics[raw.topic]
+            if raw.topic not in channels:
+                channels[raw.topic] = w._channel(
+                    raw.topic,
+                    info.msgtype.replace("/", "/msg/", 1) if "/msg/" not in info.msgtype else info.msgtype,
+                )
+            w._emit(channels[raw.topic], raw.log_time_ns, bytes(raw.data))
+    with FrameSource(cut, ReadOptions(odom_max_gap_ns=200_000_000)) as source:
+        frames = list(source)
+    inside = [f for f in frames if hole[0] + 200_000_000 < f.t_ns < hole[1] - 200_000_000]
+    outside = [f for f in frames if f.t_ns < hole[0] - 50_000_000 or f.t_ns > hole[1] + 50_000_000]
+    assert inside and all(f.odom is None for f in inside)
+    assert outside and all(f.odom is not None for f in outside)
+
+
+def test_height_without_header_takes_its_log_time(known_logs: dict[str, Path]) -> None:
+    """The height (Float32, no header) is logged 1 ms after the position; its log time is its time."""
+    with FrameSource(known_logs["dji_osdk3"]) as source:
+        assert source.selection.recognition is not None
+        assert source.selection.recognition.providers["z"] == "/dji_sdk/height_above_takeoff"
+        frames = list(source)
+    for f in frames:  # z(t) exact: had the height been put at the position's stamp, it would be 1e-4 off
+        assert f.odom is not None
+        assert abs(f.odom.z - _truth(f.t_ns)[0][2]) < 1e-6
+
+
+# -- commands -------------------------------------------------------------------------------
+
+
+def test_dji_flag_bits() -> None:
+    assert decode_flag(0x4B) == {
+        "horizontal": "horizontal velocity",
+        "vertical": "vertical velocity",
+        "yaw": "yaw rate",
+        "frame": "body",
+        "stable": True,
+    }
+    body = joy_setpoint((0.3, 0.2, 0.1, 0.05), 0x4A, 5, 5)
+    assert (body.vx, body.vy, body.vz, body.wz, body.world, body.kind) == (
+        0.3,
+        0.2,
+        0.1,
+        0.05,
+        False,
+        "velocity",
+    )
+    pos = joy_setpoint(
+        (1.0, 2.0, 3.0, 0.5), 0x80 | 0x10 | 0x00, 5, 5
+    )  # position, position, yaw angle, ground
+    assert all(math.isnan(x) for x in (pos.vx, pos.vy, pos.vz, pos.wz))
+    assert pos.kind == "horizontal position, vertical position, yaw angle" and pos.world
+
+
+def test_position_target_type_mask() -> None:
+    sp = position_target(8 | 2048, 8, (0.1, 0.2, 0.3), 0.4, 1, 1)
+    assert math.isnan(sp.vx) and math.isnan(sp.wz) and sp.vy == 0.2 and sp.vz == 0.3
+    assert not sp.world and sp.kind == "type_mask ignores vx, yaw_rate"
+    assert position_target(0, 1, (0.1, 0.2, 0.3), 0.4, 1, 1).world
+
+
+def test_ned_conversions_against_a_rotation_matrix() -> None:
+    """FRD->NED quaternion yaw equals the ENU yaw of R_ENU<-NED R_NED<-FRD R_FRD<-FLU's x axis."""
+    rng = np.random.default_rng(3)
+    for heading in rng.uniform(-math.pi, math.pi, 20):
+        w, z = math.cos(heading / 2), math.sin(heading / 2)
+        r_ned_frd = np.array([[1 - 2 * z * z, -2 * w * z, 0], [2 * w * z, 1 - 2 * z * z, 0], [0, 0, 1]])
+        flip = np.diag([1.0, -1.0, -1.0])  # FLU <-> FRD
+        swap = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])  # NED <-> ENU
+        forward = swap @ r_ned_frd @ flip @ np.array([1.0, 0, 0])
+        assert (
+            abs(
+                math.remainder(
+                    yaw_frd_ned_quaternion(w, 0, 0, z) - math.atan2(forward[1], forward[0]), 2 * math.pi
+                )
+            )
+            < 1e-12
+        )
+        assert ned_to_enu(1.0, 2.0, 3.0) == tuple(swap @ np.array([1.0, 2.0, 3.0]))
+
+
+def _t(name: str, msgtype: str, count: int = 10) -> TopicInfo:
+    return TopicInfo(name=name, msgtype=msgtype, encoding="ros1", count=count)
+
+
+def test_telemetry_is_never_the_command() -> None:
+    """MAVROS: velocity_body is telemetry; with a setpoint topic that one is the command, else none."""
+    base = [
+        _t("/camera/color/image_raw", "sensor_msgs/msg/Image"),
+        _t("/mavros/local_position/pose", "geometry_msgs/msg/PoseStamped", 300),
+        _t("/mavros/local_position/velocity_body", "geometry_msgs/msg/TwistStamped", 500),
+        _t("/mavros/local_position/velocity_local", "geometry_msgs/msg/TwistStamped", 500),
+    ]
+    sel = select_topics(base)
+    assert sel.profile == "mavros" and sel.cmd is None
+    sel = select_topics(
+        [*base, _t("/mavros/setpoint_velocity/cmd_vel", "geometry_msgs/msg/TwistStamped", 20)]
+    )
+    assert sel.cmd == "/mavros/setpoint_velocity/cmd_vel" and sel.command is not None
+    # MAVROS 2 with local_position/odom: the plain Odometry path, the command still a setpoint
+    odom = [*base, _t("/mavros/local_position/odom", "nav_msgs/msg/Odometry", 50)]
+    sel = select_topics(odom)
+    assert sel.odom == "/mavros/local_position/odom" and sel.cmd is None
+    sel = select_topics([*odom, _t("/mavros/setpoint_velocity/cmd_vel", "geometry_msgs/msg/TwistStamped")])
+    assert sel.cmd == "/mavros/setpoint_velocity/cmd_vel" and sel.command is not None  # ENU, rotated
+    # anywhere: a twist named like telemetry is not taken as a command by type
+    other = [
+        _t("/camera/color/image_raw", "sensor_msgs/msg/Image"),
+        _t("/uav/odom", "nav_msgs/msg/Odometry"),
+        _t("/uav/velocity", "geometry_msgs/msg/TwistStamped"),
+    ]
+    assert select_topics(other).cmd is None
+
+
+def test_odom_topic_names_a_part_or_is_refused() -> None:
+    topics = [
+        _t("/camera/color/image_raw", "sensor_msgs/msg/Image"),
+        _t("/dji_sdk/attitude", "geometry_msgs/msg/QuaternionStamped"),
+        _t("/dji_sdk/velocity", "geometry_msgs/msg/Vector3Stamped"),
+        _t("/dji_sdk/local_position", "geometry_msgs/msg/PointStamped"),
+        _t("/dji_sdk/imu", "sensor_msgs/msg/Imu"),
+        _t("/dji_sdk/rc", "sensor_msgs/msg/Joy"),
+    ]
+    sel = select_topics(topics, overrides={"odom": "/dji_sdk/attitude"})
+    assert sel.profile == "dji_osdk3" and "named on the command line" in sel.reasons["odom"]
+    assert sel.cmd is None  # /dji_sdk/rc is the remote, not a setpoint
+    with pytest.raises(TopicError, match="not usable as odometry"):
+        select_topics(topics, overrides={"odom": "/dji_sdk/rc"})
+    sel = select_topics(topics, overrides={"cmd": "/dji_sdk/rc"})
+    assert sel.command is not None  # a Joy named on the command line is read as DJI's generic setpoint
+
+
+def test_px4_clock_offset_is_measured_on_the_first_message() -> None:
+    """PX4 stamps keep PX4's own intervals, shifted by the first message's log-minus-PX4 offset."""
+    from pvreplay.io.messages.platforms.base import Clock
+
+    clock = Clock()
+    boot = 1_700_000_000_000_000_000
+    jitter = [2_000_000, 5_000_000, 3_000_000]
+    stamps = [clock.to_log(k * 10_000_000, boot + k * 10_000_000 + j) for k, j in enumerate(jitter)]
+    assert clock.offset_ns == boot + 2_000_000
+    assert np.diff(stamps).tolist() == [10_000_000, 10_000_000]
