@@ -15,7 +15,7 @@ from rich.text import Text
 
 from pvreplay.commands._text import printable
 from pvreplay.commands.info import LogInfo
-from pvreplay.io.stream.select import ROLES
+from pvreplay.io.stream.select import ROLES, profile_title
 
 
 def _stamp(t_ns: int | None) -> str:
@@ -82,7 +82,9 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
         topics.add_row(_lit(t.name), _lit(t.type), _lit(t.encoding), str(t.count), rate)
     console.print(topics)
 
-    chosen = Table(title="selected for the pipeline", title_justify="left")
+    profile = profile_title(info.selection)
+    title = "selected for the pipeline" + (f" (platform: {profile})" if profile else "")
+    chosen = Table(title=_lit(title), title_justify="left")
     chosen.add_column("role")
     chosen.add_column("topic", no_wrap=True, min_width=topic_width)
     chosen.add_column("why", overflow="fold")

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 
 from pvreplay.errors import TopicError
@@ -214,6 +215,10 @@ def test_ned_conversions_against_a_rotation_matrix() -> None:
         assert ned_to_enu(1.0, 2.0, 3.0) == tuple(swap @ np.array([1.0, 2.0, 3.0]))
 
 
+def _store_name(msgtype: str) -> str:
+    return msgtype if "/msg/" in msgtype else msgtype.replace("/", "/msg/", 1)
+
+
 def _t(name: str, msgtype: str, count: int = 10) -> TopicInfo:
     return TopicInfo(name=name, msgtype=msgtype, encoding="ros1", count=count)
 
@@ -275,3 +280,74 @@ def test_px4_clock_offset_is_measured_on_the_first_message() -> None:
     stamps = [clock.to_log(k * 10_000_000, boot + k * 10_000_000 + j) for k, j in enumerate(jitter)]
     assert clock.offset_ns == boot + 2_000_000
     assert np.diff(stamps).tolist() == [10_000_000, 10_000_000]
+
+
+# -- the bundled flight in each platform's layout -----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sample_replays(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[str | None, pd.DataFrame]]:
+    """The inspection sample re-written per platform (images byte for byte) and replayed (preset sim)."""
+    from pvreplay.api import replay
+    from tests.platform_logs import read_sample
+
+    out = tmp_path_factory.mktemp("sample")
+    flight = read_sample()
+    result: dict[str, tuple[str | None, pd.DataFrame]] = {}
+    for platform in ("bridge", "dji_osdk3", "px4", "mavros1", "mavros2", "pose_twist"):
+        path = write_platform(flight, platform, out / (platform + EXT.get(platform, ".mcap")))
+        with FrameSource(path) as source:
+            cmd = source.selection.cmd
+        result[platform] = (cmd, replay(path, preset="sim"))
+    return result
+
+
+@pytest.mark.parametrize("platform", ["dji_osdk3", "px4", "mavros1", "mavros2", "pose_twist"])
+def test_sample_replays_as_its_bridge_layout(
+    sample_replays: dict[str, tuple[str | None, pd.DataFrame]], platform: str
+) -> None:
+    """>= 90 % ok, the command from the setpoint topic, NMPC correlating >= 0.9, vx error within 10 %."""
+    bridge = sample_replays["bridge"][1]
+    cmd, df = sample_replays[platform]
+    assert cmd == SETPOINT[platform]
+    assert (df.status == "ok").mean() >= 0.9
+    ok = df[df.status == "ok"]
+    for computed, flown in (
+        ("nu_ref_u", "cmd_vx"),
+        ("nu_ref_v", "cmd_vy"),
+        ("nu_ref_w", "cmd_vz"),
+        ("nu_ref_r", "cmd_wz"),
+    ):
+        pair = ok[[computed, flown]].dropna()
+        assert len(pair) >= 0.9 * len(df)
+        assert np.corrcoef(pair[computed], pair[flown])[0, 1] >= 0.9, (platform, computed)
+    err, err_bridge = ok.err_vx.abs().mean(), bridge[bridge.status == "ok"].err_vx.abs().mean()
+    assert abs(err - err_bridge) <= 0.1 * err_bridge
+
+
+def test_unusable_odometry_and_commands_are_warned_about(
+    known_logs: dict[str, Path], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A DJI log without its velocity topic: a warning names the topics and what is missing."""
+    from pvreplay.commands.info import inspect_log
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.write.logs import open_writer
+
+    cut = tmp_path / "no_velocity.bag"
+    with open_log(known_logs["dji_osdk3"]) as reader, open_writer(cut, "ros1") as w:
+        topics = {t.name: t for t in reader.topics()}
+        channels = {}
+        for raw in reader.messages([n for n in topics if n != "/dji_sdk/velocity"]):
+            if raw.topic not in channels:
+                channels[raw.topic] = w._channel(raw.topic, _store_name(topics[raw.topic].msgtype))
+            w._emit(channels[raw.topic], raw.log_time_ns, bytes(raw.data))
+    info = inspect_log(cut)
+    assert info.selection.odom is None and info.selection.cmd is None
+    odom_note = next(n for n in info.warnings if n.startswith("odometry-like"))
+    assert "/dji_sdk/attitude" in odom_note and "linear velocity" in odom_note
+    assert any("/dji_sdk/flight_control_setpoint_generic" in n for n in info.warnings)
+    with caplog.at_level("WARNING"), FrameSource(cut):
+        pass
+    assert "odometry-like topics pvreplay cannot use" in caplog.text
+    full = inspect_log(known_logs["dji_osdk3"]).as_json()
+    assert full["profile"]["key"] == "dji_osdk3" and not full["warnings"]

@@ -7,6 +7,7 @@ as the table a user sees.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,7 +15,7 @@ from typing import Any
 
 from pvreplay.io.formats.inspect import TopicSummary, make_probe, scan_topics, summarise_topics
 from pvreplay.io.formats.open import open_log
-from pvreplay.io.stream.select import Selection, base_type, select_topics
+from pvreplay.io.stream.select import Selection, base_type, profile_title, select_topics, unusable_topics
 from pvreplay.io.stream.timerange import TimeRange
 
 
@@ -65,6 +66,7 @@ class LogInfo:
             ],
             "selected": self.selection.as_dict(),
             "reasons": dict(self.selection.reasons),
+            "profile": {"key": self.selection.profile, "title": profile_title(self.selection)},
             "warnings": list(self.warnings),
             "time_range": self.time_range,
         }
@@ -113,6 +115,9 @@ def inspect_log(
             else None
         )
         selection = select_topics(topics, overrides=dict(overrides or {}), probe=probe, path=str(path))
+        notes = unusable_topics(topics, selection)
+        for note in notes:
+            logging.getLogger(__name__).warning("%s: %s", path, note)
         summaries = summarise_topics(topics, scanned, reader.truncated or time_range is not None)
         return LogInfo(
             path=str(path),
@@ -125,6 +130,6 @@ def inspect_log(
             truncated=reader.truncated,
             topics=summaries,
             selection=selection,
-            warnings=tuple(reader.warnings),
+            warnings=(*reader.warnings, *notes),
             time_range=range_info,
         )

@@ -14,6 +14,7 @@ partners; the first camera info is always read (it is often published once, at t
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Generator, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,7 @@ from pvreplay.io.formats.base import LogReader
 from pvreplay.io.formats.inspect import make_probe
 from pvreplay.io.formats.open import open_log
 from pvreplay.io.messages.platforms.base import Clock
-from pvreplay.io.stream.select import Selection, select_topics
+from pvreplay.io.stream.select import Selection, select_topics, unusable_topics
 from pvreplay.io.stream.timerange import TimeRange, contains
 from pvreplay.io.stream.truth import TRUTH_FEATURES_TOPIC, TruthCollector
 from pvreplay.machine import usable_cpus
@@ -34,6 +35,8 @@ from pvreplay.records import CameraIntrinsics, Frame, RawMessage
 if TYPE_CHECKING:
     from pvreplay.io.stream.decode_ahead import DecodeAhead
     from pvreplay.io.stream.sync import Synchronised, SyncStats
+
+log = logging.getLogger(__name__)
 
 #: Messages read on each side of a time range besides the range itself (ns): the partners of
 #: the first and last frames (depth within the slop, odometry to interpolate between).
@@ -110,6 +113,8 @@ class FrameSource:
                         self.decoder.types.require(by_name[part], path=str(self.path))
                 else:
                     self.decoder.check(by_name[name], role)
+            for note in unusable_topics(topics, sel):
+                log.warning("%s: %s", self.path, note)
             self.bounds = self._resolve_range()
         except BaseException:
             self.reader.close()

@@ -17,11 +17,12 @@ from pvreplay.errors import TopicError
 from pvreplay.io.messages.platforms import (
     AFTER_ODOMETRY,
     BEFORE_ODOMETRY,
+    ODOM_LIKE_TYPES,
     PROFILES,
     recognise,
     recognise_with,
 )
-from pvreplay.io.messages.platforms.base import CommandSpec, Recognition, find_topic
+from pvreplay.io.messages.platforms.base import CommandSpec, Recognition, find_topic, partial_match
 from pvreplay.records import TopicInfo
 
 ROLES = ("color", "depth", "odom", "camera_info", "cmd")
@@ -350,6 +351,75 @@ def _pick_by_type(role: str, topics: Sequence[TopicInfo], color: str | None) -> 
             return beside[0].name, "CameraInfo in the namespace of the color topic"
     best = min(candidates, key=lambda t: (-t.count, t.name))
     return best.name, f"by type: {base_type(best.msgtype)} with the most messages"
+
+
+#: How ``info`` names the single-topic profiles (the assembled ones carry their own title).
+PROFILE_TITLES = {
+    "bridge": "the authors' bridge (/dji_sdk/odometry with world-frame linear twist, /m100/velocityControl)",
+    "odometry": "nav_msgs/Odometry (REP 105: twist in the body frame)",
+    "mavros": "MAVROS",
+}
+_ODOM_WORDS = re.compile(r"(odom|attitude|local_position|pose|velocity|imu|height)", re.IGNORECASE)
+_CMD_WORDS = re.compile(r"(cmd|setpoint|control|command)", re.IGNORECASE)
+_CMD_LIKE_TYPES = SETPOINT_TYPES | TYPES["cmd"]
+
+
+def profile_title(sel: Selection) -> str:
+    """The recognised profile in words (empty when the log has no odometry pvreplay reads)."""
+    if sel.recognition is not None:
+        return sel.recognition.profile.title
+    return PROFILE_TITLES.get(sel.profile, sel.profile)
+
+
+def unusable_topics(topics: Sequence[TopicInfo], sel: Selection) -> list[str]:
+    """One sentence per role left empty although the log has topics that look like it (for ``warning:``).
+
+    A log with odometry-like topics but no odometry pvreplay can assemble would otherwise
+    replay silently as ``no_odom``; with setpoint-like topics but no command, without its
+    divergence.
+    """
+    out: list[str] = []
+    if sel.odom is None:
+        like = [
+            t
+            for t in topics
+            if "/pvreplay/" not in t.name
+            and not _CMD_WORDS.search(t.name)
+            and (base_type(t.msgtype) in ODOM_LIKE_TYPES - _CMD_LIKE_TYPES or _ODOM_WORDS.search(t.name))
+            and not base_type(t.msgtype).startswith(("sensor_msgs/Image", "sensor_msgs/CompressedImage"))
+        ]
+        if like:
+            partial = []
+            for profile in PROFILES.values():
+                found, missing = partial_match(profile, topics)
+                if found and profile.key != "pose_twist":
+                    partial.append(
+                        f"{profile.title} has {', '.join(found)} but nothing for {', '.join(missing)}"
+                    )
+            why = (
+                "; ".join(partial) or "no platform profile covers position, yaw, velocity and rates with them"
+            )
+            listing = ", ".join(f"{t.name} ({base_type(t.msgtype)})" for t in like)
+            out.append(
+                f"odometry-like topics pvreplay cannot use: {listing} ({why}); every frame is no_odom "
+                "(name one with --odom-topic, or map them in the configuration's [topics.odom])"
+            )
+    if sel.cmd is None:
+        like = [
+            t
+            for t in topics
+            if "/pvreplay/" not in t.name
+            and not _TELEMETRY.search(t.name)
+            and base_type(t.msgtype) in _CMD_LIKE_TYPES
+            and (_CMD_WORDS.search(t.name) or base_type(t.msgtype) in SETPOINT_TYPES - {"sensor_msgs/Joy"})
+        ]
+        if like:
+            listing = ", ".join(f"{t.name} ({base_type(t.msgtype)})" for t in like)
+            out.append(
+                f"command-like topics pvreplay does not take as the command: {listing}; no divergence "
+                "from the flown commands is computed (name one with --cmd-topic)"
+            )
+    return out
 
 
 def _missing_reason(role: str) -> str:

@@ -217,3 +217,18 @@ def vec3(v: Any) -> tuple[float, float, float]:
 
 def quat_xyzw(q: Any) -> tuple[float, float, float, float]:
     return float(q.x), float(q.y), float(q.z), float(q.w)
+
+
+def partial_match(profile: Profile, topics: Sequence[TopicInfo]) -> tuple[list[str], list[str]]:
+    """The topics of ``profile`` the log has and the state groups none of them covers (for warnings)."""
+    found: list[str] = []
+    covered: set[str] = set()
+    for spec in profile.parts:
+        topic = find_topic(topics, spec.names, spec.types)
+        if topic is not None:
+            found.append(topic)
+            covered.update(spec.provides)
+    missing = [g for g in REQUIRED_GROUPS if g not in covered]
+    if not any(g in covered for g in LINEAR_GROUPS):
+        missing.append("linear velocity")
+    return found, missing
