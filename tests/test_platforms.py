@@ -11,6 +11,7 @@ layout does.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -351,3 +352,34 @@ def test_unusable_odometry_and_commands_are_warned_about(
     assert "odometry-like topics pvreplay cannot use" in caplog.text
     full = inspect_log(known_logs["dji_osdk3"]).as_json()
     assert full["profile"]["key"] == "dji_osdk3" and not full["warnings"]
+
+
+@pytest.mark.parametrize("platform", ["bridge", "dji_osdk3", "px4", "mavros1", "pose_twist"])
+def test_dynamics_reads_the_same_velocities_through_the_profiles(
+    known_logs: dict[str, Path], platform: str
+) -> None:
+    """``identify --dynamics`` input: body velocities at every odometry sample and the flown body commands."""
+    from pvreplay.io.stream.velocities import read_velocities
+
+    got = read_velocities(known_logs[platform], {})
+    assert got.selection.cmd == SETPOINT[platform]
+    assert got.odom_t.size >= 55 and got.cmd_t.size > 20
+    inner = (got.odom_t > T0 + 100_000_000) & (
+        got.odom_t < got.odom_t[-1] - 100_000_000
+    )  # parts on both sides
+    for t, (u, v, w, r) in zip(got.odom_t[inner], got.odom[inner], strict=True):
+        _, yaw = _truth(int(t))
+        c, s = math.cos(yaw), math.sin(yaw)
+        body = (c * V_WORLD[0] + s * V_WORLD[1], -s * V_WORLD[0] + c * V_WORLD[1], V_WORLD[2], RATES[2])
+        assert np.allclose((u, v, w, r), body, atol=1e-6, rtol=0), platform
+    assert np.allclose(got.cmd, CMD_BODY, atol=1e-6, rtol=0), platform
+
+
+def test_identify_dynamics_runs_on_a_px4_log(tmp_path: Path) -> None:
+    from pvreplay.commands.identify import IdentifyOptions, identify
+    from tests.platform_logs import read_sample
+
+    log = write_platform(read_sample(), "px4", tmp_path / "px4.mcap")
+    res = identify([log], tmp_path / "out", IdentifyOptions(dynamics_only=True, plots=False))
+    report = json.loads(next((tmp_path / "out").rglob("*.json")).read_text())
+    assert res is not None and report

@@ -48,7 +48,7 @@ import numpy as np
 from pvreplay import __version__
 from pvreplay.commands._files import check_outputs, input_digest
 from pvreplay.commands._filter import measured_frames
-from pvreplay.errors import InputError, TopicError
+from pvreplay.errors import InputError
 from pvreplay.pipeline.identify import IllPosedError
 from pvreplay.progress import ProgressBar
 
@@ -596,66 +596,31 @@ def read_dynamics_log(
 ) -> dict[str, Any]:
     """Odometry velocities and the logged velocity references of a log (logged in ``time_range``).
 
+    Read through the platform profiles (``io.stream.velocities``), as ``run`` reads them.
+
     Raises:
         TopicError: the log has no odometry or no command topic.
     """
-    from pvreplay.io.formats.inspect import make_probe
-    from pvreplay.io.formats.open import open_log
-    from pvreplay.io.messages.decoder import MessageDecoder
-    from pvreplay.io.stream.select import select_topics
+    from pvreplay.commands.run import time_range_of
+    from pvreplay.io.stream.velocities import read_velocities
 
-    with open_log(path, validate_crcs=config.sync.validate_crcs, check_db=config.sync.check_db) as reader:
-        topics = reader.topics()
-        sel = select_topics(
-            topics,
-            overrides={"cmd": options.cmd_topic, "odom": options.odom_topic},
-            probe=make_probe(reader),
-            path=str(path),
-        )
-        listing = ", ".join(f"{t.name} ({t.msgtype})" for t in topics) or "none"
-        if sel.cmd is None:
-            raise TopicError(
-                f"--dynamics needs the logged velocity references (/m100/velocityControl), "
-                f"but the log has no Twist/TwistStamped topic; topics: {listing}",
-                path=path,
-                hint="name one with --cmd-topic",
-            )
-        if sel.odom is None:
-            raise TopicError(
-                f"--dynamics needs odometry, but the log has no nav_msgs/Odometry topic; topics: {listing}",
-                path=path,
-                hint="name one with --odom-topic",
-            )
-        decoder = MessageDecoder(topics, path=path, odom_twist_frame=config.sync.odom_twist_frame)
-        by_name = {t.name: t for t in topics}
-        decoder.check(by_name[sel.odom], "odom")
-        decoder.check(by_name[sel.cmd], "cmd")
-        odom_t, odom_v, cmd_t, cmd_v = [], [], [], []
-        from pvreplay.commands.run import time_range_of
-
-        rng = time_range_of(time_range)
-        lo, hi = (None, None) if rng is None else rng.resolve(reader.time_range()[0])
-        for raw in reader.messages_between([sel.odom, sel.cmd], lo, hi):
-            if raw.topic == sel.odom:
-                o = decoder.odometry(raw)
-                odom_t.append(o.t_ns)
-                odom_v.append((o.u, o.v, o.w, o.r))
-            else:
-                c = decoder.twist(raw)
-                cmd_t.append(c.t_ns)
-                cmd_v.append((c.vx, c.vy, c.vz, c.wz))
-    if len(cmd_t) == 0:
-        raise TopicError(f"the command topic {sel.cmd} has no messages", path=path)
-    ot, ov = np.asarray(odom_t, dtype=np.int64), np.asarray(odom_v, dtype=np.float64).reshape(-1, 4)
-    ct, cv = np.asarray(cmd_t, dtype=np.int64), np.asarray(cmd_v, dtype=np.float64).reshape(-1, 4)
-    oi, ci = np.argsort(ot, kind="stable"), np.argsort(ct, kind="stable")
+    rng = time_range_of(time_range)
+    got = read_velocities(
+        path,
+        {"cmd": options.cmd_topic, "odom": options.odom_topic},
+        odom_twist_frame=config.sync.odom_twist_frame,
+        odom_max_gap_ns=round(config.sync.odom_max_gap_ms * 1e6),
+        validate_crcs=config.sync.validate_crcs,
+        check_db=config.sync.check_db,
+        bounds=None if rng is None else (lambda reader: rng.resolve(reader.time_range()[0])),
+    )
     return {
         "source": source,
-        "odom_t": ot[oi],
-        "odom": ov[oi],
-        "cmd_t": ct[ci],
-        "cmd": cv[ci],
-        "topics": {"odom": sel.odom, "cmd": sel.cmd},
+        "odom_t": got.odom_t,
+        "odom": got.odom,
+        "cmd_t": got.cmd_t,
+        "cmd": got.cmd,
+        "topics": {"odom": got.selection.odom, "cmd": got.selection.cmd},
     }
 
 
