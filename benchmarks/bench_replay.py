@@ -10,6 +10,11 @@ CSV, summary, plots), and each stands beside a baseline measured in the same run
   simulated ``--seconds`` s, 30 fps flight (raw images in a ROS 1 bag; JPEG colour and PNG
   depth in MCAP), beside ``read_fps``, the frames per second of reading and decoding the same
   log alone (``FrameSource``, no pipeline): the ceiling of the whole run;
+* ``fps.dji_native``: the same ``--seconds`` s flight as ``fps.ros1_raw`` (its raw images byte
+  for byte) with DJI Onboard-SDK-ROS 3.x's own topics instead of the authors' bridge (attitude
+  and IMU at 100 Hz, velocity, local position and a headerless height at 50 Hz, the generic
+  Joy setpoint), so its odometry is assembled from five topics (``io.stream.assemble``);
+  ``cost`` is ``1 - fps / fps.ros1_raw`` (target <= 0.05) and ``rss_mb`` its peak memory;
 * ``rss_mb.s10`` / ``rss_mb.s60``: peak resident memory of the main process of ``pvreplay
   run`` over a 10 s and a ``--seconds`` s MCAP flight, and their ratio (flat: <= 1.1);
 * ``workers_speedup``: wall time of ``pvreplay run`` over 4 ``--workers-seconds`` s MCAP
@@ -116,6 +121,17 @@ def simulated(cache: Path, fmt: str, seconds: float) -> Path:
     return path
 
 
+def dji_native(cache: Path, seconds: float) -> Path:
+    """The cached ros1 flight of ``simulated`` with DJI's native topics (``tests/platform_logs``)."""
+    path = cache / f"sim_dji_native_{seconds:g}s.bag"
+    if not path.exists():
+        sys.path.insert(0, str(REPO))
+        from tests.platform_logs import read_sample, write_platform
+
+        write_platform(read_sample(simulated(cache, "ros1", seconds)), "dji_osdk3", path)
+    return path
+
+
 def precompile() -> str:
     """Write pvreplay's bytecode before timing: the runs then cost what an installed pvreplay costs.
 
@@ -185,6 +201,11 @@ def main(argv: list[str] | None = None) -> int:
                     **bench_fps(simulated(args.cache, fmt, args.seconds), out / key),
                     "target": target,
                 }
+            native = bench_fps(dji_native(args.cache, args.seconds), out / "dji_native")
+            native["cost"] = 1.0 - native["fps"] / fps["ros1_raw"]["fps"]
+            native["target_cost"] = 0.05
+            native["target"] = 0.95 * fps["ros1_raw"]["fps"]
+            fps["dji_native"] = native
             result["fps"] = fps
         if "rss" not in args.skip:
             s10 = bench_fps(simulated(args.cache, "mcap", 10.0), out / "s10")["rss_mb"]

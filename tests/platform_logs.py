@@ -47,6 +47,8 @@ class Flight:
     cmd_body: np.ndarray  # m x 4 (u, v, w, r)
     images: list[tuple[str, int, str, bytes]]  # topic, t, format, payload
     infos: list[tuple[int, CameraIntrinsics]]
+    #: the log to copy the camera topics from as they are (streamed, for long flights), else ``images``
+    source: Path | None = None
 
     def yaw_at(self, t_ns: int) -> float:
         unwrapped = np.unwrap(self.yaw)
@@ -60,18 +62,15 @@ class Flight:
 
 
 def read_sample(path: Path = SAMPLE) -> Flight:
-    """The bridge layout's flight as arrays (the bridge's linear twist is world ENU)."""
+    """The bridge layout's flight as arrays (the bridge's linear twist is world ENU); images stay in ``path``."""
     with open_log(path) as reader:
         topics = reader.topics()
         dec = MessageDecoder(topics)
-        t, pos, yaw, vel, rates, ct, cb, images, infos = [], [], [], [], [], [], [], [], []
-        for raw in reader.messages([COLOR, DEPTH, INFO, BRIDGE_ODOM, BRIDGE_CMD]):
-            if raw.topic in (COLOR, DEPTH):
-                f = dec.compressed_fields(raw)
-                images.append((raw.topic, raw.log_time_ns, f.format, bytes(f.data)))
-            elif raw.topic == INFO:
-                infos.append((raw.log_time_ns, dec.camera_info(raw)))
-            elif raw.topic == BRIDGE_ODOM:
+        t, pos, yaw, vel, rates, ct, cb = [], [], [], [], [], [], []
+        images: list[tuple[str, int, str, bytes]] = []
+        infos: list[tuple[int, CameraIntrinsics]] = []
+        for raw in reader.messages([BRIDGE_ODOM, BRIDGE_CMD]):
+            if raw.topic == BRIDGE_ODOM:
                 m = dec.deserialize(raw)
                 p, q, lin, ang = (
                     m.pose.pose.position,
@@ -98,7 +97,50 @@ def read_sample(path: Path = SAMPLE) -> Flight:
         np.array(cb),
         images,
         infos,
+        path,
     )
+
+
+def _copy_camera(source: Path, w: LogWriter) -> None:
+    """Every image and camera-info message of ``source`` into ``w``, pixels byte for byte."""
+    with open_log(source) as reader:
+        topics = reader.topics()
+        dec = MessageDecoder(topics)
+        kinds = {t.name: t.msgtype.replace("/msg/", "/") for t in topics}
+        wanted = [
+            n
+            for n, k in kinds.items()
+            if k in ("sensor_msgs/Image", "sensor_msgs/CompressedImage", "sensor_msgs/CameraInfo")
+        ]
+        for raw in reader.messages(wanted):
+            kind, t = kinds[raw.topic], raw.log_time_ns
+            if kind == "sensor_msgs/CompressedImage":
+                f = dec.compressed_fields(raw)
+                w.add_compressed_bytes(raw.topic, t, f.format, bytes(f.data), frame_id=f.frame_id)
+            elif kind == "sensor_msgs/Image":
+                g = dec.image_fields(raw)
+                w.add_image_bytes(
+                    raw.topic,
+                    t,
+                    height=g.height,
+                    width=g.width,
+                    encoding=g.encoding,
+                    step=g.step,
+                    data=g.data,
+                    frame_id=g.frame_id,
+                )
+            else:
+                cam = dec.camera_info(raw)
+                w.add_camera_info(
+                    raw.topic,
+                    t,
+                    width=cam.width,
+                    height=cam.height,
+                    fx=cam.fx,
+                    fy=cam.fy,
+                    cx=cam.cx,
+                    cy=cam.cy,
+                )
 
 
 def _quat_z(yaw: float) -> tuple[float, float, float, float]:
@@ -134,6 +176,8 @@ def write_platform(flight: Flight, platform: str, path: Path) -> Path:
         platform, "mcap"
     )
     with open_writer(path, fmt, overwrite=True) as w:
+        if flight.source is not None:
+            _copy_camera(flight.source, w)
         for topic, t, form, payload in flight.images:
             w.add_compressed_bytes(topic, t, form, payload)
         for t, cam in flight.infos:
