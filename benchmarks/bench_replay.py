@@ -14,7 +14,8 @@ CSV, summary, plots), and each stands beside a baseline measured in the same run
   for byte) with DJI Onboard-SDK-ROS 3.x's own topics instead of the authors' bridge (attitude
   and IMU at 100 Hz, velocity, local position and a headerless height at 50 Hz, the generic
   Joy setpoint), so its odometry is assembled from five topics (``io.stream.assemble``);
-  ``cost`` is ``1 - fps / fps.ros1_raw`` (target <= 0.05) and ``rss_mb`` its peak memory;
+  ``cost`` is ``1 - fps / bridge_fps`` (target <= 0.05), both the best of ``--repeat`` runs
+  alternated with the bridge layout, and ``rss_mb`` its peak memory;
 * ``rss_mb.s10`` / ``rss_mb.s60``: peak resident memory of the main process of ``pvreplay
   run`` over a 10 s and a ``--seconds`` s MCAP flight, and their ratio (flat: <= 1.1);
 * ``workers_speedup``: wall time of ``pvreplay run`` over 4 ``--workers-seconds`` s MCAP
@@ -201,8 +202,21 @@ def main(argv: list[str] | None = None) -> int:
                     **bench_fps(simulated(args.cache, fmt, args.seconds), out / key),
                     "target": target,
                 }
-            native = bench_fps(dji_native(args.cache, args.seconds), out / "dji_native")
-            native["cost"] = 1.0 - native["fps"] / fps["ros1_raw"]["fps"]
+            # alternated with the bridge layout, best of --repeat each: on a shared machine the
+            # load moves more between two runs than the assembly costs
+            native_log, bridge_log = (
+                dji_native(args.cache, args.seconds),
+                simulated(args.cache, "ros1", args.seconds),
+            )
+            natives, bridges = [], []
+            for _ in range(max(1, args.repeat)):
+                natives.append(bench_fps(native_log, out / "dji_native"))
+                bridges.append(bench_fps(bridge_log, out / "ros1_pair"))
+            native = max(natives, key=lambda r: r["fps"])
+            native["bridge_fps"] = max(r["fps"] for r in bridges)
+            native["runs_fps"] = [r["fps"] for r in natives]
+            native["bridge_runs_fps"] = [r["fps"] for r in bridges]
+            native["cost"] = 1.0 - native["fps"] / native["bridge_fps"]
             native["target_cost"] = 0.05
             native["target"] = 0.95 * fps["ros1_raw"]["fps"]
             fps["dji_native"] = native

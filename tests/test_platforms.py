@@ -383,3 +383,50 @@ def test_identify_dynamics_runs_on_a_px4_log(tmp_path: Path) -> None:
     res = identify([log], tmp_path / "out", IdentifyOptions(dynamics_only=True, plots=False))
     report = json.loads(next((tmp_path / "out").rglob("*.json")).read_text())
     assert res is not None and report
+
+
+def test_configured_message_paths_read_another_robot(known_logs: dict[str, Path]) -> None:
+    """``[topics.odom]``: the PX4 log mapped by hand (NED, FRD, w-first array) reads back as the truth."""
+    from pvreplay.settings.pipeline import from_mapping
+
+    topic = "/fmu/out/vehicle_odometry"
+    config = from_mapping(
+        {
+            "topics": {
+                "odom": {
+                    "position": f"{topic}.position",
+                    "orientation": f"{topic}.q",
+                    "linear": f"{topic}.velocity",
+                    "angular": f"{topic}.angular_velocity",
+                    "position_frame": "ned",
+                    "orientation_frame": "frd_ned",
+                    "linear_frame": "ned",
+                    "angular_frame": "frd",
+                }
+            }
+        }
+    )
+    with FrameSource(known_logs["px4"], config.read_options()) as source:
+        assert source.selection.profile == "mapping"
+        frames = list(source)
+    for f in frames:
+        assert f.odom is not None
+        pos, yaw = _truth(f.t_ns)
+        assert np.allclose((f.odom.x, f.odom.y, f.odom.z), pos, atol=1e-6, rtol=0)
+        assert abs(math.remainder(f.odom.yaw - yaw, 2 * math.pi)) < 1e-6
+        assert np.allclose((f.odom.p, f.odom.q, f.odom.r), RATES, atol=1e-6, rtol=0)
+
+
+def test_configured_message_paths_are_checked() -> None:
+    from pvreplay.errors import ConfigError
+    from pvreplay.settings.pipeline import from_mapping
+
+    with pytest.raises(ConfigError, match="all four or none"):
+        from_mapping({"topics": {"odom": {"position": "/a.pose.position"}}})
+    with pytest.raises(ConfigError, match="unknown key"):
+        from_mapping({"topics": {"odom": {"pose": "/a.pose"}}})
+    with pytest.raises(ConfigError, match="not a message path"):
+        paths = {k: "/a.b" for k in ("position", "orientation", "linear")}
+        from_mapping({"topics": {"odom": {**paths, "angular": "no_slash"}}})
+    with pytest.raises(ConfigError, match="topics.odom.linear_frame"):
+        from_mapping({"topics": {"odom": {"linear_frame": "sideways"}}})

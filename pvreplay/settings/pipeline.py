@@ -270,6 +270,92 @@ class DivergenceConfig:
     threshold: float = field(default=0.1, metadata=num(0, _SPEED))
 
 
+#: The keys of ``[topics.odom]`` (stored flat as ``odom_<key>`` so ``--print-config`` reads back).
+_ODOM_MAP_KEYS = (
+    "position",
+    "orientation",
+    "linear",
+    "angular",
+    "position_frame",
+    "orientation_frame",
+    "linear_frame",
+    "angular_frame",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class TopicsConfig:
+    """``[topics.odom]``: the odometry of a robot no platform profile knows, as message paths.
+
+    ``position``, ``orientation``, ``linear`` and ``angular`` are ``/topic.field.sub[0]``
+    paths to a vector (x, y, z or a 3-array), a quaternion (x, y, z, w, a 4-array, or a
+    scalar yaw in radians) and two vectors; the ``*_frame`` keys say their frames
+    (``enu``/``ned`` world, ``flu_enu``/``frd_ned`` orientation, ``body``/``world``/``frd``/``ned``
+    linear velocity, ``flu``/``frd`` rates). The parts may come from different topics, each
+    interpolated at the frame (``io.stream.assemble``).
+    """
+
+    odom_position: str | None = field(default=None, metadata=text(optional=True))
+    odom_orientation: str | None = field(default=None, metadata=text(optional=True))
+    odom_linear: str | None = field(default=None, metadata=text(optional=True))
+    odom_angular: str | None = field(default=None, metadata=text(optional=True))
+    odom_position_frame: str = field(default="enu", metadata=choice("enu", "ned"))
+    odom_orientation_frame: str = field(default="flu_enu", metadata=choice("flu_enu", "frd_ned"))
+    odom_linear_frame: str = field(default="body", metadata=choice("body", "world", "frd", "ned"))
+    odom_angular_frame: str = field(default="flu", metadata=choice("flu", "frd"))
+
+    @classmethod
+    def from_table(cls, values: Any, where: str | None) -> TopicsConfig:
+        """``[topics.odom]`` (a sub-table) or the flat ``odom_*`` keys ``--print-config`` writes."""
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"topics: expected a table ([topics.odom]), got {values!r}", path=where)
+        flat: dict[str, Any] = {}
+        for key, value in values.items():
+            if key == "odom":
+                if not isinstance(value, Mapping):
+                    raise ConfigError(f"topics.odom: expected a table, got {value!r}", path=where)
+                for sub, v in value.items():
+                    if sub not in _ODOM_MAP_KEYS:
+                        raise ConfigError(
+                            f"topics.odom.{sub}: unknown key",
+                            path=where,
+                            hint=f"allowed: {', '.join(_ODOM_MAP_KEYS)}",
+                        )
+                    flat[f"odom_{sub}"] = v
+            else:
+                flat[key] = value
+        return mechanism.build_section(_FlatTopics, "topics", flat, where).topics()
+
+    def cross_check(self) -> None:
+        """All four paths or none; each one ``/topic.field...``."""
+        paths = {k: getattr(self, f"odom_{k}") for k in ("position", "orientation", "linear", "angular")}
+        given = [k for k, v in paths.items() if v is not None]
+        if given and len(given) != 4:
+            missing = ", ".join(k for k in paths if paths[k] is None)
+            raise ConfigError(f"topics.odom: {', '.join(given)} given but not {missing} (all four or none)")
+        for key, path in paths.items():
+            if path is not None and (not path.startswith("/") or "." not in path):
+                raise ConfigError(
+                    f"topics.odom.{key}: {path!r} is not a message path like /topic.field.sub[0]"
+                )
+
+    def odom_mapping(self) -> dict[str, str] | None:
+        """The mapping for the reader (``io.messages.platforms.mapping``), None when unset."""
+        if self.odom_position is None:
+            return None
+        return {k: getattr(self, f"odom_{k}") for k in _ODOM_MAP_KEYS}
+
+
+@dataclass(frozen=True, slots=True)
+class _FlatTopics(TopicsConfig):
+    """``TopicsConfig`` checked key by key (its own ``from_table`` calls this)."""
+
+    from_table = None  # type: ignore[assignment]  # checked key by key by config.build_section
+
+    def topics(self) -> TopicsConfig:
+        return TopicsConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(TopicsConfig)})
+
+
 #: What each preset changes from the dataclass defaults (the authors' real / simulator values).
 PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
     "real": {"extract": {"v_min": 250, "s_max": 100, "area_min": 800.0}, "servo": {"vx_max": 0.5}},
@@ -291,6 +377,7 @@ class Config:
     sync: SyncConfig = field(default_factory=SyncConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     divergence: DivergenceConfig = field(default_factory=DivergenceConfig)
+    topics: TopicsConfig = field(default_factory=TopicsConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able mapping (tuples as lists, inf as the strings ``inf``/``-inf``)."""
@@ -313,6 +400,7 @@ class Config:
             validate_crcs=s.validate_crcs,
             check_db=s.check_db,
             overrides={k: v for k, v in (overrides or {}).items() if v},
+            odom_mapping=self.topics.odom_mapping(),
         )
 
 

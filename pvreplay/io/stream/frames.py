@@ -57,6 +57,8 @@ class ReadOptions:
     #: Run ``PRAGMA quick_check`` on ROS 2 sqlite3 storage as it opens (reads every page).
     check_db: bool = True
     time_range: TimeRange | None = None
+    #: The configuration's ``[topics.odom]`` message paths (``TopicsConfig.odom_mapping``), else None.
+    odom_mapping: Mapping[str, str] | None = None
     #: Decode the simulator's truth topic in the same pass (``FrameSource.truth``), when the log has it.
     collect_truth: bool = True
 
@@ -92,6 +94,7 @@ class FrameSource:
                 overrides=dict(self.options.overrides),
                 probe=make_probe(self.reader, self.decoder),
                 path=str(self.path),
+                odom_mapping=self.options.odom_mapping,
             )
             if self.selection.color is None:
                 listing = ", ".join(f"{t.name} ({t.msgtype})" for t in topics) or "none"

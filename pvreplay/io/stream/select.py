@@ -10,7 +10,7 @@ choice carries a human-readable reason that ``pvreplay info`` prints.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from pvreplay.errors import TopicError
@@ -173,6 +173,7 @@ def select_topics(
     overrides: dict[str, str | None] | None = None,
     probe: ImageProbe | None = None,
     path: str | None = None,
+    odom_mapping: Mapping[str, str] | None = None,
 ) -> Selection:
     """Choose the color, depth, odometry, camera-info and command topics of a log.
 
@@ -187,7 +188,7 @@ def select_topics(
     chosen: dict[str, str | None] = {}
     reasons: dict[str, str] = {}
     names = {t.name for t in topics}
-    platform = _Platform(topics, given.get("odom"), given.get("cmd"), path)
+    platform = _Platform(topics, given.get("odom"), given.get("cmd"), path, odom_mapping)
     for role in ROLES:
         taken = {v for v in chosen.values() if v}
         if role in ("odom", "cmd") and platform.decides(role):
@@ -243,7 +244,12 @@ class _Platform:
     """
 
     def __init__(
-        self, topics: Sequence[TopicInfo], odom: str | None, cmd: str | None, path: str | None
+        self,
+        topics: Sequence[TopicInfo],
+        odom: str | None,
+        cmd: str | None,
+        path: str | None,
+        mapping: Mapping[str, str] | None = None,
     ) -> None:
         self.topics = topics
         self.path = path
@@ -253,7 +259,12 @@ class _Platform:
         self._odom: tuple[str | None, str] | None = None
         self._cmd: tuple[str | None, str] | None = None
         by_name = {t.name: t for t in topics}
-        if odom is not None:
+        if mapping is not None and odom is None:
+            from pvreplay.io.messages.platforms.mapping import recognise_mapping
+
+            mapped = recognise_mapping(mapping, topics, path)
+            self._use(mapped, mapped.describe_odom())
+        elif odom is not None:
             topic = _existing(topics, odom, path)
             if base_type(topic.msgtype) not in TYPES["odom"]:
                 found = recognise_with(topics, odom)
