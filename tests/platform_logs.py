@@ -62,7 +62,7 @@ class Flight:
 
 
 def read_sample(path: Path = SAMPLE) -> Flight:
-    """The bridge layout's flight as arrays (the bridge's linear twist is world ENU); images stay in ``path``."""
+    """The bridge layout's flight as arrays (its linear twist is world ENU); the images stay in ``path``."""
     with open_log(path) as reader:
         topics = reader.topics()
         dec = MessageDecoder(topics)

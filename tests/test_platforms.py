@@ -428,5 +428,5 @@ def test_configured_message_paths_are_checked() -> None:
     with pytest.raises(ConfigError, match="not a message path"):
         paths = {k: "/a.b" for k in ("position", "orientation", "linear")}
         from_mapping({"topics": {"odom": {**paths, "angular": "no_slash"}}})
-    with pytest.raises(ConfigError, match="topics.odom.linear_frame"):
+    with pytest.raises(ConfigError, match=r"topics\.odom_linear_frame"):
         from_mapping({"topics": {"odom": {"linear_frame": "sideways"}}})
