@@ -172,9 +172,13 @@ def _grid(flight: Flight, hz: float, offset_ns: int) -> np.ndarray:
 
 def write_platform(flight: Flight, platform: str, path: Path) -> Path:
     """The flight as ``platform`` records it (one of ``PLATFORMS``)."""
-    fmt = {"dji_osdk3": "ros1", "mavros1": "ros1", "bridge": "ros1", "mavros2": "ros2-mcap"}.get(
-        platform, "mcap"
-    )
+    fmt = {
+        "dji_osdk3": "ros1",
+        "dji_osdk4": "ros1",
+        "mavros1": "ros1",
+        "bridge": "ros1",
+        "mavros2": "ros2-mcap",
+    }.get(platform, "mcap")
     with open_writer(path, fmt, overwrite=True) as w:
         if flight.source is not None:
             _copy_camera(flight.source, w)
@@ -186,6 +190,7 @@ def write_platform(flight: Flight, platform: str, path: Path) -> Path:
             )
         {
             "dji_osdk3": _dji,
+            "dji_osdk4": _dji4,
             "px4": _px4,
             "px4_v1_13": _px4_13,
             "mavros1": _mavros,
@@ -211,20 +216,25 @@ def _bridge(flight: Flight, w: LogWriter) -> None:
         w.add_twist(BRIDGE_CMD, int(t), (u, v, ww), (0.0, 0.0, r))
 
 
-def _dji(flight: Flight, w: LogWriter) -> None:
+def _dji4(flight: Flight, w: LogWriter) -> None:
+    """DJI OSDK-ROS 4.x: the 3.x telemetry under dji_osdk_ros/ (control is by services: no setpoint)."""
+    _dji(flight, w, "/dji_osdk_ros/", setpoints=False)
+
+
+def _dji(flight: Flight, w: LogWriter, ns: str = "/dji_sdk/", setpoints: bool = True) -> None:
     """DJI's node: attitude + imu at 100 Hz, velocity + local_position at 50 Hz, height headerless."""
     add = w.add_message
     for t in _grid(flight, 100.0, 3_000_000):
         _, yaw, _, rates = flight.at(int(t))
         x, y, z, qw = _quat_z(yaw)
         add(
-            "/dji_sdk/attitude",
+            ns + "attitude",
             "geometry_msgs/QuaternionStamped",
             int(t),
             {**_stamped(t, "body_FLU"), "quaternion": {"x": x, "y": y, "z": z, "w": qw}},
         )
         add(
-            "/dji_sdk/imu",
+            ns + "imu",
             "sensor_msgs/Imu",
             int(t),
             {
@@ -236,20 +246,20 @@ def _dji(flight: Flight, w: LogWriter) -> None:
     for t in _grid(flight, 50.0, 7_000_000):
         pos, _, vel, _ = flight.at(int(t))
         add(
-            "/dji_sdk/velocity",
+            ns + "velocity",
             "geometry_msgs/Vector3Stamped",
             int(t),
             {**_stamped(t, "ground_ENU"), "vector": dict(zip("xyz", vel, strict=True))},
         )
         add(
-            "/dji_sdk/local_position",
+            ns + "local_position",
             "geometry_msgs/PointStamped",
             int(t),
             {**_stamped(t, "/local"), "point": dict(zip("xyz", pos, strict=True))},
         )
         late = int(t) + 1_000_000  # logged 1 ms after the position; no header: its log time is its time
-        add("/dji_sdk/height_above_takeoff", "std_msgs/Float32", late, {"data": float(flight.at(late)[0][2])})
-    for i, t in enumerate(flight.cmd_t):
+        add(ns + "height_above_takeoff", "std_msgs/Float32", late, {"data": float(flight.at(late)[0][2])})
+    for i, t in enumerate(flight.cmd_t if setpoints else ()):
         ex, ny = _world(flight, i)
         flag = (
             0x40 | 0x00 | 0x08 | 0x00 | 0x01

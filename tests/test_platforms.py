@@ -430,3 +430,16 @@ def test_configured_message_paths_are_checked() -> None:
         from_mapping({"topics": {"odom": {**paths, "angular": "no_slash"}}})
     with pytest.raises(ConfigError, match=r"topics\.odom_linear_frame"):
         from_mapping({"topics": {"odom": {"linear_frame": "sideways"}}})
+
+
+def test_dji_osdk4_telemetry_reads_as_3x(tmp_path: Path) -> None:
+    """OSDK-ROS 4.x publishes 3.x's telemetry under dji_osdk_ros/; it commands by services (no command)."""
+    path = write_platform(_known_flight(), "dji_osdk4", tmp_path / "osdk4.bag")
+    with FrameSource(path) as source:
+        assert source.selection.profile == "dji_osdk4" and source.selection.cmd is None
+        frames = list(source)
+    for f in frames:
+        assert f.odom is not None
+        pos, yaw = _truth(f.t_ns)
+        assert np.allclose((f.odom.x, f.odom.y, f.odom.z), pos, atol=1e-6, rtol=0)
+        assert abs(math.remainder(f.odom.yaw - yaw, 2 * math.pi)) < 1e-6

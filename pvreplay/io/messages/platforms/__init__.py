@@ -17,10 +17,11 @@ from pvreplay.records import TopicInfo
 
 #: The assembled profiles, in the order they are tried after the single-topic Odometry ones.
 PROFILES: dict[str, Profile] = {
-    p.key: p for p in (px4.PROFILE, dji_osdk3.PROFILE, mavros.PROFILE, pose_twist.PROFILE)
+    p.key: p
+    for p in (px4.PROFILE, dji_osdk3.PROFILE, dji_osdk3.PROFILE_4, mavros.PROFILE, pose_twist.PROFILE)
 }
 #: Tried before a plain nav_msgs/Odometry topic (their platform records one only by accident).
-BEFORE_ODOMETRY = ("px4", "dji_osdk3")
+BEFORE_ODOMETRY = ("px4", "dji_osdk3", "dji_osdk4")
 #: Tried when the log has no nav_msgs/Odometry topic.
 AFTER_ODOMETRY = ("mavros", "pose_twist")
 

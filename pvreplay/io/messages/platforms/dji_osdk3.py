@@ -142,14 +142,14 @@ _QUAT = frozenset({"geometry_msgs/QuaternionStamped"})
 _VEC3 = frozenset({"geometry_msgs/Vector3Stamped"})
 _JOY = frozenset({"sensor_msgs/Joy"})
 
-PROFILE = Profile(
-    key="dji_osdk3",
-    title="DJI Onboard-SDK-ROS 3.x (dji_sdk)",
-    parts=(
-        PartSpec("attitude", (_NS + "attitude$",), _QUAT, ("yaw",), _attitude, "yaw, FLU -> ENU"),
+
+def _parts(ns: str) -> tuple[PartSpec, ...]:
+    """The telemetry topics under ``ns`` (3.x ``dji_sdk/``; 4.x ``dji_osdk_ros/``, same frames)."""
+    return (
+        PartSpec("attitude", (ns + "attitude$",), _QUAT, ("yaw",), _attitude, "yaw, FLU -> ENU"),
         PartSpec(
             "height_above_takeoff",
-            (_NS + "height_above_takeoff$",),
+            (ns + "height_above_takeoff$",),
             frozenset({"std_msgs/Float32"}),
             ("z",),
             _height,
@@ -157,25 +157,31 @@ PROFILE = Profile(
         ),
         PartSpec(
             "local_position",
-            (_NS + "local_position$",),
+            (ns + "local_position$",),
             frozenset({"geometry_msgs/PointStamped"}),
             ("xy", "z"),
             _local_position,
             "x y (z) ENU",
         ),
-        PartSpec("velocity", (_NS + "velocity$",), _VEC3, ("lin_world",), _velocity, "velocity ground ENU"),
+        PartSpec("velocity", (ns + "velocity$",), _VEC3, ("lin_world",), _velocity, "velocity ground ENU"),
         PartSpec(
-            "imu", (_NS + "imu$",), frozenset({"sensor_msgs/Imu"}), ("ang_body",), _imu, "rates body FLU"
+            "imu", (ns + "imu$",), frozenset({"sensor_msgs/Imu"}), ("ang_body",), _imu, "rates body FLU"
         ),
         PartSpec(
             "angular_velocity_fused",
-            (_NS + "angular_velocity_fused$",),
+            (ns + "angular_velocity_fused$",),
             _VEC3,
             ("ang_body",),
             _angular_rate,
             "rates body FLU",
         ),
-    ),
+    )
+
+
+PROFILE = Profile(
+    key="dji_osdk3",
+    title="DJI Onboard-SDK-ROS 3.x (dji_sdk)",
+    parts=_parts(_NS),
     commands=(
         CommandSpec(
             "flight_control_setpoint_generic",
@@ -195,5 +201,20 @@ PROFILE = Profile(
     source=(
         "github.com/dji-sdk/Onboard-SDK-ROS 3.8: "
         "dji_sdk/src/modules/dji_sdk_node_publisher.cpp, dji_sdk_node_control.cpp"
+    ),
+)
+
+
+#: DJI OSDK-ROS 4.x (package ``dji_osdk_ros``, github.com/dji-sdk/Onboard-SDK-ROS master 4.1.0,
+#: ``src/dji_osdk_ros/modules/dji_vehicle_node_publisher.cpp``): the same telemetry and frames
+#: as 3.x under ``dji_osdk_ros/``; flight control is by services (``flight_task_control``,
+#: joystick actions), which a bag does not record, so no command topic.
+PROFILE_4 = Profile(
+    key="dji_osdk4",
+    title="DJI OSDK-ROS 4.x (dji_osdk_ros)",
+    parts=_parts(r"(^|/)dji_osdk_ros/"),
+    commands=(),
+    source=(
+        "github.com/dji-sdk/Onboard-SDK-ROS 4.1.0: src/dji_osdk_ros/modules/dji_vehicle_node_publisher.cpp"
     ),
 )
