@@ -191,6 +191,7 @@ def write_platform(flight: Flight, platform: str, path: Path) -> Path:
         {
             "dji_osdk3": _dji,
             "dji_osdk4": _dji4,
+            "psdk": _psdk,
             "px4": _px4,
             "px4_v1_13": _px4_13,
             "mavros1": _mavros,
@@ -214,6 +215,51 @@ def _bridge(flight: Flight, w: LogWriter) -> None:
     for i, t in enumerate(flight.cmd_t):
         u, v, ww, r = flight.cmd_body[i]
         w.add_twist(BRIDGE_CMD, int(t), (u, v, ww), (0.0, 0.0, r))
+
+
+def _psdk(flight: Flight, w: LogWriter) -> None:
+    """psdk_ros2: attitude + rates 100 Hz, velocity and position fused 50 Hz, ENU velocity setpoints."""
+    w.register_msg("psdk_interfaces/msg/PositionFused", definition("psdk_interfaces", "PositionFused"))
+    add = w.add_message
+    ns = "/psdk_ros2/"
+    for t in _grid(flight, 100.0, 3_000_000):
+        _, yaw, _, rates = flight.at(int(t))
+        x, y, z, qw = _quat_z(yaw)
+        add(
+            ns + "attitude",
+            "geometry_msgs/QuaternionStamped",
+            int(t),
+            {**_stamped(t, "psdk_base_link"), "quaternion": {"x": x, "y": y, "z": z, "w": qw}},
+        )
+        add(
+            ns + "angular_rate_body_raw",
+            "geometry_msgs/Vector3Stamped",
+            int(t),
+            {**_stamped(t, "psdk_base_link"), "vector": dict(zip("xyz", rates, strict=True))},
+        )
+    for t in _grid(flight, 50.0, 7_000_000):
+        pos, _, vel, _ = flight.at(int(t))
+        add(
+            ns + "velocity_ground_fused",
+            "geometry_msgs/Vector3Stamped",
+            int(t),
+            {**_stamped(t, "psdk_map_enu"), "vector": dict(zip("xyz", vel, strict=True))},
+        )
+        add(
+            ns + "position_fused",
+            "psdk_interfaces/msg/PositionFused",
+            int(t),
+            {**_stamped(t, "psdk_map_enu"), "position": dict(zip("xyz", pos, strict=True))},
+        )
+    for i, t in enumerate(flight.cmd_t):
+        ex, ny = _world(flight, i)
+        axes = [ex, ny, float(flight.cmd_body[i, 2]), float(flight.cmd_body[i, 3])]
+        add(
+            ns + "flight_control_setpoint_ENUvelocity_yawrate",
+            "sensor_msgs/Joy",
+            int(t),
+            {**_stamped(t), "axes": np.array(axes, dtype=np.float32)},
+        )
 
 
 def _dji4(flight: Flight, w: LogWriter) -> None:

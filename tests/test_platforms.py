@@ -42,6 +42,7 @@ SETPOINT = {
     "mavros2": "/mavros/setpoint_raw/local",
     "pose_twist": "/cmd_vel",
     "bridge": "/m100/velocityControl",
+    "psdk": "/psdk_ros2/flight_control_setpoint_ENUvelocity_yawrate",
 }
 
 
@@ -115,6 +116,7 @@ def test_each_platform_is_recognised(known_logs: dict[str, Path]) -> None:
         "mavros2": "mavros",
         "pose_twist": "pose_twist",
         "bridge": "bridge",
+        "psdk": "psdk",
     }
     for platform, profile in expect.items():
         with FrameSource(known_logs[platform]) as source:
@@ -295,7 +297,7 @@ def sample_replays(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[
     out = tmp_path_factory.mktemp("sample")
     flight = read_sample()
     result: dict[str, tuple[str | None, pd.DataFrame]] = {}
-    for platform in ("bridge", "dji_osdk3", "px4", "mavros1", "mavros2", "pose_twist"):
+    for platform in ("bridge", "dji_osdk3", "px4", "mavros1", "mavros2", "pose_twist", "psdk"):
         path = write_platform(flight, platform, out / (platform + EXT.get(platform, ".mcap")))
         with FrameSource(path) as source:
             cmd = source.selection.cmd
@@ -303,7 +305,7 @@ def sample_replays(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[
     return result
 
 
-@pytest.mark.parametrize("platform", ["dji_osdk3", "px4", "mavros1", "mavros2", "pose_twist"])
+@pytest.mark.parametrize("platform", ["dji_osdk3", "px4", "mavros1", "mavros2", "pose_twist", "psdk"])
 def test_sample_replays_as_its_bridge_layout(
     sample_replays: dict[str, tuple[str | None, pd.DataFrame]], platform: str
 ) -> None:

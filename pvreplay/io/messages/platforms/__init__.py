@@ -11,17 +11,24 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from pvreplay.io.messages.platforms import dji_osdk3, mavros, pose_twist, px4
+from pvreplay.io.messages.platforms import dji_osdk3, mavros, pose_twist, psdk, px4
 from pvreplay.io.messages.platforms.base import Profile, Recognition, base_type, recognise_profile
 from pvreplay.records import TopicInfo
 
 #: The assembled profiles, in the order they are tried after the single-topic Odometry ones.
 PROFILES: dict[str, Profile] = {
     p.key: p
-    for p in (px4.PROFILE, dji_osdk3.PROFILE, dji_osdk3.PROFILE_4, mavros.PROFILE, pose_twist.PROFILE)
+    for p in (
+        px4.PROFILE,
+        dji_osdk3.PROFILE,
+        dji_osdk3.PROFILE_4,
+        psdk.PROFILE,
+        mavros.PROFILE,
+        pose_twist.PROFILE,
+    )
 }
 #: Tried before a plain nav_msgs/Odometry topic (their platform records one only by accident).
-BEFORE_ODOMETRY = ("px4", "dji_osdk3", "dji_osdk4")
+BEFORE_ODOMETRY = ("px4", "dji_osdk3", "dji_osdk4", "psdk")
 #: Tried when the log has no nav_msgs/Odometry topic.
 AFTER_ODOMETRY = ("mavros", "pose_twist")
 
@@ -39,6 +46,7 @@ ODOM_LIKE_TYPES = frozenset(
         "mavros_msgs/PositionTarget",
         "px4_msgs/TrajectorySetpoint",
         "sensor_msgs/Joy",
+        "psdk_interfaces/PositionFused",
     }
 )
 
