@@ -445,3 +445,43 @@ def test_dji_osdk4_telemetry_reads_as_3x(tmp_path: Path) -> None:
         pos, yaw = _truth(f.t_ns)
         assert np.allclose((f.odom.x, f.odom.y, f.odom.z), pos, atol=1e-6, rtol=0)
         assert abs(math.remainder(f.odom.yaw - yaw, 2 * math.pi)) < 1e-6
+
+
+@pytest.mark.parametrize("platform", ["dji_osdk3", "mavros2", "psdk", "pose_twist"])
+def test_fast_parsers_equal_the_generic_path(known_logs: dict[str, Path], platform: str) -> None:
+    """The hand-written parsers of the small standard types give the generic decoder's values, bit for bit."""
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.messages.decoder import MessageDecoder
+    from pvreplay.io.messages.platforms.base import Clock
+    from pvreplay.io.stream.assemble import OdomAssembler
+
+    with FrameSource(known_logs[platform]) as source:
+        recognition = source.selection.recognition
+    assert recognition is not None
+    with open_log(known_logs[platform]) as reader:
+        decoder = MessageDecoder(reader.topics())
+        fast, generic = (OdomAssembler(recognition, decoder, Clock()) for _ in range(2))
+        for part in generic._parts.values():
+            part.fast = ""
+        for raw in reader.messages(list(recognition.topics)):
+            assert fast.add(raw) == generic.add(raw)
+    assert all(p.fast for p in fast._parts.values() if p.numbers is not None), platform
+    for topic in recognition.topics:
+        a, b = fast._parts[topic], generic._parts[topic]
+        assert list(a.stamps) == list(b.stamps)
+        assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a.values, b.values, strict=True))
+
+
+def test_fast_layouts_are_rosbags_standard_ones() -> None:
+    """The md5sums and layouts ``platforms.fast`` trusts are those of rosbags' Noetic and Humble stores."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from pvreplay.io.messages.platforms import fast
+
+    noetic, humble = get_typestore(Stores.ROS1_NOETIC), get_typestore(Stores.ROS2_HUMBLE)
+    for name, (md5, fields, _, _) in fast.LAYOUTS.items():
+        assert noetic.generate_msgdef(name)[1] == md5, name
+        assert fast._key(list(humble.fielddefs[name][1])) == fast._key(fields), name
+    assert noetic.generate_msgdef(fast.FLOAT32)[1] == fast._FLOAT32_MD5
+    for name, fields in fast._NESTED.items():
+        assert fast._key(list(humble.fielddefs[name][1])) == fast._key(fields), name

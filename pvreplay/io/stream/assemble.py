@@ -21,8 +21,18 @@ from typing import Any
 import numpy as np
 
 from pvreplay.errors import DecodeError
-from pvreplay.io.messages.platforms.base import GROUPS, SLOTS, Clock, CommandSpec, Recognition, Setpoint
+from pvreplay.io.messages.platforms import fast
+from pvreplay.io.messages.platforms.base import (
+    GROUPS,
+    SLOTS,
+    Clock,
+    CommandSpec,
+    PartSpec,
+    Recognition,
+    Setpoint,
+)
 from pvreplay.io.messages.platforms.frames import world_to_body, wrap
+from pvreplay.io.messages.typestore import normalize_msgtype
 from pvreplay.records import Odometry, RawMessage
 
 _YAW = GROUPS["yaw"][0]
@@ -32,11 +42,14 @@ _TWO_PI = 2.0 * math.pi
 class _Part:
     """One part's samples in arrival order (stamps, record times, 13-slot value rows)."""
 
-    __slots__ = ("convert", "in_order", "latest", "records", "stamps", "topic", "values")
+    __slots__ = ("convert", "fast", "in_order", "latest", "numbers", "records", "stamps", "topic", "values")
 
-    def __init__(self, topic: str, convert: Callable[[Any, RawMessage, Clock], Any]) -> None:
+    def __init__(self, topic: str, spec: PartSpec) -> None:
         self.topic = topic
-        self.convert = convert
+        self.convert = spec.convert
+        self.numbers = spec.from_numbers
+        #: the standard type ``platforms.fast`` parses here, "" (generic path) or None (not known yet)
+        self.fast: str | None = None if spec.from_numbers is not None else ""
         self.stamps: deque[int] = deque()
         self.records: deque[int] = deque()
         self.values: deque[np.ndarray] = deque()
@@ -106,13 +119,12 @@ class OdomAssembler:
     alone (to rotate a world-frame setpoint into the body).
     """
 
-    def __init__(
-        self, recognition: Recognition, deserialize: Callable[[RawMessage], Any], clock: Clock
-    ) -> None:
+    def __init__(self, recognition: Recognition, decoder: Any, clock: Clock) -> None:
         self.recognition = recognition
-        self._deserialize = deserialize
+        self._decoder = decoder  # a MessageDecoder: its topics and types decide the fast path
+        self._deserialize: Callable[[RawMessage], Any] = decoder.deserialize
         self.clock = clock
-        self._parts = {topic: _Part(topic, spec.convert) for spec, topic in recognition.parts}
+        self._parts = {topic: _Part(topic, spec) for spec, topic in recognition.parts}
         self.topics = tuple(self._parts)
         providers = recognition.providers
         self._xy = providers["xy"]
@@ -123,11 +135,25 @@ class OdomAssembler:
         self._uses = {topic: tuple(g for g, t in providers.items() if t == topic) for topic in self._parts}
         self.last_closest_ns: int | None = None
 
+    def _fast_type(self, part: _Part, raw: RawMessage) -> str:
+        """The standard type the hand-written parser reads for this topic, or "" (generic)."""
+        typename = normalize_msgtype(raw.msgtype)
+        topic = self._decoder.topics.get(raw.topic)
+        ok = topic is not None and fast.is_standard(topic, typename, self._decoder.types)
+        part.fast = typename if ok else ""
+        return part.fast
+
     def add(self, raw: RawMessage) -> int:
         part = self._parts[raw.topic]
+        kind = part.fast if part.fast is not None else self._fast_type(part, raw)
         try:
-            msg = self._deserialize(raw)
-            t_ns, values = part.convert(msg, raw, self.clock)
+            if kind:
+                assert part.numbers is not None
+                stamp, numbers = fast.parse(raw, kind)
+                t_ns, values = (stamp or raw.log_time_ns), part.numbers(numbers)
+            else:
+                msg = self._deserialize(raw)
+                t_ns, values = part.convert(msg, raw, self.clock)
         except DecodeError:
             raise
         except (AttributeError, TypeError, ValueError, IndexError, KeyError) as exc:

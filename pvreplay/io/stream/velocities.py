@@ -89,9 +89,7 @@ def read_velocities(
         cmd_t: list[int] = []
         cmd_v: list[tuple[float, float, float, float]] = []
         clock = Clock()
-        source = (
-            None if sel.recognition is None else OdomAssembler(sel.recognition, decoder.deserialize, clock)
-        )
+        source = None if sel.recognition is None else OdomAssembler(sel.recognition, decoder, clock)
         convert = None if sel.command is None else setpoint_reader(sel.command, decoder.deserialize, clock)
         pending: deque[int] = deque()
         setpoints: deque[Setpoint] = deque()

@@ -95,6 +95,8 @@ class PartSpec:
     provides: tuple[str, ...]
     convert: PartConvert
     note: str
+    #: The values from the numbers ``platforms.fast`` reads for a standard definition, else None.
+    from_numbers: Callable[[tuple[float, ...]], Values] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,6 +219,28 @@ def vec3(v: Any) -> tuple[float, float, float]:
 
 def quat_xyzw(q: Any) -> tuple[float, float, float, float]:
     return float(q.x), float(q.y), float(q.z), float(q.w)
+
+
+def numbers_as(*groups: str) -> Callable[[tuple[float, ...]], Values]:
+    """A fast part converter: the parsed float64s split into ``groups`` (``yaw`` from a quaternion)."""
+    from pvreplay.io.messages.platforms.frames import yaw_of
+
+    sizes = {"xy": 2, "z": 1, "lin_world": 3, "lin_body": 3, "ang_body": 3, "yaw": 4, "skip3": 3}
+
+    def convert(numbers: tuple[float, ...]) -> Values:
+        out: Values = {}
+        pos = 0
+        for g in groups:
+            n = sizes[g]
+            chunk = numbers[pos : pos + n]
+            pos += n
+            if g == "yaw":
+                out["yaw"] = (yaw_of(*chunk),)
+            elif g != "skip3":
+                out[g] = chunk
+        return out
+
+    return convert
 
 
 def partial_match(profile: Profile, topics: Sequence[TopicInfo]) -> tuple[list[str], list[str]]:

@@ -37,6 +37,7 @@ from pvreplay.io.messages.platforms.base import (
     Setpoint,
     Values,
     header_stamp,
+    numbers_as,
     quat_xyzw,
     vec3,
 )
@@ -146,7 +147,9 @@ _JOY = frozenset({"sensor_msgs/Joy"})
 def _parts(ns: str) -> tuple[PartSpec, ...]:
     """The telemetry topics under ``ns`` (3.x ``dji_sdk/``; 4.x ``dji_osdk_ros/``, same frames)."""
     return (
-        PartSpec("attitude", (ns + "attitude$",), _QUAT, ("yaw",), _attitude, "yaw, FLU -> ENU"),
+        PartSpec(
+            "attitude", (ns + "attitude$",), _QUAT, ("yaw",), _attitude, "yaw, FLU -> ENU", numbers_as("yaw")
+        ),
         PartSpec(
             "height_above_takeoff",
             (ns + "height_above_takeoff$",),
@@ -154,6 +157,7 @@ def _parts(ns: str) -> tuple[PartSpec, ...]:
             ("z",),
             _height,
             "z, no header: log time",
+            numbers_as("z"),
         ),
         PartSpec(
             "local_position",
@@ -162,10 +166,25 @@ def _parts(ns: str) -> tuple[PartSpec, ...]:
             ("xy", "z"),
             _local_position,
             "x y (z) ENU",
+            numbers_as("xy", "z"),
         ),
-        PartSpec("velocity", (ns + "velocity$",), _VEC3, ("lin_world",), _velocity, "velocity ground ENU"),
         PartSpec(
-            "imu", (ns + "imu$",), frozenset({"sensor_msgs/Imu"}), ("ang_body",), _imu, "rates body FLU"
+            "velocity",
+            (ns + "velocity$",),
+            _VEC3,
+            ("lin_world",),
+            _velocity,
+            "velocity ground ENU",
+            numbers_as("lin_world"),
+        ),
+        PartSpec(
+            "imu",
+            (ns + "imu$",),
+            frozenset({"sensor_msgs/Imu"}),
+            ("ang_body",),
+            _imu,
+            "rates body FLU",
+            numbers_as("ang_body"),
         ),
         PartSpec(
             "angular_velocity_fused",
@@ -174,6 +193,7 @@ def _parts(ns: str) -> tuple[PartSpec, ...]:
             ("ang_body",),
             _angular_rate,
             "rates body FLU",
+            numbers_as("ang_body"),
         ),
     )
 

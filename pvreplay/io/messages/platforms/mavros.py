@@ -30,6 +30,7 @@ from pvreplay.io.messages.platforms.base import (
     Setpoint,
     Values,
     header_stamp,
+    numbers_as,
     quat_xyzw,
     vec3,
 )
@@ -109,6 +110,7 @@ PROFILE = Profile(
             ("xy", "z", "yaw"),
             _pose,
             "pose ENU",
+            numbers_as("xy", "z", "yaw"),
         ),
         PartSpec(
             "local_position/velocity_body",
@@ -117,6 +119,7 @@ PROFILE = Profile(
             ("lin_body", "ang_body"),
             _velocity_body,
             "twist body FLU",
+            numbers_as("lin_body", "ang_body"),
         ),
         PartSpec(
             "local_position/velocity_local",
@@ -125,6 +128,7 @@ PROFILE = Profile(
             ("lin_world",),
             _velocity_local,
             "linear ENU",
+            numbers_as("lin_world", "skip3"),
         ),
     ),
     commands=(

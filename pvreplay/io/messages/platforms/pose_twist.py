@@ -16,6 +16,7 @@ from pvreplay.io.messages.platforms.base import (
     Profile,
     Values,
     header_stamp,
+    numbers_as,
     quat_xyzw,
     vec3,
 )
@@ -47,6 +48,7 @@ PROFILE = Profile(
             ("xy", "z", "yaw"),
             _pose,
             "pose world ENU",
+            numbers_as("xy", "z", "yaw"),
         ),
         PartSpec(
             "twist",
@@ -55,6 +57,7 @@ PROFILE = Profile(
             ("lin_body", "ang_body"),
             _twist,
             "twist body FLU",
+            numbers_as("lin_body", "ang_body"),
         ),
     ),
     commands=(),

@@ -29,6 +29,7 @@ from pvreplay.io.messages.platforms.base import (
     Setpoint,
     Values,
     header_stamp,
+    numbers_as,
     quat_xyzw,
     vec3,
 )
@@ -94,6 +95,7 @@ PROFILE = Profile(
             ("yaw",),
             _attitude,
             "yaw, FLU -> ENU",
+            numbers_as("yaw"),
         ),
         PartSpec(
             "position_fused",
@@ -110,6 +112,7 @@ PROFILE = Profile(
             ("lin_world",),
             _velocity,
             "velocity ENU",
+            numbers_as("lin_world"),
         ),
         PartSpec(
             "angular_rate_body_raw",
@@ -118,9 +121,16 @@ PROFILE = Profile(
             ("ang_body",),
             _rates,
             "rates body FLU",
+            numbers_as("ang_body"),
         ),
         PartSpec(
-            "imu", (_NS + "imu$",), frozenset({"sensor_msgs/Imu"}), ("ang_body",), _imu, "rates body FLU"
+            "imu",
+            (_NS + "imu$",),
+            frozenset({"sensor_msgs/Imu"}),
+            ("ang_body",),
+            _imu,
+            "rates body FLU",
+            numbers_as("ang_body"),
         ),
     ),
     commands=(
