@@ -124,12 +124,13 @@ def simulated(cache: Path, fmt: str, seconds: float) -> Path:
 
 def dji_native(cache: Path, seconds: float) -> Path:
     """The cached ros1 flight of ``simulated`` with DJI's native topics (``tests/platform_logs``)."""
-    path = cache / f"sim_dji_native_{seconds:g}s.bag"
+    path = cache / f"sim_dji_native_{seconds:g}s_raw.bag"
     if not path.exists():
         sys.path.insert(0, str(REPO))
         from tests.platform_logs import read_sample, write_platform
 
-        write_platform(read_sample(simulated(cache, "ros1", seconds)), "dji_osdk3", path)
+        # uncompressed chunks, as simulate writes raw images: only the topics differ
+        write_platform(read_sample(simulated(cache, "ros1", seconds)), "dji_osdk3", path, compress=False)
     return path
 
 

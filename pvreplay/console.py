@@ -60,6 +60,8 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
     head.add_row("start", _stamp(info.start_ns))
     head.add_row("end", _stamp(info.end_ns))
     head.add_row("messages", str(info.message_count))
+    if info.clock_offset_ns is not None:  # PX4 stamps with its boot time: how it maps to log time
+        head.add_row("platform clock", f"log time = platform time + {info.clock_offset_ns / 1e9:.6f} s")
     head.add_row("truncated", "yes: read up to the damage" if info.truncated else "no")
     # The warnings themselves are the reader's ``warning:`` lines on stderr (once each, -q hides them).
     head.add_row("warnings", f"{len(info.warnings)} (on stderr)" if info.warnings else "none")

@@ -170,8 +170,8 @@ def _grid(flight: Flight, hz: float, offset_ns: int) -> np.ndarray:
     return np.arange(int(flight.t[0]) + offset_ns, int(flight.t[-1]), step, dtype=np.int64)
 
 
-def write_platform(flight: Flight, platform: str, path: Path) -> Path:
-    """The flight as ``platform`` records it (one of ``PLATFORMS``)."""
+def write_platform(flight: Flight, platform: str, path: Path, *, compress: bool = True) -> Path:
+    """The flight as ``platform`` records it (one of ``PLATFORMS``); ``compress``: chunk compression."""
     fmt = {
         "dji_osdk3": "ros1",
         "dji_osdk4": "ros1",
@@ -179,7 +179,7 @@ def write_platform(flight: Flight, platform: str, path: Path) -> Path:
         "bridge": "ros1",
         "mavros2": "ros2-mcap",
     }.get(platform, "mcap")
-    with open_writer(path, fmt, overwrite=True) as w:
+    with open_writer(path, fmt, overwrite=True, compress_chunks=compress) as w:
         if flight.source is not None:
             _copy_camera(flight.source, w)
         for topic, t, form, payload in flight.images:

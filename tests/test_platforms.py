@@ -485,3 +485,48 @@ def test_fast_layouts_are_rosbags_standard_ones() -> None:
     assert noetic.generate_msgdef(fast.FLOAT32)[1] == fast._FLOAT32_MD5
     for name, fields in fast._NESTED.items():
         assert fast._key(list(humble.fielddefs[name][1])) == fast._key(fields), name
+
+
+def test_px4_clock_offset_is_shown_by_info(known_logs: dict[str, Path]) -> None:
+    from pvreplay.commands.info import inspect_log
+    from tests.platform_logs import BOOT_NS, LATENCY_NS
+
+    info = inspect_log(known_logs["px4"]).as_json()
+    assert info["profile"]["clock_offset_ns"] == BOOT_NS + LATENCY_NS
+    assert inspect_log(known_logs["dji_osdk3"]).as_json()["profile"]["clock_offset_ns"] is None
+
+
+def test_position_setpoints_are_named_and_left_out(
+    known_logs: dict[str, Path], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """DJI setpoints in horizontal-position mode: their vx, vy are NaN, counted and warned about once."""
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.write.logs import open_writer
+
+    joy = "/dji_sdk/flight_control_setpoint_generic"
+    out = tmp_path / "position.bag"
+    with open_log(known_logs["dji_osdk3"]) as reader, open_writer(out, "ros1") as w:
+        topics = {t.name: t for t in reader.topics()}
+        channels = {}
+        for raw in reader.messages(list(topics)):
+            if raw.topic == joy:
+                flag = 0x80 | 0x00 | 0x08  # horizontal position, vertical velocity, yaw rate, ground
+                axes = np.array([1.0, 2.0, 0.05, 0.1, float(flag)], dtype=np.float32)
+                w.add_message(
+                    joy,
+                    "sensor_msgs/Joy",
+                    raw.log_time_ns,
+                    {"header": {"stamp": raw.log_time_ns}, "axes": axes},
+                )
+                continue
+            if raw.topic not in channels:
+                channels[raw.topic] = w._channel(raw.topic, _store_name(topics[raw.topic].msgtype))
+            w._emit(channels[raw.topic], raw.log_time_ns, bytes(raw.data))
+    with caplog.at_level("WARNING"), FrameSource(out) as source:
+        frames = list(source)
+        stats = source.stats
+    cmds = [f.cmd for f in frames if f.cmd is not None]
+    assert cmds and all(math.isnan(c.vx) and math.isnan(c.vy) for c in cmds)
+    assert all(abs(c.vz - 0.05) < 1e-6 and abs(c.wz - 0.1) < 1e-6 for c in cmds)
+    assert stats is not None and stats.setpoint_kinds == {"horizontal position": stats.cmd_messages}
+    assert "not velocity setpoints in every axis (" in caplog.text and "horizontal position" in caplog.text

@@ -34,6 +34,8 @@ class LogInfo:
     topics: tuple[TopicSummary, ...]
     selection: Selection
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    #: a platform's own clock (PX4) mapped to log time: log minus platform time (ns), else None
+    clock_offset_ns: int | None = None
     #: ``--start``/``--end`` as resolved (``io.timerange.TimeRange.as_dict``); None: the whole log.
     time_range: dict[str, Any] | None = None
 
@@ -66,7 +68,11 @@ class LogInfo:
             ],
             "selected": self.selection.as_dict(),
             "reasons": dict(self.selection.reasons),
-            "profile": {"key": self.selection.profile, "title": profile_title(self.selection)},
+            "profile": {
+                "key": self.selection.profile,
+                "title": profile_title(self.selection),
+                "clock_offset_ns": self.clock_offset_ns,
+            },
             "warnings": list(self.warnings),
             "time_range": self.time_range,
         }
@@ -115,6 +121,12 @@ def inspect_log(
             else None
         )
         selection = select_topics(topics, overrides=dict(overrides or {}), probe=probe, path=str(path))
+        offset = None
+        if selection.recognition is not None and selection.recognition.profile.own_clock:
+            from pvreplay.io.messages.decoder import MessageDecoder
+            from pvreplay.io.stream.assemble import first_clock_offset
+
+            offset = first_clock_offset(reader, MessageDecoder(topics, path=path), selection.recognition)
         notes = unusable_topics(topics, selection)
         for note in notes:
             logging.getLogger(__name__).warning("%s: %s", path, note)
@@ -132,4 +144,5 @@ def inspect_log(
             selection=selection,
             warnings=(*reader.warnings, *notes),
             time_range=range_info,
+            clock_offset_ns=offset,
         )

@@ -236,4 +236,30 @@ def setpoint_reader(
         except (AttributeError, TypeError, ValueError, IndexError, KeyError) as exc:
             raise DecodeError(f"{raw.topic}: {raw.msgtype}: {' '.join(str(exc).split())}") from None
 
+    read.clock = clock  # type: ignore[attr-defined]  # the synchroniser reports its offset
     return read
+
+
+def first_clock_offset(reader: Any, decoder: Any, recognition: Recognition) -> int | None:
+    """The offset a platform's own clock gets (log time minus platform time, ns), from its first message.
+
+    For ``pvreplay info``: None when the profile stamps with the log's clock or the topic is empty.
+    """
+    if not recognition.profile.own_clock:
+        return None
+    spec, topic = recognition.parts[0]
+    stream = reader.messages([topic])
+    try:
+        raw = next(iter(stream), None)
+    finally:
+        close = getattr(stream, "close", None)
+        if close is not None:
+            close()
+    if raw is None:
+        return None
+    clock = Clock()
+    try:
+        spec.convert(decoder.deserialize(raw), raw, clock)
+    except (DecodeError, AttributeError, TypeError, ValueError, IndexError, KeyError):
+        return None
+    return clock.offset_ns

@@ -129,6 +129,10 @@ class SyncStats:
     depth_slop_ns: int = 0
     odom_max_gap_ns: int = 0
     ranges: dict[str, tuple[int, int]] = field(default_factory=dict)
+    #: platform setpoints that are not (only) velocity setpoints, by what they command, with counts
+    setpoint_kinds: dict[str, int] = field(default_factory=dict)
+    #: a platform's own clock (PX4) mapped to log time: log time minus platform time (ns)
+    platform_clock_offset_ns: int | None = None
 
     def _seen(self, stream: str, t_ns: int) -> None:
         have = self.ranges.get(stream)
@@ -310,8 +314,6 @@ class Synchronised:
         #: (stream, kind of problem) -> [count, first message]: one warning per kind at the end.
         self._problems: dict[tuple[str, str], list[int | str]] = {}
         self._offsets: dict[str, deque[int]] = {"depth": deque(maxlen=255), "odom": deque(maxlen=255)}
-        #: setpoints that are not (only) velocities, by what they command instead, with their counts
-        self.setpoint_kinds: dict[str, int] = {}
         #: odometry assembled from a platform profile's parts (``io.stream.assemble``), else None
         self._source = odom_source
         #: a platform setpoint's converter (``platforms.base.Setpoint``), else the Twist decoder
@@ -351,6 +353,7 @@ class Synchronised:
                 yield self._emit(self._pending.popleft())
         finally:
             self._warn_problems()
+            self._warn_setpoints()
         for stream, offsets in self._offsets.items():
             if offsets:
                 setattr(self.stats, f"{stream}_offset_ns", int(median(np.fromiter(offsets, dtype=np.int64))))
@@ -373,6 +376,22 @@ class Synchronised:
         for (stream, _kind), (count, first) in self._problems.items():
             log.warning("%d %s messages could not be decoded (%s); %s", count, stream, first, effect[stream])
         self._problems.clear()
+
+    def _warn_setpoints(self) -> None:
+        """Setpoints that command something other than a velocity: named once, left out of the divergence."""
+        kinds = self.stats.setpoint_kinds
+        if kinds:
+            listing = "; ".join(f"{n} {kind}" for kind, n in sorted(kinds.items()))
+            log.warning(
+                "%d setpoints on %s are not velocity setpoints in every axis (%s): those axes are "
+                "left out of the divergence from the flown commands",
+                sum(kinds.values()),
+                self._topics["cmd"],
+                listing,
+            )
+        clock = getattr(self._source, "clock", None) or getattr(self._cmd_convert, "clock", None)
+        if clock is not None:
+            self.stats.platform_clock_offset_ns = clock.offset_ns
 
     def _ready(self, head: _Pending, now: int) -> bool:
         waited = now - head.record_ns
@@ -512,7 +531,8 @@ class Synchronised:
         self.stats.cmd_messages += 1
         self.stats._seen("cmd", point.t_ns)
         if point.kind != "velocity":
-            self.setpoint_kinds[point.kind] = self.setpoint_kinds.get(point.kind, 0) + 1
+            kinds = self.stats.setpoint_kinds
+            kinds[point.kind] = kinds.get(point.kind, 0) + 1
         self._cmd.append(point.t_ns, point)
         self._prune(depth=False, odom=False)
 
