@@ -124,13 +124,13 @@ def simulated(cache: Path, fmt: str, seconds: float) -> Path:
 
 def dji_native(cache: Path, seconds: float) -> Path:
     """The cached ros1 flight of ``simulated`` with DJI's native topics (``tests/platform_logs``)."""
-    path = cache / f"sim_dji_native_{seconds:g}s_raw.bag"
+    path = cache / f"sim_dji_native_{seconds:g}s_lz4.bag"
     if not path.exists():
         sys.path.insert(0, str(REPO))
         from tests.platform_logs import read_sample, write_platform
 
-        # uncompressed chunks, as simulate writes raw images: only the topics differ
-        write_platform(read_sample(simulated(cache, "ros1", seconds)), "dji_osdk3", path, compress=False)
+        # lz4 chunks, as simulate writes its ROS 1 bags: only the topics differ
+        write_platform(read_sample(simulated(cache, "ros1", seconds)), "dji_osdk3", path)
     return path
 
 
@@ -164,6 +164,8 @@ def bench_fixed(out: Path, repeat: int) -> dict[str, Any]:
 def bench_fps(log: Path, out: Path) -> dict[str, Any]:
     read = _child(_READ, str(log))
     run = run_cli("run", str(log), "--out", str(out), "--force")
+    if run["code"]:
+        raise RuntimeError(f"pvreplay run {log} exited {run['code']}")
     frames = int(read["frames"])
     return {
         "fps": frames / run["process_s"],

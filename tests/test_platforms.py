@@ -271,6 +271,11 @@ def test_odom_topic_names_a_part_or_is_refused() -> None:
         select_topics(topics, overrides={"odom": "/dji_sdk/rc"})
     sel = select_topics(topics, overrides={"cmd": "/dji_sdk/rc"})
     assert sel.command is not None  # a Joy named on the command line is read as DJI's generic setpoint
+    generic = [*topics, _t("/dji_sdk/flight_control_setpoint_generic", "sensor_msgs/msg/Joy")]
+    generic.append(_t("/my/cmd", "geometry_msgs/msg/TwistStamped"))
+    assert select_topics(generic).command is not None
+    sel = select_topics(generic, overrides={"cmd": "/my/cmd"})
+    assert sel.cmd == "/my/cmd" and sel.command is None  # a body-frame Twist, not the Joy converter
 
 
 def test_px4_clock_offset_is_measured_on_the_first_message() -> None:

@@ -311,6 +311,7 @@ class _Platform:
 
     def _named_cmd(self, topic: TopicInfo) -> None:
         kind = base_type(topic.msgtype)
+        self.command = None  # a plain Twist named over a profile's setpoint is read as a body Twist
         profiles = [self.recognition.profile] if self.recognition is not None else []
         profiles += list(PROFILES.values())
         for profile in profiles:
