@@ -15,7 +15,8 @@ CSV, summary, plots), and each stands beside a baseline measured in the same run
   and IMU at 100 Hz, velocity, local position and a headerless height at 50 Hz, the generic
   Joy setpoint), so its odometry is assembled from five topics (``io.stream.assemble``);
   ``cost`` is ``1 - fps / bridge_fps`` (target <= 0.05), both the best of ``--repeat`` runs
-  alternated with the bridge layout, and ``rss_mb`` its peak memory;
+  alternated with the bridge layout, ``cpu_cost`` the same from the processes' CPU seconds
+  (medians; what a loaded machine disturbs least), and ``rss_mb`` its peak memory;
 * ``rss_mb.s10`` / ``rss_mb.s60``: peak resident memory of the main process of ``pvreplay
   run`` over a 10 s and a ``--seconds`` s MCAP flight, and their ratio (flat: <= 1.1);
 * ``workers_speedup``: wall time of ``pvreplay run`` over 4 ``--workers-seconds`` s MCAP
@@ -56,8 +57,9 @@ try:
     main()
 except SystemExit as exc:
     code = exc.code or 0
+usage = resource.getrusage(resource.RUSAGE_SELF)
 print("{mark}" + json.dumps({{"wall_s": time.perf_counter() - t0, "code": code,
-    "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+    "rss_mb": usage.ru_maxrss / 1024, "cpu_s": usage.ru_utime + usage.ru_stime}}))
 """
 
 #: Reads and decodes every frame of a log (no pipeline): the throughput ceiling.
@@ -172,6 +174,7 @@ def bench_fps(log: Path, out: Path) -> dict[str, Any]:
         "read_fps": frames / read["s"],
         "frames": frames,
         "wall_s": run["process_s"],
+        "cpu_s": run["cpu_s"],
         "rss_mb": run["rss_mb"],
     }
 
@@ -220,6 +223,11 @@ def main(argv: list[str] | None = None) -> int:
             native["runs_fps"] = [r["fps"] for r in natives]
             native["bridge_runs_fps"] = [r["fps"] for r in bridges]
             native["cost"] = 1.0 - native["fps"] / native["bridge_fps"]
+            # CPU seconds of the whole process (all threads): what the load of a shared machine
+            # disturbs least; the median of each side
+            native["cpu_s"] = statistics.median(r["cpu_s"] for r in natives)
+            native["bridge_cpu_s"] = statistics.median(r["cpu_s"] for r in bridges)
+            native["cpu_cost"] = native["cpu_s"] / native["bridge_cpu_s"] - 1.0
             native["target_cost"] = 0.05
             native["target"] = 0.95 * fps["ros1_raw"]["fps"]
             fps["dji_native"] = native

@@ -535,3 +535,23 @@ def test_position_setpoints_are_named_and_left_out(
     assert all(abs(c.vz - 0.05) < 1e-6 and abs(c.wz - 0.1) < 1e-6 for c in cmds)
     assert stats is not None and stats.setpoint_kinds == {"horizontal position": stats.cmd_messages}
     assert "not velocity setpoints in every axis (" in caplog.text and "horizontal position" in caplog.text
+
+
+@pytest.mark.parametrize("platform", ["dji_osdk3", "psdk"])
+def test_fast_joy_setpoints_equal_the_generic_path(known_logs: dict[str, Path], platform: str) -> None:
+    import dataclasses
+
+    from pvreplay.io.formats.open import open_log
+    from pvreplay.io.messages.decoder import MessageDecoder
+    from pvreplay.io.messages.platforms.base import Clock
+    from pvreplay.io.stream.assemble import setpoint_reader
+
+    with FrameSource(known_logs[platform]) as source:
+        spec, topic = source.selection.command, source.selection.cmd
+    assert spec is not None and spec.from_axes is not None and topic is not None
+    with open_log(known_logs[platform]) as reader:
+        decoder = MessageDecoder(reader.topics())
+        fast = setpoint_reader(spec, decoder, Clock())
+        generic = setpoint_reader(dataclasses.replace(spec, from_axes=None), decoder, Clock())
+        points = [(fast(raw), generic(raw)) for raw in reader.messages([topic])]
+    assert points and all(a == b for a, b in points)

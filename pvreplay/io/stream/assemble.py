@@ -13,6 +13,7 @@ frame by the yaw assembled at the same stamp.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from collections.abc import Callable
@@ -36,6 +37,8 @@ from pvreplay.io.messages.typestore import normalize_msgtype
 from pvreplay.records import Odometry, RawMessage
 
 _YAW = GROUPS["yaw"][0]
+#: Each group's slots as a slice (they are contiguous).
+_SPAN = {g: (slots[0], slots[-1] + 1) for g, slots in GROUPS.items()}
 _TWO_PI = 2.0 * math.pi
 
 
@@ -84,15 +87,18 @@ class _Part:
         n = len(self.stamps)
         if n == 0:
             return None
-        stamps = np.fromiter(self.stamps, dtype=np.int64, count=n)
-        values = list(self.values)
-        records = list(self.records)
-        if not self.in_order:
-            order = np.argsort(stamps, kind="stable")
-            stamps = stamps[order]
-            values = [values[i] for i in order]
-            records = [records[i] for i in order]
-        i = int(np.searchsorted(stamps, t_ns, side="left"))
+        stamps: Any
+        values: Any
+        records: Any
+        if self.in_order:  # the usual case: bisect the deques themselves (a few dozen samples)
+            stamps, values, records = self.stamps, self.values, self.records
+            i = bisect.bisect_left(stamps, t_ns)
+        else:
+            order = np.argsort(np.fromiter(self.stamps, dtype=np.int64, count=n), kind="stable")
+            stamps = [self.stamps[k] for k in order]
+            values = [self.values[k] for k in order]
+            records = [self.records[k] for k in order]
+            i = bisect.bisect_left(stamps, t_ns)
         if i < n and stamps[i] == t_ns:
             return values[i], records[i], 0, False
         before = t_ns - int(stamps[i - 1]) if i > 0 else None
@@ -160,7 +166,8 @@ class OdomAssembler:
             raise DecodeError(f"{raw.topic}: {raw.msgtype}: {' '.join(str(exc).split())}") from None
         row = np.full(SLOTS, np.nan)
         for group, numbers in values.items():
-            row[list(GROUPS[group])] = numbers
+            lo, hi = _SPAN[group]
+            row[lo:hi] = numbers
         part.append(int(t_ns), raw.log_time_ns, row)
         return int(t_ns)
 
@@ -223,13 +230,26 @@ class OdomAssembler:
         return odom, worst, interpolated
 
 
-def setpoint_reader(
-    spec: CommandSpec, deserialize: Callable[[RawMessage], Any], clock: Clock
-) -> Callable[[RawMessage], Setpoint]:
-    """A platform setpoint topic's converter for the synchroniser: raw message -> ``Setpoint``."""
+def setpoint_reader(spec: CommandSpec, decoder: Any, clock: Clock) -> Callable[[RawMessage], Setpoint]:
+    """A platform setpoint topic's converter for the synchroniser: raw message -> ``Setpoint``.
+
+    A standard ``sensor_msgs/Joy`` (DJI's and PSDK's setpoints) is read by ``platforms.fast``.
+    """
+    deserialize = decoder.deserialize
+    from_axes = spec.from_axes
+    use_fast: list[bool] = []
 
     def read(raw: RawMessage) -> Setpoint:
+        if not use_fast:
+            topic = decoder.topics.get(raw.topic)
+            use_fast.append(
+                from_axes is not None and topic is not None and fast.is_standard_joy(topic, decoder.types)
+            )
         try:
+            if use_fast[0]:
+                assert from_axes is not None
+                stamp, axes = fast.parse_joy(raw)
+                return from_axes(stamp, raw.log_time_ns, axes)
             return spec.convert(deserialize(raw), raw, clock)
         except DecodeError:
             raise

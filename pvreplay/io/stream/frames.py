@@ -272,7 +272,7 @@ def platform_readers(sel: Selection, decoder: Any, clock: Clock) -> dict[str, An
     if sel.recognition is not None:
         out["odom_source"] = OdomAssembler(sel.recognition, decoder, clock)
     if sel.command is not None and sel.cmd is not None:
-        out["cmd_convert"] = setpoint_reader(sel.command, decoder.deserialize, clock)
+        out["cmd_convert"] = setpoint_reader(sel.command, decoder, clock)
     return out
 
 

@@ -420,10 +420,12 @@ class Synchronised:
             return
         self.stats.odom_messages += 1
         self.stats._seen("odom", t_ns)
+        if raw.topic != self._source.topics[0]:
+            return  # the first part (the fastest, as profiles list them) drives the bookkeeping
         latest = self._source.latest_ns()
         if latest is not None:
             self._latest["odom"] = latest
-            if self._last_color is not None and raw.topic == self._source.topics[0]:
+            if self._last_color is not None:
                 self._offsets["odom"].append(t_ns - self._last_color)
         self._prune(depth=False, cmd=False)
 

@@ -90,7 +90,7 @@ def read_velocities(
         cmd_v: list[tuple[float, float, float, float]] = []
         clock = Clock()
         source = None if sel.recognition is None else OdomAssembler(sel.recognition, decoder, clock)
-        convert = None if sel.command is None else setpoint_reader(sel.command, decoder.deserialize, clock)
+        convert = None if sel.command is None else setpoint_reader(sel.command, decoder, clock)
         pending: deque[int] = deque()
         setpoints: deque[Setpoint] = deque()
         yaws: deque[tuple[int, float]] = deque(maxlen=4096)

@@ -108,6 +108,8 @@ class CommandSpec:
     types: frozenset[str]
     convert: CommandConvert
     note: str
+    #: (stamp, record time, axes) -> Setpoint for a standard ``sensor_msgs/Joy`` read by ``platforms.fast``
+    from_axes: Callable[[int, int, tuple[float, ...]], Setpoint] | None = None
 
 
 @dataclass(frozen=True, slots=True)

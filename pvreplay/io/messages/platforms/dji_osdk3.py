@@ -124,19 +124,25 @@ def joy_setpoint(axes: tuple[float, ...], flag: int, t_ns: int, record_ns: int) 
     return Setpoint(t_ns, record_ns, vx, vy, vz, wz, world, "velocity" if not other else ", ".join(other))
 
 
-def _generic(msg: Any, raw: RawMessage, clock: Clock) -> Setpoint:
-    axes = tuple(float(a) for a in msg.axes)
+def _generic_axes(t_ns: int, record_ns: int, axes: tuple[float, ...]) -> Setpoint:
     if len(axes) < 5:
         raise ValueError(f"a generic setpoint has 5 axes [x, y, z, yaw, flag], this one {len(axes)}")
-    return joy_setpoint(axes, int(axes[4]) & 0xFF, header_stamp(msg, raw), raw.log_time_ns)
+    return joy_setpoint(axes, int(axes[4]) & 0xFF, t_ns or record_ns, record_ns)
 
 
-def _enu_velocity(msg: Any, raw: RawMessage, clock: Clock) -> Setpoint:
-    axes = tuple(float(a) for a in msg.axes)
+def _generic(msg: Any, raw: RawMessage, clock: Clock) -> Setpoint:
+    return _generic_axes(header_stamp(msg, raw), raw.log_time_ns, tuple(float(a) for a in msg.axes))
+
+
+def _enu_axes(t_ns: int, record_ns: int, axes: tuple[float, ...]) -> Setpoint:
     if len(axes) < 4:
         raise ValueError(f"an ENU velocity setpoint has 4 axes [vx, vy, vz, yaw_rate], this one {len(axes)}")
     flag = HORIZONTAL_VELOCITY | VERTICAL_VELOCITY | YAW_RATE
-    return joy_setpoint(axes, flag, header_stamp(msg, raw), raw.log_time_ns)
+    return joy_setpoint(axes, flag, t_ns or record_ns, record_ns)
+
+
+def _enu_velocity(msg: Any, raw: RawMessage, clock: Clock) -> Setpoint:
+    return _enu_axes(header_stamp(msg, raw), raw.log_time_ns, tuple(float(a) for a in msg.axes))
 
 
 _QUAT = frozenset({"geometry_msgs/QuaternionStamped"})
@@ -209,6 +215,7 @@ PROFILE = Profile(
             _JOY,
             _generic,
             "Joy [x, y, z, yaw, flag], flag decoded",
+            _generic_axes,
         ),
         CommandSpec(
             "flight_control_setpoint_ENUvelocity_yawrate",
@@ -216,6 +223,7 @@ PROFILE = Profile(
             _JOY,
             _enu_velocity,
             "Joy [vx, vy, vz, yaw_rate] ground ENU",
+            _enu_axes,
         ),
     ),
     source=(

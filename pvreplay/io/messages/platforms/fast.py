@@ -165,3 +165,49 @@ def _little(buf: memoryview) -> bool:
     if len(buf) < 4 or buf[0] != 0 or buf[1] > 1:
         raise DecodeError("invalid or unsupported CDR encapsulation header")
     return buf[1] == 1
+
+
+JOY = "sensor_msgs/msg/Joy"
+_JOY_MD5 = "5a9ea5f83505693b71e785041e67a8bb"
+_JOY_FIELDS = [
+    _HEADER,
+    ("axes", (4, ((_BASE, ("float32", 0)), 0))),
+    ("buttons", (4, ((_BASE, ("int32", 0)), 0))),
+]
+_U32 = {True: struct.Struct("<I"), False: struct.Struct(">I")}
+
+
+def is_standard_joy(topic: TopicInfo, types: Any) -> bool:
+    """True when ``topic`` is the standard ``sensor_msgs/Joy`` (the DJI and PSDK setpoints)."""
+    if topic.encoding == "ros1":
+        return topic.md5sum == _JOY_MD5
+    return (
+        topic.encoding == "cdr"
+        and _key(types.fields(JOY, "cdr")) == _key(_JOY_FIELDS)
+        and types.matches_default("std_msgs/msg/Header", "cdr")
+    )
+
+
+def parse_joy(raw: RawMessage) -> tuple[int, tuple[float, ...]]:
+    """(header stamp ns or 0, the axes) of a standard ``sensor_msgs/Joy``."""
+    buf = memoryview(raw.data)
+    try:
+        if raw.encoding == "ros1":
+            _, sec, nsec = _U32x3.unpack_from(buf, 0)
+            (n,) = _U32[True].unpack_from(buf, 12)
+            pos = 16 + n
+            (count,) = _U32[True].unpack_from(buf, pos)
+            little = True
+            pos += 4
+        else:
+            little = _little(buf)
+            sec, nsec, n = _STAMP[little].unpack_from(buf, 4)
+            pos = (12 + n + 3) & ~3
+            (count,) = _U32[little].unpack_from(buf, 4 + pos)
+            pos = 4 + pos + 4
+        if count > 64:
+            raise DecodeError(f"{raw.topic}: {raw.msgtype}: {count} axes (a setpoint has 4 or 5)")
+        axes = struct.unpack_from(("<" if little else ">") + f"{count}f", buf, pos)
+        return sec * 1_000_000_000 + nsec, axes
+    except struct.error as exc:
+        raise DecodeError(f"{raw.topic}: {raw.msgtype}: message truncated or corrupt: {exc}") from None

@@ -69,14 +69,22 @@ def _axes(msg: Any) -> tuple[float, ...]:
     return axes
 
 
+def _velocity_axes(world: bool) -> Any:
+    def convert(t_ns: int, record_ns: int, axes: tuple[float, ...]) -> Setpoint:
+        if len(axes) < 4:
+            raise ValueError(f"a velocity setpoint has 4 axes [vx, vy, vz, yaw_rate], this one {len(axes)}")
+        x, y, z, r = axes[:4]
+        return Setpoint(t_ns or record_ns, record_ns, x, y, z, r, world)
+
+    return convert
+
+
 def _enu_velocity(msg: Any, raw: RawMessage, clock: Clock) -> Setpoint:
-    x, y, z, r = _axes(msg)[:4]
-    return Setpoint(header_stamp(msg, raw), raw.log_time_ns, x, y, z, r, True)
+    return _velocity_axes(True)(header_stamp(msg, raw), raw.log_time_ns, _axes(msg))
 
 
 def _flu_velocity(msg: Any, raw: RawMessage, clock: Clock) -> Setpoint:
-    x, y, z, r = _axes(msg)[:4]
-    return Setpoint(header_stamp(msg, raw), raw.log_time_ns, x, y, z, r, False)
+    return _velocity_axes(False)(header_stamp(msg, raw), raw.log_time_ns, _axes(msg))
 
 
 def _position_yaw(msg: Any, raw: RawMessage, clock: Clock) -> Setpoint:
@@ -140,6 +148,7 @@ PROFILE = Profile(
             _JOY,
             _enu_velocity,
             "Joy [vx, vy, vz, yaw_rate] ground ENU",
+            _velocity_axes(True),
         ),
         CommandSpec(
             "flight_control_setpoint_FLUvelocity_yawrate",
@@ -147,6 +156,7 @@ PROFILE = Profile(
             _JOY,
             _flu_velocity,
             "Joy [vx, vy, vz, yaw_rate] body FLU",
+            _velocity_axes(False),
         ),
         CommandSpec(
             "flight_control_setpoint_ENUposition_yaw",
