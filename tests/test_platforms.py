@@ -557,14 +557,17 @@ def test_fast_joy_setpoints_equal_the_generic_path(known_logs: dict[str, Path], 
     assert points and all(a == b for a, b in points)
 
 
-def test_sweep_reads_a_platform_log_through_its_profile(known_logs: dict[str, Path], tmp_path: Path) -> None:
+def test_sweep_reads_a_platform_log_through_its_profile(tmp_path: Path) -> None:
     """``sweep`` reads through io/stream/frames.py: a PX4 log's rows have odometry and the flown commands."""
     from pvreplay.commands import sweep as sweeper
 
     grid = tmp_path / "grid.toml"
     grid.write_text("servo.vx_max = [0.3, 0.4]\n", encoding="utf-8")
-    result = sweeper.sweep([known_logs["px4"]], grid, tmp_path / "out", keep_frames=False)
+    from tests.platform_logs import read_sample
+
+    log = write_platform(read_sample(), "px4", tmp_path / "px4.mcap")
+    result = sweeper.sweep([log], grid, tmp_path / "out", keep_frames=False, preset="sim")
     assert not result.failures and len(result.rows) == 2
     for row in result.rows:  # every frame had odometry, and the flown setpoints were compared
-        assert row["n_no_odom"] == 0 and row["n_ok"] > 20
+        assert row["n_no_odom"] == 0 and row["n_ok"] >= 135
         assert row["div_nu_ref_u_n"] >= row["n_ok"] - 1 and math.isfinite(row["div_nu_ref_u_rms"])
