@@ -192,6 +192,7 @@ def write_platform(flight: Flight, platform: str, path: Path, *, compress: bool 
             "dji_osdk3": _dji,
             "dji_osdk4": _dji4,
             "psdk": _psdk,
+            "pose_cov": _pose_cov,
             "px4": _px4,
             "px4_v1_13": _px4_13,
             "mavros1": _mavros,
@@ -469,23 +470,27 @@ def _mavros(flight: Flight, w: LogWriter) -> None:
         )
 
 
-def _pose_twist(flight: Flight, w: LogWriter) -> None:
+def _pose_cov(flight: Flight, w: LogWriter) -> None:
+    """A robot recording PoseWithCovarianceStamped (world ENU) and TwistStamped (body FLU)."""
+    _pose_twist(flight, w, covariance=True)
+
+
+def _pose_twist(flight: Flight, w: LogWriter, covariance: bool = False) -> None:
     add = w.add_message
     for t in _grid(flight, 40.0, 2_000_000):
         pos, yaw, vel, rates = flight.at(int(t))
         x, y, z, qw = _quat_z(yaw)
-        add(
-            "/robot/pose",
-            "geometry_msgs/PoseStamped",
-            int(t),
-            {
-                **_stamped(t, "map"),
-                "pose": {
-                    "position": dict(zip("xyz", pos, strict=True)),
-                    "orientation": {"x": x, "y": y, "z": z, "w": qw},
-                },
-            },
-        )
+        orientation = {"x": x, "y": y, "z": z, "w": qw}
+        pose = {"position": dict(zip("xyz", pos, strict=True)), "orientation": orientation}
+        if covariance:
+            add(
+                "/robot/pose",
+                "geometry_msgs/PoseWithCovarianceStamped",
+                int(t),
+                {**_stamped(t, "map"), "pose": {"pose": pose}},
+            )
+        else:
+            add("/robot/pose", "geometry_msgs/PoseStamped", int(t), {**_stamped(t, "map"), "pose": pose})
         u = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
         v = -math.sin(yaw) * vel[0] + math.cos(yaw) * vel[1]
         add(

@@ -43,6 +43,7 @@ SETPOINT = {
     "pose_twist": "/cmd_vel",
     "bridge": "/m100/velocityControl",
     "psdk": "/psdk_ros2/flight_control_setpoint_ENUvelocity_yawrate",
+    "pose_cov": "/cmd_vel",
 }
 
 
@@ -117,6 +118,7 @@ def test_each_platform_is_recognised(known_logs: dict[str, Path]) -> None:
         "pose_twist": "pose_twist",
         "bridge": "bridge",
         "psdk": "psdk",
+        "pose_cov": "pose_twist",
     }
     for platform, profile in expect.items():
         with FrameSource(known_logs[platform]) as source:
