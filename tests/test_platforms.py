@@ -573,3 +573,31 @@ def test_sweep_reads_a_platform_log_through_its_profile(tmp_path: Path) -> None:
     for row in result.rows:  # every frame had odometry, and the flown setpoints were compared
         assert row["n_no_odom"] == 0 and row["n_ok"] >= 135
         assert row["div_nu_ref_u_n"] >= row["n_ok"] - 1 and math.isfinite(row["div_nu_ref_u_rms"])
+
+
+def test_px4_topic_names_of_every_release() -> None:
+    """v1.13 (microRTPS), v1.14+ (uXRCE-DDS), v1.16's _v<N> suffixes and a namespace are all recognised."""
+    odom, sp = "px4_msgs/msg/VehicleOdometry", "px4_msgs/msg/TrajectorySetpoint"
+    image = _t("/camera/color/image_raw", "sensor_msgs/msg/Image")
+    for o, c in (
+        ("/fmu/vehicle_odometry/out", "/fmu/trajectory_setpoint/in"),
+        ("/fmu/out/vehicle_odometry", "/fmu/in/trajectory_setpoint"),
+        ("/fmu/out/vehicle_odometry_v1", "/fmu/in/trajectory_setpoint_v1"),
+        ("/px4_1/fmu/out/vehicle_odometry", "/px4_1/fmu/in/trajectory_setpoint"),
+    ):
+        sel = select_topics([image, _t(o, odom), _t(c, sp)])
+        assert (sel.profile, sel.odom, sel.cmd) == ("px4", o, c)
+
+
+def test_info_names_the_parts_and_what_each_gives(known_logs: dict[str, Path]) -> None:
+    from pvreplay.commands.info import inspect_log
+
+    profile = inspect_log(known_logs["dji_osdk3"]).as_json()["profile"]
+    assert profile["odom_topics"][0] == "/dji_sdk/attitude"
+    assert profile["providers"] == {
+        "yaw": "/dji_sdk/attitude",
+        "z": "/dji_sdk/height_above_takeoff",
+        "xy": "/dji_sdk/local_position",
+        "lin_world": "/dji_sdk/velocity",
+        "ang_body": "/dji_sdk/imu",
+    }

@@ -72,6 +72,10 @@ class LogInfo:
                 "key": self.selection.profile,
                 "title": profile_title(self.selection),
                 "clock_offset_ns": self.clock_offset_ns,
+                "odom_topics": list(self.selection.odom_topics),
+                "providers": {}
+                if self.selection.recognition is None
+                else self.selection.recognition.providers,
             },
             "warnings": list(self.warnings),
             "time_range": self.time_range,
