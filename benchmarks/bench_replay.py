@@ -10,6 +10,13 @@ CSV, summary, plots), and each stands beside a baseline measured in the same run
   simulated ``--seconds`` s, 30 fps flight (raw images in a ROS 1 bag; JPEG colour and PNG
   depth in MCAP), beside ``read_fps``, the frames per second of reading and decoding the same
   log alone (``FrameSource``, no pipeline): the ceiling of the whole run;
+* ``fps.dji_native``: the same ``--seconds`` s flight as ``fps.ros1_raw`` (its raw images byte
+  for byte) with DJI Onboard-SDK-ROS 3.x's own topics instead of the authors' bridge (attitude
+  and IMU at 100 Hz, velocity, local position and a headerless height at 50 Hz, the generic
+  Joy setpoint), so its odometry is assembled from five topics (``io.stream.assemble``);
+  ``cost`` is ``1 - fps / bridge_fps`` (target <= 0.05), both the best of ``--repeat`` runs
+  alternated with the bridge layout, ``cpu_cost`` the same from the processes' CPU seconds
+  (medians; what a loaded machine disturbs least), and ``rss_mb`` its peak memory;
 * ``rss_mb.s10`` / ``rss_mb.s60``: peak resident memory of the main process of ``pvreplay
   run`` over a 10 s and a ``--seconds`` s MCAP flight, and their ratio (flat: <= 1.1);
 * ``workers_speedup``: wall time of ``pvreplay run`` over 4 ``--workers-seconds`` s MCAP
@@ -50,8 +57,9 @@ try:
     main()
 except SystemExit as exc:
     code = exc.code or 0
+usage = resource.getrusage(resource.RUSAGE_SELF)
 print("{mark}" + json.dumps({{"wall_s": time.perf_counter() - t0, "code": code,
-    "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+    "rss_mb": usage.ru_maxrss / 1024, "cpu_s": usage.ru_utime + usage.ru_stime}}))
 """
 
 #: Reads and decodes every frame of a log (no pipeline): the throughput ceiling.
@@ -116,6 +124,18 @@ def simulated(cache: Path, fmt: str, seconds: float) -> Path:
     return path
 
 
+def dji_native(cache: Path, seconds: float) -> Path:
+    """The cached ros1 flight of ``simulated`` with DJI's native topics (``tests/platform_logs``)."""
+    path = cache / f"sim_dji_native_{seconds:g}s_lz4.bag"
+    if not path.exists():
+        sys.path.insert(0, str(REPO))
+        from tests.platform_logs import read_sample, write_platform
+
+        # lz4 chunks, as simulate writes its ROS 1 bags: only the topics differ
+        write_platform(read_sample(simulated(cache, "ros1", seconds)), "dji_osdk3", path)
+    return path
+
+
 def precompile() -> str:
     """Write pvreplay's bytecode before timing: the runs then cost what an installed pvreplay costs.
 
@@ -146,12 +166,15 @@ def bench_fixed(out: Path, repeat: int) -> dict[str, Any]:
 def bench_fps(log: Path, out: Path) -> dict[str, Any]:
     read = _child(_READ, str(log))
     run = run_cli("run", str(log), "--out", str(out), "--force")
+    if run["code"]:
+        raise RuntimeError(f"pvreplay run {log} exited {run['code']}")
     frames = int(read["frames"])
     return {
         "fps": frames / run["process_s"],
         "read_fps": frames / read["s"],
         "frames": frames,
         "wall_s": run["process_s"],
+        "cpu_s": run["cpu_s"],
         "rss_mb": run["rss_mb"],
     }
 
@@ -185,6 +208,29 @@ def main(argv: list[str] | None = None) -> int:
                     **bench_fps(simulated(args.cache, fmt, args.seconds), out / key),
                     "target": target,
                 }
+            # alternated with the bridge layout, best of --repeat each: on a shared machine the
+            # load moves more between two runs than the assembly costs
+            native_log, bridge_log = (
+                dji_native(args.cache, args.seconds),
+                simulated(args.cache, "ros1", args.seconds),
+            )
+            natives, bridges = [], []
+            for _ in range(max(1, args.repeat)):
+                natives.append(bench_fps(native_log, out / "dji_native"))
+                bridges.append(bench_fps(bridge_log, out / "ros1_pair"))
+            native = max(natives, key=lambda r: r["fps"])
+            native["bridge_fps"] = max(r["fps"] for r in bridges)
+            native["runs_fps"] = [r["fps"] for r in natives]
+            native["bridge_runs_fps"] = [r["fps"] for r in bridges]
+            native["cost"] = 1.0 - native["fps"] / native["bridge_fps"]
+            # CPU seconds of the whole process (all threads): what the load of a shared machine
+            # disturbs least; the median of each side
+            native["cpu_s"] = statistics.median(r["cpu_s"] for r in natives)
+            native["bridge_cpu_s"] = statistics.median(r["cpu_s"] for r in bridges)
+            native["cpu_cost"] = native["cpu_s"] / native["bridge_cpu_s"] - 1.0
+            native["target_cost"] = 0.05
+            native["target"] = 0.95 * fps["ros1_raw"]["fps"]
+            fps["dji_native"] = native
             result["fps"] = fps
         if "rss" not in args.skip:
             s10 = bench_fps(simulated(args.cache, "mcap", 10.0), out / "s10")["rss_mb"]

@@ -15,7 +15,7 @@ from rich.text import Text
 
 from pvreplay.commands._text import printable
 from pvreplay.commands.info import LogInfo
-from pvreplay.io.stream.select import ROLES
+from pvreplay.io.stream.select import ROLES, profile_title
 
 
 def _stamp(t_ns: int | None) -> str:
@@ -76,6 +76,8 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
     head.add_row("start", _stamp(info.start_ns))
     head.add_row("end", _stamp(info.end_ns))
     head.add_row("messages", str(info.message_count))
+    if info.clock_offset_ns is not None:  # PX4 stamps with its boot time: how it maps to log time
+        head.add_row("platform clock", f"log time = platform time + {info.clock_offset_ns / 1e9:.6f} s")
     head.add_row("truncated", "yes: read up to the damage" if info.truncated else "no")
     # The warnings themselves are the reader's ``warning:`` lines on stderr (once each, -q hides them).
     head.add_row("warnings", f"{len(info.warnings)} (on stderr)" if info.warnings else "none")
@@ -100,7 +102,9 @@ def print_log_info(info: LogInfo, console: Console | None = None) -> None:
         topics.add_row(_lit(t.name), _lit(t.type), _lit(t.encoding), str(t.count), rate, _lit(definition))
     console.print(topics)
 
-    chosen = Table(title="selected for the pipeline", title_justify="left")
+    profile = profile_title(info.selection)
+    title = "selected for the pipeline" + (f" (platform: {profile})" if profile else "")
+    chosen = Table(title=_lit(title), title_justify="left")
     chosen.add_column("role")
     chosen.add_column("topic", no_wrap=True, min_width=topic_width)
     chosen.add_column("why", overflow="fold")

@@ -8,6 +8,7 @@ as the table a user sees.
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,7 +17,7 @@ from typing import Any
 from pvreplay.errors import MessageDefinitionError
 from pvreplay.io.formats.inspect import TopicSummary, make_probe, scan_topics, summarise_topics
 from pvreplay.io.formats.open import open_log
-from pvreplay.io.stream.select import Selection, base_type, select_topics
+from pvreplay.io.stream.select import Selection, base_type, profile_title, select_topics, unusable_topics
 from pvreplay.io.stream.timerange import TimeRange
 
 
@@ -35,6 +36,8 @@ class LogInfo:
     topics: tuple[TopicSummary, ...]
     selection: Selection
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    #: a platform's own clock (PX4) mapped to log time: log minus platform time (ns), else None
+    clock_offset_ns: int | None = None
     #: ``--start``/``--end`` as resolved (``io.stream.timerange.TimeRange.as_dict``); None: the whole log.
     time_range: dict[str, Any] | None = None
 
@@ -69,6 +72,15 @@ class LogInfo:
             ],
             "selected": self.selection.as_dict(),
             "reasons": dict(self.selection.reasons),
+            "profile": {
+                "key": self.selection.profile,
+                "title": profile_title(self.selection),
+                "clock_offset_ns": self.clock_offset_ns,
+                "odom_topics": list(self.selection.odom_topics),
+                "providers": {}
+                if self.selection.recognition is None
+                else self.selection.recognition.providers,
+            },
             "warnings": list(self.warnings),
             "time_range": self.time_range,
         }
@@ -143,6 +155,14 @@ def inspect_log(
             else None
         )
         selection = select_topics(topics, overrides=dict(overrides or {}), probe=probe, path=str(path))
+        offset = None
+        if selection.recognition is not None and selection.recognition.profile.own_clock:
+            from pvreplay.io.stream.assemble import first_clock_offset
+
+            offset = first_clock_offset(reader, decoder, selection.recognition)
+        notes = unusable_topics(topics, selection)
+        for note in notes:
+            logging.getLogger(__name__).warning("%s: %s", path, note)
         summaries = summarise_topics(topics, scanned, reader.truncated or time_range is not None)
         summaries = tuple(_with_definition(t, decoder, reader) for t in summaries)
         return LogInfo(
@@ -156,6 +176,7 @@ def inspect_log(
             truncated=reader.truncated,
             topics=summaries,
             selection=selection,
-            warnings=tuple(reader.warnings),
+            warnings=(*reader.warnings, *notes),
             time_range=range_info,
+            clock_offset_ns=offset,
         )

@@ -25,7 +25,8 @@ from pvreplay.errors import DecodeError, InputError, MessageDefinitionError, Top
 from pvreplay.io.formats.base import LogReader
 from pvreplay.io.formats.inspect import make_probe
 from pvreplay.io.formats.open import open_log
-from pvreplay.io.stream.select import Selection, select_topics
+from pvreplay.io.messages.platforms.base import Clock
+from pvreplay.io.stream.select import Selection, select_topics, unusable_topics
 from pvreplay.io.stream.timerange import TimeRange, contains
 from pvreplay.io.stream.truth import TRUTH_FEATURES_TOPIC, TruthCollector
 from pvreplay.machine import usable_cpus
@@ -58,6 +59,8 @@ class ReadOptions:
     time_range: TimeRange | None = None
     #: The largest image decoded (pixels, ``sync.max_image_mpx``); a larger one is a ``decode_error``.
     max_image_px: int = 50_000_000
+    #: The configuration's ``[topics.odom]`` message paths (``TopicsConfig.odom_mapping``), else None.
+    odom_mapping: Mapping[str, str] | None = None
     #: Decode the simulator's truth topic in the same pass (``FrameSource.truth``), when the log has it.
     collect_truth: bool = True
     #: ``--msg-path`` folders of ``<package>/msg/*.msg`` for types the log does not define
@@ -101,6 +104,7 @@ class FrameSource:
                 overrides=dict(self.options.overrides),
                 probe=make_probe(self.reader, self.decoder),
                 path=str(self.path),
+                odom_mapping=self.options.odom_mapping,
             )
             if self.selection.color is None:
                 listing = ", ".join(f"{t.name} ({t.msgtype})" for t in topics) or "none"
@@ -109,14 +113,23 @@ class FrameSource:
                     path=self.path,
                     hint="name one with --color-topic",
                 )
+            by_name = {t.name: t for t in topics}
+            sel = self.selection
             for role in ("color", "depth", "odom", "cmd", "camera_info"):
-                name = getattr(self.selection, role)
-                if name is not None:
+                name = getattr(sel, role)
+                reason = sel.reasons.get(role, "")
+                log.info("%s: %s topic %s%s", self.path, role, name or "none", f" ({reason})" if reason else "")
+                if name is None:
+                    continue
+                if (role == "odom" and sel.recognition is not None) or (
+                    role == "cmd" and sel.command is not None
+                ):
+                    for part in sel.odom_topics if role == "odom" else (name,):
+                        self.decoder.types.require(by_name[part], path=str(self.path))
+                else:
                     self._check(topics, name, role)
-                reason = self.selection.reasons.get(role, "")
-                log.info(
-                    "%s: %s topic %s%s", self.path, role, name or "none", f" ({reason})" if reason else ""
-                )
+            for note in unusable_topics(topics, sel):
+                log.warning("%s: %s", self.path, note)
             self.bounds = self._resolve_range()
         except BaseException:
             self.reader.close()
@@ -124,6 +137,8 @@ class FrameSource:
         # From here on, a colour frame lost in a damaged chunk still comes as a LostMessage
         # (where the format's index says when it was), so that it gets its row.
         self.reader.report_lost = True
+        #: the platform's clock (PX4: us since boot) mapped to log time, shared by odometry and command
+        self.clock = Clock()
         self.truth: TruthCollector | None = None
         if self.options.collect_truth and any(t.name == TRUTH_FEATURES_TOPIC for t in topics):
             self.truth = TruthCollector(self.decoder)
@@ -234,7 +249,7 @@ class FrameSource:
         from pvreplay.io.stream.sync import synchronise
 
         sel = self.selection
-        wanted = [name for name in (sel.color, sel.depth, sel.odom, sel.cmd, sel.camera_info) if name]
+        wanted = [name for name in (sel.color, sel.depth, *sel.odom_topics, sel.cmd, sel.camera_info) if name]
         if self.truth is not None and self.truth.topic not in wanted:
             messages = self._diverted(self._messages([*wanted, self.truth.topic]), self.truth)
         else:
@@ -257,6 +272,7 @@ class FrameSource:
             depth_slop_ns=self.options.depth_slop_ns,
             odom_mode=self.options.odom_mode,
             odom_max_gap_ns=self.options.odom_max_gap_ns,
+            **platform_readers(sel, self.decoder, self.clock),
         )
         lo, hi = self.bounds
         if lo is None and hi is None:
@@ -312,6 +328,18 @@ class FrameSource:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+def platform_readers(sel: Selection, decoder: Any, clock: Clock) -> dict[str, Any]:
+    """The synchroniser's ``odom_source`` and ``cmd_convert`` for a platform profile (empty without one)."""
+    from pvreplay.io.stream.assemble import OdomAssembler, setpoint_reader
+
+    out: dict[str, Any] = {}
+    if sel.recognition is not None:
+        out["odom_source"] = OdomAssembler(sel.recognition, decoder, clock)
+    if sel.command is not None and sel.cmd is not None:
+        out["cmd_convert"] = setpoint_reader(sel.command, decoder, clock)
+    return out
 
 
 def iter_frames(
