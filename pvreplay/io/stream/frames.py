@@ -118,7 +118,9 @@ class FrameSource:
             for role in ("color", "depth", "odom", "cmd", "camera_info"):
                 name = getattr(sel, role)
                 reason = sel.reasons.get(role, "")
-                log.info("%s: %s topic %s%s", self.path, role, name or "none", f" ({reason})" if reason else "")
+                log.info(
+                    "%s: %s topic %s%s", self.path, role, name or "none", f" ({reason})" if reason else ""
+                )
                 if name is None:
                     continue
                 if (role == "odom" and sel.recognition is not None) or (
