@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from pvreplay.io.messages.platforms.frames import yaw_of
 from pvreplay.records import RawMessage, TopicInfo
 
 #: The groups of the odometry state a part may supply, and the slots they fill.
@@ -223,10 +224,42 @@ def quat_xyzw(q: Any) -> tuple[float, float, float, float]:
     return float(q.x), float(q.y), float(q.z), float(q.w)
 
 
+# -- converters of standard stamped messages, shared by the profiles that publish them ----
+
+
+def quaternion_yaw(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
+    """``geometry_msgs/QuaternionStamped`` (body FLU -> world ENU): its yaw."""
+    return header_stamp(msg, raw), {"yaw": (yaw_of(*quat_xyzw(msg.quaternion)),)}
+
+
+def vector_as(group: str) -> PartConvert:
+    """A ``geometry_msgs/Vector3Stamped`` converter: its vector as ``group`` (already ENU / FLU)."""
+
+    def convert(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
+        return header_stamp(msg, raw), {group: vec3(msg.vector)}
+
+    return convert
+
+
+def imu_rates(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
+    """``sensor_msgs/Imu`` in body FLU: its angular velocity."""
+    return header_stamp(msg, raw), {"ang_body": vec3(msg.angular_velocity)}
+
+
+def pose_enu(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
+    """``PoseStamped`` or ``PoseWithCovarianceStamped`` in world ENU: position and yaw."""
+    pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
+    x, y, z = vec3(pose.position)
+    return header_stamp(msg, raw), {"xy": (x, y), "z": (z,), "yaw": (yaw_of(*quat_xyzw(pose.orientation)),)}
+
+
+def twist_body(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
+    """``TwistStamped`` in body FLU: linear and angular velocity."""
+    return header_stamp(msg, raw), {"lin_body": vec3(msg.twist.linear), "ang_body": vec3(msg.twist.angular)}
+
+
 def numbers_as(*groups: str) -> Callable[[tuple[float, ...]], Values]:
     """A fast part converter: the parsed float64s split into ``groups`` (``yaw`` from a quaternion)."""
-    from pvreplay.io.messages.platforms.frames import yaw_of
-
     sizes = {"xy": 2, "z": 1, "lin_world": 3, "lin_body": 3, "ang_body": 3, "yaw": 4, "skip3": 3}
 
     def convert(numbers: tuple[float, ...]) -> Values:

@@ -37,11 +37,12 @@ from pvreplay.io.messages.platforms.base import (
     Setpoint,
     Values,
     header_stamp,
+    imu_rates,
     numbers_as,
-    quat_xyzw,
+    quaternion_yaw,
     vec3,
+    vector_as,
 )
-from pvreplay.io.messages.platforms.frames import yaw_of
 from pvreplay.records import RawMessage
 
 _NS = r"(^|/)dji_sdk/"
@@ -64,14 +65,6 @@ _VERTICAL = {
 }
 
 
-def _attitude(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"yaw": (yaw_of(*quat_xyzw(msg.quaternion)),)}
-
-
-def _velocity(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"lin_world": vec3(msg.vector)}
-
-
 def _local_position(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
     x, y, z = vec3(msg.point)
     return header_stamp(msg, raw), {"xy": (x, y), "z": (z,)}
@@ -79,14 +72,6 @@ def _local_position(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Value
 
 def _height(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
     return raw.log_time_ns, {"z": (float(msg.data),)}  # std_msgs/Float32: no header
-
-
-def _imu(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"ang_body": vec3(msg.angular_velocity)}
-
-
-def _angular_rate(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"ang_body": vec3(msg.vector)}
 
 
 def decode_flag(flag: int) -> dict[str, Any]:
@@ -154,7 +139,13 @@ def _parts(ns: str) -> tuple[PartSpec, ...]:
     """The telemetry topics under ``ns`` (3.x ``dji_sdk/``; 4.x ``dji_osdk_ros/``, same frames)."""
     return (
         PartSpec(
-            "attitude", (ns + "attitude$",), _QUAT, ("yaw",), _attitude, "yaw, FLU -> ENU", numbers_as("yaw")
+            "attitude",
+            (ns + "attitude$",),
+            _QUAT,
+            ("yaw",),
+            quaternion_yaw,
+            "yaw, FLU -> ENU",
+            numbers_as("yaw"),
         ),
         PartSpec(
             "height_above_takeoff",
@@ -179,7 +170,7 @@ def _parts(ns: str) -> tuple[PartSpec, ...]:
             (ns + "velocity$",),
             _VEC3,
             ("lin_world",),
-            _velocity,
+            vector_as("lin_world"),
             "velocity ground ENU",
             numbers_as("lin_world"),
         ),
@@ -188,7 +179,7 @@ def _parts(ns: str) -> tuple[PartSpec, ...]:
             (ns + "imu$",),
             frozenset({"sensor_msgs/Imu"}),
             ("ang_body",),
-            _imu,
+            imu_rates,
             "rates body FLU",
             numbers_as("ang_body"),
         ),
@@ -197,7 +188,7 @@ def _parts(ns: str) -> tuple[PartSpec, ...]:
             (ns + "angular_velocity_fused$",),
             _VEC3,
             ("ang_body",),
-            _angular_rate,
+            vector_as("ang_body"),
             "rates body FLU",
             numbers_as("ang_body"),
         ),

@@ -31,10 +31,10 @@ from pvreplay.io.messages.platforms.base import (
     Values,
     header_stamp,
     numbers_as,
-    quat_xyzw,
+    pose_enu,
+    twist_body,
     vec3,
 )
-from pvreplay.io.messages.platforms.frames import yaw_of
 from pvreplay.records import RawMessage
 
 _NS = r"(^|/)mavros/"
@@ -42,19 +42,6 @@ _TWIST = frozenset({"geometry_msgs/TwistStamped"})
 
 IGNORE_VX, IGNORE_VY, IGNORE_VZ, IGNORE_YAW_RATE = 8, 16, 32, 2048
 _BODY_FRAMES = (8, 9)  # FRAME_BODY_NED, FRAME_BODY_OFFSET_NED (PositionTarget.msg)
-
-
-def _pose(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    x, y, z = vec3(msg.pose.position)
-    return header_stamp(msg, raw), {
-        "xy": (x, y),
-        "z": (z,),
-        "yaw": (yaw_of(*quat_xyzw(msg.pose.orientation)),),
-    }
-
-
-def _velocity_body(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"lin_body": vec3(msg.twist.linear), "ang_body": vec3(msg.twist.angular)}
 
 
 def _velocity_local(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
@@ -108,7 +95,7 @@ PROFILE = Profile(
             (_NS + "local_position/pose$",),
             frozenset({"geometry_msgs/PoseStamped"}),
             ("xy", "z", "yaw"),
-            _pose,
+            pose_enu,
             "pose ENU",
             numbers_as("xy", "z", "yaw"),
         ),
@@ -117,7 +104,7 @@ PROFILE = Profile(
             (_NS + "local_position/velocity_body$",),
             _TWIST,
             ("lin_body", "ang_body"),
-            _velocity_body,
+            twist_body,
             "twist body FLU",
             numbers_as("lin_body", "ang_body"),
         ),

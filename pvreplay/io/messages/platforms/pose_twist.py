@@ -8,34 +8,10 @@ are not odometry.
 
 from __future__ import annotations
 
-from typing import Any
-
-from pvreplay.io.messages.platforms.base import (
-    Clock,
-    PartSpec,
-    Profile,
-    Values,
-    header_stamp,
-    numbers_as,
-    quat_xyzw,
-    vec3,
-)
-from pvreplay.io.messages.platforms.frames import yaw_of
-from pvreplay.records import RawMessage
+from pvreplay.io.messages.platforms.base import PartSpec, Profile, numbers_as, pose_enu, twist_body
 
 #: Names that are not telemetry (setpoints, commands, the simulator's truth).
 _NOT_ODOM = r"^(?!.*(setpoint|cmd|command|goal|target|/pvreplay/|velocityControl))"
-
-
-def _pose(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
-    x, y, z = vec3(pose.position)
-    return header_stamp(msg, raw), {"xy": (x, y), "z": (z,), "yaw": (yaw_of(*quat_xyzw(pose.orientation)),)}
-
-
-def _twist(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"lin_body": vec3(msg.twist.linear), "ang_body": vec3(msg.twist.angular)}
-
 
 PROFILE = Profile(
     key="pose_twist",
@@ -46,7 +22,7 @@ PROFILE = Profile(
             (_NOT_ODOM + ".*pose.*$", _NOT_ODOM),
             frozenset({"geometry_msgs/PoseStamped", "geometry_msgs/PoseWithCovarianceStamped"}),
             ("xy", "z", "yaw"),
-            _pose,
+            pose_enu,
             "pose world ENU",
             numbers_as("xy", "z", "yaw"),
         ),
@@ -55,7 +31,7 @@ PROFILE = Profile(
             (_NOT_ODOM + ".*(vel|twist).*$", _NOT_ODOM),
             frozenset({"geometry_msgs/TwistStamped"}),
             ("lin_body", "ang_body"),
-            _twist,
+            twist_body,
             "twist body FLU",
             numbers_as("lin_body", "ang_body"),
         ),

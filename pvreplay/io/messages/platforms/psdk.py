@@ -29,11 +29,12 @@ from pvreplay.io.messages.platforms.base import (
     Setpoint,
     Values,
     header_stamp,
+    imu_rates,
     numbers_as,
-    quat_xyzw,
+    quaternion_yaw,
     vec3,
+    vector_as,
 )
-from pvreplay.io.messages.platforms.frames import yaw_of
 from pvreplay.records import RawMessage
 
 _NS = r"(^|/)psdk_ros2/"
@@ -41,25 +42,9 @@ _VEC3 = frozenset({"geometry_msgs/Vector3Stamped"})
 _JOY = frozenset({"sensor_msgs/Joy"})
 
 
-def _attitude(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"yaw": (yaw_of(*quat_xyzw(msg.quaternion)),)}
-
-
 def _position(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
     x, y, z = vec3(msg.position)
     return header_stamp(msg, raw), {"xy": (x, y), "z": (z,)}
-
-
-def _velocity(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"lin_world": vec3(msg.vector)}
-
-
-def _rates(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"ang_body": vec3(msg.vector)}
-
-
-def _imu(msg: Any, raw: RawMessage, clock: Clock) -> tuple[int, Values]:
-    return header_stamp(msg, raw), {"ang_body": vec3(msg.angular_velocity)}
 
 
 def _axes(msg: Any) -> tuple[float, ...]:
@@ -101,7 +86,7 @@ PROFILE = Profile(
             (_NS + "attitude$",),
             frozenset({"geometry_msgs/QuaternionStamped"}),
             ("yaw",),
-            _attitude,
+            quaternion_yaw,
             "yaw, FLU -> ENU",
             numbers_as("yaw"),
         ),
@@ -118,7 +103,7 @@ PROFILE = Profile(
             (_NS + "velocity_ground_fused$",),
             _VEC3,
             ("lin_world",),
-            _velocity,
+            vector_as("lin_world"),
             "velocity ENU",
             numbers_as("lin_world"),
         ),
@@ -127,7 +112,7 @@ PROFILE = Profile(
             (_NS + "angular_rate_body_raw$",),
             _VEC3,
             ("ang_body",),
-            _rates,
+            vector_as("ang_body"),
             "rates body FLU",
             numbers_as("ang_body"),
         ),
@@ -136,7 +121,7 @@ PROFILE = Profile(
             (_NS + "imu$",),
             frozenset({"sensor_msgs/Imu"}),
             ("ang_body",),
-            _imu,
+            imu_rates,
             "rates body FLU",
             numbers_as("ang_body"),
         ),
