@@ -24,8 +24,6 @@ import numpy as np
 from pvreplay.commands._files import check_outputs
 from pvreplay.commands._readings import reading_results
 from pvreplay.experiments.definitions import (
-    BANDS,
-    FINAL_WINDOW_S,
     FPS,
     FULL,
     INPUT_COSTS,
@@ -47,6 +45,7 @@ from pvreplay.experiments.results import (
     series,
 )
 from pvreplay.progress import ProgressBar
+from pvreplay.report.settling import BANDS, FINAL_WINDOW_S
 from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)

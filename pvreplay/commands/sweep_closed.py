@@ -193,7 +193,7 @@ def _write(
     workers: int,
     scheduler: str | None,
 ) -> dict[str, list[dict[str, Any]]]:
-    from pvreplay.commands.run import _plain
+    from pvreplay.commands.run_summary import _plain
     from pvreplay.report import closed_sweep as rep
     from pvreplay.report.batch import rows_to_csv
     from pvreplay.report.flight_outcomes import COLUMNS

@@ -1,6 +1,7 @@
 """What the experiments fly: each flight as ``pvreplay simulate`` overrides, and one flight flown.
 
-The paper's numbers (``PAPER``), the settling bands and the flight lengths are declared here too.
+The paper's numbers (``PAPER``) and the flight lengths are declared here too (the settling bands in
+``report.settling``).
 """
 
 from __future__ import annotations

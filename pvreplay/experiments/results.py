@@ -9,10 +9,8 @@ from typing import Any
 import numpy as np
 
 from pvreplay.experiments.definitions import (
-    BANDS,
     EIGHT_STARTS,
     FIELD,
-    FINAL_WINDOW_S,
     INPUT_COSTS,
     PAPER,
     PLANT_SCALES,
@@ -20,7 +18,7 @@ from pvreplay.experiments.definitions import (
     _plant_name,
     _scene,
 )
-from pvreplay.report.settling import final_window, max_abs, max_abs_step, settling_time
+from pvreplay.report.settling import BANDS, FINAL_WINDOW_S, final_window, max_abs, max_abs_step, settling_time
 
 
 def _column(flight: Any, name: str) -> np.ndarray:
