@@ -25,13 +25,13 @@ from __future__ import annotations
 import logging
 import math
 import shutil
-import signal
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pvreplay.commands._pool import each_result
 from pvreplay.commands.sweep_grid import Combination, combinations, swept_keys
 from pvreplay.commands.sweep_outputs import (
     _SIGNALS,
@@ -189,55 +189,8 @@ def _check_logs(logs: Sequence[str | Path]) -> list[Path]:
 
 
 def _execute(units: list[Unit], workers: int, scheduler: str | None) -> Iterator[PairResult]:
-    if scheduler is not None:
-        yield from _on_dask(units, scheduler)
-    elif workers <= 1 or len(units) == 1:
-        for unit in units:
-            yield from replay_unit(unit)
-    else:
-        yield from _in_processes(units, workers)
-
-
-def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the client, which stops them and keeps the completed pairs."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _in_processes(units: list[Unit], workers: int) -> Iterator[PairResult]:
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
-    pool = ctx.Pool(min(workers, len(units)), initializer=_ignore_sigint)
-    try:
-        for results in pool.imap_unordered(replay_unit, units):
-            yield from results
-        pool.close()
-    finally:
-        pool.terminate()
-        pool.join()
-
-
-def _on_dask(units: list[Unit], scheduler: str) -> Iterator[PairResult]:
-    """One task per unit on the cluster at ``scheduler``; results are yielded as they finish."""
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError as exc:
-        raise InputError(
-            "--scheduler needs dask.distributed", hint="pip install 'pvreplay[cluster]'"
-        ) from exc
-    try:
-        client = Client(scheduler, timeout=5)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
-    try:
-        futures = [client.submit(replay_unit, unit, pure=False) for unit in units]
-        try:
-            for fut in as_completed(futures):
-                yield from fut.result()
-        finally:
-            client.cancel(futures)
-    finally:
-        client.close()
+    for results in each_result(replay_unit, units, workers, scheduler):
+        yield from results
 
 
 def format_row(row: Mapping[str, Any]) -> str:
