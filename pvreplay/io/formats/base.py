@@ -165,6 +165,28 @@ class LogReader(ABC):
         self.close()
 
 
+class IndexedReader(LogReader):
+    """A reader whose chunk index tells which chunks can hold a time range (ROS 1 bag, MCAP).
+
+    ``messages`` and ``messages_between`` are one scan, ``_messages``: given a range it
+    reads only the chunks whose times meet it; ``in_range`` trims their edges.
+    """
+
+    def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        return self._messages(topics, None, None)
+
+    def messages_between(
+        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
+        return in_range(self._messages(topics, start_ns, end_ns), start_ns, end_ns)
+
+    @abstractmethod
+    def _messages(
+        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
+        """The messages of ``topics`` (all when None) in log-time order, from the chunks meeting the range."""
+
+
 def in_range(
     messages: Iterable[RawMessage], start_ns: int | None, end_ns: int | None
 ) -> Iterator[RawMessage]:

@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
 
-from pvreplay.io.formats.base import LogReader, LostMessage, in_range
+from pvreplay.io.formats.base import IndexedReader, LostMessage
 from pvreplay.io.formats.mcap_adapter import (
     ChannelRec,
     ChunkRef,
@@ -71,7 +71,7 @@ def _message(topic: str, msgtype: str, encoding: str, log_time: int, data: objec
     return RawMessage(topic, msgtype, encoding, log_time, data)  # type: ignore[arg-type]
 
 
-class McapFileReader(LogReader):
+class McapFileReader(IndexedReader):
     """Reader for ``.mcap`` files; ``version`` is the magic's version character."""
 
     format = "mcap"
@@ -190,18 +190,10 @@ class McapFileReader(LogReader):
 
     # -- messages -------------------------------------------------------------------------
 
-    def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
-        return self._messages(topics, None, None)
-
-    def messages_between(
-        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
-    ) -> Iterator[RawMessage]:
-        """With a chunk index, only the chunks whose message times meet the range are read."""
-        return in_range(self._messages(topics, start_ns, end_ns), start_ns, end_ns)
-
     def _messages(
         self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
     ) -> Iterator[RawMessage]:
+        """With a chunk index, only the chunks whose message times meet the range are read."""
         wanted = None if topics is None else frozenset(topics)
         summary = self._complete_summary()
         damaged_before = self._damaged

@@ -33,7 +33,7 @@ import lz4.frame
 import numpy as np
 
 from pvreplay.errors import LogFormatError
-from pvreplay.io.formats.base import LogReader, LostMessage, in_range
+from pvreplay.io.formats.base import IndexedReader, LostMessage
 from pvreplay.records import RawMessage, TopicInfo
 
 MAGIC = b"#ROSBAG V2.0\n"
@@ -344,7 +344,7 @@ def _read_record_head(stream: BinaryIO, pos: int, limit: int) -> tuple[dict[str,
     return fields, pos + 8 + hlen, dlen
 
 
-class Ros1BagReader(LogReader):
+class Ros1BagReader(IndexedReader):
     """ROS 1 bag 2.0 reader: index when intact, linear scan when not, time-ordered streaming."""
 
     format = "ros1 bag"
@@ -741,19 +741,13 @@ class Ros1BagReader(LogReader):
             return None, None
         return min(s for s, _ in spans), max(e for _, e in spans)
 
-    def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
-        """Stream messages in log-time order (ties: chunk start, then record order)."""
-        return self._messages(topics, None, None)
-
-    def messages_between(
-        self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
-    ) -> Iterator[RawMessage]:
-        """Only the chunks whose [start_time, end_time] (chunk info) meets the range are read."""
-        return in_range(self._messages(topics, start_ns, end_ns), start_ns, end_ns)
-
     def _messages(
         self, topics: Collection[str] | None, start_ns: int | None, end_ns: int | None
     ) -> Iterator[RawMessage]:
+        """Log-time order (ties: chunk start, then record order).
+
+        Only the chunks whose [start_time, end_time] (chunk info) meets the range are read.
+        """
         conns = self._layout.connections
         if topics is None:
             wanted = set(conns)
