@@ -35,13 +35,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
 
 from pvreplay.io.write.annotate_msgs import DEFINITIONS, INT_COLUMNS, TEXT_COLUMNS, schema_text
-from pvreplay.io.write.logs import LogWriter, open_writer
+from pvreplay.io.write.logs import Finishing, LogWriter, open_writer
 from pvreplay.records import FRAME_COLUMNS, seconds_from_start
 
 TOPICS: dict[str, str] = {
@@ -222,7 +221,7 @@ def _matrix_quaternion(R: np.ndarray) -> dict[str, float]:
     return {"x": x, "y": y, "z": z, "w": w}
 
 
-class AnnotatedWriter:
+class AnnotatedWriter(Finishing):
     """Writes one replay as an annotated MCAP; a context manager (a failed run leaves no file).
 
     Args:
@@ -419,14 +418,3 @@ class AnnotatedWriter:
 
     def abort(self) -> None:
         self._w.abort()
-
-    def __enter__(self) -> AnnotatedWriter:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()

@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import json
 import struct
+from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -123,7 +124,28 @@ def _os_errors(path: Path) -> Iterator[None]:
         raise InputError(f"cannot write the log: {exc.strerror or exc}", path=path) from exc
 
 
-class LogWriter:
+class Finishing(ABC):
+    """An output as a context manager: ``close`` finishes it when the block ends, ``abort`` on a raise."""
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    @abstractmethod
+    def abort(self) -> None: ...
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class LogWriter(Finishing):
     """A log being written; use as a context manager, ``close()`` finalises it."""
 
     def __init__(
@@ -201,17 +223,6 @@ class LogWriter:
         backend, self._backend = self._backend, None
         if backend is not None:
             backend.abort()
-
-    def __enter__(self) -> LogWriter:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
     # -- types ------------------------------------------------------------------------
 
