@@ -10,6 +10,7 @@ The conversions here are written from the platforms' sources independently of
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -158,6 +159,23 @@ def _stamped(t: int, frame_id: str = "") -> dict[str, object]:
     return {"header": {"stamp": int(t), "frame_id": frame_id}}
 
 
+def _quaternion_stamped(w: LogWriter, topic: str, t: int, xyzw: tuple[float, ...], frame_id: str) -> None:
+    x, y, z, qw = xyzw
+    quaternion = {"x": x, "y": y, "z": z, "w": qw}
+    w.add_message(
+        topic, "geometry_msgs/QuaternionStamped", int(t), {**_stamped(t, frame_id), "quaternion": quaternion}
+    )
+
+
+def _vector3_stamped(w: LogWriter, topic: str, t: int, xyz: Iterable[float], frame_id: str) -> None:
+    vector = dict(zip("xyz", xyz, strict=True))
+    w.add_message(topic, "geometry_msgs/Vector3Stamped", int(t), {**_stamped(t, frame_id), "vector": vector})
+
+
+def _joy(w: LogWriter, topic: str, t: int, axes: list[float]) -> None:
+    w.add_message(topic, "sensor_msgs/Joy", int(t), {**_stamped(t), "axes": np.array(axes, dtype=np.float32)})
+
+
 def _world(flight: Flight, i: int) -> tuple[float, float]:
     """The flown body command i in the world frame (ENU), by the yaw of its time."""
     u, v = flight.cmd_body[i, 0], flight.cmd_body[i, 1]
@@ -225,27 +243,11 @@ def _psdk(flight: Flight, w: LogWriter) -> None:
     ns = "/psdk_ros2/"
     for t in _grid(flight, 100.0, 3_000_000):
         _, yaw, _, rates = flight.at(int(t))
-        x, y, z, qw = _quat_z(yaw)
-        add(
-            ns + "attitude",
-            "geometry_msgs/QuaternionStamped",
-            int(t),
-            {**_stamped(t, "psdk_base_link"), "quaternion": {"x": x, "y": y, "z": z, "w": qw}},
-        )
-        add(
-            ns + "angular_rate_body_raw",
-            "geometry_msgs/Vector3Stamped",
-            int(t),
-            {**_stamped(t, "psdk_base_link"), "vector": dict(zip("xyz", rates, strict=True))},
-        )
+        _quaternion_stamped(w, ns + "attitude", t, _quat_z(yaw), "psdk_base_link")
+        _vector3_stamped(w, ns + "angular_rate_body_raw", t, rates, "psdk_base_link")
     for t in _grid(flight, 50.0, 7_000_000):
         pos, _, vel, _ = flight.at(int(t))
-        add(
-            ns + "velocity_ground_fused",
-            "geometry_msgs/Vector3Stamped",
-            int(t),
-            {**_stamped(t, "psdk_map_enu"), "vector": dict(zip("xyz", vel, strict=True))},
-        )
+        _vector3_stamped(w, ns + "velocity_ground_fused", t, vel, "psdk_map_enu")
         add(
             ns + "position_fused",
             "psdk_interfaces/msg/PositionFused",
@@ -255,12 +257,7 @@ def _psdk(flight: Flight, w: LogWriter) -> None:
     for i, t in enumerate(flight.cmd_t):
         ex, ny = _world(flight, i)
         axes = [ex, ny, float(flight.cmd_body[i, 2]), float(flight.cmd_body[i, 3])]
-        add(
-            ns + "flight_control_setpoint_ENUvelocity_yawrate",
-            "sensor_msgs/Joy",
-            int(t),
-            {**_stamped(t), "axes": np.array(axes, dtype=np.float32)},
-        )
+        _joy(w, ns + "flight_control_setpoint_ENUvelocity_yawrate", t, axes)
 
 
 def _dji4(flight: Flight, w: LogWriter) -> None:
@@ -274,12 +271,7 @@ def _dji(flight: Flight, w: LogWriter, ns: str = "/dji_sdk/", setpoints: bool = 
     for t in _grid(flight, 100.0, 3_000_000):
         _, yaw, _, rates = flight.at(int(t))
         x, y, z, qw = _quat_z(yaw)
-        add(
-            ns + "attitude",
-            "geometry_msgs/QuaternionStamped",
-            int(t),
-            {**_stamped(t, "body_FLU"), "quaternion": {"x": x, "y": y, "z": z, "w": qw}},
-        )
+        _quaternion_stamped(w, ns + "attitude", t, (x, y, z, qw), "body_FLU")
         add(
             ns + "imu",
             "sensor_msgs/Imu",
@@ -292,12 +284,7 @@ def _dji(flight: Flight, w: LogWriter, ns: str = "/dji_sdk/", setpoints: bool = 
         )
     for t in _grid(flight, 50.0, 7_000_000):
         pos, _, vel, _ = flight.at(int(t))
-        add(
-            ns + "velocity",
-            "geometry_msgs/Vector3Stamped",
-            int(t),
-            {**_stamped(t, "ground_ENU"), "vector": dict(zip("xyz", vel, strict=True))},
-        )
+        _vector3_stamped(w, ns + "velocity", t, vel, "ground_ENU")
         add(
             ns + "local_position",
             "geometry_msgs/PointStamped",
@@ -312,12 +299,7 @@ def _dji(flight: Flight, w: LogWriter, ns: str = "/dji_sdk/", setpoints: bool = 
             0x40 | 0x00 | 0x08 | 0x00 | 0x01
         )  # horizontal velocity, vertical velocity, yaw rate, ground, stable
         axes = [ex, ny, float(flight.cmd_body[i, 2]), float(flight.cmd_body[i, 3]), float(flag)]
-        add(
-            "/dji_sdk/flight_control_setpoint_generic",
-            "sensor_msgs/Joy",
-            int(t),
-            {**_stamped(t), "axes": np.array(axes, dtype=np.float32)},
-        )
+        _joy(w, "/dji_sdk/flight_control_setpoint_generic", t, axes)
 
 
 BOOT_NS = 1_700_000_000_000_000_000 - 42_000_000_000  # the autopilot booted 42 s before the flight
