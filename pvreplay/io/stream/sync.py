@@ -32,7 +32,7 @@ import re
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -58,6 +58,9 @@ log = logging.getLogger(__name__)
 
 ODOM_MODES = ("interpolate", "nearest")
 _TWO_PI = 2.0 * math.pi
+_T = TypeVar("_T")
+#: The name ``_problem`` groups a stream's undecodable messages under (``_warn_problems``).
+_PROBLEM_STREAMS = {"odom": "odometry", "cmd": "command"}
 
 
 def _wrap(angle: float) -> float:
@@ -425,13 +428,9 @@ class Synchronised:
     def _on_odom_part(self, raw: RawMessage) -> None:
         """A message of one part of an assembled odometry: converted and kept in its part's window."""
         assert self._source is not None
-        try:
-            t_ns = self._source.add(raw)
-        except DecodeError as exc:
-            self.stats.odom_decode_errors += 1
-            self._problem("odometry", exc)
+        t_ns = self._decoded("odom", self._source.add, raw)
+        if t_ns is None:
             return
-        self.stats.odom_messages += 1
         self.stats._seen("odom", t_ns)
         if raw.topic != self._source.topics[0]:
             return  # the first part (the fastest, as profiles list them) drives the bookkeeping
@@ -526,14 +525,21 @@ class Synchronised:
         self._prune(odom=False, cmd=False)
         self._track_peak()
 
-    def _on_odom(self, raw: RawMessage) -> None:
+    def _decoded(self, stream: str, convert: Callable[[RawMessage], _T], raw: RawMessage) -> _T | None:
+        """``convert(raw)``, counted in ``stream``'s messages; None, counted and reported, if it fails."""
         try:
-            odom = self._decoder.odometry(raw)
+            value = convert(raw)
         except DecodeError as exc:
-            self.stats.odom_decode_errors += 1
-            self._problem("odometry", exc)
+            setattr(self.stats, f"{stream}_decode_errors", getattr(self.stats, f"{stream}_decode_errors") + 1)
+            self._problem(_PROBLEM_STREAMS[stream], exc)
+            return None
+        setattr(self.stats, f"{stream}_messages", getattr(self.stats, f"{stream}_messages") + 1)
+        return value
+
+    def _on_odom(self, raw: RawMessage) -> None:
+        odom = self._decoded("odom", self._decoder.odometry, raw)
+        if odom is None:
             return
-        self.stats.odom_messages += 1
         self._arrived("odom", odom.t_ns)
         self._odom.append(odom.t_ns, odom)
         self._prune(depth=False, cmd=False)
@@ -543,13 +549,9 @@ class Synchronised:
         if self._cmd_convert is not None:
             self._on_setpoint(raw)
             return
-        try:
-            cmd = self._decoder.twist(raw)
-        except DecodeError as exc:
-            self.stats.cmd_decode_errors += 1
-            self._problem("command", exc)
+        cmd = self._decoded("cmd", self._decoder.twist, raw)
+        if cmd is None:
             return
-        self.stats.cmd_messages += 1
         self.stats._seen("cmd", cmd.t_ns)
         self._cmd.append(cmd.t_ns, cmd)
         self._prune(depth=False, odom=False)
@@ -557,13 +559,9 @@ class Synchronised:
     def _on_setpoint(self, raw: RawMessage) -> None:
         """A platform setpoint, kept as converted; it becomes a body-frame command when a frame takes it."""
         assert self._cmd_convert is not None
-        try:
-            point = self._cmd_convert(raw)
-        except DecodeError as exc:
-            self.stats.cmd_decode_errors += 1
-            self._problem("command", exc)
+        point = self._decoded("cmd", self._cmd_convert, raw)
+        if point is None:
             return
-        self.stats.cmd_messages += 1
         self.stats._seen("cmd", point.t_ns)
         if point.kind != "velocity":
             kinds = self.stats.setpoint_kinds
