@@ -21,8 +21,8 @@ from pvreplay.commands._files import check_outputs, input_digest, refuse_links
 from pvreplay.errors import InputError
 from pvreplay.identification.dynamics import fit_dynamics
 from pvreplay.identification.inputs import (
-    _is_csv,
-    _without_camera,
+    is_csv,
+    logs_without_camera,
     read_csv_streams,
     read_dynamics_log,
     read_log_streams,
@@ -132,7 +132,7 @@ def identify(
         if not p.is_file() and not p.is_dir():  # its digest would wait on a FIFO for ever
             raise InputError("is not a regular file (a FIFO, socket or device)", path=p)
     out = Path(out_dir)
-    camera_less = _without_camera(paths, options)
+    camera_less = logs_without_camera(paths, options)
     fit_lines = options.fit_lines and len(camera_less) < len(paths)
     dynamics_file = options.fit_dynamics and not fit_lines  # no line model to carry the dynamics
     if model_out is not None and not fit_lines:
@@ -171,14 +171,14 @@ def identify(
             entry["lines"] = camera_less[i]
             log.warning("%s: %s", p, camera_less[i])
         elif fit_lines:
-            if _is_csv(p):
+            if is_csv(p):
                 s, info = read_csv_streams(p, i, options, ext)
             else:
                 s, info = read_log_streams(p, i, options, config, time_range)
             streams += s
             entry.update(info)
         if options.fit_dynamics:
-            if _is_csv(p):
+            if is_csv(p):
                 raise InputError("--dynamics needs logs with odometry and commands, not a CSV", path=p)
             d = read_dynamics_log(p, i, options, config, time_range)
             entry["dynamics"] = {"odometry_samples": int(d["odom_t"].size), "commands": int(d["cmd_t"].size)}

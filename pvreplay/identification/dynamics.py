@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from pvreplay.identification.lines import _total
+from pvreplay.identification.lines import total_nrmse
 from pvreplay.identification.options import IdentifyOptions
-from pvreplay.identification.segments import _runs, median_interval_ns
+from pvreplay.identification.segments import median_interval_ns, true_runs
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +46,7 @@ def dynamics_segments(data: Mapping[str, Any], options: IdentifyOptions) -> list
     gap = np.diff(t) > options.gap_factor * median_interval_ns(t)
     ok = np.isfinite(ref).all(axis=1) & ~gap & (age[:-1] <= options.cmd_max_age_s)
     out = []
-    for lo, hi in _runs(ok):  # intervals lo..hi-1 use samples lo..hi
+    for lo, hi in true_runs(ok):  # intervals lo..hi-1 use samples lo..hi
         ts = t[lo : hi + 1]
         seg = DynamicsSegment((ts - ts[0]) / 1e9, nu[lo : hi + 1], ref[lo:hi])
         out.append((ts, seg))
@@ -89,8 +89,8 @@ def fit_dynamics(datas: Sequence[Mapping[str, Any]], options: IdentifyOptions) -
     authors = DynamicsParams(a=options.offset_a, b=options.offset_b)
     validation = free_run_nrmse(val, {"fitted": fitted, "authors": authors}, substeps=2)
     series = validation.pop("series")
-    f_tot = _total(np.array(list(validation["models"]["fitted"]["nrmse"].values())))
-    a_tot = _total(np.array(list(validation["models"]["authors"]["nrmse"].values())))
+    f_tot = total_nrmse(np.array(list(validation["models"]["fitted"]["nrmse"].values())))
+    a_tot = total_nrmse(np.array(list(validation["models"]["authors"]["nrmse"].values())))
     validation["beats_authors"] = bool(f_tot < a_tot)
     validation["nrmse_total"] = {"fitted": f_tot, "authors": a_tot}
     block = est.to_dict()

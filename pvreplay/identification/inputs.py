@@ -20,13 +20,13 @@ from pvreplay.identification.options import (
     ColumnsError,
     IdentifyOptions,
 )
-from pvreplay.identification.segments import Stream, _twist_converter
+from pvreplay.identification.segments import Stream, twist_converter
 from pvreplay.pipeline.filter_quality import measured_frames
 from pvreplay.pipeline.identify import IllPosedError
 from pvreplay.progress import ProgressBar
 
 
-def _is_csv(path: Path) -> bool:
+def is_csv(path: Path) -> bool:
     return path.is_file() and path.suffix.lower() == ".csv"
 
 
@@ -71,7 +71,7 @@ def read_csv_streams(
             f"frames.csv has non-numeric values in the needed columns: {exc}", path=path
         ) from None
     frame, frame_from = _csv_twist_frame(path, options)
-    tw = tw @ _twist_converter(frame, options.input_frame, ext).T
+    tw = tw @ twist_converter(frame, options.input_frame, ext).T
     if "status" in df.columns:
         bad = df["status"].astype(str).isin(BAD_STATUSES).to_numpy()
         tw[bad] = np.nan
@@ -100,7 +100,7 @@ def read_log_streams(
 
     overrides = {"color": options.color_topic, "depth": options.depth_topic, "odom": options.odom_topic}
     extractor = make_extractor(config.extract.impl, config.extract.params())
-    conv = _twist_converter("body", options.input_frame, config.camera.extrinsics())
+    conv = twist_converter("body", options.input_frame, config.camera.extrinsics())
     t_list: list[int] = []
     rows: list[np.ndarray] = []
     nan4 = np.full(4, np.nan)
@@ -185,7 +185,7 @@ def read_dynamics_log(
     }
 
 
-def _without_camera(paths: Sequence[Path], options: IdentifyOptions) -> dict[int, str]:
+def logs_without_camera(paths: Sequence[Path], options: IdentifyOptions) -> dict[int, str]:
     """Inputs that are logs without any image topic, for ``--dynamics``: a note per input index.
 
     The dynamics need only odometry and commands (an autopilot log has no camera), so such a
@@ -199,7 +199,7 @@ def _without_camera(paths: Sequence[Path], options: IdentifyOptions) -> dict[int
 
     notes = {}
     for i, p in enumerate(paths):
-        if _is_csv(p):
+        if is_csv(p):
             continue
         with open_log(p, check_db=False) as reader:  # topics only: the reads that follow check
             if not any(base_type(t.msgtype) in IMAGE_TYPES for t in reader.topics()):

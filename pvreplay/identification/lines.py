@@ -24,7 +24,7 @@ def _named(values: np.ndarray, names: Sequence[str]) -> dict[str, float | None]:
     return {n: (float(v) if np.isfinite(v) else None) for n, v in zip(names, values, strict=True)}
 
 
-def _total(nrmse_values: np.ndarray) -> float:
+def total_nrmse(nrmse_values: np.ndarray) -> float:
     """One number per predictor: the root of the mean squared NRMSE over the states."""
     finite = nrmse_values[np.isfinite(nrmse_values)]
     return float(np.sqrt(np.mean(finite**2))) if finite.size else math.nan
@@ -34,7 +34,7 @@ def _score(pred: np.ndarray, meas: np.ndarray, start: np.ndarray, scale: np.ndar
     from pvreplay.pipeline.identify import nrmse
 
     model, pers = nrmse(pred, meas, scale), nrmse(start, meas, scale)
-    total_m, total_p = _total(model), _total(pers)
+    total_m, total_p = total_nrmse(model), total_nrmse(pers)
     return {
         "n": int(meas.shape[0]),
         "nrmse": _named(model, STATE_NAMES),
@@ -217,10 +217,10 @@ def interaction_noise(
 
     ``both``: every line's segments (the depth comes from the two lines' distance).
     """
-    from pvreplay.identification.segments import _twist_converter
+    from pvreplay.identification.segments import twist_converter
     from pvreplay.pipeline.kalman_interaction_identify import identify_interaction
 
-    to_camera = _twist_converter(options.input_frame, "camera", config.camera.extrinsics())
+    to_camera = twist_converter(options.input_frame, "camera", config.camera.extrinsics())
     args = (np.array(section["noise"]["R"]), np.array(section["A"]), np.array(section["B"]))
     intr, width = config.camera.intrinsics(), config.features.array_width_m
     return identify_interaction(

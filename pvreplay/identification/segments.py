@@ -47,14 +47,14 @@ class Seg:
         return Seg(self.source, self.line, self.t_ns[sl], self.states[sl], self.inputs[sl], truth)
 
 
-def _twist_converter(src: str, dst: str, ext: Any) -> np.ndarray:
+def twist_converter(src: str, dst: str, ext: Any) -> np.ndarray:
     """6x6 matrix mapping a twist in ``src`` to ``dst`` (T^-1 body->camera, T camera->body)."""
     if src == dst:
         return np.eye(6)
     return np.array(ext.T_inv) if dst == "camera" else np.array(ext.T)
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """Half-open index ranges of the True runs of ``mask``."""
     edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
     return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
@@ -70,7 +70,7 @@ def segment_stream(stream: Stream, gap_factor: float, dt: float | None, dt_ref_n
     """Split a stream at invalid frames and gaps; resample to ``dt`` when given (module doc)."""
     valid = np.isfinite(stream.states).all(axis=1) & np.isfinite(stream.inputs).all(axis=1)
     segs: list[Seg] = []
-    for lo, hi in _runs(valid):
+    for lo, hi in true_runs(valid):
         t = stream.t_ns[lo:hi]
         cuts = np.flatnonzero((np.diff(t) > gap_factor * dt_ref_ns) | (np.diff(t) <= 0)) + 1
         for a, b in zip(np.r_[0, cuts], np.r_[cuts, t.size], strict=True):
