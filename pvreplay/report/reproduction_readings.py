@@ -58,7 +58,7 @@ def readings_section(r: Mapping[str, Any], claims: Any, table: Any) -> list[str]
     """Markdown lines of the section (``claims``, ``table``: ``reproduction``'s helpers)."""
     authors = {**r["authors"], "runtime_ms": r["runtime_ms"]}
     n_runtime = 4  # run time rows: one machine's timing, no claim to reproduce
-    paper_rows = claims(r)[:-n_runtime]
+    paper_rows = claims({k: v for k, v in r.items() if k in authors})[:-n_runtime]  # what both flew
     authors_rows = claims(authors)[:-n_runtime]
     header = ("claim", "paper", "paper as printed", "holds", "authors' code", "holds", "reproduced by")
     return [
