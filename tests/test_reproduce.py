@@ -228,7 +228,7 @@ def test_fly_in_memory_is_the_flight_simulate_writes(tmp_path: Path) -> None:
 
 
 def test_a_field_flight_that_lost_the_array_fails_the_bounds() -> None:
-    from pvreplay.experiments.results import _eight_flights_field
+    from pvreplay.experiments.results import eight_flights_field
 
     def flight(r: float) -> dict[str, float]:
         return {"final_abs_r_max": r, "final_abs_theta_max": r / 10, "final_abs_vx_max": 0.1, "max_z": 3.0,
@@ -237,8 +237,8 @@ def test_a_field_flight_that_lost_the_array_fails_the_bounds() -> None:
     side = {"jitter_ratio": 0.5, "rms_ratio": 0.9, "raw_jitter_px": 2.0, "filtered_jitter_px": 1.0,
             "raw_rms_px": 3.0, "filtered_rms_px": 2.7}  # fmt: skip
     q = {n: {"left": side, "right": side} for n in ("1", "2")}
-    out = _eight_flights_field({"1": flight(0.1), "2": flight(math.nan)}, q, {})
+    out = eight_flights_field({"1": flight(0.1), "2": flight(math.nan)}, q, {})
     assert out["lost_array"] == ["2"] and out["final_abs_r_max"] == 0.1
     assert out["claims"] == {"r_within_paper_bound": False, "theta_within_paper_bound": False}
-    kept = _eight_flights_field({"1": flight(0.1), "2": flight(0.05)}, q, {})
+    kept = eight_flights_field({"1": flight(0.1), "2": flight(0.05)}, q, {})
     assert kept["claims"]["r_within_paper_bound"] and kept["filter"]["jitter_ratio_median"] == 0.5

@@ -35,14 +35,14 @@ from pvreplay.experiments.definitions import (
     input_cost_available,
 )
 from pvreplay.experiments.results import (
-    _eight_flights,
-    _input_cost,
-    _runtime,
-    _w_selection,
-    _workspace,
+    eight_flights,
     field_results,
     flight_metrics,
+    input_cost,
+    runtime,
     series,
+    w_selection,
+    workspace,
 )
 from pvreplay.progress import ProgressBar
 from pvreplay.report.settling import BANDS, FINAL_WINDOW_S
@@ -242,18 +242,18 @@ def reproduce(
                 "no_lines_share": "share of frames with status no_lines",
             },
         },
-        "w_selection": _w_selection(metrics["w_selection"]),
-        "workspace": _workspace(metrics["workspace"]),
-        "eight_flights": _eight_flights(metrics["eight_flights"], report_info),
+        "w_selection": w_selection(metrics["w_selection"]),
+        "workspace": workspace(metrics["workspace"]),
+        "eight_flights": eight_flights(metrics["eight_flights"], report_info),
         "eight_flights_field": field_results(metrics["eight_flights_field"], flights, by_spec),
-        "runtime_ms": _runtime([f for (exp, _), f in flights.items() if "/" not in exp]),
+        "runtime_ms": runtime([f for (exp, _), f in flights.items() if "/" not in exp]),
     }
-    summarise = {"w_selection": _w_selection, "workspace": _workspace, "eight_flights": _eight_flights}
+    summarise = {"w_selection": w_selection, "workspace": workspace, "eight_flights": eight_flights}
     results["authors"] = reading_results(
         "authors", metrics, flights, specs, eight_dir, summarise, _write_frames, FINAL_WINDOW_S
     )
     if has_cost:
-        results["input_cost"] = _input_cost(metrics["input_cost"])
+        results["input_cost"] = input_cost(metrics["input_cost"])
     results = _jsonable(results)
     figures = write_figures(out / FIGURES, all_series, report.files[ERRORS_PNG])
     results["meta"]["wall_s"] = round(time.perf_counter() - t_start, 1)

@@ -167,11 +167,11 @@ def flight_specs(
                         "flight.dynamics_scale": factors,
                     }
                 )
-                specs.append(_spec("input_cost", f"{cost}/{_plant_name(scale)}", values))
+                specs.append(_spec("input_cost", f"{cost}/{plant_name(scale)}", values))
     return specs if reading == "paper" else as_reading(specs, reading)
 
 
-def _plant_name(scale: float) -> str:
+def plant_name(scale: float) -> str:
     return "nominal" if scale == 1.0 else f"X10x{scale:g}"
 
 
@@ -183,7 +183,7 @@ def input_cost_available() -> bool:
 
 
 @lru_cache(maxsize=4)
-def _scene(scene_cfg: Any, seed: int) -> Any:
+def seeded_scene(scene_cfg: Any, seed: int) -> Any:
     """Scenes are rebuilt only per seed (textures take a second or two)."""
     from pvreplay.sim.scene import build_scene
 
@@ -196,4 +196,4 @@ def fly_spec(spec: FlightSpec) -> Any:
     from pvreplay.sim.engine import fly
 
     cfg = load_sim_config(None, dict(spec.overrides))
-    return fly(cfg, _scene(cfg.scene, cfg.seed))
+    return fly(cfg, seeded_scene(cfg.scene, cfg.seed))

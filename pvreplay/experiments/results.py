@@ -15,8 +15,8 @@ from pvreplay.experiments.definitions import (
     PAPER,
     PLANT_SCALES,
     FlightSpec,
-    _plant_name,
-    _scene,
+    plant_name,
+    seeded_scene,
 )
 from pvreplay.report.settling import BANDS, FINAL_WINDOW_S, final_window, max_abs, max_abs_step, settling_time
 
@@ -79,7 +79,7 @@ def _all_settled(settle: Mapping[str, float | None], keys: Sequence[str]) -> flo
 _WS = ("W_identity", "W_paper")
 
 
-def _w_selection(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
+def w_selection(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for prefix, key in (("vs-nmpc", None), ("vs", "vs_alone")):
         part = {
@@ -101,7 +101,7 @@ def _w_selection(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _workspace(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
+def workspace(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for name, key in (
         ("vs", "vs"),
@@ -130,7 +130,7 @@ def _workspace(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _eight_flights(m: Mapping[str, dict[str, Any]], report: Mapping[str, Any]) -> dict[str, Any]:
+def eight_flights(m: Mapping[str, dict[str, Any]], report: Mapping[str, Any]) -> dict[str, Any]:
     names = sorted(m, key=int)
     per = {
         n: {k: m[n][k] for k in ("final_abs_r_max", "final_abs_theta_max", "final_abs_vx_max", "max_z")}
@@ -164,7 +164,7 @@ def _filter_quality(flight: Any, spec: FlightSpec) -> dict[str, Any]:
     from pvreplay.sim.truth import features
 
     cfg = load_sim_config(None, dict(spec.overrides))
-    scene, k = _scene(cfg.scene, cfg.seed), intrinsics(cfg.camera)
+    scene, k = seeded_scene(cfg.scene, cfg.seed), intrinsics(cfg.camera)
     truth = np.array([features(scene, x, k)[4:12] for x in flight.states]).reshape(-1, 8)
     out = {}
     for i, (side, raw_p, filt_p) in enumerate((("left", "l", "lf"), ("right", "r", "rf"))):
@@ -200,7 +200,7 @@ def _filter_summary(per: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _eight_flights_field(
+def eight_flights_field(
     m: Mapping[str, dict[str, Any]], quality: Mapping[str, Mapping[str, Any]], clean: Mapping[str, Any]
 ) -> dict[str, Any]:
     """The eight flights under ``FIELD``: their final-window bounds beside the paper's, and the filter."""
@@ -239,15 +239,15 @@ def field_results(
     def quality(experiment: str) -> dict[str, Any]:
         return {n: _filter_quality(f, by_spec[(e, n)]) for (e, n), f in flights.items() if e == experiment}
 
-    return _eight_flights_field(m, quality("eight_flights_field"), _filter_summary(quality("eight_flights")))
+    return eight_flights_field(m, quality("eight_flights_field"), _filter_summary(quality("eight_flights")))
 
 
-def _input_cost(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
+def input_cost(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for cost in INPUT_COSTS:
         entry: dict[str, Any] = {}
         for scale in (1.0, *PLANT_SCALES):
-            f = m[f"{cost}/{_plant_name(scale)}"]
+            f = m[f"{cost}/{plant_name(scale)}"]
             row = {
                 "settled_vx": f["settled_vx"],
                 "settling_s": _all_settled(f["settling_s"], ("r", "theta")),
@@ -259,13 +259,13 @@ def _input_cost(m: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
             if scale == 1.0:
                 entry.update(row)
             else:
-                entry.setdefault("plant", {})[_plant_name(scale)] = row
+                entry.setdefault("plant", {})[plant_name(scale)] = row
         out[cost] = entry
     out["vx_max"] = 1.0
     return out
 
 
-def _runtime(flights: Sequence[Any]) -> dict[str, Any]:
+def runtime(flights: Sequence[Any]) -> dict[str, Any]:
     """Mean stage times over every frame that ran the stage, all flights together (ms)."""
     cols = {
         name: np.concatenate([_column(f, f"t_{name}_ms") for f in flights])
