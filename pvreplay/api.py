@@ -307,7 +307,7 @@ def report(
     """Batch statistics over folders of ``pvreplay run`` (or parents of several); writes nothing."""
     import pandas as pd
 
-    from pvreplay.commands.report import ReportOptions, _ordered_statuses
+    from pvreplay.commands.report import ReportOptions, ordered_statuses
     from pvreplay.errors import InputError
     from pvreplay.report import batch
 
@@ -323,7 +323,7 @@ def report(
         raise InputError("no RUN_DIR given")
     runs = batch.load_runs(dirs, opts.signals)
     across = batch.across_runs(runs, opts.signals, opts.grid_s, opts.valid_statuses)
-    known = _ordered_statuses(s for r in runs for s in r.status.tolist())
+    known = ordered_statuses(s for r in runs for s in r.status.tolist())
     per_run = [
         batch.per_run_row(r, opts.signals, opts.final_window_s, opts.valid_statuses, known) for r in runs
     ]

@@ -77,7 +77,7 @@ class ReportResult:
     files: dict[str, Path] = field(default_factory=dict)
 
 
-def _ordered_statuses(statuses: Iterable[str]) -> list[str]:
+def ordered_statuses(statuses: Iterable[str]) -> list[str]:
     """``ok`` first (the valid frames), then the others by name: stable columns across reports."""
     seen = set(statuses)
     return [s for s in ("ok",) if s in seen] + sorted(seen - {"ok"})
@@ -105,7 +105,7 @@ def write_report(
     check_outputs(out_dir, OUTPUTS, opts.force, "report")
     runs = batch.load_runs(run_dirs, opts.signals)
     across = batch.across_runs(runs, opts.signals, opts.grid_s, opts.valid_statuses)
-    known = _ordered_statuses(s for r in runs for s in r.status.tolist())
+    known = ordered_statuses(s for r in runs for s in r.status.tolist())
     per_run = [
         batch.per_run_row(r, opts.signals, opts.final_window_s, opts.valid_statuses, known) for r in runs
     ]

@@ -24,7 +24,7 @@ from typing import Any
 
 from pvreplay.commands._output_paths import check_mcap_out
 from pvreplay.commands._outputs import OutputClaim, claim_all, claimed_token, run_name
-from pvreplay.commands.run_frames import ERROR_SIGNALS, UNPROCESSED, _replay, frame_columns, replay_rows
+from pvreplay.commands.run_frames import ERROR_SIGNALS, UNPROCESSED, frame_columns, replay_log, replay_rows
 from pvreplay.commands.run_pool import _run_claimed, mcap_out_for
 from pvreplay.errors import InputError, WorkFailedError
 from pvreplay.io.stream.timerange import read_options, time_range_of
@@ -161,7 +161,7 @@ def run_log(
         tmp = claim.temp_dir()
         try:
             annot = (mcap_out, dict(mcap_options or {}))
-            result = _replay(source, pipeline, log_path, tmp, out_dir, config, annot, force, progress)
+            result = replay_log(source, pipeline, log_path, tmp, out_dir, config, annot, force, progress)
             claim.commit(tmp)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)

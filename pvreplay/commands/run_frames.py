@@ -4,7 +4,7 @@ The steps of docs/architecture.md "One frame": the reader yields a decoded, sync
 ``Frame`` (``replay_rows``), ``ReplayPipeline.step_detailed`` runs extractor -> filter -> features
 -> servo -> NMPC, and its row goes to ``frames.csv``, the compact table and the annotated
 MCAP (``_replay_frames``); after the last frame come the statistics, the plots and
-``summary.json`` (``_summarise``).
+``summary.json`` (``summarise``).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ UNPROCESSED = ("decode_error", "error")
 ERROR_SIGNALS = ("err_r", "err_theta", "err_vx")
 
 
-def _timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
+def timed(frames: Iterator[Any]) -> Iterator[tuple[Any, int]]:
     """Each frame with the time the reader took to produce it (read + decode + sync)."""
     while True:
         t0 = time.perf_counter_ns()
@@ -82,7 +82,7 @@ def replay_rows(
     the next frames in a reader thread meanwhile (``FrameSource.prefetched``).
     """
     t0_ns: int | None = None
-    frames = source.prefetched() if prefetch else _timed(iter(source))
+    frames = source.prefetched() if prefetch else timed(iter(source))
     for frame, decode_ns in frames:
         row, detail = pipeline.step_detailed(frame, decode_ns)
         t0_ns = row.t_ns if t0_ns is None else t0_ns
@@ -91,7 +91,7 @@ def replay_rows(
         yield frame, row, detail, values
 
 
-def _replay(
+def replay_log(
     source: Any,
     pipeline: Any,
     log_path: Path,
@@ -106,9 +106,9 @@ def _replay(
 
     Every frame: read, decode, sync (``replay_rows``) -> ``ReplayPipeline.step_detailed`` ->
     one row of ``frames.csv`` and the annotated MCAP (``_replay_frames``); after the last:
-    statistics, plots and ``summary.json`` (``_summarise``).
+    statistics, plots and ``summary.json`` (``summarise``).
     """
-    from pvreplay.commands.run_summary import _summarise
+    from pvreplay.commands.run_summary import summarise
     from pvreplay.report.frame_table import FrameTable
     from pvreplay.report.plot_worker import take_plot_workers
 
@@ -122,7 +122,7 @@ def _replay(
         source, pipeline, log_path, tmp, columns, table, plotter, mcap, force, progress
     )
     replay_s = time.perf_counter() - t_loop
-    return _summarise(
+    return summarise(
         source,
         pipeline,
         log_path,

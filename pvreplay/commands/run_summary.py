@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def _summarise(
+def summarise(
     source: Any,
     pipeline: Any,
     log_path: Path,
@@ -71,7 +71,7 @@ def _summarise(
         )
         plots = plotter.result()
         summary["outputs"]["plots"] = [str(out_dir / "plots" / p.name) for p in plots]
-    (tmp / "summary.json").write_text(json.dumps(_plain(summary), indent=1, allow_nan=False) + "\n")
+    (tmp / "summary.json").write_text(json.dumps(plain(summary), indent=1, allow_nan=False) + "\n")
     return RunResult(
         log=log_path,
         out_dir=tmp,
@@ -153,7 +153,7 @@ def _summary(
         "runtime_ms": timing,
         "runtime_note": "per frame; total = extract..nmpc without decode (decode = read, decode, sync)",
         "divergence": command_divergence(df, config.divergence.threshold),
-        "sync": None if sync_stats is None else _plain(sync_stats),
+        "sync": None if sync_stats is None else plain(sync_stats),
         "time_range": source.range_summary(),
         "outputs": {
             "frames_csv": str(out_dir / "frames.csv"),
@@ -176,16 +176,16 @@ def _camera_dict(c: Any) -> dict[str, Any]:
     }
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """JSON-safe copy: dataclasses to dicts, tuples to lists, NaN/inf to null or strings."""
     import dataclasses
 
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return _plain(dataclasses.asdict(value))
+        return plain(dataclasses.asdict(value))
     if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     if isinstance(value, float):
         if math.isnan(value):
             return None
@@ -193,7 +193,7 @@ def _plain(value: Any) -> Any:
             return "inf" if value > 0 else "-inf"
         return value
     if hasattr(value, "item") and callable(value.item):  # numpy scalars
-        return _plain(value.item())
+        return plain(value.item())
     return value
 
 

@@ -32,13 +32,13 @@ from pathlib import Path
 from typing import Any
 
 from pvreplay.commands._pool import each_result
+from pvreplay.commands.run_frames import ERROR_SIGNALS
 from pvreplay.commands.sweep_grid import Combination, combinations, swept_keys
 from pvreplay.commands.sweep_outputs import (
-    _SIGNALS,
     RUNS_DIR,
     SWEEP_CSV,
-    _write_outputs,
     pair_row,
+    write_outputs,
 )
 from pvreplay.commands.sweep_worker import PairResult, Unit, replay_unit, split_units
 from pvreplay.errors import InputError, WorkFailedError
@@ -133,7 +133,7 @@ def sweep(
         order = {(c.name, stems[p]): (c.index, i) for c in combos for i, p in enumerate(paths)}
         rows.sort(key=lambda r: order[(r["combination"], r["log"])])
         wall = time.perf_counter() - t_start
-        files = _write_outputs(
+        files = write_outputs(
             tmp, out_dir, combos, keys, paths, rows, interrupted, wall, len(units), workers, scheduler
         )
         claim.commit(tmp)
@@ -198,7 +198,7 @@ def format_row(row: Mapping[str, Any]) -> str:
     if row["error"]:
         return f"{row['combination']} {row['log']}: failed: {row['error']}"
     parts = []
-    for s, label in zip(_SIGNALS, ("r~", "theta~", "vx~"), strict=True):
+    for s, label in zip(ERROR_SIGNALS, ("r~", "theta~", "vx~"), strict=True):
         v = row[f"{s}_mean"]
         if isinstance(v, float) and math.isfinite(v):
             parts.append(f"{label} {v:.4g}")

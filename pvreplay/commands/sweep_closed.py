@@ -193,7 +193,7 @@ def _write(
     workers: int,
     scheduler: str | None,
 ) -> dict[str, list[dict[str, Any]]]:
-    from pvreplay.commands.run_summary import _plain
+    from pvreplay.commands.run_summary import plain
     from pvreplay.report import closed_sweep as rep
     from pvreplay.report.batch import rows_to_csv
     from pvreplay.report.flight_outcomes import COLUMNS
@@ -220,7 +220,7 @@ def _write(
         "ranked": tables,
     }
     (tmp / "sweep.json").write_text(
-        json.dumps(_plain(doc), indent=1, allow_nan=False) + "\n", encoding="utf-8"
+        json.dumps(plain(doc), indent=1, allow_nan=False) + "\n", encoding="utf-8"
     )
     pareto = rep.pareto_plot(tables, tmp / PLOTS_DIR / "pareto.png")
     shown = [rep.trace_plot(name, tr, tmp / PLOTS_DIR / f"traces_{name}.png") for name, tr in traces.items()]

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from pvreplay.commands.run_frames import ERROR_SIGNALS
 from pvreplay.commands.sweep_grid import Combination, value_text
 from pvreplay.commands.sweep_worker import PairResult
 from pvreplay.version import __version__
@@ -20,7 +21,6 @@ RANKED_CSV = "ranked.csv"
 SWEEP_HTML = "sweep.html"
 PLOTS_DIR = "plots"
 RUNS_DIR = "runs"
-_SIGNALS = ("err_r", "err_theta", "err_vx")
 _STAGES = ("decode", "extract", "kalman", "servo", "nmpc", "total")
 
 
@@ -37,7 +37,7 @@ def pair_row(combo: Combination, keys: Sequence[str], r: PairResult, log_name: s
     for s in STATUSES:
         row[f"n_{s}"] = int(r.counts.get(s, 0))
     row["ok_share"] = r.counts.get("ok", 0) / r.frames if r.frames else math.nan
-    for s in _SIGNALS:
+    for s in ERROR_SIGNALS:
         st = r.statistics.get(s, {})
         for k in ("mean", "std", "max", "n"):
             row[f"{s}_{k}"] = st.get(k, math.nan)
@@ -52,7 +52,7 @@ def pair_row(combo: Combination, keys: Sequence[str], r: PairResult, log_name: s
     return row
 
 
-def _write_outputs(
+def write_outputs(
     tmp: Path,
     out_dir: Path,
     combos: Sequence[Combination],
@@ -65,7 +65,7 @@ def _write_outputs(
     workers: int,
     scheduler: str | None,
 ) -> dict[str, Path]:
-    from pvreplay.commands.run_summary import _plain
+    from pvreplay.commands.run_summary import plain
     from pvreplay.report.batch import rows_to_csv
     from pvreplay.report.divergence import MAX_LAG_S
     from pvreplay.report.divergence import NOTE as DIVERGENCE_NOTE
@@ -117,10 +117,10 @@ def _write_outputs(
             "plots": [str(out_dir / PLOTS_DIR / p.name) for p in plots],
         },
     }
-    (tmp / SWEEP_JSON).write_text(json.dumps(_plain(doc), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    (tmp / SWEEP_JSON).write_text(json.dumps(plain(doc), indent=1, allow_nan=False) + "\n", encoding="utf-8")
     div_note = DIVERGENCE_NOTE.format(max_lag=MAX_LAG_S, threshold=" / ".join(f"{t:g}" for t in thresholds))
     shown = ["combination", "log", *keys, "status", "frames", "n_ok", "n_no_lines", "n_solver_fail"]
-    shown += [f"{s}_mean" for s in _SIGNALS] + ["t_total_ms_mean"]
+    shown += [f"{s}_mean" for s in ERROR_SIGNALS] + ["t_total_ms_mean"]
     shown += [f"div_nu_ref_{a}_{m}" for a in ("u", "r") for m in ("rms", "corr", "lag_ms", "over_share")]
     state = " (interrupted: completed pairs only)" if interrupted else ""
     page = sweep_page(
@@ -164,7 +164,7 @@ def _columns(keys: Sequence[str]) -> list[str]:
         *(f"n_{s}" for s in STATUSES),
         "ok_share",
     ]
-    cols += [f"{s}_{k}" for s in _SIGNALS for k in ("mean", "std", "max", "n")]
+    cols += [f"{s}_{k}" for s in ERROR_SIGNALS for k in ("mean", "std", "max", "n")]
     cols += [f"t_{s}_ms_{k}" for s in _STAGES for k in ("mean", "median")]
     cols += ["unit_wall_s", "unit_pairs", "extractions", *flat_columns()]
     return cols

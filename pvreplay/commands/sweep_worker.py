@@ -109,7 +109,7 @@ def _with_wall(r: PairResult, wall: float, pairs: int) -> PairResult:
 
 
 def _replay(unit: Unit, tmp: Path) -> list[PairResult]:
-    from pvreplay.commands.run_frames import _timed
+    from pvreplay.commands.run_frames import timed
     from pvreplay.commands.sweep_grid import stage_keys
     from pvreplay.io.stream.frames import FrameSource
     from pvreplay.pipeline.replay import CMD_COLUMNS, COLUMNS, ReplayPipeline
@@ -130,7 +130,7 @@ def _replay(unit: Unit, tmp: Path) -> list[PairResult]:
             pair = _Pair(index, cfg, pipeline, tmp / f"{index}.csv", columns)
             groups.setdefault(stage_keys(cfg)[1], []).append(pair)
         try:
-            for frame, decode_ns in _timed(iter(source)):
+            for frame, decode_ns in timed(iter(source)):
                 for pairs in groups.values():
                     pre = pairs[0].pipeline.extract(frame)
                     for pair in pairs:
