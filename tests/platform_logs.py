@@ -172,6 +172,22 @@ def _vector3_stamped(w: LogWriter, topic: str, t: int, xyz: Iterable[float], fra
     w.add_message(topic, "geometry_msgs/Vector3Stamped", int(t), {**_stamped(t, frame_id), "vector": vector})
 
 
+def _pose(pos: Iterable[float], yaw: float) -> dict[str, object]:
+    """A level pose at ``pos`` (ENU) and ``yaw``."""
+    x, y, z, qw = _quat_z(yaw)
+    return {"position": dict(zip("xyz", pos, strict=True)), "orientation": {"x": x, "y": y, "z": z, "w": qw}}
+
+
+def _body_twist_stamped(
+    w: LogWriter, topic: str, t: int, yaw: float, vel: np.ndarray, rates: Iterable[float]
+) -> None:
+    """The world velocity ``vel`` as a TwistStamped in the body (FLU) at ``yaw``, with the body ``rates``."""
+    u = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
+    v = -math.sin(yaw) * vel[0] + math.cos(yaw) * vel[1]
+    twist = {"linear": {"x": u, "y": v, "z": vel[2]}, "angular": dict(zip("xyz", rates, strict=True))}
+    w.add_message(topic, "geometry_msgs/TwistStamped", int(t), {**_stamped(t, "base_link"), "twist": twist})
+
+
 def _joy(w: LogWriter, topic: str, t: int, axes: list[float]) -> None:
     w.add_message(topic, "sensor_msgs/Joy", int(t), {**_stamped(t), "axes": np.array(axes, dtype=np.float32)})
 
@@ -400,35 +416,15 @@ def _mavros(flight: Flight, w: LogWriter) -> None:
     add = w.add_message
     for t in _grid(flight, 30.0, 4_000_000):
         pos, yaw, _, _ = flight.at(int(t))
-        x, y, z, qw = _quat_z(yaw)
         add(
             "/mavros/local_position/pose",
             "geometry_msgs/PoseStamped",
             int(t),
-            {
-                **_stamped(t, "map"),
-                "pose": {
-                    "position": dict(zip("xyz", pos, strict=True)),
-                    "orientation": {"x": x, "y": y, "z": z, "w": qw},
-                },
-            },
+            {**_stamped(t, "map"), "pose": _pose(pos, yaw)},
         )
     for t in _grid(flight, 50.0, 9_000_000):
         _, yaw, vel, rates = flight.at(int(t))
-        u = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
-        v = -math.sin(yaw) * vel[0] + math.cos(yaw) * vel[1]
-        add(
-            "/mavros/local_position/velocity_body",
-            "geometry_msgs/TwistStamped",
-            int(t),
-            {
-                **_stamped(t, "base_link"),
-                "twist": {
-                    "linear": {"x": u, "y": v, "z": vel[2]},
-                    "angular": dict(zip("xyz", rates, strict=True)),
-                },
-            },
-        )
+        _body_twist_stamped(w, "/mavros/local_position/velocity_body", t, yaw, vel, rates)
         add(
             "/mavros/local_position/velocity_local",
             "geometry_msgs/TwistStamped",
@@ -461,9 +457,7 @@ def _pose_twist(flight: Flight, w: LogWriter, covariance: bool = False) -> None:
     add = w.add_message
     for t in _grid(flight, 40.0, 2_000_000):
         pos, yaw, vel, rates = flight.at(int(t))
-        x, y, z, qw = _quat_z(yaw)
-        orientation = {"x": x, "y": y, "z": z, "w": qw}
-        pose = {"position": dict(zip("xyz", pos, strict=True)), "orientation": orientation}
+        pose = _pose(pos, yaw)
         if covariance:
             add(
                 "/robot/pose",
@@ -473,20 +467,7 @@ def _pose_twist(flight: Flight, w: LogWriter, covariance: bool = False) -> None:
             )
         else:
             add("/robot/pose", "geometry_msgs/PoseStamped", int(t), {**_stamped(t, "map"), "pose": pose})
-        u = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
-        v = -math.sin(yaw) * vel[0] + math.cos(yaw) * vel[1]
-        add(
-            "/robot/velocity",
-            "geometry_msgs/TwistStamped",
-            int(t),
-            {
-                **_stamped(t, "base_link"),
-                "twist": {
-                    "linear": {"x": u, "y": v, "z": vel[2]},
-                    "angular": dict(zip("xyz", rates, strict=True)),
-                },
-            },
-        )
+        _body_twist_stamped(w, "/robot/velocity", t, yaw, vel, rates)
     for i, t in enumerate(flight.cmd_t):
         u, v, ww, r = flight.cmd_body[i]
         w.add_twist("/cmd_vel", int(t), (u, v, ww), (0.0, 0.0, r))
