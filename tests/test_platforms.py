@@ -26,7 +26,7 @@ from pvreplay.io.messages.platforms.frames import ned_to_enu, yaw_frd_ned_quater
 from pvreplay.io.messages.platforms.mavros import position_target
 from pvreplay.io.stream.frames import FrameSource, ReadOptions
 from pvreplay.io.stream.select import select_topics
-from pvreplay.records import TopicInfo
+from pvreplay.records import Odometry, TopicInfo
 from tests.platform_logs import Flight, write_platform
 
 T0 = 1_700_000_000_000_000_000
@@ -52,6 +52,14 @@ def _truth(t_ns: int) -> tuple[np.ndarray, float]:
     pos = np.array([1.0, -0.5, 2.0]) + V_WORLD * s
     yaw = math.remainder(math.pi - 0.04 + RATES[2] * s, 2 * math.pi)
     return pos, yaw
+
+
+def _assert_known_pose(odom: Odometry, t_ns: int, what: str = "") -> float:
+    """Position and yaw of ``odom`` within 1e-6 of the known flight's at ``t_ns``; that yaw."""
+    pos, yaw = _truth(t_ns)
+    assert np.allclose((odom.x, odom.y, odom.z), pos, atol=1e-6, rtol=0), what
+    assert abs(math.remainder(odom.yaw - yaw, 2 * math.pi)) < 1e-6, what
+    return yaw
 
 
 def _known_flight(seconds: float = 2.0) -> Flight:
@@ -96,12 +104,10 @@ def test_known_flight_round_trip(known_logs: dict[str, Path], platform: str) -> 
     assert len(frames) > 20
     for f in frames:
         assert f.odom is not None, (platform, f.index, f.issues)
-        pos, yaw = _truth(f.t_ns)
+        yaw = _assert_known_pose(f.odom, f.t_ns, platform)
         c, s = math.cos(yaw), math.sin(yaw)
         body = (c * V_WORLD[0] + s * V_WORLD[1], -s * V_WORLD[0] + c * V_WORLD[1], V_WORLD[2])
         got = f.odom
-        assert np.allclose((got.x, got.y, got.z), pos, atol=1e-6, rtol=0), platform
-        assert abs(math.remainder(got.yaw - yaw, 2 * math.pi)) < 1e-6, platform
         assert np.allclose((got.u, got.v, got.w), body, atol=1e-6, rtol=0), platform
         assert np.allclose((got.p, got.q, got.r), RATES, atol=1e-6, rtol=0), platform
         assert f.cmd is not None
@@ -420,9 +426,7 @@ def test_configured_message_paths_read_another_robot(known_logs: dict[str, Path]
         frames = list(source)
     for f in frames:
         assert f.odom is not None
-        pos, yaw = _truth(f.t_ns)
-        assert np.allclose((f.odom.x, f.odom.y, f.odom.z), pos, atol=1e-6, rtol=0)
-        assert abs(math.remainder(f.odom.yaw - yaw, 2 * math.pi)) < 1e-6
+        _assert_known_pose(f.odom, f.t_ns)
         assert np.allclose((f.odom.p, f.odom.q, f.odom.r), RATES, atol=1e-6, rtol=0)
 
 
@@ -449,9 +453,7 @@ def test_dji_osdk4_telemetry_reads_as_3x(tmp_path: Path) -> None:
         frames = list(source)
     for f in frames:
         assert f.odom is not None
-        pos, yaw = _truth(f.t_ns)
-        assert np.allclose((f.odom.x, f.odom.y, f.odom.z), pos, atol=1e-6, rtol=0)
-        assert abs(math.remainder(f.odom.yaw - yaw, 2 * math.pi)) < 1e-6
+        _assert_known_pose(f.odom, f.t_ns)
 
 
 @pytest.mark.parametrize("platform", ["dji_osdk3", "mavros2", "psdk", "pose_twist"])
