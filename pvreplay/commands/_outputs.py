@@ -236,6 +236,17 @@ class OutputClaim:
                 shutil.rmtree(p, ignore_errors=True)
         self._temps.clear()
 
+    @contextlib.contextmanager
+    def building(self) -> Iterator[Path]:
+        """A fresh ``temp_dir`` to build the folder in: committed when the block ends, removed on a raise."""
+        tmp = self.temp_dir()
+        try:
+            yield tmp
+            self.commit(tmp)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
     def commit(self, tmp: Path) -> None:
         """Write the manifest into ``tmp`` and put it in place of ``target`` (only pvreplay's files go)."""
         write_manifest(tmp, self.command)

@@ -15,7 +15,6 @@ file is not parsed again.
 from __future__ import annotations
 
 import logging
-import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -158,14 +157,9 @@ def run_log(
             frame_dt=frame_interval_s(source.reader, source.selection.color),
             log_name=str(log_path),
         )
-        tmp = claim.temp_dir()
-        try:
+        with claim.building() as tmp:
             annot = (mcap_out, dict(mcap_options or {}))
             result = replay_log(source, pipeline, log_path, tmp, out_dir, config, annot, force, progress)
-            claim.commit(tmp)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
     result = _finish(result, out_dir, time.perf_counter() - t_start)
     log.info("%s: %d frames in %.2f s", log_path, result.frames, time.perf_counter() - t_start)
     processed = result.frames - sum(result.counts.get(s, 0) for s in UNPROCESSED)

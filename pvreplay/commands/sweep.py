@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import logging
 import math
-import shutil
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -110,11 +109,9 @@ def sweep(
     keys = swept_keys(combos)
     stems = {p: output_dir_for(p, Path()).name for p in paths}
     units = split_units(paths, [(c.index, c.config) for c in combos], workers, topics or {}, keep_frames)
-    claim = OutputClaim(out_dir, force=force, command="sweep").acquire()
-    tmp = claim.temp_dir()
     rows: list[dict[str, Any]] = []
     interrupted = False
-    try:
+    with OutputClaim(out_dir, force=force, command="sweep") as claim, claim.building() as tmp:
         try:
             for pair in _execute(units, workers, scheduler):
                 combo = combos[pair.combination]
@@ -136,12 +133,6 @@ def sweep(
         files = write_outputs(
             tmp, out_dir, combos, keys, paths, rows, interrupted, wall, len(units), workers, scheduler
         )
-        claim.commit(tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    finally:
-        claim.release()
     failures = [
         {"combination": r["combination"], "log": r["log"], "error": r["error"]} for r in rows if r["error"]
     ]

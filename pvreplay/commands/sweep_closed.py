@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -112,11 +111,9 @@ def sweep_closed(
                 Flight(c.index, s.name, seed, s.sim_config(base_sim, seed, pipeline)) for seed in s.seeds
             ]
     out_dir = Path(out_dir)
-    claim = OutputClaim(out_dir, force=force, command="sweep").acquire()
-    tmp = claim.temp_dir()
     rows: list[dict[str, Any]] = []
     traces: dict[str, list[dict[str, Any]]] = {}
-    try:
+    with OutputClaim(out_dir, force=force, command="sweep") as claim, claim.building() as tmp:
         if situations:
             (tmp / "situations.json").write_text(json.dumps(situations, indent=1) + "\n", encoding="utf-8")
         for job in jobs:
@@ -164,12 +161,6 @@ def sweep_closed(
             for s in scens
         ]
         ranked = _write(tmp, out_dir, keys, table_combos, scen_rows, rows, traces, wall, workers, scheduler)
-        claim.commit(tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    finally:
-        claim.release()
     files = {n: out_dir / n for n in ("sweep.csv", "sweep.json", "ranked.csv", "sweep.html", FLIGHTS_DIR)}
     failures = [r for r in rows if r["status"] != "ok"]
     if failures:
