@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pvreplay import __version__
 from pvreplay.commands.sweep_closed_worker import Flight, execute
 from pvreplay.errors import InputError, WorkFailedError
+from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)
 
