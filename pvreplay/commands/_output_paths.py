@@ -1,5 +1,7 @@
 """Output paths that must not lead where pvreplay may not write: a lock file planted as a link,
-an annotated MCAP naming the input or a run folder. Both are refused before any work."""
+an annotated MCAP naming the input or a run folder. Both are refused before any work. And the
+folders made for an output: created as ``mkdir -p`` (undone when nothing is written), given
+the mode a plain ``mkdir`` would have."""
 
 from __future__ import annotations
 
@@ -95,3 +97,44 @@ def check_mcap_out(mcap_out: Path | None, logs: Sequence[Path], targets: Sequenc
                 path=mcap_out,
                 hint=f"write it beside that folder, e.g. {target.parent / (target.name + '.mcap')}",
             )
+
+
+def current_umask() -> int:
+    """The process umask (read by setting and restoring it: there is no getter)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def apply_umask(folder: Path) -> None:
+    """Give a folder made by ``mkdtemp`` (always 0700) the mode a plain ``mkdir`` would have."""
+    with contextlib.suppress(OSError):
+        folder.chmod(0o777 & ~current_umask())
+
+
+def make_dirs(folder: Path) -> list[Path]:
+    """``mkdir -p`` that returns the folders it created, outermost first (to undo on failure)."""
+    missing: list[Path] = []
+    p = folder
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    if p.exists() and not p.is_dir():
+        raise InputError("is a file, not a folder", path=p, hint="choose another --out")
+    created = []
+    for d in reversed(missing):
+        try:
+            d.mkdir()
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise InputError(f"cannot create the folder: {exc.strerror}", path=d) from exc
+        created.append(d)
+    return created
+
+
+def remove_empty(folders: list[Path]) -> None:
+    """Remove the folders (innermost first) that are still empty; what holds files stays."""
+    for d in reversed(folders):
+        with contextlib.suppress(OSError):
+            d.rmdir()

@@ -23,53 +23,12 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 
-from pvreplay.commands._output_paths import open_lock_file
+from pvreplay.commands._output_paths import apply_umask, make_dirs, open_lock_file, remove_empty
 from pvreplay.errors import InputError
 from pvreplay.version import __version__
 
 MANIFEST = ".pvreplay-manifest.json"
 _EXISTS_HINT = "use --force to replace it, or another --out"
-
-
-def current_umask() -> int:
-    """The process umask (read by setting and restoring it: there is no getter)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def apply_umask(folder: Path) -> None:
-    """Give a folder made by ``mkdtemp`` (always 0700) the mode a plain ``mkdir`` would have."""
-    with contextlib.suppress(OSError):
-        folder.chmod(0o777 & ~current_umask())
-
-
-def make_dirs(folder: Path) -> list[Path]:
-    """``mkdir -p`` that returns the folders it created, outermost first (to undo on failure)."""
-    missing: list[Path] = []
-    p = folder
-    while not p.exists() and p != p.parent:
-        missing.append(p)
-        p = p.parent
-    if p.exists() and not p.is_dir():
-        raise InputError("is a file, not a folder", path=p, hint="choose another --out")
-    created = []
-    for d in reversed(missing):
-        try:
-            d.mkdir()
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            raise InputError(f"cannot create the folder: {exc.strerror}", path=d) from exc
-        created.append(d)
-    return created
-
-
-def remove_empty(folders: list[Path]) -> None:
-    """Remove the folders (innermost first) that are still empty; what holds files stays."""
-    for d in reversed(folders):
-        with contextlib.suppress(OSError):
-            d.rmdir()
 
 
 def _listed(folder: Path) -> list[Path]:
