@@ -24,21 +24,20 @@ from __future__ import annotations
 
 import logging
 import math
-import shutil
-import signal
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pvreplay.commands._pool import each_result
+from pvreplay.commands.run_frames import ERROR_SIGNALS
 from pvreplay.commands.sweep_grid import Combination, combinations, swept_keys
 from pvreplay.commands.sweep_outputs import (
-    _SIGNALS,
     RUNS_DIR,
     SWEEP_CSV,
-    _write_outputs,
     pair_row,
+    write_outputs,
 )
 from pvreplay.commands.sweep_worker import PairResult, Unit, replay_unit, split_units
 from pvreplay.errors import InputError, WorkFailedError
@@ -110,11 +109,9 @@ def sweep(
     keys = swept_keys(combos)
     stems = {p: output_dir_for(p, Path()).name for p in paths}
     units = split_units(paths, [(c.index, c.config) for c in combos], workers, topics or {}, keep_frames)
-    claim = OutputClaim(out_dir, force=force, command="sweep").acquire()
-    tmp = claim.temp_dir()
     rows: list[dict[str, Any]] = []
     interrupted = False
-    try:
+    with OutputClaim(out_dir, force=force, command="sweep") as claim, claim.building() as tmp:
         try:
             for pair in _execute(units, workers, scheduler):
                 combo = combos[pair.combination]
@@ -133,15 +130,9 @@ def sweep(
         order = {(c.name, stems[p]): (c.index, i) for c in combos for i, p in enumerate(paths)}
         rows.sort(key=lambda r: order[(r["combination"], r["log"])])
         wall = time.perf_counter() - t_start
-        files = _write_outputs(
+        files = write_outputs(
             tmp, out_dir, combos, keys, paths, rows, interrupted, wall, len(units), workers, scheduler
         )
-        claim.commit(tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    finally:
-        claim.release()
     failures = [
         {"combination": r["combination"], "log": r["log"], "error": r["error"]} for r in rows if r["error"]
     ]
@@ -189,55 +180,8 @@ def _check_logs(logs: Sequence[str | Path]) -> list[Path]:
 
 
 def _execute(units: list[Unit], workers: int, scheduler: str | None) -> Iterator[PairResult]:
-    if scheduler is not None:
-        yield from _on_dask(units, scheduler)
-    elif workers <= 1 or len(units) == 1:
-        for unit in units:
-            yield from replay_unit(unit)
-    else:
-        yield from _in_processes(units, workers)
-
-
-def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the client, which stops them and keeps the completed pairs."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _in_processes(units: list[Unit], workers: int) -> Iterator[PairResult]:
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process holding CasADi/OpenCV threads
-    pool = ctx.Pool(min(workers, len(units)), initializer=_ignore_sigint)
-    try:
-        for results in pool.imap_unordered(replay_unit, units):
-            yield from results
-        pool.close()
-    finally:
-        pool.terminate()
-        pool.join()
-
-
-def _on_dask(units: list[Unit], scheduler: str) -> Iterator[PairResult]:
-    """One task per unit on the cluster at ``scheduler``; results are yielded as they finish."""
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError as exc:
-        raise InputError(
-            "--scheduler needs dask.distributed", hint="pip install 'pvreplay[cluster]'"
-        ) from exc
-    try:
-        client = Client(scheduler, timeout=5)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
-    try:
-        futures = [client.submit(replay_unit, unit, pure=False) for unit in units]
-        try:
-            for fut in as_completed(futures):
-                yield from fut.result()
-        finally:
-            client.cancel(futures)
-    finally:
-        client.close()
+    for results in each_result(replay_unit, units, workers, scheduler):
+        yield from results
 
 
 def format_row(row: Mapping[str, Any]) -> str:
@@ -245,7 +189,7 @@ def format_row(row: Mapping[str, Any]) -> str:
     if row["error"]:
         return f"{row['combination']} {row['log']}: failed: {row['error']}"
     parts = []
-    for s, label in zip(_SIGNALS, ("r~", "theta~", "vx~"), strict=True):
+    for s, label in zip(ERROR_SIGNALS, ("r~", "theta~", "vx~"), strict=True):
         v = row[f"{s}_mean"]
         if isinstance(v, float) and math.isfinite(v):
             parts.append(f"{label} {v:.4g}")

@@ -1,6 +1,7 @@
 """What the experiments fly: each flight as ``pvreplay simulate`` overrides, and one flight flown.
 
-The paper's numbers (``PAPER``), the settling bands and the flight lengths are declared here too.
+The paper's numbers (``PAPER``) and the flight lengths are declared here too (the settling bands in
+``report.settling``).
 """
 
 from __future__ import annotations
@@ -166,11 +167,11 @@ def flight_specs(
                         "flight.dynamics_scale": factors,
                     }
                 )
-                specs.append(_spec("input_cost", f"{cost}/{_plant_name(scale)}", values))
+                specs.append(_spec("input_cost", f"{cost}/{plant_name(scale)}", values))
     return specs if reading == "paper" else as_reading(specs, reading)
 
 
-def _plant_name(scale: float) -> str:
+def plant_name(scale: float) -> str:
     return "nominal" if scale == 1.0 else f"X10x{scale:g}"
 
 
@@ -182,7 +183,7 @@ def input_cost_available() -> bool:
 
 
 @lru_cache(maxsize=4)
-def _scene(scene_cfg: Any, seed: int) -> Any:
+def seeded_scene(scene_cfg: Any, seed: int) -> Any:
     """Scenes are rebuilt only per seed (textures take a second or two)."""
     from pvreplay.sim.scene import build_scene
 
@@ -195,4 +196,4 @@ def fly_spec(spec: FlightSpec) -> Any:
     from pvreplay.sim.engine import fly
 
     cfg = load_sim_config(None, dict(spec.overrides))
-    return fly(cfg, _scene(cfg.scene, cfg.seed))
+    return fly(cfg, seeded_scene(cfg.scene, cfg.seed))
