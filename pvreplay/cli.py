@@ -359,14 +359,33 @@ def info(
     no_crc: NoCrcOption = False,
     check_db: CheckDbOption = None,
     msg_path: MsgPathOption = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            help="TOML configuration file, as run takes it: its [topics.odom] mapping and [sync] checks"
+            " choose the topics shown.",
+        ),
+    ] = None,
+    preset: Annotated[
+        Preset | None,
+        typer.Option("--preset", help="As run takes it (checked; no preset changes what info shows)."),
+    ] = None,
 ) -> None:
     """Formats, topics, counts, duration and rates; which topics pvreplay would use, and why."""
     from pvreplay.commands.info import inspect_log
+    from pvreplay.settings.pipeline import load_config
 
+    cfg = load_config(config, preset=preset, overrides=_integrity(no_crc, check_db))
     topics = _topics(color_topic, depth_topic, odom_topic, info_topic, cmd_topic)
     with _msg_paths(msg_path):
         result = inspect_log(
-            log, topics, (start, end), validate_crcs=not no_crc, check_db=check_db is not False
+            log,
+            topics,
+            (start, end),
+            validate_crcs=cfg.sync.validate_crcs,
+            check_db=cfg.sync.check_db,
+            odom_mapping=cfg.topics.odom_mapping(),
         )
     if as_json:
         typer.echo(json.dumps(result.as_json(), indent=1))

@@ -116,6 +116,7 @@ def inspect_log(
     validate_crcs: bool = True,
     check_db: bool = True,
     msg_paths: Sequence[str | Path] = (),
+    odom_mapping: Mapping[str, str] | None = None,
 ) -> LogInfo:
     """Open ``path``, read it through once, and choose the pipeline's topics.
 
@@ -126,6 +127,8 @@ def inspect_log(
     ``check_db=False`` (``--no-check-db``) sqlite's quick_check of ROS 2 .db3 storage.
     ``msg_paths`` (``--msg-path``): folders of ``<package>/msg/*.msg`` for the types the log
     does not define; each topic's row says where its definition came from, or why none.
+    ``odom_mapping`` (the configuration's ``[topics.odom]``, ``TopicsConfig.odom_mapping``):
+    the odometry of a robot no profile knows, chosen as ``run`` chooses it (``FrameSource``).
     """
     from pvreplay.io.messages.decoder import MessageDecoder
     from pvreplay.io.messages.msgpath import DefinitionSearch
@@ -154,7 +157,9 @@ def inspect_log(
             if any(base_type(t.msgtype).startswith("sensor_msgs/") for t in topics)
             else None
         )
-        selection = select_topics(topics, overrides=dict(overrides or {}), probe=probe, path=str(path))
+        selection = select_topics(
+            topics, overrides=dict(overrides or {}), probe=probe, path=str(path), odom_mapping=odom_mapping
+        )
         offset = None
         if selection.recognition is not None and selection.recognition.profile.own_clock:
             from pvreplay.io.stream.assemble import first_clock_offset
