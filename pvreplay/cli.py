@@ -30,6 +30,7 @@ import typer.core
 
 from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._text import printable
+from pvreplay.commands._warning_lines import WarningLines, show_warning
 from pvreplay.errors import InputError, PvreplayError
 from pvreplay.version import __version__
 
@@ -106,16 +107,6 @@ def _usage_name(self: Any) -> str:
 typer.core.TyperArgument._usage_display_name = _usage_name  # type: ignore[method-assign]
 
 
-class _WarningHandler(logging.Handler):
-    """Print library warnings as one ``warning:`` line each on stderr (control bytes escaped)."""
-
-    def emit(self, record: logging.LogRecord) -> None:
-        text = record.getMessage()
-        if not record.name.startswith("pvreplay"):  # matplotlib's and other libraries' own loggers
-            text = f"{record.name}: {text}"
-        print(f"warning: {printable(text)}", file=sys.stderr)
-
-
 class _LevelHandler(logging.Handler):
     """``info:``/``debug:`` lines for ``-v``/``-vv`` (warnings keep their own handler).
 
@@ -133,18 +124,6 @@ class _LevelHandler(logging.Handler):
         notice = getattr(record, "notice", False) and not self.quiet
         if record.levelno >= self.shown or notice:
             print(f"{record.levelname.lower()}: {printable(record.getMessage())}", file=sys.stderr)
-
-
-def _show_warning(
-    message: Warning | str,
-    category: type[Warning],
-    filename: str,
-    lineno: int,
-    file: Any = None,
-    line: Any = None,
-) -> None:
-    """Python warnings (numpy's, matplotlib's) as one ``warning:`` line each, through logging."""
-    logging.getLogger("pvreplay.warnings").warning("%s (%s)", message, category.__name__)
 
 
 class _LogFile(logging.FileHandler):
@@ -198,7 +177,7 @@ def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file:
     level = logging.DEBUG if debug or verbose >= 2 else logging.INFO if verbose == 1 else logging.WARNING
     if quiet:
         level = logging.ERROR
-    console_warn = _WarningHandler()
+    console_warn = WarningLines()
     console_warn.setLevel(max(level, logging.WARNING))
     handlers: list[logging.Handler] = [console_warn, _LevelHandler(level, quiet)]
     if log_file is not None:
@@ -214,7 +193,7 @@ def _setup_logging(debug: bool, verbose: int = 0, quiet: bool = False, log_file:
     root.propagate = False
     top.handlers[:] = [h for h in handlers if not isinstance(h, _LevelHandler)]
     top.setLevel(logging.WARNING)
-    warnings.showwarning = _show_warning
+    warnings.showwarning = show_warning  # the same hook as the workers' (commands._warning_lines)
 
 
 def _version(value: bool) -> None:

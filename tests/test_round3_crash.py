@@ -25,6 +25,7 @@ from mcap.writer import Writer
 
 import pvreplay
 from pvreplay import cli
+from pvreplay.commands._warning_lines import show_warning
 from pvreplay.errors import ConfigError, DecodeError
 from tests.conftest import REPO, run_cli
 from tests.test_messages import camera_info_raw, decoder_for
@@ -321,7 +322,7 @@ def test_notices_show_without_v_and_library_warnings_become_warning_lines(
         logging.getLogger("pvreplay.x").info("not shown without -v")
         with w.catch_warnings():
             w.simplefilter("always")
-            w.showwarning = cli._show_warning
+            w.showwarning = show_warning
             np.float64(1e308) * np.float64(10)
         logging.getLogger("matplotlib").warning("\x1b[31mred\x1b[0m")
         err = capsys.readouterr().err

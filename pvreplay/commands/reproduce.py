@@ -12,7 +12,6 @@ import logging
 import math
 import os
 import shutil
-import sys
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ import numpy as np
 
 from pvreplay.commands._files import check_outputs
 from pvreplay.commands._readings import reading_results
+from pvreplay.commands._warning_lines import worker_warnings
 from pvreplay.experiments.definitions import (
     BANDS,
     FINAL_WINDOW_S,
@@ -69,31 +69,10 @@ class ReproduceResult:
     wall_s: float = 0.0
 
 
-class _Once(logging.Filter):
-    """Lets each message through once per process: every flight of a worker warns alike (e.g. the
-    default Kalman model, identified at 15 fps, converted to the flights' 30 fps)."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.seen: set[str] = set()
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        message = record.getMessage()
-        if message in self.seen:
-            return False
-        self.seen.add(message)
-        return True
-
-
 def _quiet_worker() -> None:
-    root = logging.getLogger("pvreplay")
-    if not root.handlers:
-        handler = logging.StreamHandler(sys.stderr)
-        handler.addFilter(_Once())
-        handler.setFormatter(logging.Formatter("warning: %(message)s"))
-        root.addHandler(handler)
-        root.setLevel(logging.WARNING)
-        root.propagate = False
+    """Each flight's warnings once per worker, as the CLI prints them (every flight of a worker warns alike,
+    e.g. the default Kalman model, identified at 15 fps, converted to the flights' 30 fps)."""
+    worker_warnings()
 
 
 def _fly_all(specs: Sequence[FlightSpec], workers: int, progress: bool) -> Iterator[tuple[FlightSpec, Any]]:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from pvreplay.commands._files import DigestInBackground
 from pvreplay.commands._signals import init_worker
+from pvreplay.commands._warning_lines import worker_warnings
 from pvreplay.csvsafe import csv_cell
 from pvreplay.errors import InputError
 from pvreplay.progress import ProgressBar
@@ -59,6 +60,7 @@ def _init_pool_worker(scratch: str, prefetch: bool) -> None:
     26.3 s decoding in line and 28.0 s with the threads (33-34 s serially, threads on).
     """
     init_worker(scratch)
+    worker_warnings()  # from the start: a warning while a job is unpickled is one line too
     _prefetch[0] = prefetch
 
 

@@ -8,15 +8,14 @@ from __future__ import annotations
 
 import logging
 import shutil
-import sys
 import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pvreplay.commands._once import OncePerMessage
 from pvreplay.commands._outputs import OutputClaim, run_name
 from pvreplay.commands._signals import stop_pool, worker_job
+from pvreplay.commands._warning_lines import worker_warnings
 from pvreplay.commands.run_frames import _init_pool_worker
 from pvreplay.errors import InputError, PvreplayError, WorkFailedError
 from pvreplay.machine import usable_cpus
@@ -49,15 +48,8 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
 
 
 def _quiet_worker_logging() -> None:
-    """Workers print their warnings as the CLI does, one ``warning:`` line each."""
-    root = logging.getLogger("pvreplay")
-    if not root.handlers:
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("warning: %(message)s"))
-        handler.addFilter(OncePerMessage())
-        root.addHandler(handler)
-        root.setLevel(logging.WARNING)
-        root.propagate = False
+    """Workers print their warnings as the CLI does, one ``warning:`` line each (``_warning_lines``)."""
+    worker_warnings()
 
 
 def mcap_out_for(mcap_out: Path | None, log_path: Path, several: bool) -> Path | None:
