@@ -109,6 +109,7 @@ def run_log(
     mcap_options: Mapping[str, Any] | None = None,
     claimed: bool | str = False,
     time_range: Any = None,
+    msg_paths: Sequence[str] = (),
 ) -> RunResult:
     """Replay one log through the whole pipeline and write its outputs into ``out_dir``.
 
@@ -127,12 +128,16 @@ def run_log(
             temporary folder); otherwise ``run_log`` takes it (see ``commands._outputs``).
         time_range: replay only part of the log: a ``io.timerange.TimeRange`` or a
             ``(start, end)`` pair of bounds (``--start``/``--end``); recorded in ``summary.json``.
+        msg_paths: folders of ``<package>/msg/*.msg`` searched before this process's
+            ``PVREPLAY_MSG_PATH`` (a Dask task brings the client's: ``_msg_path.forwarded``).
 
     Raises:
         InputError: unreadable log, missing topic, existing outputs without ``force``,
             another process writing ``out_dir``.
         WorkFailedError: the log was read but no frame could be processed (outputs are kept).
     """
+    import dataclasses
+
     from pvreplay.io.stream.frames import FrameSource
 
     t_start = time.perf_counter()
@@ -141,13 +146,14 @@ def run_log(
     if mcap_out is not None and Path(mcap_out).exists() and not force:
         raise InputError("annotated MCAP exists", path=mcap_out, hint="use --force to replace it")
     camera = config.camera.intrinsics()
+    options = dataclasses.replace(read_options(config, topics, time_range), msg_paths=tuple(msg_paths))
     log.info(
         "%s: preset %s, extractor %s, NMPC %s, model %s, into %s",
         log_path, config.preset, config.extract.impl, config.nmpc.solver, config.kalman.model, out_dir,
     )  # fmt: skip
     with (
         OutputClaim(out_dir, force=force, lock=not claimed, token=claimed_token(claimed)) as claim,
-        FrameSource(log_path, read_options(config, topics, time_range), camera) as source,
+        FrameSource(log_path, options, camera) as source,
     ):
         from pvreplay.io.stream.timing import frame_interval_s
         from pvreplay.pipeline.replay import ReplayPipeline

@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from pvreplay.commands._msg_path import forwarded
 from pvreplay.commands._outputs import OutputClaim, run_name
 from pvreplay.commands._signals import stop_pool, worker_job
 from pvreplay.commands._warning_lines import worker_warnings
@@ -30,7 +31,7 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
     """Worker entry point (module level so it pickles)."""
     from pvreplay.commands.run import run_log
 
-    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range, token = args
+    log_path, out_dir, config, topics, mcap_out, force, mcap_options, time_range, token, msg_paths = args
     _quiet_worker_logging()
     with worker_job():
         return run_log(
@@ -44,6 +45,7 @@ def _run_one(args: tuple[Any, ...]) -> RunResult:
             mcap_options=mcap_options,
             claimed=token,
             time_range=time_range,
+            msg_paths=msg_paths,
         )
 
 
@@ -78,6 +80,7 @@ def _run_claimed(
 ) -> list[RunResult]:
     """``run_logs`` once every ``OUT/<stem>`` is claimed by this process."""
     several = len(paths) > 1
+    msg_paths = forwarded()  # a Dask worker does not inherit PVREPLAY_MSG_PATH: each job carries it
     jobs = [
         (
             p,
@@ -89,6 +92,7 @@ def _run_claimed(
             dict(mcap_options or {}),
             time_range,
             c.token,
+            msg_paths,
         )
         for p, t, c in zip(paths, targets, claims, strict=True)
     ]
@@ -144,6 +148,7 @@ def _run_serially(
                     mcap_options=job[6],
                     claimed=True,
                     time_range=job[7],
+                    msg_paths=job[9],
                 ),
             )
         except PvreplayError as exc:

@@ -20,7 +20,7 @@ import tempfile
 import time
 import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,8 @@ class Unit:
     combos: tuple[tuple[int, Any], ...]
     topics: Mapping[str, str | None] = field(default_factory=dict)
     keep_frames: bool = True
+    #: the client's ``--msg-path`` folders (a Dask worker does not inherit its environment)
+    msg_paths: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,7 +119,8 @@ def _replay(unit: Unit, tmp: Path) -> list[PairResult]:
     first = unit.combos[0][1]
     camera = first.camera.intrinsics()
     failed: list[PairResult] = []
-    with FrameSource(unit.log, first.read_options(unit.topics), camera) as source:
+    options = replace(first.read_options(unit.topics), msg_paths=unit.msg_paths)
+    with FrameSource(unit.log, options, camera) as source:
         columns = [c for c in COLUMNS if source.selection.cmd is not None or c not in CMD_COLUMNS]
         columns.append("t_s")
         groups: dict[Any, list[_Pair]] = {}
@@ -188,8 +191,10 @@ def split_units(
     A unit reads its log once, so fewer units is less decoding; combinations that share an
     extractor setting stay in one unit where the split allows.
     """
+    from pvreplay.commands._msg_path import forwarded
     from pvreplay.commands.sweep_grid import stage_keys
 
+    paths = forwarded()
     by_reader: dict[Any, list[tuple[int, Any]]] = {}
     for index, cfg in combos:
         by_reader.setdefault(stage_keys(cfg)[0], []).append((index, cfg))
@@ -202,5 +207,5 @@ def split_units(
             n = min(chunks, len(members))
             size = -(-len(members) // n)
             for k in range(0, len(members), size):
-                units.append(Unit(log, tuple(members[k : k + size]), dict(topics), keep_frames))
+                units.append(Unit(log, tuple(members[k : k + size]), dict(topics), keep_frames, paths))
     return units
