@@ -162,9 +162,9 @@ def inspect_log(
         )
         offset = None
         if selection.recognition is not None and selection.recognition.profile.own_clock:
-            from pvreplay.io.stream.assemble import first_clock_offset
+            from pvreplay.io.stream.assemble import measure_clock_offset
 
-            offset = first_clock_offset(reader, decoder, selection.recognition)
+            offset = measure_clock_offset(reader, decoder, selection.recognition)
         notes = unusable_topics(topics, selection)
         for note in notes:
             logging.getLogger(__name__).warning("%s: %s", path, note)

@@ -28,6 +28,7 @@ from pvreplay.io.messages.platforms.base import (
     SLOTS,
     Clock,
     CommandSpec,
+    OffsetProbe,
     PartSpec,
     Recognition,
     Setpoint,
@@ -260,26 +261,45 @@ def setpoint_reader(spec: CommandSpec, decoder: Any, clock: Clock) -> Callable[[
     return read
 
 
-def first_clock_offset(reader: Any, decoder: Any, recognition: Recognition) -> int | None:
-    """The offset a platform's own clock gets (log time minus platform time, ns), from its first message.
+#: The platform clock's offset is measured over this much of the log from the first message
+#: (ns), and over at most ``CLOCK_MESSAGES`` messages (a bound on the work, 1 s of a 1 kHz topic).
+CLOCK_WINDOW_NS = 1_000_000_000
+CLOCK_MESSAGES = 1000
 
-    For ``pvreplay info``: None when the profile stamps with the log's clock or the topic is empty.
+
+def measure_clock_offset(reader: Any, decoder: Any, recognition: Recognition) -> int | None:
+    """A platform clock's offset: log time minus platform time (ns), the minimum over the first second.
+
+    Why the minimum: a message is logged after it was stamped, by a transport delay that is
+    never negative (DDS, the bridge, the recorder's queue), so each message's log-minus-platform
+    difference is the true offset plus its own delay. The first message alone carries its
+    delay into every stamp of the log (a 40 ms late first message shifts every odometry
+    sample by 40 ms); the smallest difference over many messages is the least delayed one,
+    the standard estimate of a one-way offset (NTP's and Cristian's minimum filter). One
+    second at 50-250 Hz gives it enough messages; the clocks' drift over a second is
+    negligible (PX4's oscillator is within 100 ppm: 0.1 ms).
+
+    The odometry parts' messages are used (they stamp every sample); None when the profile
+    stamps with the log's clock or no message of them converts.
     """
     if not recognition.profile.own_clock:
         return None
-    spec, topic = recognition.parts[0]
-    stream = reader.messages([topic])
+    probe = OffsetProbe()
+    specs = dict((topic, spec) for spec, topic in recognition.parts)
+    stream = reader.messages(list(specs))
+    first: int | None = None
     try:
-        raw = next(iter(stream), None)
+        for k, raw in enumerate(stream):
+            if first is None:
+                first = raw.log_time_ns
+            if k >= CLOCK_MESSAGES or raw.log_time_ns - first > CLOCK_WINDOW_NS:
+                break
+            try:
+                specs[raw.topic].convert(decoder.deserialize(raw), raw, probe)
+            except (DecodeError, AttributeError, TypeError, ValueError, IndexError, KeyError):
+                continue  # a damaged message says nothing of the clock
     finally:
         close = getattr(stream, "close", None)
         if close is not None:
             close()
-    if raw is None:
-        return None
-    clock = Clock()
-    try:
-        spec.convert(decoder.deserialize(raw), raw, clock)
-    except (DecodeError, AttributeError, TypeError, ValueError, IndexError, KeyError):
-        return None
-    return clock.offset_ns
+    return probe.offset_ns

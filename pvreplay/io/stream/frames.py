@@ -133,6 +133,7 @@ class FrameSource:
             for note in unusable_topics(topics, sel):
                 log.warning("%s: %s", self.path, note)
             self.bounds = self._resolve_range()
+            offset = self._clock_offset()
         except BaseException:
             self.reader.close()
             raise
@@ -140,13 +141,22 @@ class FrameSource:
         # (where the format's index says when it was), so that it gets its row.
         self.reader.report_lost = True
         #: the platform's clock (PX4: us since boot) mapped to log time, shared by odometry and command
-        self.clock = Clock()
+        self.clock = Clock(offset)
         self.truth: TruthCollector | None = None
         if self.options.collect_truth and any(t.name == TRUTH_FEATURES_TOPIC for t in topics):
             self.truth = TruthCollector(self.decoder)
         self._stream: Synchronised | None = None
         self._prefetch: Generator[tuple[Frame, int], None, None] | None = None
         self._ahead: DecodeAhead | None = None
+
+    def _clock_offset(self) -> int | None:
+        """A platform clock's offset, measured before the stream as ``info`` measures it (None: none)."""
+        recognition = self.selection.recognition
+        if recognition is None or not recognition.profile.own_clock:
+            return None
+        from pvreplay.io.stream.assemble import measure_clock_offset
+
+        return measure_clock_offset(self.reader, self.decoder, recognition)
 
     def _check(self, topics: list[TopicInfo], name: str, role: str) -> None:
         """The chosen topic is usable if one of its connections is (several may share a name).

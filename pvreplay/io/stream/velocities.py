@@ -25,7 +25,7 @@ from pvreplay.io.formats.inspect import make_probe
 from pvreplay.io.formats.open import open_log
 from pvreplay.io.messages.decoder import MessageDecoder
 from pvreplay.io.messages.platforms.base import Clock, Setpoint
-from pvreplay.io.stream.assemble import OdomAssembler, setpoint_reader
+from pvreplay.io.stream.assemble import OdomAssembler, measure_clock_offset, setpoint_reader
 from pvreplay.io.stream.select import Selection, select_topics
 
 
@@ -88,7 +88,9 @@ def read_velocities(
         odom_v: list[tuple[float, float, float, float]] = []
         cmd_t: list[int] = []
         cmd_v: list[tuple[float, float, float, float]] = []
-        clock = Clock()
+        clock = Clock(
+            None if sel.recognition is None else measure_clock_offset(reader, decoder, sel.recognition)
+        )
         source = None if sel.recognition is None else OdomAssembler(sel.recognition, decoder, clock)
         convert = None if sel.command is None else setpoint_reader(sel.command, decoder, clock)
         pending: deque[int] = deque()

@@ -46,18 +46,29 @@ def base_type(msgtype: str) -> str:
 class Clock:
     """Maps a platform's own time (PX4: microseconds since boot) to log time by a measured offset.
 
-    The offset is the record time minus the platform time of the first message converted
-    (the transport delay of that message is then part of it); it is kept, so stamps stay
-    on one clock and intervals are the platform's own.
+    The offset (log time minus platform time) is measured before the stream starts, as the
+    minimum over the first second of the platform's messages (``io.stream.assemble.measure_clock_offset``);
+    without that, the first message converted sets it. It is kept for the whole log, so
+    stamps stay on one clock and intervals are the platform's own.
     """
 
-    def __init__(self) -> None:
-        self.offset_ns: int | None = None
+    def __init__(self, offset_ns: int | None = None) -> None:
+        self.offset_ns: int | None = offset_ns
 
     def to_log(self, platform_ns: int, record_ns: int) -> int:
         if self.offset_ns is None:
             self.offset_ns = record_ns - platform_ns
         return platform_ns + self.offset_ns
+
+
+class OffsetProbe(Clock):
+    """A clock that only watches: the smallest log-minus-platform difference of the messages converted."""
+
+    def to_log(self, platform_ns: int, record_ns: int) -> int:
+        diff = record_ns - platform_ns
+        if self.offset_ns is None or diff < self.offset_ns:
+            self.offset_ns = diff
+        return record_ns
 
 
 #: A part converter: (decoded message, raw message, clock) -> (stamp ns, values).

@@ -18,8 +18,9 @@ Conventions from github.com/PX4/px4_msgs (``msg/VehicleOdometry.msg`` and
   matched with an optional one (and an optional namespace before ``/fmu``).
 
 Converted: NED -> ENU ``(y, x, -z)``, FRD -> FLU ``(x, -y, -z)``, yaw = pi/2 - heading,
-``r = -yawspeed``; the PX4 clock is mapped to log time by the offset measured on the
-first message (``base.Clock``).
+``r = -yawspeed``; the PX4 clock is mapped to log time by one offset, the minimum of
+log time minus PX4 time over the first second of odometry (``base.Clock``,
+``io.stream.assemble.measure_clock_offset``).
 """
 
 from __future__ import annotations
