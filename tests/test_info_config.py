@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from pvreplay.io.stream.frames import FrameSource
 from pvreplay.settings.pipeline import load_config
 from tests.conftest import run_cli
@@ -59,3 +61,24 @@ def test_info_checks_the_configuration_as_run_does(tmp_path: Path) -> None:
     assert got.code == 2
     assert got.err.startswith("error:") and "all four or none" in got.err
     assert got.err.count("\n") == 1
+
+
+def test_identify_dynamics_reads_the_mapped_odometry(tmp_path: Path) -> None:
+    """``identify --dynamics`` takes ``[topics.odom]`` as ``run`` does (it had chosen the profile)."""
+    from pvreplay.identification.inputs import read_dynamics_log
+    from pvreplay.identification.options import IdentifyOptions
+
+    log = write_platform(_known_flight(), "px4", tmp_path / "px4.mcap")
+    # the mapping makes the odometry only: the command is named, as for any robot
+    options = IdentifyOptions(dynamics=True, cmd_topic="/fmu/in/trajectory_setpoint")
+    right = tmp_path / "right.toml"
+    right.write_text(MAPPING, encoding="utf-8")
+    # the same paths with the linear velocity declared world ENU: read through the mapping, it must differ
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text(MAPPING.replace('linear_frame = "ned"', 'linear_frame = "world"'), encoding="utf-8")
+    plain = read_dynamics_log(log, 0, options, load_config(None))
+    mapped = read_dynamics_log(log, 0, options, load_config(right))
+    misread = read_dynamics_log(log, 0, options, load_config(wrong))
+    assert mapped["topics"] == plain["topics"]
+    assert np.allclose(mapped["odom"], plain["odom"], atol=1e-6)  # the mapping says what PX4's profile says
+    assert not np.allclose(misread["odom"], plain["odom"], atol=1e-3)

@@ -174,6 +174,7 @@ def read_dynamics_log(
         validate_crcs=config.sync.validate_crcs,
         check_db=config.sync.check_db,
         bounds=None if rng is None else (lambda reader: rng.resolve(reader.time_range()[0])),
+        odom_mapping=config.topics.odom_mapping(),
     )
     return {
         "source": source,

@@ -49,15 +49,24 @@ def read_velocities(
     validate_crcs: bool = True,
     check_db: bool = True,
     bounds: Any = None,
+    odom_mapping: Mapping[str, str] | None = None,
 ) -> Velocities:
     """Read the body velocities and flown commands of ``path`` (``bounds(reader) -> (lo, hi)`` or None).
+
+    ``odom_mapping``: the configuration's ``[topics.odom]`` message paths, chosen as ``run`` chooses them.
 
     Raises:
         TopicError: the log has no odometry or no command topic pvreplay can use.
     """
     with open_log(path, validate_crcs=validate_crcs, check_db=check_db) as reader:
         topics = reader.topics()
-        sel = select_topics(topics, overrides=dict(overrides), probe=make_probe(reader), path=str(path))
+        sel = select_topics(
+            topics,
+            overrides=dict(overrides),
+            probe=make_probe(reader),
+            path=str(path),
+            odom_mapping=odom_mapping,
+        )
         listing = ", ".join(f"{t.name} ({t.msgtype})" for t in topics) or "none"
         if sel.cmd is None:
             raise TopicError(
