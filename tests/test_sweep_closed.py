@@ -9,6 +9,7 @@ sums written out here.
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -218,3 +219,21 @@ def test_workers_and_dask_fly_the_same_flights(
     for name in ("w", "d"):
         with (tmp_path / name / "sweep.csv").open(encoding="utf-8") as f:
             assert _numbers(list(csv.DictReader(f))) == _numbers(serial), name
+
+
+def test_a_flight_shorter_than_the_final_window_is_named(caplog: pytest.LogCaptureFixture) -> None:
+    """Its "final" maxima would be the start's errors, the same for every combination."""
+    from pvreplay.commands.sweep_closed import _warn_short
+
+    def job(name: str, duration: float) -> SimpleNamespace:
+        return SimpleNamespace(
+            scenario=name, config=SimpleNamespace(flight=SimpleNamespace(duration_s=duration))
+        )
+
+    with caplog.at_level(logging.WARNING):
+        _warn_short([job("long", 12.0), job("short", 4.0), job("short", 4.0)])
+    assert [r.getMessage().split(":")[0] for r in caplog.records] == ["scenario short"]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        _warn_short([job("long", 12.0)])
+    assert caplog.records == []

@@ -110,6 +110,7 @@ def sweep_closed(
             jobs += [
                 Flight(c.index, s.name, seed, s.sim_config(base_sim, seed, pipeline)) for seed in s.seeds
             ]
+    _warn_short(jobs)
     out_dir = Path(out_dir)
     rows: list[dict[str, Any]] = []
     traces: dict[str, list[dict[str, Any]]] = {}
@@ -276,3 +277,16 @@ def closed_loop_command(
         on_flight=lambda row: echo(format_flight(row)),
     )  # fmt: skip
     return format_result(result)
+
+
+def _warn_short(jobs: Sequence[Any]) -> None:
+    """Flights no longer than the final window: their "final" maxima would include the start."""
+    from pvreplay.report.settling import FINAL_WINDOW_S
+
+    short = sorted({j.scenario for j in jobs if j.config.flight.duration_s <= FINAL_WINDOW_S})
+    if short:
+        log.warning(
+            "scenario %s: flights no longer than the %g s final window, so the final-window maxima "
+            "include the start; give a longer duration_s",
+            ", ".join(short), FINAL_WINDOW_S,
+        )  # fmt: skip
