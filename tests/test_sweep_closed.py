@@ -237,3 +237,25 @@ def test_a_flight_shorter_than_the_final_window_is_named(caplog: pytest.LogCaptu
     with caplog.at_level(logging.WARNING):
         _warn_short([job("long", 12.0)])
     assert caplog.records == []
+
+
+def test_combinations_that_lost_the_array_are_ranked_not_tied() -> None:
+    """Fewer lost scenarios first, then the mean over the kept ones; the first lost one is named."""
+    from pvreplay.report.closed_sweep import METRICS, ranked
+
+    def row(combo: str, scen: str, final: float) -> dict[str, object]:
+        return {"combination": combo, "scenario": scen, "status": "ok", "final_abs_r_max": final}
+
+    nan = math.nan
+    rows = [
+        row("a", "s1", 0.30), row("a", "s2", nan), row("a", "s3", nan),
+        row("b", "s1", 0.20), row("b", "s2", nan), row("b", "s3", 0.40),
+        row("c", "s1", 0.05), row("c", "s2", nan), row("c", "s3", 0.10),
+        row("d", "s1", 0.50), row("d", "s2", 0.50), row("d", "s3", 0.50),
+    ]  # fmt: skip
+    combos = [{"combination": c} for c in "abcd"]
+    table = ranked(rows, METRICS[0], [], combos)
+    assert [r["combination"] for r in table] == ["d", "c", "b", "a"]
+    assert [r["n_scenarios"] for r in table] == [3, 2, 2, 1]
+    assert [r["worst_scenario"] for r in table] == ["s1", "s2", "s2", "s2"]
+    assert math.isfinite(table[0]["mean"]) and all(math.isnan(r["mean"]) for r in table[1:])

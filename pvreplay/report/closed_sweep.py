@@ -6,7 +6,10 @@ lower-is-better metric) beside it. A flight that failed, or a settling time of a
 that did not settle (NaN in ``sweep.csv``), counts as the flight's whole duration: not
 settling is worse than settling late, and leaving it out would reward it. A flight with no
 valid frame in its final window (it lost the array) has no final error: its combination's
-mean over scenarios is then NaN and ranks last, with ``n_scenarios`` counting the others.
+mean over scenarios is then NaN and ranks after the complete ones, with ``n_scenarios``
+counting the others and ``worst_scenario`` naming the first it lost. Among those, fewer lost
+scenarios rank first, then the mean over the scenarios they kept: no two combinations tie
+because they both lost one.
 """
 
 from __future__ import annotations
@@ -79,20 +82,21 @@ def ranked(
         complete = len(vals) == len(by) and bool(by)
         mean = float(np.mean(list(vals.values()))) if complete else math.nan
         worst_s = max(vals, key=lambda s: sign * vals[s]) if complete else ""
+        lost = sorted(s for s in by if s not in vals)
+        kept = float(np.mean(list(vals.values()))) if vals else math.nan
         out.append(
             {
+                "_order": (len(lost) if by else math.inf, sign * kept if math.isfinite(kept) else math.inf),
                 "metric": metric.column,
                 "combination": c["combination"],
                 **{k: c.get(k, "") for k in keys},
                 "mean": mean,
                 "worst": vals[worst_s] if worst_s else math.nan,
-                "worst_scenario": worst_s,
+                "worst_scenario": worst_s or (lost[0] if lost else ""),
                 "n_scenarios": len(vals),
             }
         )
-    out.sort(
-        key=lambda r: (not math.isfinite(r["mean"]), sign * r["mean"] if math.isfinite(r["mean"]) else 0)
-    )
+    out.sort(key=lambda r: r.pop("_order"))
     return [{"rank": i + 1, **r} for i, r in enumerate(out)]
 
 
@@ -131,6 +135,9 @@ def pareto_plot(tables: Mapping[str, Sequence[Mapping[str, Any]]], path: Path) -
         ax.annotate(c, (effort[c], error[c]), fontsize=8)
     ax.set_xlabel("mean RMS input rate over scenarios [1/s]")
     ax.set_ylabel("mean final-window max |r~|")
+    left_out = [c for c in effort if c not in names]
+    if left_out:  # they lost the array in a scenario: no final error to place them by
+        ax.set_title(f"not shown (lost the array in a scenario): {', '.join(left_out)}", fontsize=8)
     ax.legend()
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -200,7 +207,9 @@ def page(
                     text_columns=("combination", *keys, "worst_scenario"),
                 ),
                 note="mean over scenarios of the mean over seeds; worst: the worst scenario's value. "
-                "A flight that did not settle counts its whole duration.",
+                "A flight that did not settle counts its whole duration. A combination that lost the "
+                "array in a scenario has no final error there (mean -): it ranks after the others, by "
+                "how many it lost and then by the scenarios it kept; worst_scenario names the first lost.",
             )
         )
     for name, path in traces:
