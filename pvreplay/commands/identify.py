@@ -31,6 +31,7 @@ from pvreplay.identification.lines import add_interaction_noise, fit_line_model
 from pvreplay.identification.options import STATE_NAMES, IdentifyOptions
 from pvreplay.identification.segments import Stream, median_interval_ns, segment_stream, split_segments
 from pvreplay.pipeline.identify import IllPosedError
+from pvreplay.special_files import is_special_file
 from pvreplay.version import __version__
 
 log = logging.getLogger(__name__)
@@ -129,7 +130,7 @@ def identify(
     for p in paths:
         if not p.exists():
             raise InputError("no such file or directory", path=p)
-        if not p.is_file() and not p.is_dir():  # its digest would wait on a FIFO for ever
+        if is_special_file(p):  # its digest would wait on a FIFO for ever
             raise InputError("is not a regular file (a FIFO, socket or device)", path=p)
     out = Path(out_dir)
     camera_less = logs_without_camera(paths, options)

@@ -28,6 +28,7 @@ import numpy as np
 from pvreplay.errors import ConfigError
 from pvreplay.pipeline.camera import DEFAULT_EXTRINSICS, Extrinsics, body_twist_to_camera
 from pvreplay.pipeline.lines import Line
+from pvreplay.special_files import is_special_file
 
 InputFrame = Literal["camera", "body"]
 INPUT_FRAMES: tuple[str, ...] = ("camera", "body")
@@ -186,7 +187,7 @@ def model_from_dict(data: Any, path: str | Path | None = None) -> LinearModel:
 def load_model(path: str | Path) -> LinearModel:
     """Read and validate a ``model.json`` (as written by ``pvreplay identify`` or :func:`save_model`)."""
     p = Path(path)
-    if p.exists() and not p.is_file() and not p.is_dir():  # a FIFO would block the read for ever
+    if is_special_file(p):
         raise ConfigError("model: not a regular file (a FIFO, socket or device)", path=p)
     try:
         text = p.read_text(encoding="utf-8")

@@ -19,6 +19,7 @@ import numpy as np
 from pvreplay.errors import ConfigError
 from pvreplay.settings.simulate import FlightConfig
 from pvreplay.sim.scene import Scene
+from pvreplay.special_files import is_special_file
 
 COLUMNS = ("t_s", "u", "v", "w", "r")
 """Columns of a scripted trajectory CSV: time (s) and the references u, v, w (m/s), r (rad/s)."""
@@ -115,7 +116,7 @@ class ScriptedPilot:
 
 def read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Parse and check a trajectory CSV; errors name the file and the line."""
-    if path.exists() and not path.is_file() and not path.is_dir():  # a FIFO would block for ever
+    if is_special_file(path):
         raise ConfigError("trajectory CSV: not a regular file (a FIFO, socket or device)", path=path)
     try:
         text = path.read_text(encoding="utf-8")
