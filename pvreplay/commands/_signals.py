@@ -15,6 +15,7 @@ import signal
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Iterator
 from types import FrameType
 from typing import Any
@@ -22,6 +23,8 @@ from typing import Any
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: How long a stopping pool's workers get to clean up before they are killed (the 2 s promise).
 STOP_GRACE_S = 1.0
+#: How long a worker whose parent is gone may clean up before it exits anyway (DESIGN: 2 s).
+ORPHAN_GRACE_S = 2.0
 _busy = threading.Event()  # a worker is inside a job (else SIGTERM exits at once)
 
 
@@ -128,7 +131,11 @@ def init_worker(scratch: str) -> None:
         while not _stopped.wait(0.5):
             if os.getppid() != parent:
                 os.kill(os.getpid(), signal.SIGTERM)
-                return
+                # The handler runs only between bytecodes of the main thread: one stuck in a long
+                # C call (a solve, a decode, a compile) would outlive its parent. Cleanup gets
+                # the grace DESIGN allows a signal; then the worker ends regardless.
+                time.sleep(ORPHAN_GRACE_S)
+                os._exit(128 + signal.SIGTERM)
 
     threading.Thread(target=watch, name="pvreplay-parent-watch", daemon=True).start()
 
